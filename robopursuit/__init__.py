@@ -1,0 +1,14 @@
+"""robopursuit: pursuit–evasion robots that estimate, and learn to choose behaviors.
+
+Disk robots in a walled 2D arena (pymunk) measure range and bearing to each other through
+noisy sensors, track each other with Bayesian estimators, and choose behaviors with
+linear Q-learning. See README.md for the commands and DESIGN.md for the stages.
+"""
+
+from robopursuit.simulation import EpisodeResult, Simulation, StepRecord
+from robopursuit.world import World, WorldError, load_world
+
+__version__ = "0.1.0"
+
+__all__ = ["EpisodeResult", "Simulation", "StepRecord", "World", "WorldError", "__version__",
+           "load_world"]

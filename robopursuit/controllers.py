@@ -1,0 +1,250 @@
+"""Controllers: an `Observation` (a robot's own state and beliefs) → a command.
+
+The baselines are the Berkeley Pac-Man simulator's agents in continuous space:
+
+* ``random``: a uniformly random legal move.
+* ``directional`` (pursuers): Berkeley's DirectionalGhost. With probability `greed` the move
+  that most shortens the path distance to where it *believes* the evader is (when scared:
+  that most lengthens it), spread evenly over tied best moves; the remaining probability
+  spread over all legal moves.
+* ``omniscient`` (pursuers): always the best move, towards the evader's *true* position
+  (the simulation feeds it the truth); the bound on what estimation can give.
+* ``greedy`` (evader): towards the nearest pellet by path distance; when it believes a
+  non-scared pursuer is within `danger_radius_m` of path distance, the move that keeps the
+  nearest such pursuer farthest away.
+
+Grid agents move one cell per decision. A continuous robot re-decides when it enters a new
+cell (or after two move-times without one, in case it is held up), and in between keeps
+its move; `NavigationGrid.move_velocity` turns the move into a lane-keeping velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from robopursuit.estimation import Beliefs
+from robopursuit.navigation import Move, NavigationGrid
+from robopursuit.world import Role, World
+
+#: A command is a `Move` or a desired velocity (2,) in m/s.
+Command = int | np.ndarray
+
+_MOVING = np.array([Move.NORTH, Move.SOUTH, Move.EAST, Move.WEST])
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What one robot knows when it decides.
+
+    Attributes:
+        index: the robot's index in `World.robots`.
+        role: "pursuer" or "evader".
+        position_m: (2,) own position (odometry).
+        velocity_mps: (2,) own velocity (odometry).
+        beliefs: every robot's beliefs; this robot's are row `index`.
+        pellets_left: (P,) bool, which pellets are still there (visible on the board).
+        power_left: (Q,) bool, which power pellets are still there.
+        scared_s: (N,) seconds each pursuer stays scared (visible, as in Pac-Man).
+        max_speed_mps: own top speed now.
+        time_s: time since the episode started.
+    """
+
+    index: int
+    role: Role
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    beliefs: Beliefs
+    pellets_left: np.ndarray
+    power_left: np.ndarray
+    scared_s: np.ndarray
+    max_speed_mps: float
+    time_s: float
+
+    def believed_position(self, target: int) -> np.ndarray:
+        """(2,) where this robot believes `target` is."""
+        return self.beliefs.mean_m[self.index, target]
+
+
+class Controller(Protocol):
+    """Maps a robot's observation to a command."""
+
+    uses_truth: bool
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start of an episode; `rng` is this controller's generator for the episode."""
+
+    def decide(self, obs: Observation) -> Command:
+        """The command for this control step."""
+
+    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
+        """The reward for the last command and the observation it led to (learners learn)."""
+
+
+@dataclass(frozen=True)
+class ControllerContext:
+    """What a controller is built with."""
+
+    world: World
+    navigation: NavigationGrid
+    index: int
+
+
+class GridMover:
+    """Shared machinery of grid agents: re-decide on entering a new cell, else keep going."""
+
+    uses_truth = False
+
+    def __init__(self, ctx: ControllerContext) -> None:
+        self.ctx = ctx
+        self.nav = ctx.navigation
+        self.world = ctx.world
+        self.evader = ctx.world.evader_index
+        self.hold_steps = 2 * math.ceil(ctx.world.move_time_s / ctx.world.physics.control_dt_s)
+        self.reset(np.random.default_rng(0))
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self._cell = -1
+        self._move = int(Move.STAY)
+        self._held = 0
+
+    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
+        del reward, obs, done  # baselines do not learn
+
+    def decide(self, obs: Observation) -> Command:
+        cell = int(self.nav.cell_of(obs.position_m))
+        self._held += 1
+        if cell != self._cell or self._held >= self.hold_steps or self._move == Move.STAY:
+            self._cell, self._held = cell, 0
+            self._move = self.choose(obs)
+        return self._move
+
+    def choose(self, obs: Observation) -> int:
+        """The move to make from the cell just entered."""
+        raise NotImplementedError
+
+    def legal(self, obs: Observation) -> np.ndarray:
+        """Moving moves that lead to a free cell."""
+        ok = self.nav.legal_moves(obs.position_m)[_MOVING]
+        return _MOVING[ok] if ok.any() else np.array([Move.STAY])
+
+    def pick(self, moves: np.ndarray) -> int:
+        return int(moves[self.rng.integers(len(moves))])
+
+
+class RandomMover(GridMover):
+    """A uniformly random legal move."""
+
+    def choose(self, obs: Observation) -> int:
+        return self.pick(self.legal(obs))
+
+
+class DirectionalPursuer(GridMover):
+    """Berkeley's DirectionalGhost on beliefs (see the module docstring)."""
+
+    def __init__(self, ctx: ControllerContext, greed: float) -> None:
+        super().__init__(ctx)
+        self.greed = greed
+
+    def choose(self, obs: Observation) -> int:
+        values = self.nav.move_values(obs.position_m, obs.believed_position(self.evader))
+        legal = self.legal(obs)
+        v = values[legal]
+        scared = obs.scared_s[obs.index] > 0
+        finite = np.isfinite(v)
+        if not finite.any():
+            return self.pick(legal)
+        target = v[finite].max() if scared else v.min()
+        best = legal[v == target]
+        # Berkeley's distribution: greed spread over best moves, 1 - greed over all legal ones.
+        p = np.full(len(legal), (1.0 - self.greed) / len(legal))
+        p[np.isin(legal, best)] += self.greed / len(best)
+        return int(legal[self.rng.choice(len(legal), p=p / p.sum())])
+
+
+class OmniscientPursuer(DirectionalPursuer):
+    """Always the best move, towards the evader's true position."""
+
+    uses_truth = True
+
+    def __init__(self, ctx: ControllerContext) -> None:
+        super().__init__(ctx, greed=1.0)
+
+
+class GreedyEvader(GridMover):
+    """Nearest pellet by path distance; flee when a pursuer is believed near."""
+
+    def __init__(self, ctx: ControllerContext, danger_radius_m: float) -> None:
+        super().__init__(ctx)
+        self.danger_radius_m = danger_radius_m
+        arena = ctx.world.arena
+        self.pellet_cells = self.nav.cell_of(arena.pellets_m)
+        self.power_cells = self.nav.cell_of(arena.power_pellets_m)
+        self.pursuers = np.array(ctx.world.pursuer_indices)
+
+    def decide(self, obs: Observation) -> Command:
+        if self._danger(obs).size and self._move != Move.STAY:
+            # Danger is re-judged every step, not only on entering a cell.
+            self._cell = -1
+        return super().decide(obs)
+
+    def _danger(self, obs: Observation) -> np.ndarray:
+        believed = obs.beliefs.mean_m[obs.index, self.pursuers]
+        d = self.nav.path_distance(obs.position_m[None], believed)
+        dangerous = (d < self.danger_radius_m) & (obs.scared_s[self.pursuers] <= 0)
+        return believed[dangerous]
+
+    def choose(self, obs: Observation) -> int:
+        legal = self.legal(obs)
+        threats = self._danger(obs)
+        cell = self.nav.cell_of(obs.position_m)
+        nb = self.nav.neighbours[cell][legal]
+        if threats.size:
+            threat_cells = self.nav.cell_of(threats)
+            clearance = self.nav.distance_m[nb][:, threat_cells].min(axis=1)
+            best = legal[clearance == clearance.max()]
+            return self.pick(best)
+        targets = np.concatenate([self.pellet_cells[obs.pellets_left],
+                                  self.power_cells[obs.power_left]])
+        if targets.size == 0:
+            return self.pick(legal)
+        to_target = self.nav.distance_m[nb][:, targets].min(axis=1)
+        best = legal[to_target == to_target.min()]
+        return self.pick(best)
+
+
+ControllerFactory = Callable[[ControllerContext], Controller]
+
+
+def _params(world: World, name: str) -> dict:
+    return dict(world.params.get(f"controllers.{name}", {}))
+
+
+PURSUER_FACTORIES: dict[str, ControllerFactory] = {
+    "random": RandomMover,
+    "directional": lambda ctx: DirectionalPursuer(
+        ctx, **_params(ctx.world, "directional")),
+    "omniscient": OmniscientPursuer,
+}
+EVADER_FACTORIES: dict[str, ControllerFactory] = {
+    "random": RandomMover,
+    "greedy": lambda ctx: GreedyEvader(ctx, **_params(ctx.world, "greedy")),
+}
+
+
+def make_controller(name: str, ctx: ControllerContext) -> Controller:
+    """Build a registered controller for robot `ctx.index`.
+
+    Raises:
+        KeyError: for a name not registered for the robot's role, listing the known ones.
+    """
+    role = ctx.world.robots[ctx.index].role
+    table = PURSUER_FACTORIES if role == "pursuer" else EVADER_FACTORIES
+    if name not in table:
+        raise KeyError(f"unknown {role} controller {name!r}; known: {', '.join(sorted(table))}")
+    return table[name](ctx)

@@ -1,0 +1,164 @@
+"""Stage 7 — the game: true positions → pellets eaten, captures, score, rewards, episode end.
+
+Scoring follows the Berkeley Pac-Man simulator from the evader's side (DESIGN.md §3):
++10 a pellet, −1 a *move* (continuous time is charged at `time_penalty_per_move` per
+`World.move_time_s`, the time the evader needs to cross one cell at top speed), +500 for
+the last pellet, −500 on capture, and +200 for touching a scared pursuer, which then
+respawns at its start. A power pellet scares every pursuer for `scared_time_s`; scared
+pursuers are slower. Power pellets are not needed to clear the board (as in Berkeley).
+
+Order inside a step, as in Berkeley where Pac-Man moves first: pellets, then power
+pellets, then the clear check, then contacts with pursuers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from robopursuit.world import World
+
+Outcome = Literal["captured", "cleared", "timeout"]
+
+
+@dataclass(frozen=True)
+class GameEvents:
+    """What happened in one step (indices into the world's pellets and robots)."""
+
+    pellets_eaten: tuple[int, ...] = ()
+    power_pellets_eaten: tuple[int, ...] = ()
+    pursuers_eaten: tuple[int, ...] = ()
+    captured_by: int | None = None
+
+
+@dataclass(frozen=True)
+class GameStep:
+    """The game's verdict on one step.
+
+    Attributes:
+        score_delta: change of the score this step (the evader's reward).
+        score: score so far.
+        events: what happened.
+        terminated: capture or board cleared.
+        truncated: time limit reached without termination.
+        outcome: how the episode ended, or None while it goes on.
+    """
+
+    score_delta: float
+    score: float
+    events: GameEvents
+    terminated: bool
+    truncated: bool
+    outcome: Outcome | None
+
+    def rewards(self, roles: tuple[str, ...]) -> np.ndarray:
+        """(N,) rewards: the evader gets the score change, every pursuer its negative."""
+        return np.array([self.score_delta if r == "evader" else -self.score_delta
+                         for r in roles])
+
+
+class Game:
+    """Score keeping for one world.
+
+    Args:
+        world: the validated world.
+    """
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        self.spec = world.game
+        self.dt_s = world.physics.control_dt_s
+        self.evader = world.evader_index
+        self.pursuers = np.array(world.pursuer_indices)
+        radii = np.array([r.radius_m for r in world.robots])
+        self.contact_m = radii[self.pursuers] + radii[self.evader]
+        self.eat_radius_m = radii[self.evader]
+        self.base_speed_mps = np.array([r.max_speed_mps for r in world.robots])
+        self.time_penalty_per_step = (
+            self.spec.time_penalty_per_move * self.dt_s / world.move_time_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """A fresh board."""
+        self.pellets_left = np.ones(len(self.world.arena.pellets_m), dtype=bool)
+        self.power_left = np.ones(len(self.world.arena.power_pellets_m), dtype=bool)
+        self.scared_s = np.zeros(self.world.n_robots)
+        self.score = 0.0
+        self.steps = 0
+        self.time_s = 0.0
+        self.outcome: Outcome | None = None
+
+    @property
+    def over(self) -> bool:
+        """True once the episode has ended."""
+        return self.outcome is not None
+
+    def max_speeds_mps(self) -> np.ndarray:
+        """(N,) every robot's top speed now (scared pursuers are slower)."""
+        factor = np.where(self.scared_s > 0, self.spec.scared_speed_factor, 1.0)
+        return self.base_speed_mps * factor
+
+    def step(self, positions_m: np.ndarray) -> GameStep:
+        """Score the positions reached at the end of a control step.
+
+        Args:
+            positions_m: (N, 2) true positions after physics.
+        """
+        if self.over:
+            raise RuntimeError("the episode is over; reset() the game first")
+        spec = self.spec
+        self.steps += 1
+        self.time_s = self.steps * self.dt_s
+        self.scared_s = np.maximum(self.scared_s - self.dt_s, 0.0)
+        delta = -self.time_penalty_per_step
+        evader = positions_m[self.evader]
+
+        eaten = _reached(evader, self.world.arena.pellets_m, self.pellets_left, self.eat_radius_m)
+        self.pellets_left[eaten] = False
+        delta += spec.pellet_points * len(eaten)
+        power = _reached(evader, self.world.arena.power_pellets_m, self.power_left,
+                         self.eat_radius_m)
+        if len(power):
+            self.power_left[power] = False
+            self.scared_s[self.pursuers] = spec.scared_time_s
+
+        terminated, outcome = False, None
+        eaten_pursuers: list[int] = []
+        captured_by = None
+        if not self.pellets_left.any():
+            delta += spec.clear_points
+            terminated, outcome = True, "cleared"
+        else:
+            d = np.hypot(*(positions_m[self.pursuers] - evader).T)
+            for k in np.flatnonzero(d < self.contact_m):
+                p = int(self.pursuers[k])
+                if self.scared_s[p] > 0:
+                    delta += spec.scared_pursuer_points
+                    self.scared_s[p] = 0.0
+                    eaten_pursuers.append(p)
+                elif captured_by is None:
+                    captured_by = p
+            if captured_by is not None:
+                delta += spec.capture_points
+                terminated, outcome = True, "captured"
+
+        truncated = not terminated and self.time_s >= spec.time_limit_s - 1e-9
+        if truncated:
+            outcome = "timeout"
+        self.score += delta
+        self.outcome = outcome
+        return GameStep(delta, self.score, GameEvents(tuple(eaten.tolist()),
+                                                      tuple(power.tolist()),
+                                                      tuple(eaten_pursuers), captured_by),
+                        terminated, truncated, outcome)
+
+
+def _reached(point: np.ndarray, pellets: np.ndarray, left: np.ndarray, radius: float
+             ) -> np.ndarray:
+    """Indices of remaining pellets within `radius` of `point`."""
+    if not left.any():
+        return np.zeros(0, dtype=np.int64)
+    d2 = ((pellets - point) ** 2).sum(axis=1)
+    return np.flatnonzero(left & (d2 < radius * radius))

@@ -1,0 +1,156 @@
+"""The map as robots use it: grid cells, shortest-path distances, and the five moves.
+
+Shared by the baselines, the behaviors and the grid filter. Path distances are computed
+once per world with scipy's graph shortest paths over the 4-connected free cells (the
+five moves go North, South, East, West or nowhere, so 4-connectivity is the move graph).
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import shortest_path
+
+from robopursuit.world import Arena
+
+
+class Move(IntEnum):
+    """The paper's five actions."""
+
+    STAY = 0
+    NORTH = 1
+    SOUTH = 2
+    EAST = 3
+    WEST = 4
+
+
+#: Unit direction of each move, indexed by `Move`, shape (5, 2).
+MOVE_DIRECTIONS = np.array([[0, 0], [0, 1], [0, -1], [1, 0], [-1, 0]], dtype=float)
+#: Grid offsets (diy, dix) of each move, indexed by `Move`.
+MOVE_OFFSETS = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=int)
+
+#: Lateral error (in cells) at which lane keeping steers as hard as it drives forward.
+_LANE_GAIN = 4.0
+
+
+class NavigationGrid:
+    """Free cells of an arena and all-pairs path distances between them.
+
+    Attributes:
+        cell_m: cell edge in metres.
+        blocked: (ny, nx) occupancy grid.
+        free_index: (ny, nx) int, index of each free cell, -1 for blocked cells.
+        free_centres_m: (F, 2) centres of the free cells.
+        distance_m: (F, F) float32 path distance in metres between free cells (inf when
+            unreachable).
+        neighbours: (F, 5) free-cell index reached by each move, -1 where it is blocked.
+    """
+
+    def __init__(self, arena: Arena) -> None:
+        self.cell_m = arena.cell_m
+        self.blocked = arena.blocked
+        ny, nx = arena.shape
+        self.shape = (ny, nx)
+        free = ~arena.blocked
+        self.free_index = np.full((ny, nx), -1, dtype=np.int64)
+        self.free_index[free] = np.arange(int(free.sum()))
+        iy, ix = np.nonzero(free)
+        self.free_cells = np.stack([iy, ix], axis=1)
+        self.free_centres_m = np.stack([(ix + 0.5) * self.cell_m, (iy + 0.5) * self.cell_m], 1)
+        n = len(iy)
+
+        neighbours = np.full((n, 5), -1, dtype=np.int64)
+        neighbours[:, 0] = np.arange(n)
+        for move in (Move.NORTH, Move.SOUTH, Move.EAST, Move.WEST):
+            dy, dx = MOVE_OFFSETS[move]
+            jy, jx = iy + dy, ix + dx
+            inside = (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
+            target = np.full(n, -1, dtype=np.int64)
+            target[inside] = self.free_index[jy[inside], jx[inside]]
+            neighbours[:, move] = target
+        self.neighbours = neighbours
+
+        src = np.repeat(np.arange(n), 4)
+        dst = neighbours[:, 1:].ravel()
+        keep = dst >= 0
+        graph = coo_matrix((np.full(int(keep.sum()), self.cell_m), (src[keep], dst[keep])),
+                           shape=(n, n)).tocsr()
+        self.distance_m = shortest_path(graph, method="D", directed=False,
+                                        unweighted=False).astype(np.float32)
+
+        # A robot centre can sit in a cell marked blocked (within its radius of a wall in an
+        # open arena); it then navigates from the nearest free cell.
+        _, (ny_idx, nx_idx) = ndimage.distance_transform_edt(arena.blocked, return_indices=True)
+        self._nearest_free = self.free_index[ny_idx, nx_idx]
+
+    @property
+    def n_free(self) -> int:
+        """Number of free cells."""
+        return self.free_centres_m.shape[0]
+
+    def cell_of(self, position_m: np.ndarray) -> np.ndarray:
+        """Free-cell index of each position (the nearest free cell when in a blocked one).
+
+        Args:
+            position_m: (..., 2) positions.
+
+        Returns:
+            (...) int free-cell indices.
+        """
+        ny, nx = self.shape
+        ix = np.clip((position_m[..., 0] / self.cell_m).astype(np.int64), 0, nx - 1)
+        iy = np.clip((position_m[..., 1] / self.cell_m).astype(np.int64), 0, ny - 1)
+        return self._nearest_free[iy, ix]
+
+    def path_distance(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
+        """Shortest-path distance in metres between positions (broadcasting (..., 2))."""
+        return self.distance_m[self.cell_of(a_m), self.cell_of(b_m)]
+
+    def legal_moves(self, position_m: np.ndarray) -> np.ndarray:
+        """(5,) bool: which moves lead to a free cell from this position (STAY always)."""
+        return self.neighbours[self.cell_of(position_m)] >= 0
+
+    def move_values(self, position_m: np.ndarray, target_m: np.ndarray) -> np.ndarray:
+        """Path distance to the target after each move; inf for blocked moves.
+
+        Args:
+            position_m: (2,) where the robot is.
+            target_m: (2,) where it wants to go.
+
+        Returns:
+            (5,) float, indexed by `Move`.
+        """
+        cell = self.cell_of(position_m)
+        goal = self.cell_of(target_m)
+        nb = self.neighbours[cell]
+        values = np.where(nb >= 0, self.distance_m[np.maximum(nb, 0), goal], np.inf)
+        return values
+
+    def move_velocity(self, move: int, position_m: np.ndarray, speed_mps: float) -> np.ndarray:
+        """Desired velocity that carries out a move along the grid's lanes.
+
+        Moving along one axis, the robot also steers towards the centre line of its cell
+        on the other axis, so a disk about as wide as a corridor turns corners instead of
+        catching on them. STAY brakes to rest.
+
+        Args:
+            move: a `Move`.
+            position_m: (2,) current position.
+            speed_mps: top speed for this robot now.
+
+        Returns:
+            (2,) desired velocity in m/s, of length `speed_mps` (0 for STAY).
+        """
+        if move == Move.STAY:
+            return np.zeros(2)
+        direction = MOVE_DIRECTIONS[move]
+        lateral_axis = 0 if direction[0] == 0 else 1
+        centre = (np.floor(position_m[lateral_axis] / self.cell_m) + 0.5) * self.cell_m
+        correction = np.clip(_LANE_GAIN * (centre - position_m[lateral_axis]) / self.cell_m,
+                             -1.5, 1.5)
+        v = direction.copy()
+        v[lateral_axis] = correction
+        return v * (speed_mps / np.hypot(v[0], v[1]))

@@ -1,0 +1,178 @@
+"""Stage 2 — sensing: true positions → a `Measurements` batch and each robot's `OwnState`.
+
+Every robot measures range and world-frame bearing to every other robot (paper eq. 21–22):
+
+    z_d = d + N(0, σ_d(d)²),   σ_d(d) = range_sigma_m + range_sigma_per_m · d
+    z_θ = wrap(θ + N(0, σ_θ²)), θ = atan2(y_t − y_o, x_t − x_o)
+
+A measurement can be missing: beyond `max_range_m`, behind a wall (line of sight), or
+dropped at random. Missing entries are NaN with a status code that says why; they are
+never zeros. All (observer, target) pairs are computed in one vectorized call;
+`measure_pair_reference` is the scalar version kept for tests.
+
+The noise draws have a fixed shape each step whatever is visible, so the random stream —
+and with it the whole episode — does not depend on which measurements happen to be missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from robopursuit.geometry import segment_crosses_reference, segments_cross, wrap_angle
+from robopursuit.world import SensorSpec
+
+
+class Status(IntEnum):
+    """Why a measurement is or is not there."""
+
+    SEEN = 0
+    SELF = 1
+    OUT_OF_RANGE = 2
+    OCCLUDED = 3
+    DROPOUT = 4
+
+
+@dataclass(frozen=True, eq=False)
+class Measurements:
+    """One step's measurements of every target by every observer (observer on axis 0).
+
+    Attributes:
+        range_m: (N, N) measured range, NaN where missing.
+        bearing_rad: (N, N) measured world-frame bearing in (-π, π], NaN where missing.
+        range_sigma_m: (N, N) the sensor's range σ at the *measured* range (what a robot
+            would know of its own sensor), NaN where missing.
+        bearing_sigma_rad: the bearing σ (the same for every pair).
+        status: (N, N) int8 `Status` codes.
+    """
+
+    range_m: np.ndarray
+    bearing_rad: np.ndarray
+    range_sigma_m: np.ndarray
+    bearing_sigma_rad: float
+    status: np.ndarray
+
+    @property
+    def seen(self) -> np.ndarray:
+        """(N, N) bool: which pairs carry a measurement."""
+        return self.status == Status.SEEN
+
+
+@dataclass(frozen=True, eq=False)
+class OwnState:
+    """What each robot knows of itself (odometry), observer-indexed.
+
+    Attributes:
+        position_m: (N, 2).
+        velocity_mps: (N, 2).
+    """
+
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+
+
+def range_sigma(spec: SensorSpec, range_m: np.ndarray | float) -> np.ndarray | float:
+    """Range noise σ in metres at a given range."""
+    return spec.range_sigma_m + spec.range_sigma_per_m * np.abs(range_m)
+
+
+def true_range_bearing(positions_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free range (N, N) and bearing (N, N) from every robot to every other."""
+    delta = positions_m[None, :, :] - positions_m[:, None, :]  # [obs, tgt] = tgt - obs
+    return np.hypot(delta[..., 0], delta[..., 1]), np.arctan2(delta[..., 1], delta[..., 0])
+
+
+class Sensor:
+    """The range/bearing sensors of all robots.
+
+    Args:
+        spec: sensor parameters from the world.
+        sight_edges_m: (E, 4) edges that block line of sight.
+        rng: the sensing stage's own generator.
+    """
+
+    def __init__(self, spec: SensorSpec, sight_edges_m: np.ndarray,
+                 rng: np.random.Generator) -> None:
+        self.spec = spec
+        self.edges = np.asarray(sight_edges_m, dtype=float).reshape(-1, 4)
+        self.rng = rng
+
+    def measure(self, positions_m: np.ndarray) -> Measurements:
+        """Measure every pair; see `measurements_from` for the model."""
+        n = positions_m.shape[0]
+        noise = self.rng.standard_normal((2, n, n))
+        uniform = self.rng.random((n, n))
+        return measurements_from(positions_m, self.spec, self.edges, noise, uniform)
+
+    def own_state(self, positions_m: np.ndarray, velocities_mps: np.ndarray) -> OwnState:
+        """Each robot's knowledge of its own position and velocity (noisy odometry)."""
+        spec = self.spec
+        pos, vel = positions_m, velocities_mps
+        if spec.own_position_sigma_m > 0:
+            pos = pos + self.rng.normal(0.0, spec.own_position_sigma_m, pos.shape)
+        if spec.own_velocity_sigma_mps > 0:
+            vel = vel + self.rng.normal(0.0, spec.own_velocity_sigma_mps, vel.shape)
+        return OwnState(np.array(pos, dtype=float), np.array(vel, dtype=float))
+
+
+def measurements_from(positions_m: np.ndarray, spec: SensorSpec, sight_edges_m: np.ndarray,
+                      noise: np.ndarray, uniform: np.ndarray) -> Measurements:
+    """The sensor model for all pairs at once, given the random draws.
+
+    Args:
+        positions_m: (N, 2) true positions.
+        spec: sensor parameters.
+        sight_edges_m: (E, 4) occluding edges.
+        noise: (2, N, N) standard normal draws for range and bearing.
+        uniform: (N, N) uniform draws in [0, 1) for dropout.
+
+    Returns:
+        The `Measurements` of this step.
+    """
+    n = positions_m.shape[0]
+    d, theta = true_range_bearing(positions_m)
+    status = np.zeros((n, n), dtype=np.int8)
+    status[uniform < spec.dropout_prob] = Status.DROPOUT
+    if spec.occlusion and sight_edges_m.shape[0]:
+        # Line of sight is symmetric: test each unordered pair once.
+        iu, ju = np.triu_indices(n, k=1)
+        blocked = segments_cross(positions_m[iu], positions_m[ju], sight_edges_m)
+        occluded = np.zeros((n, n), dtype=bool)
+        occluded[iu, ju] = blocked
+        occluded[ju, iu] = blocked
+        status[occluded] = Status.OCCLUDED
+    status[d > spec.max_range_m] = Status.OUT_OF_RANGE
+    np.fill_diagonal(status, Status.SELF)
+    seen = status == Status.SEEN
+    sigma_d = range_sigma(spec, d)
+    z_d = d + sigma_d * noise[0]
+    z_b = wrap_angle(theta + spec.bearing_sigma_rad * noise[1])
+    z_d = np.where(seen, z_d, np.nan)
+    z_b = np.where(seen, z_b, np.nan)
+    return Measurements(z_d, z_b, np.where(seen, range_sigma(spec, z_d), np.nan),
+                        spec.bearing_sigma_rad, status)
+
+
+def measure_pair_reference(observer_m: tuple[float, float], target_m: tuple[float, float],
+                           spec: SensorSpec, sight_edges_m: np.ndarray, range_noise: float,
+                           bearing_noise: float, uniform: float
+                           ) -> tuple[float, float, Status]:
+    """One pair, one edge at a time: the readable reference for `measurements_from`.
+
+    Returns:
+        (range_m, bearing_rad, status) with NaNs when the measurement is missing.
+    """
+    dx, dy = target_m[0] - observer_m[0], target_m[1] - observer_m[1]
+    d = float(np.hypot(dx, dy))
+    if d > spec.max_range_m:
+        return np.nan, np.nan, Status.OUT_OF_RANGE
+    if spec.occlusion and any(segment_crosses_reference(observer_m, target_m, tuple(e))
+                              for e in sight_edges_m):
+        return np.nan, np.nan, Status.OCCLUDED
+    if uniform < spec.dropout_prob:
+        return np.nan, np.nan, Status.DROPOUT
+    z_d = d + (spec.range_sigma_m + spec.range_sigma_per_m * d) * range_noise
+    z_b = float(wrap_angle(np.arctan2(dy, dx) + spec.bearing_sigma_rad * bearing_noise))
+    return z_d, z_b, Status.SEEN

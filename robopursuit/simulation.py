@@ -1,0 +1,275 @@
+"""The control loop: wires stages 1–7 into `Simulation.step()`; it holds no maths of its own.
+
+One control step, in order (DESIGN.md §1):
+
+1. every robot decides a command from its current observation (behavior/action selection,
+   or a command given by the caller, e.g. a gymnasium agent);
+2. physics carries out the commands;
+3. the game scores the new positions (and respawns eaten scared pursuers);
+4. sensors measure; 5. estimators predict and update the beliefs;
+6. learners get their reward and the observation it led to.
+
+Randomness: one `numpy.random.SeedSequence(seed)` per episode, spawned into independent
+streams for the sensors, the estimator and each robot's controller, so the same world and
+seed give the same episode bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from robopursuit.controllers import (
+    Command,
+    Controller,
+    ControllerContext,
+    Observation,
+    make_controller,
+)
+from robopursuit.estimation import Beliefs, Estimator, make_estimator, truth_beliefs
+from robopursuit.game import Game, GameStep, Outcome
+from robopursuit.navigation import NavigationGrid
+from robopursuit.physics import Physics
+from robopursuit.sensors import Measurements, OwnState, Sensor
+from robopursuit.world import World, WorldError, load_world
+
+# Order of the per-episode random streams spawned from the episode's seed.
+_SENSOR_STREAM, _ESTIMATOR_STREAM, _CONTROLLER_STREAMS = 0, 1, 2
+
+
+@dataclass(frozen=True, eq=False)
+class StepRecord:
+    """Everything one control step produced; what recorders and adapters read.
+
+    Attributes:
+        step: control steps since reset (0 for the state right after reset).
+        time_s: simulated time.
+        positions_m, velocities_mps: (N, 2) true state after the step.
+        desired_velocity_mps: (N, 2) what the robots asked for.
+        moves: (N,) the `Move` each robot made, -1 for a velocity command.
+        measurements: this step's measurements.
+        beliefs: the beliefs after this step's update.
+        game: the game's verdict (None right after reset).
+        rewards: (N,) rewards of this step.
+        pellets_left, power_left: board after the step.
+        scared_s: (N,) remaining scared time.
+        decisions: per robot, what its controller reports of its decision (behavior,
+            Q-values, TD error, ...); empty mappings for baselines.
+    """
+
+    step: int
+    time_s: float
+    positions_m: np.ndarray
+    velocities_mps: np.ndarray
+    desired_velocity_mps: np.ndarray
+    moves: np.ndarray
+    measurements: Measurements
+    beliefs: Beliefs
+    game: GameStep | None
+    rewards: np.ndarray
+    pellets_left: np.ndarray
+    power_left: np.ndarray
+    scared_s: np.ndarray
+    decisions: tuple[Mapping[str, object], ...]
+
+    @property
+    def done(self) -> bool:
+        """True when the episode ended at this step."""
+        return self.game is not None and (self.game.terminated or self.game.truncated)
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """Summary of one finished episode."""
+
+    seed: int
+    outcome: Outcome
+    score: float
+    steps: int
+    time_s: float
+    pellets_eaten: int
+    pellets_total: int
+
+    @property
+    def captured(self) -> bool:
+        """True when the pursuers caught the evader."""
+        return self.outcome == "captured"
+
+
+class Simulation:
+    """One world's robots, sensors, estimators, controllers and game.
+
+    Args:
+        world: a validated world.
+        seed: seed of the first episode (default: the world's).
+        estimator: estimator name overriding the world's `[estimation] method`.
+        controllers: robots (by index) whose controller the caller supplies instead of
+            the world's; e.g. a learning controller shared across episodes.
+    """
+
+    def __init__(self, world: World, seed: int | None = None, estimator: str | None = None,
+                 controllers: Mapping[int, Controller] | None = None) -> None:
+        self.world = world
+        self.navigation = NavigationGrid(world.arena)
+        self.physics = Physics(world)
+        self.game = Game(world)
+        self.roles = tuple(r.role for r in world.robots)
+        self.estimator_name = estimator or world.params["estimation"]["method"]
+        self._estimator: Estimator | None = None
+        self.controllers: list[Controller] = []
+        for i, robot in enumerate(world.robots):
+            if controllers and i in controllers:
+                self.controllers.append(controllers[i])
+                continue
+            try:
+                ctx = ControllerContext(world, self.navigation, i)
+                self.controllers.append(make_controller(robot.controller, ctx))
+            except KeyError as exc:
+                table = "evader" if robot.role == "evader" else "pursuers"
+                raise WorldError(world.source, f"{table}.controller", exc.args[0]) from None
+        self._needs_truth = any(c.uses_truth for c in self.controllers)
+        self.seed = world.seed if seed is None else seed
+        self.record: StepRecord | None = None
+        self.reset(self.seed)
+
+    @classmethod
+    def from_world(cls, world: str | Path | World, seed: int | None = None,
+                   **kwargs: object) -> Simulation:
+        """Build from a bundled world name, a TOML path or a `World`."""
+        w = world if isinstance(world, World) else load_world(world)
+        return cls(w, seed=seed, **kwargs)  # type: ignore[arg-type]
+
+    # ----------------------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> StepRecord:
+        """Start a new episode with the given seed (default: the next one)."""
+        if seed is None:
+            seed = self.seed + 1
+        self.seed = seed
+        streams = np.random.SeedSequence(seed).spawn(_CONTROLLER_STREAMS + len(self.controllers))
+        self.sensor = Sensor(self.world.sensor, self.world.arena.sight_edges_m,
+                             np.random.default_rng(streams[_SENSOR_STREAM]))
+        if self.estimator_name != "truth":
+            try:
+                self._estimator = make_estimator(
+                    self.estimator_name, self.world,
+                    np.random.default_rng(streams[_ESTIMATOR_STREAM]))
+            except KeyError as exc:
+                raise WorldError(self.world.source, "estimation.method", exc.args[0]) from None
+        for k, c in enumerate(self.controllers):
+            c.reset(np.random.default_rng(streams[_CONTROLLER_STREAMS + k]))
+        self.physics.reset()
+        self.game.reset()
+        positions, velocities = self.physics.positions_m, self.physics.velocities_mps
+        self.own = self.sensor.own_state(positions, velocities)
+        measurements = self.sensor.measure(positions)
+        beliefs = self._estimate(self.own, measurements, positions, velocities, predict=False)
+        n = self.world.n_robots
+        self.record = StepRecord(
+            0, 0.0, positions, velocities, np.zeros((n, 2)), np.full(n, -1), measurements,
+            beliefs, None, np.zeros(n), self.game.pellets_left.copy(),
+            self.game.power_left.copy(), self.game.scared_s.copy(), tuple({} for _ in range(n)))
+        return self.record
+
+    def _estimate(self, own: OwnState, measurements: Measurements, positions: np.ndarray,
+                  velocities: np.ndarray, predict: bool) -> Beliefs:
+        if self._estimator is None:
+            return truth_beliefs(positions, velocities)
+        if predict:
+            self._estimator.predict(own, self.world.physics.control_dt_s)
+        else:
+            self._estimator.reset(own)
+        self._estimator.update(own, measurements)
+        return self._estimator.beliefs()
+
+    def observation(self, index: int) -> Observation:
+        """What robot `index` knows now (its controller's input)."""
+        rec = self.record
+        assert rec is not None
+        beliefs = rec.beliefs
+        if self.controllers[index].uses_truth:
+            beliefs = self._truth()
+        return Observation(index, self.roles[index], self.own.position_m[index],
+                           self.own.velocity_mps[index], beliefs, rec.pellets_left,
+                           rec.power_left, rec.scared_s,
+                           float(self.game.max_speeds_mps()[index]), rec.time_s)
+
+    def _truth(self) -> Beliefs:
+        rec = self.record
+        assert rec is not None
+        if self._truth_cache is None:
+            self._truth_cache = truth_beliefs(rec.positions_m, rec.velocities_mps)
+        return self._truth_cache
+
+    _truth_cache: Beliefs | None = None
+
+    def step(self, commands: Mapping[int, Command] | None = None) -> StepRecord:
+        """Advance one control step.
+
+        Args:
+            commands: commands for robots the caller drives (by index); every other robot
+                asks its controller.
+
+        Returns:
+            The step's record (also kept as `self.record`).
+        """
+        rec = self.record
+        if rec is None or rec.done:
+            raise RuntimeError("the episode is over; call reset() first")
+        n = self.world.n_robots
+        speeds = self.game.max_speeds_mps()
+        desired = np.zeros((n, 2))
+        moves = np.full(n, -1)
+        observations: list[Observation | None] = [None] * n
+        for i in range(n):
+            if commands is not None and i in commands:
+                command = commands[i]
+            else:
+                observations[i] = self.observation(i)
+                command = self.controllers[i].decide(observations[i])
+            if isinstance(command, np.ndarray) and command.shape == (2,):
+                desired[i] = command
+            else:
+                moves[i] = int(command)
+                desired[i] = self.navigation.move_velocity(int(command), self.own.position_m[i],
+                                                           float(speeds[i]))
+        self.physics.step(desired, speeds)
+        outcome = self.game.step(self.physics.positions_m)
+        for p in outcome.events.pursuers_eaten:
+            self.physics.place(p, np.asarray(self.world.robots[p].start_m))
+        positions, velocities = self.physics.positions_m, self.physics.velocities_mps
+        self.own = self.sensor.own_state(positions, velocities)
+        measurements = self.sensor.measure(positions)
+        beliefs = self._estimate(self.own, measurements, positions, velocities, predict=True)
+        rewards = outcome.rewards(self.roles)
+        self._truth_cache = None
+        self.record = StepRecord(
+            rec.step + 1, self.game.time_s, positions, velocities, desired, moves, measurements,
+            beliefs, outcome, rewards, self.game.pellets_left.copy(),
+            self.game.power_left.copy(), self.game.scared_s.copy(),
+            tuple(getattr(c, "last_decision", {}) for c in self.controllers))
+        done = self.record.done
+        for i in range(n):
+            if observations[i] is not None:
+                self.controllers[i].feedback(float(rewards[i]), self.observation(i), done)
+        return self.record
+
+    def run_episode(self, seed: int | None = None) -> EpisodeResult:
+        """Reset with `seed` and play until the episode ends."""
+        self.reset(seed)
+        rec = self.record
+        assert rec is not None
+        while not rec.done:
+            rec = self.step()
+        return self.result()
+
+    def result(self) -> EpisodeResult:
+        """Summary of the episode that just ended."""
+        rec = self.record
+        assert rec is not None and rec.game is not None and rec.game.outcome is not None
+        total = len(self.world.arena.pellets_m)
+        return EpisodeResult(self.seed, rec.game.outcome, rec.game.score, rec.step, rec.time_s,
+                             int(total - rec.pellets_left.sum()), total)

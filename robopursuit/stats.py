@@ -1,0 +1,51 @@
+"""Small statistics used to report results honestly: means with confidence intervals and
+tests of difference (scipy does the distributions)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+
+@dataclass(frozen=True)
+class MeanCI:
+    """A sample mean with the half-width of its two-sided confidence interval."""
+
+    mean: float
+    half_width: float
+    n: int
+    level: float = 0.95
+
+    @property
+    def low(self) -> float:
+        """Lower end of the interval."""
+        return self.mean - self.half_width
+
+    @property
+    def high(self) -> float:
+        """Upper end of the interval."""
+        return self.mean + self.half_width
+
+    def __str__(self) -> str:
+        return f"{self.mean:.1f} ± {self.half_width:.1f}"
+
+
+def mean_ci(values: Sequence[float] | np.ndarray, level: float = 0.95) -> MeanCI:
+    """Mean and Student-t confidence half-width (0 for fewer than two values)."""
+    x = np.asarray(values, dtype=float)
+    n = x.size
+    if n == 0:
+        return MeanCI(float("nan"), float("nan"), 0, level)
+    if n < 2:
+        return MeanCI(float(x.mean()), float("nan"), 1, level)
+    sem = x.std(ddof=1) / np.sqrt(n)
+    return MeanCI(float(x.mean()), float(stats.t.ppf(0.5 + level / 2, n - 1) * sem), n, level)
+
+
+def welch_test(a: Sequence[float], b: Sequence[float]) -> float:
+    """Two-sided p-value of Welch's t-test that the means of `a` and `b` differ."""
+    result = stats.ttest_ind(np.asarray(a, float), np.asarray(b, float), equal_var=False)
+    return float(result.pvalue)

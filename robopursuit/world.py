@@ -1,0 +1,800 @@
+"""Stage 0 — world spec: a TOML file becomes a validated, immutable `World`.
+
+Every parameter of a run lives in the world file. `SCHEMA` below is the single source of
+truth for each field's type, allowed range, default and meaning; the README's reference
+table is generated from it (`robopursuit worlds --schema`). Validation happens once, here,
+and every problem is reported as a `WorldError` naming the file, the table and key (and
+the line, where it can be found) and what would have been right.
+
+Coordinates: metres, x to the East, y to the North, origin at the arena's south-west
+corner. ASCII maps are read like the Berkeley Pac-Man layouts: the first text row is the
+northern edge. Grid arrays are indexed ``[iy, ix]`` with ``iy = 0`` the southern row.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from robopursuit.geometry import distance_to_segments, point_in_polygon
+
+Role = Literal["pursuer", "evader"]
+
+#: Names a world may use; the registries in `controllers` and `estimation` are tested to match.
+PURSUER_CONTROLLERS = ("random", "directional", "omniscient")
+EVADER_CONTROLLERS = ("random", "greedy")
+ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid")
+
+MAP_ALPHABET = {"%": "wall", ".": "pellet", "o": "power pellet", "P": "evader start",
+                "G": "pursuer start", " ": "free"}
+
+
+class WorldError(ValueError):
+    """A world file that cannot be used, with where and why.
+
+    Attributes:
+        path: the file (or "<string>") the problem is in.
+        key: dotted location such as ``sensor.range_sigma_m`` (empty for whole-file problems).
+        line: 1-based line of the problem, when known.
+    """
+
+    def __init__(self, path: str, key: str, message: str, line: int | None = None,
+                 column: int | None = None) -> None:
+        self.path, self.key, self.line, self.column = path, key, line, column
+        where = path
+        if line is not None:
+            where += f":{line}" + (f":{column}" if column is not None else "")
+        location = f" [{key.rsplit('.', 1)[0]}] {key.rsplit('.', 1)[-1]}" if "." in key else (
+            f" {key}" if key else "")
+        super().__init__(f"{where}:{location}: {message}" if location else f"{where}: {message}")
+
+
+# --------------------------------------------------------------------------------------
+# Schema
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Param:
+    """One world-file field: its kind, allowed values, default and meaning."""
+
+    default: Any
+    doc: str
+    kind: str = "float"  # float | int | bool | str | choice | point | points | segments | polygons
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False  # True: value must be > low (not >=)
+    choices: tuple[str, ...] = ()
+
+    def expectation(self) -> str:
+        """Human text for what a valid value looks like."""
+        if self.kind == "choice":
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        text = {"float": "a number", "int": "an integer", "bool": "true or false",
+                "str": "a string", "point": "a point [x, y] in metres",
+                "points": "a list of points [[x, y], ...] in metres",
+                "segments": "a list of segments [[x0, y0, x1, y1], ...] in metres",
+                "polygons": "a list of polygons [[[x, y], [x, y], [x, y], ...], ...]"}[self.kind]
+        if self.low is not None and self.high is not None:
+            lo = "(" if self.low_open else "["
+            text += f" in {lo}{self.low:g}, {self.high:g}]"
+        elif self.low is not None:
+            text += f" {'>' if self.low_open else '>='} {self.low:g}"
+        return text
+
+
+def _robot_table(role: Role, controller: str, choices: tuple[str, ...]) -> dict[str, Param]:
+    many = role == "pursuer"
+    return {
+        "count": Param(-1 if many else 1,
+                       "how many (-1: one per start in `starts` or in the map)" if many
+                       else "always 1: the game has exactly one evader",
+                       "int", -1 if many else 1, 64 if many else 1),
+        "starts" if many else "start": Param(
+            [] if many else None,
+            "start positions in metres (default: the map's `G` cells)" if many
+            else "start position in metres (default: the map's `P` cell)",
+            "points" if many else "point"),
+        "radius_m": Param(0.35, "disk radius", "float", 0.0, 10.0, True),
+        "mass_kg": Param(1.0, "mass", "float", 0.0, 1000.0, True),
+        "max_speed_mps": Param(2.0, "top speed", "float", 0.0, 100.0, True),
+        "max_force_n": Param(20.0, "largest force the motors can apply", "float", 0.0, 1e5, True),
+        "controller": Param(controller, "who drives it", "choice", choices=choices),
+    }
+
+
+SCHEMA: dict[str, dict[str, Param]] = {
+    "world": {
+        "name": Param("", "short name (default: the file name without .toml)", "str"),
+        "description": Param("", "one line shown by `robopursuit worlds`", "str"),
+        "seed": Param(0, "seed of the first episode; episode k uses seed + k", "int", 0, 2**63 - 1),
+    },
+    "arena": {
+        "cell_m": Param(1.0, "edge of one grid cell: map cells, navigation grid, grid filter",
+                        "float", 0.0, 100.0, True),
+        "map": Param("", "ASCII map in the Berkeley Pac-Man alphabet (% wall, . pellet, "
+                     "o power pellet, P evader start, G pursuer start, space free); "
+                     "when given, width and height follow from it", "str"),
+        "width_m": Param(0.0, "arena width when there is no map", "float", 0.0, 1000.0),
+        "height_m": Param(0.0, "arena height when there is no map", "float", 0.0, 1000.0),
+        "walls": Param([], "extra wall segments", "segments"),
+        "wall_thickness_m": Param(0.1, "thickness of wall segments", "float", 0.0, 10.0, True),
+        "obstacles": Param([], "solid convex polygons", "polygons"),
+        "pellets": Param([], "pellet positions (added to the map's `.` cells)", "points"),
+        "power_pellets": Param([], "power pellet positions (added to the map's `o` cells)",
+                               "points"),
+    },
+    "pursuers": _robot_table("pursuer", "directional", PURSUER_CONTROLLERS),
+    "evader": _robot_table("evader", "greedy", EVADER_CONTROLLERS),
+    "sensor": {
+        "range_sigma_m": Param(0.15, "range noise σ at zero distance", "float", 0.0, 100.0),
+        "range_sigma_per_m": Param(0.02, "range noise σ added per metre of distance",
+                                   "float", 0.0, 10.0),
+        "bearing_sigma_rad": Param(0.05, "bearing noise σ", "float", 0.0, math.pi),
+        "max_range_m": Param(math.inf, "targets farther than this are not measured (inf: none)",
+                             "float", 0.0, math.inf, True),
+        "occlusion": Param(True, "walls block the line of sight", "bool"),
+        "dropout_prob": Param(0.05, "chance that a visible target is missed anyway",
+                              "float", 0.0, 1.0),
+        "own_position_sigma_m": Param(0.0, "odometry noise on a robot's own position", "float",
+                                      0.0, 100.0),
+        "own_velocity_sigma_mps": Param(0.0, "odometry noise on a robot's own velocity",
+                                        "float", 0.0, 100.0),
+    },
+    "physics": {
+        "control_dt_s": Param(0.1, "control step: sense, estimate, decide once per step",
+                              "float", 0.0, 10.0, True),
+        "substeps": Param(0, "physics substeps per control step (0: the fewest that keep "
+                          "every robot's per-substep travel within its radius)", "int", 0, 1000),
+        "motor_time_constant_s": Param(0.15, "how fast the motors track the desired velocity",
+                                       "float", 0.0, 100.0, True),
+        "damping": Param(1.0, "fraction of velocity kept per second when no force acts",
+                         "float", 0.0, 1.0),
+        "wall_elasticity": Param(0.0, "bounciness of walls", "float", 0.0, 1.0),
+        "wall_friction": Param(0.0, "friction between robots and walls", "float", 0.0, 10.0),
+    },
+    "game": {
+        "pellet_points": Param(10.0, "score for each pellet eaten", "float", 0.0, 1e6),
+        "clear_points": Param(500.0, "score when the last pellet is eaten", "float", 0.0, 1e6),
+        "capture_points": Param(-500.0, "score when the evader is captured", "float", -1e6, 0.0),
+        "scared_pursuer_points": Param(200.0, "score for touching a scared pursuer", "float",
+                                       0.0, 1e6),
+        "time_penalty_per_move": Param(1.0, "score lost per *move*: the time the evader needs "
+                                       "to cross one cell at top speed (Berkeley: -1 a move)",
+                                       "float", 0.0, 1e6),
+        "scared_time_s": Param(8.0, "how long pursuers stay scared after a power pellet",
+                               "float", 0.0, 1e6),
+        "scared_speed_factor": Param(0.5, "top-speed factor of a scared pursuer", "float",
+                                     0.0, 1.0, True),
+        "time_limit_s": Param(150.0, "episode length limit (truncation)", "float", 0.0, 1e7, True),
+    },
+    "estimation": {
+        "method": Param("raw", "state estimator used by every robot", "choice",
+                        choices=ESTIMATORS),
+    },
+    "controllers.directional": {
+        "greed": Param(0.8, "chance of the best move (the Berkeley DirectionalGhost's 0.8)",
+                       "float", 0.0, 1.0),
+    },
+    "controllers.greedy": {
+        "danger_radius_m": Param(3.0, "flee when a pursuer is believed this close", "float",
+                                 0.0, 1e4),
+    },
+}
+
+
+# --------------------------------------------------------------------------------------
+# The validated world
+# --------------------------------------------------------------------------------------
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """One robot as the world file describes it."""
+
+    name: str
+    role: Role
+    radius_m: float
+    mass_kg: float
+    max_speed_mps: float
+    max_force_n: float
+    start_m: tuple[float, float]
+    controller: str
+
+
+@dataclass(frozen=True, eq=False)
+class Arena:
+    """Walls, obstacles, pellets and the occupancy grid.
+
+    Attributes:
+        width_m, height_m: extent of the walled arena.
+        cell_m: grid cell edge.
+        blocked: (ny, nx) bool occupancy grid; a cell is blocked when no robot centre can be
+            at its centre (a wall cell, or within the largest robot radius of a wall).
+        wall_boxes_m: (B, 4) solid axis-aligned rectangles (x0, y0, x1, y1) from map walls.
+        wall_segments_m: (S, 4) thin walls of thickness `wall_thickness_m`.
+        obstacles_m: solid convex polygons, each (K, 2).
+        sight_edges_m: (E, 4) every edge that blocks a line of sight.
+        pellets_m: (P, 2); power_pellets_m: (Q, 2).
+    """
+
+    width_m: float
+    height_m: float
+    cell_m: float
+    blocked: np.ndarray
+    wall_boxes_m: np.ndarray
+    wall_segments_m: np.ndarray
+    wall_thickness_m: float
+    obstacles_m: tuple[np.ndarray, ...]
+    sight_edges_m: np.ndarray
+    pellets_m: np.ndarray
+    power_pellets_m: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Grid shape (ny, nx)."""
+        return self.blocked.shape  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Range/bearing sensor model (paper eq. 21–22) and odometry noise."""
+
+    range_sigma_m: float
+    range_sigma_per_m: float
+    bearing_sigma_rad: float
+    max_range_m: float
+    occlusion: bool
+    dropout_prob: float
+    own_position_sigma_m: float
+    own_velocity_sigma_mps: float
+
+
+@dataclass(frozen=True)
+class PhysicsSpec:
+    """Fixed-step physics parameters."""
+
+    control_dt_s: float
+    substeps: int
+    motor_time_constant_s: float
+    damping: float
+    wall_elasticity: float
+    wall_friction: float
+
+
+@dataclass(frozen=True)
+class GameSpec:
+    """Pac-Man scoring from the evader's side (DESIGN.md §3)."""
+
+    pellet_points: float
+    clear_points: float
+    capture_points: float
+    scared_pursuer_points: float
+    time_penalty_per_move: float
+    scared_time_s: float
+    scared_speed_factor: float
+    time_limit_s: float
+
+
+@dataclass(frozen=True)
+class World:
+    """A validated, immutable world. Build it with `load_world`.
+
+    `params` keeps every table as validated, defaults filled in, keyed like the file
+    (``params["sensor"]["dropout_prob"]``), for stages whose settings have no dataclass
+    of their own (estimation, controllers, learning).
+    """
+
+    name: str
+    description: str
+    source: str
+    seed: int
+    arena: Arena
+    robots: tuple[RobotSpec, ...]
+    sensor: SensorSpec
+    physics: PhysicsSpec
+    game: GameSpec
+    params: Mapping[str, Mapping[str, Any]] = field(repr=False)
+
+    @property
+    def n_robots(self) -> int:
+        """Number of robots."""
+        return len(self.robots)
+
+    @property
+    def evader_index(self) -> int:
+        """Index of the (single) evader in `robots`."""
+        return next(i for i, r in enumerate(self.robots) if r.role == "evader")
+
+    @property
+    def pursuer_indices(self) -> tuple[int, ...]:
+        """Indices of the pursuers in `robots`."""
+        return tuple(i for i, r in enumerate(self.robots) if r.role == "pursuer")
+
+    @property
+    def move_time_s(self) -> float:
+        """Time one Berkeley move takes: one cell at the evader's top speed.
+
+        The time penalty is charged per move so continuous scores read like the
+        Berkeley simulator's: -1 for each cell-length the evader could have travelled.
+        """
+        return self.arena.cell_m / self.robots[self.evader_index].max_speed_mps
+
+    @property
+    def substeps(self) -> int:
+        """Physics substeps per control step (the file's value, or the automatic choice)."""
+        if self.physics.substeps > 0:
+            return self.physics.substeps
+        # pymunk has no continuous collision detection: keep each substep's travel at top
+        # speed within the smallest radius (LIBRARY-NOTES: <= 1 r never tunnelled).
+        travel = max(r.max_speed_mps for r in self.robots) * self.physics.control_dt_s
+        return max(1, math.ceil(travel / min(r.radius_m for r in self.robots)))
+
+    def with_overrides(self, **tables: Mapping[str, Any]) -> World:
+        """A copy with some fields replaced, validated like the file itself.
+
+        Example: ``world.with_overrides(sensor={"dropout_prob": 0.2},
+        pursuers={"controller": "random"})``.
+        """
+        merged = {t: dict(v) for t, v in self.params.items()}
+        for table, values in tables.items():
+            if table not in SCHEMA:
+                raise WorldError(self.source, table, f"no such table; tables are "
+                                 f"{', '.join(SCHEMA)}")
+            merged.setdefault(table, {}).update(values)
+        return _build(_unflatten(merged), self.source, text="")
+
+
+# --------------------------------------------------------------------------------------
+# Loading
+# --------------------------------------------------------------------------------------
+
+
+def worlds_dir() -> Path:
+    """Folder of the bundled worlds: inside the installed wheel, or `worlds/` of a checkout."""
+    packed = Path(str(resources.files("robopursuit"))) / "worlds"
+    return packed if packed.is_dir() else Path(__file__).resolve().parent.parent / "worlds"
+
+
+def bundled_worlds() -> dict[str, Path]:
+    """The worlds shipped with the package, by name."""
+    return {p.stem: p for p in sorted(worlds_dir().glob("*.toml"))}
+
+
+def resolve_world_path(world: str | Path) -> Path:
+    """A bundled world's name or a path to a TOML file → the file's path."""
+    path = Path(world)
+    if path.suffix == ".toml" or path.exists():
+        return path
+    worlds = bundled_worlds()
+    if str(world) in worlds:
+        return worlds[str(world)]
+    raise WorldError(str(world), "", "no such file and no bundled world of that name; "
+                     f"bundled worlds are {', '.join(sorted(worlds))}")
+
+
+def load_world(world: str | Path) -> World:
+    """Read, validate and build a world from a bundled name or a TOML path.
+
+    Raises:
+        WorldError: naming the file, table, key (and line) of the first problem found.
+    """
+    path = resolve_world_path(world)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise WorldError(str(path), "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise WorldError(str(path), "", f"cannot read the file ({exc})") from None
+    return parse_world(text, str(path), default_name=path.stem)
+
+
+def parse_world(text: str, source: str = "<string>", default_name: str = "world") -> World:
+    """Validate and build a world from TOML text (see `load_world`)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
+        line, col = (int(m.group(1)), int(m.group(2))) if m else (None, None)
+        msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", msg)
+        raise WorldError(source, "", f"not valid TOML: {msg}", line, col) from None
+    data.setdefault("world", {})
+    if isinstance(data["world"], dict):
+        data["world"].setdefault("name", default_name)
+    return _build(data, source, text)
+
+
+def _line_of(text: str, table: str, key: str) -> int | None:
+    """Best-effort line number of `key` inside `[table]` of the TOML text."""
+    if not text:
+        return None
+    current = ""
+    for number, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        header = re.match(r"^\[\s*([A-Za-z0-9_.\- ]+?)\s*\]", stripped)
+        if header:
+            current = header.group(1)
+            if not key and current == table:
+                return number
+            continue
+        if key and current == table and re.match(rf"^{re.escape(key)}\s*=", stripped):
+            return number
+    return None
+
+
+def _unflatten(tables: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, values in tables.items():
+        head, _, sub = name.partition(".")
+        if sub:
+            out.setdefault(head, {})[sub] = dict(values)
+        else:
+            out[name] = dict(values)
+    return out
+
+
+class _Checker:
+    """Validates raw TOML data against SCHEMA, collecting the filled-in tables."""
+
+    def __init__(self, data: dict[str, Any], source: str, text: str) -> None:
+        self.data, self.source, self.text = data, source, text
+
+    def fail(self, table: str, key: str, message: str) -> WorldError:
+        return WorldError(self.source, f"{table}.{key}" if key else table, message,
+                          _line_of(self.text, table, key))
+
+    def tables(self) -> dict[str, dict[str, Any]]:
+        flat: dict[str, Any] = {}
+        for name, value in self.data.items():
+            if name == "controllers" and isinstance(value, dict):
+                for sub, sub_value in value.items():
+                    flat[f"controllers.{sub}"] = sub_value
+            else:
+                flat[name] = value
+        for name, value in flat.items():
+            if name not in SCHEMA:
+                known = ", ".join(f"[{t}]" for t in SCHEMA)
+                raise self.fail(name, "", f"unknown table; known tables are {known}")
+            if not isinstance(value, dict):
+                raise self.fail(name, "", "expected a table, e.g. [" + name + "]")
+        return {name: self.table(name, flat.get(name, {})) for name in SCHEMA}
+
+    def table(self, name: str, raw: dict[str, Any]) -> dict[str, Any]:
+        schema = SCHEMA[name]
+        for key in raw:
+            if key not in schema:
+                raise self.fail(name, key, "unknown key; known keys are " + ", ".join(schema))
+        return {key: self.value(name, key, param, raw.get(key, param.default))
+                for key, param in schema.items()}
+
+    def value(self, table: str, key: str, p: Param, v: Any) -> Any:
+        bad = self.fail(table, key, f"expected {p.expectation()}, got {v!r}")
+        if v is None:
+            return None
+        if p.kind in ("float", "int"):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise bad
+            if p.kind == "int" and not isinstance(v, int):
+                raise bad
+            if isinstance(v, float) and math.isnan(v):
+                raise bad
+            if p.low is not None and (v < p.low or (p.low_open and v == p.low)):
+                raise bad
+            if p.high is not None and v > p.high:
+                raise bad
+            return float(v) if p.kind == "float" else int(v)
+        if p.kind == "bool":
+            if not isinstance(v, bool):
+                raise bad
+            return v
+        if p.kind == "str":
+            if not isinstance(v, str):
+                raise bad
+            return v
+        if p.kind == "choice":
+            if v not in p.choices:
+                raise bad
+            return v
+        if p.kind == "point":
+            return self.point(v, bad)
+        if p.kind == "points":
+            if not isinstance(v, list):
+                raise bad
+            return [self.point(q, bad) for q in v]
+        if p.kind == "segments":
+            if not isinstance(v, list) or not all(
+                    isinstance(s, list) and len(s) == 4 and all(_finite(c) for c in s)
+                    for s in v):
+                raise bad
+            return [[float(c) for c in s] for s in v]
+        if p.kind == "polygons":
+            if not isinstance(v, list) or not all(isinstance(poly, list) and len(poly) >= 3
+                                                  for poly in v):
+                raise bad
+            return [[self.point(q, bad) for q in poly] for poly in v]
+        raise AssertionError(p.kind)
+
+    @staticmethod
+    def point(v: Any, bad: WorldError) -> list[float]:
+        if not (isinstance(v, list) and len(v) == 2 and all(_finite(c) for c in v)):
+            raise bad
+        return [float(v[0]), float(v[1])]
+
+
+def _finite(c: Any) -> bool:
+    return isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+
+
+def _build(data: dict[str, Any], source: str, text: str) -> World:
+    check = _Checker(data, source, text)
+    t = check.tables()
+    a = t["arena"]
+    cell = a["cell_m"]
+
+    map_pellets: list[list[float]] = []
+    map_power: list[list[float]] = []
+    map_evader: list[list[float]] = []
+    map_pursuers: list[list[float]] = []
+    if a["map"].strip():
+        rows = [r for r in a["map"].strip("\n").split("\n")]
+        rows = [r.rstrip("\r") for r in rows]
+        width = max(len(r) for r in rows)
+        for i, r in enumerate(rows):
+            bad = set(r) - set(MAP_ALPHABET)
+            if bad:
+                raise check.fail("arena", "map", f"row {i + 1} has {sorted(bad)!r}; the map "
+                                 "alphabet is " + ", ".join(f"{k!r} {v}" for k, v in
+                                                            MAP_ALPHABET.items()))
+        rows = [r.ljust(width) for r in rows]
+        ny, nx = len(rows), width
+        wall_cells = np.zeros((ny, nx), dtype=bool)
+        for r, row in enumerate(rows):
+            iy = ny - 1 - r
+            for ix, ch in enumerate(row):
+                centre = [(ix + 0.5) * cell, (iy + 0.5) * cell]
+                if ch == "%":
+                    wall_cells[iy, ix] = True
+                elif ch == ".":
+                    map_pellets.append(centre)
+                elif ch == "o":
+                    map_power.append(centre)
+                elif ch == "P":
+                    map_evader.append(centre)
+                elif ch == "G":
+                    map_pursuers.append(centre)
+        width_m, height_m = nx * cell, ny * cell
+        if a["width_m"] or a["height_m"]:
+            raise check.fail("arena", "width_m", "leave width_m and height_m out when a map "
+                             "is given: the map sets the arena's size")
+    else:
+        width_m, height_m = a["width_m"], a["height_m"]
+        if width_m <= 0 or height_m <= 0:
+            raise check.fail("arena", "width_m" if width_m <= 0 else "height_m",
+                             "expected a number > 0 (or give a `map`)")
+        nx, ny = max(1, math.ceil(width_m / cell - 1e-9)), max(1, math.ceil(height_m / cell - 1e-9))
+        wall_cells = np.zeros((ny, nx), dtype=bool)
+
+    # Robots --------------------------------------------------------------------------
+    robots: list[RobotSpec] = []
+    pt, ev = t["pursuers"], t["evader"]
+    starts = pt["starts"] or map_pursuers
+    count = pt["count"] if pt["count"] >= 0 else len(starts)
+    if count > len(starts):
+        raise check.fail("pursuers", "count", f"{count} pursuers but only {len(starts)} starts "
+                         "(give `starts` or put more `G` in the map)")
+    if count == 0:
+        raise check.fail("pursuers", "count" if pt["count"] == 0 else "starts",
+                         "the game needs at least one pursuer: give `starts` or put a `G` "
+                         "in the map")
+    for k in range(count):
+        robots.append(RobotSpec(f"pursuer_{k}", "pursuer", pt["radius_m"], pt["mass_kg"],
+                                pt["max_speed_mps"], pt["max_force_n"],
+                                (starts[k][0], starts[k][1]), pt["controller"]))
+    evader_start = ev["start"] or (map_evader[0] if len(map_evader) == 1 else None)
+    if evader_start is None:
+        raise check.fail("evader", "start", "no evader start: give [evader] start = [x, y] "
+                         "or put exactly one `P` in the map"
+                         + (f" (the map has {len(map_evader)})" if map_evader else ""))
+    robots.append(RobotSpec("evader", "evader", ev["radius_m"], ev["mass_kg"],
+                            ev["max_speed_mps"], ev["max_force_n"],
+                            (evader_start[0], evader_start[1]), ev["controller"]))
+
+    # Geometry -------------------------------------------------------------------------
+    segments = np.array(a["walls"], dtype=float).reshape(-1, 4)
+    obstacles = tuple(np.array(poly, dtype=float) for poly in a["obstacles"])
+    for i, poly in enumerate(obstacles):
+        if not _is_convex(poly):
+            raise check.fail("arena", "obstacles", f"obstacle {i + 1} is not a convex polygon "
+                             "with non-zero area (split it into convex parts)")
+    boxes = _merge_cells(wall_cells, cell)
+    r_max = max(r.radius_m for r in robots)
+    blocked = _occupancy(wall_cells, cell, width_m, height_m, segments, a["wall_thickness_m"],
+                         obstacles, r_max)
+    if blocked.all():
+        raise check.fail("arena", "", "no free cell: every grid cell is a wall or too close to one")
+    sight = np.concatenate([_cell_edges(wall_cells, cell), segments,
+                            *[np.concatenate([poly, np.roll(poly, -1, axis=0)], axis=1)
+                              for poly in obstacles]]).reshape(-1, 4)
+
+    def solid_distance(points: np.ndarray) -> np.ndarray:
+        """Signed-ish clearance from points to any solid (negative: inside one)."""
+        d = np.minimum.reduce([
+            points[:, 0], width_m - points[:, 0], points[:, 1], height_m - points[:, 1],
+            distance_to_segments(points, segments) - a["wall_thickness_m"] / 2,
+            _box_distance(points, boxes),
+            *[np.where(point_in_polygon(points, poly), -1.0,
+                       distance_to_segments(points, np.concatenate(
+                           [poly, np.roll(poly, -1, axis=0)], axis=1))) for poly in obstacles],
+        ])
+        return d
+
+    starts_m = np.array([r.start_m for r in robots])
+    clearance = solid_distance(starts_m)
+    for r, c in zip(robots, clearance, strict=True):
+        if c < r.radius_m - 1e-9:
+            table, key = ("evader", "start") if r.role == "evader" else ("pursuers", "starts")
+            raise check.fail(table, key, f"{r.name} starts at ({r.start_m[0]:g}, "
+                             f"{r.start_m[1]:g}), inside or touching a wall (clearance "
+                             f"{c:.3g} m < radius {r.radius_m:g} m)")
+    for i in range(len(robots)):
+        for j in range(i + 1, len(robots)):
+            d = float(np.hypot(*(starts_m[i] - starts_m[j])))
+            if d < robots[i].radius_m + robots[j].radius_m:
+                table = "evader" if "evader" in (robots[i].role, robots[j].role) else "pursuers"
+                raise check.fail(table, "start" if table == "evader" else "starts",
+                                 f"{robots[i].name} and {robots[j].name} start overlapping "
+                                 f"({d:.3g} m apart, radii sum "
+                                 f"{robots[i].radius_m + robots[j].radius_m:g} m)")
+
+    pellets = np.array(map_pellets + a["pellets"], dtype=float).reshape(-1, 2)
+    power = np.array(map_power + a["power_pellets"], dtype=float).reshape(-1, 2)
+    for key, pts in (("pellets", pellets), ("power_pellets", power)):
+        if len(pts) and (solid_distance(pts) < 0).any():
+            k = int(np.argmax(solid_distance(pts) < 0))
+            raise check.fail("arena", key, f"pellet at ({pts[k, 0]:g}, {pts[k, 1]:g}) lies "
+                             "inside a wall or outside the arena")
+    if len(pellets) == 0:
+        raise check.fail("arena", "pellets", "no pellets: the evader needs something to "
+                         "collect (`.` in the map or `pellets = [[x, y], ...]`; power "
+                         "pellets alone do not make a board to clear)")
+
+    arena = Arena(width_m, height_m, cell, _frozen(blocked), _frozen(boxes), _frozen(segments),
+                  a["wall_thickness_m"], tuple(_frozen(p) for p in obstacles), _frozen(sight),
+                  _frozen(pellets), _frozen(power))
+    world = World(
+        name=t["world"]["name"] or "world", description=t["world"]["description"],
+        source=source, seed=t["world"]["seed"], arena=arena, robots=tuple(robots),
+        sensor=SensorSpec(**t["sensor"]), physics=PhysicsSpec(**t["physics"]),
+        game=GameSpec(**t["game"]), params=t)
+    return world
+
+
+def _is_convex(poly: np.ndarray) -> bool:
+    d1 = np.roll(poly, -1, axis=0) - poly
+    d2 = np.roll(d1, -1, axis=0)
+    cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    return bool((cross > 1e-12).all() or (cross < -1e-12).all())
+
+
+def _merge_cells(cells: np.ndarray, cell: float) -> np.ndarray:
+    """Cover wall cells with few rectangles: row runs, merged upwards when identical."""
+    ny, nx = cells.shape
+    boxes: list[list[float]] = []
+    open_runs: dict[tuple[int, int], int] = {}  # (ix0, ix1) -> iy0 of the open box
+    for iy in range(ny + 1):
+        runs: set[tuple[int, int]] = set()
+        if iy < ny:
+            ix = 0
+            while ix < nx:
+                if cells[iy, ix]:
+                    start = ix
+                    while ix < nx and cells[iy, ix]:
+                        ix += 1
+                    runs.add((start, ix))
+                else:
+                    ix += 1
+        for run in list(open_runs):
+            if run not in runs:
+                iy0 = open_runs.pop(run)
+                boxes.append([run[0] * cell, iy0 * cell, run[1] * cell, iy * cell])
+        for run in runs:
+            open_runs.setdefault(run, iy)
+    return np.array(boxes, dtype=float).reshape(-1, 4)
+
+
+def _cell_edges(cells: np.ndarray, cell: float) -> np.ndarray:
+    """The boundary between wall and free cells, merged into maximal straight edges."""
+    ny, nx = cells.shape
+    padded = np.pad(cells, 1, constant_values=True)  # outside the map counts as wall
+    edges: list[list[float]] = []
+    # Horizontal edges at y = iy * cell between rows iy-1 and iy.
+    horiz = padded[1:, 1:-1] != padded[:-1, 1:-1]  # (ny+1, nx)
+    for iy in range(ny + 1):
+        ix = 0
+        while ix < nx:
+            if horiz[iy, ix]:
+                start = ix
+                while ix < nx and horiz[iy, ix]:
+                    ix += 1
+                edges.append([start * cell, iy * cell, ix * cell, iy * cell])
+            else:
+                ix += 1
+    vert = padded[1:-1, 1:] != padded[1:-1, :-1]  # (ny, nx+1)
+    for ix in range(nx + 1):
+        iy = 0
+        while iy < ny:
+            if vert[iy, ix]:
+                start = iy
+                while iy < ny and vert[iy, ix]:
+                    iy += 1
+                edges.append([ix * cell, start * cell, ix * cell, iy * cell])
+            else:
+                iy += 1
+    return np.array(edges, dtype=float).reshape(-1, 4)
+
+
+def _box_distance(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Distance from points to the nearest box (negative inside)."""
+    if boxes.shape[0] == 0:
+        return np.full(points.shape[0], np.inf)
+    cx = (boxes[None, :, 0] + boxes[None, :, 2]) / 2
+    cy = (boxes[None, :, 1] + boxes[None, :, 3]) / 2
+    hx = (boxes[None, :, 2] - boxes[None, :, 0]) / 2
+    hy = (boxes[None, :, 3] - boxes[None, :, 1]) / 2
+    qx = np.abs(points[:, None, 0] - cx) - hx
+    qy = np.abs(points[:, None, 1] - cy) - hy
+    outside = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0))
+    inside = np.minimum(np.maximum(qx, qy), 0)
+    return (outside + inside).min(axis=1)
+
+
+def _occupancy(wall_cells: np.ndarray, cell: float, width_m: float, height_m: float,
+               segments: np.ndarray, thickness: float, obstacles: tuple[np.ndarray, ...],
+               r_max: float) -> np.ndarray:
+    """Blocked cells: map walls, or cells whose centre no robot centre can reach."""
+    ny, nx = wall_cells.shape
+    if wall_cells.any() and not segments.size and not obstacles:
+        return wall_cells.copy()  # a pure maze: the map is the grid
+    iy, ix = np.mgrid[0:ny, 0:nx]
+    centres = np.stack([(ix.ravel() + 0.5) * cell, (iy.ravel() + 0.5) * cell], axis=1)
+    clearance = np.minimum.reduce([
+        centres[:, 0], width_m - centres[:, 0], centres[:, 1], height_m - centres[:, 1],
+        distance_to_segments(centres, segments) - thickness / 2,
+        *[np.where(point_in_polygon(centres, poly), -1.0, distance_to_segments(
+            centres, np.concatenate([poly, np.roll(poly, -1, axis=0)], axis=1)))
+          for poly in obstacles],
+    ])
+    return wall_cells | (clearance < r_max).reshape(ny, nx)
+
+
+__all__ = [
+    "SCHEMA",
+    "Arena",
+    "GameSpec",
+    "Param",
+    "PhysicsSpec",
+    "RobotSpec",
+    "SensorSpec",
+    "World",
+    "WorldError",
+    "bundled_worlds",
+    "load_world",
+    "parse_world",
+    "resolve_world_path",
+    "worlds_dir",
+]

@@ -1,0 +1,19 @@
+"""Shared fixtures: the bundled worlds and a place for scratch world files."""
+
+from __future__ import annotations
+
+import pytest
+
+from robopursuit.world import World, bundled_worlds, load_world
+
+
+@pytest.fixture(scope="session")
+def worlds() -> dict[str, World]:
+    """Every bundled world, loaded once."""
+    return {name: load_world(path) for name, path in bundled_worlds().items()}
+
+
+@pytest.fixture(scope="session")
+def small(worlds: dict[str, World]) -> World:
+    """The quick test maze."""
+    return worlds["small"]
