@@ -34,7 +34,7 @@ from robopursuit.world import Role, World
 #: A command is a `Move` or a desired velocity (2,) in m/s.
 Command = int | np.ndarray
 
-_MOVING = np.array([Move.NORTH, Move.SOUTH, Move.EAST, Move.WEST])
+_MOVING_LIST = [int(Move.NORTH), int(Move.SOUTH), int(Move.EAST), int(Move.WEST)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,7 +71,14 @@ class Observation:
 
 
 class Controller(Protocol):
-    """Maps a robot's observation to a command."""
+    """Maps a robot's observation to a command.
+
+    Attributes:
+        uses_truth: the simulation feeds this controller true states instead of beliefs.
+        learns: False promises that `feedback` ignores its arguments, so the simulation
+            may skip building the post-step observation (controllers without the
+            attribute are treated as learners).
+    """
 
     uses_truth: bool
 
@@ -95,9 +102,14 @@ class ControllerContext:
 
 
 class GridMover:
-    """Shared machinery of grid agents: re-decide on entering a new cell, else keep going."""
+    """Shared machinery of grid agents: re-decide on entering a new cell, else keep going.
+
+    Decisions run once per cell, on plain Python ints and floats: they are in the control
+    loop of every step, where NumPy's per-call overhead would dominate.
+    """
 
     uses_truth = False
+    learns = False
 
     def __init__(self, ctx: ControllerContext) -> None:
         self.ctx = ctx
@@ -117,31 +129,38 @@ class GridMover:
         del reward, obs, done  # baselines do not learn
 
     def decide(self, obs: Observation) -> Command:
-        cell = int(self.nav.cell_of(obs.position_m))
+        cell = self.nav.cell_at(float(obs.position_m[0]), float(obs.position_m[1]))
         self._held += 1
         if cell != self._cell or self._held >= self.hold_steps or self._move == Move.STAY:
             self._cell, self._held = cell, 0
-            self._move = self.choose(obs)
+            self._move = self.choose(obs, cell)
         return self._move
 
-    def choose(self, obs: Observation) -> int:
+    def choose(self, obs: Observation, cell: int) -> int:
         """The move to make from the cell just entered."""
         raise NotImplementedError
 
-    def legal(self, obs: Observation) -> np.ndarray:
-        """Moving moves that lead to a free cell."""
-        ok = self.nav.legal_moves(obs.position_m)[_MOVING]
-        return _MOVING[ok] if ok.any() else np.array([Move.STAY])
+    def legal(self, cell: int) -> list[tuple[int, int]]:
+        """(move, next cell) for every moving move that leads to a free cell."""
+        nb = self.nav.neighbours_of(cell)
+        moves = [(m, nb[m]) for m in _MOVING_LIST if nb[m] >= 0]
+        return moves or [(int(Move.STAY), cell)]
 
-    def pick(self, moves: np.ndarray) -> int:
-        return int(moves[self.rng.integers(len(moves))])
+    def pick(self, options: list[int]) -> int:
+        """A uniformly random element."""
+        return options[int(self.rng.random() * len(options))]
+
+    def cell_of_belief(self, obs: Observation, target: int) -> int:
+        """Cell where this robot believes `target` is."""
+        p = obs.beliefs.mean_m[obs.index, target]
+        return self.nav.cell_at(float(p[0]), float(p[1]))
 
 
 class RandomMover(GridMover):
     """A uniformly random legal move."""
 
-    def choose(self, obs: Observation) -> int:
-        return self.pick(self.legal(obs))
+    def choose(self, obs: Observation, cell: int) -> int:
+        return self.pick([m for m, _ in self.legal(cell)])
 
 
 class DirectionalPursuer(GridMover):
@@ -151,20 +170,21 @@ class DirectionalPursuer(GridMover):
         super().__init__(ctx)
         self.greed = greed
 
-    def choose(self, obs: Observation) -> int:
-        values = self.nav.move_values(obs.position_m, obs.believed_position(self.evader))
-        legal = self.legal(obs)
-        v = values[legal]
-        scared = obs.scared_s[obs.index] > 0
-        finite = np.isfinite(v)
-        if not finite.any():
-            return self.pick(legal)
-        target = v[finite].max() if scared else v.min()
-        best = legal[v == target]
-        # Berkeley's distribution: greed spread over best moves, 1 - greed over all legal ones.
-        p = np.full(len(legal), (1.0 - self.greed) / len(legal))
-        p[np.isin(legal, best)] += self.greed / len(best)
-        return int(legal[self.rng.choice(len(legal), p=p / p.sum())])
+    def choose(self, obs: Observation, cell: int) -> int:
+        legal = self.legal(cell)
+        moves = [m for m, _ in legal]
+        column = self.nav.distance_m[:, self.cell_of_belief(obs, self.evader)]
+        values = [float(column[c]) for _, c in legal]
+        finite = [v for v in values if v != math.inf]
+        if not finite:
+            return self.pick(moves)
+        target = max(finite) if obs.scared_s[obs.index] > 0 else min(finite)
+        best = [m for m, v in zip(moves, values, strict=True) if v == target]
+        # Berkeley's distribution (greed spread over the best moves, 1 - greed over all
+        # legal ones) is this mixture of two uniform choices.
+        if self.rng.random() < self.greed:
+            return self.pick(best)
+        return self.pick(moves)
 
 
 class OmniscientPursuer(DirectionalPursuer):
@@ -185,37 +205,43 @@ class GreedyEvader(GridMover):
         arena = ctx.world.arena
         self.pellet_cells = self.nav.cell_of(arena.pellets_m)
         self.power_cells = self.nav.cell_of(arena.power_pellets_m)
-        self.pursuers = np.array(ctx.world.pursuer_indices)
+        self.pursuers = list(ctx.world.pursuer_indices)
 
     def decide(self, obs: Observation) -> Command:
-        if self._danger(obs).size and self._move != Move.STAY:
-            # Danger is re-judged every step, not only on entering a cell.
+        if self._threat_cells(obs) and self._move != Move.STAY:
+            # Danger is judged every step, not only on entering a cell.
             self._cell = -1
         return super().decide(obs)
 
-    def _danger(self, obs: Observation) -> np.ndarray:
-        believed = obs.beliefs.mean_m[obs.index, self.pursuers]
-        d = self.nav.path_distance(obs.position_m[None], believed)
-        dangerous = (d < self.danger_radius_m) & (obs.scared_s[self.pursuers] <= 0)
-        return believed[dangerous]
+    def _threat_cells(self, obs: Observation) -> list[int]:
+        """Cells of the non-scared pursuers believed within the danger radius."""
+        here = self.nav.cell_at(float(obs.position_m[0]), float(obs.position_m[1]))
+        row = self.nav.distance_m[here]
+        threats = []
+        for p in self.pursuers:
+            if obs.scared_s[p] > 0:
+                continue
+            c = self.cell_of_belief(obs, p)
+            if row[c] < self.danger_radius_m:
+                threats.append(c)
+        return threats
 
-    def choose(self, obs: Observation) -> int:
-        legal = self.legal(obs)
-        threats = self._danger(obs)
-        cell = self.nav.cell_of(obs.position_m)
-        nb = self.nav.neighbours[cell][legal]
-        if threats.size:
-            threat_cells = self.nav.cell_of(threats)
-            clearance = self.nav.distance_m[nb][:, threat_cells].min(axis=1)
-            best = legal[clearance == clearance.max()]
-            return self.pick(best)
+    def choose(self, obs: Observation, cell: int) -> int:
+        legal = self.legal(cell)
+        moves = [m for m, _ in legal]
+        nexts = np.array([c for _, c in legal])
+        threats = self._threat_cells(obs)
+        if threats:
+            clearance = self.nav.distance_m[np.ix_(nexts, threats)].min(axis=1)
+            return self.pick([m for m, c in zip(moves, clearance, strict=True)
+                              if c == clearance.max()])
         targets = np.concatenate([self.pellet_cells[obs.pellets_left],
                                   self.power_cells[obs.power_left]])
         if targets.size == 0:
-            return self.pick(legal)
-        to_target = self.nav.distance_m[nb][:, targets].min(axis=1)
-        best = legal[to_target == to_target.min()]
-        return self.pick(best)
+            return self.pick(moves)
+        to_target = self.nav.distance_m[np.ix_(nexts, targets)].min(axis=1)
+        return self.pick([m for m, d in zip(moves, to_target, strict=True)
+                          if d == to_target.min()])
 
 
 ControllerFactory = Callable[[ControllerContext], Controller]

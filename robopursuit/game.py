@@ -13,6 +13,7 @@ pellets, then the clear check, then contacts with pursuers.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -78,6 +79,12 @@ class Game:
         self.base_speed_mps = np.array([r.max_speed_mps for r in world.robots])
         self.time_penalty_per_step = (
             self.spec.time_penalty_per_move * self.dt_s / world.move_time_s)
+        self._pellets = _PelletBuckets(world.arena.pellets_m, world.arena.cell_m,
+                                       self.eat_radius_m)
+        self._power = _PelletBuckets(world.arena.power_pellets_m, world.arena.cell_m,
+                                     self.eat_radius_m)
+        self._pursuer_list = self.pursuers.tolist()
+        self._contact_list = self.contact_m.tolist()
         self.reset()
 
     def reset(self) -> None:
@@ -113,14 +120,14 @@ class Game:
         self.time_s = self.steps * self.dt_s
         self.scared_s = np.maximum(self.scared_s - self.dt_s, 0.0)
         delta = -self.time_penalty_per_step
-        evader = positions_m[self.evader]
+        xy = positions_m.tolist()
+        ex, ey = xy[self.evader]
 
-        eaten = _reached(evader, self.world.arena.pellets_m, self.pellets_left, self.eat_radius_m)
+        eaten = self._pellets.reached(ex, ey, self.pellets_left)
         self.pellets_left[eaten] = False
         delta += spec.pellet_points * len(eaten)
-        power = _reached(evader, self.world.arena.power_pellets_m, self.power_left,
-                         self.eat_radius_m)
-        if len(power):
+        power = self._power.reached(ex, ey, self.power_left)
+        if power:
             self.power_left[power] = False
             self.scared_s[self.pursuers] = spec.scared_time_s
 
@@ -131,9 +138,10 @@ class Game:
             delta += spec.clear_points
             terminated, outcome = True, "cleared"
         else:
-            d = np.hypot(*(positions_m[self.pursuers] - evader).T)
-            for k in np.flatnonzero(d < self.contact_m):
-                p = int(self.pursuers[k])
+            for p, contact in zip(self._pursuer_list, self._contact_list, strict=True):
+                px, py = xy[p]
+                if (px - ex) ** 2 + (py - ey) ** 2 >= contact * contact:
+                    continue
                 if self.scared_s[p] > 0:
                     delta += spec.scared_pursuer_points
                     self.scared_s[p] = 0.0
@@ -149,16 +157,31 @@ class Game:
             outcome = "timeout"
         self.score += delta
         self.outcome = outcome
-        return GameStep(delta, self.score, GameEvents(tuple(eaten.tolist()),
-                                                      tuple(power.tolist()),
+        return GameStep(delta, self.score, GameEvents(tuple(eaten), tuple(power),
                                                       tuple(eaten_pursuers), captured_by),
                         terminated, truncated, outcome)
 
 
-def _reached(point: np.ndarray, pellets: np.ndarray, left: np.ndarray, radius: float
-             ) -> np.ndarray:
-    """Indices of remaining pellets within `radius` of `point`."""
-    if not left.any():
-        return np.zeros(0, dtype=np.int64)
-    d2 = ((pellets - point) ** 2).sum(axis=1)
-    return np.flatnonzero(left & (d2 < radius * radius))
+class _PelletBuckets:
+    """Pellets bucketed by grid cell, so a step only looks at those near the evader."""
+
+    def __init__(self, pellets_m: np.ndarray, cell_m: float, radius_m: float) -> None:
+        self.xy: list[tuple[float, float]] = [tuple(p) for p in pellets_m.tolist()]
+        self.inv_cell = 1.0 / cell_m
+        self.reach = math.ceil(radius_m / cell_m)
+        self.r2 = radius_m * radius_m
+        self.buckets: dict[tuple[int, int], list[int]] = {}
+        for k, (x, y) in enumerate(self.xy):
+            self.buckets.setdefault((int(x * self.inv_cell), int(y * self.inv_cell)), []).append(k)
+
+    def reached(self, x: float, y: float, left: np.ndarray) -> list[int]:
+        """Indices of remaining pellets strictly within the radius of (x, y)."""
+        cx, cy, k = int(x * self.inv_cell), int(y * self.inv_cell), self.reach
+        found = []
+        for ix in range(cx - k, cx + k + 1):
+            for iy in range(cy - k, cy + k + 1):
+                for p in self.buckets.get((ix, iy), ()):
+                    px, py = self.xy[p]
+                    if left[p] and (px - x) ** 2 + (py - y) ** 2 < self.r2:
+                        found.append(p)
+        return sorted(found)

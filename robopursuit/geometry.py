@@ -1,12 +1,15 @@
 """Plane geometry shared by every stage: angle wrapping and batched line of sight.
 
-Pure NumPy on plain arrays, so that sensing, estimation and behaviors can agree on what
-"visible" means without any of them importing the physics engine.
+Plain arrays in, plain arrays out, so that sensing, estimation and behaviors agree on what
+"visible" means without any of them importing the physics engine. The line-of-sight test
+runs for every pair of robots every step, so its core is compiled with numba;
+`segment_crosses_reference` is the readable scalar version the tests hold it to.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 TWO_PI = 2.0 * np.pi
 
@@ -37,24 +40,37 @@ def segments_cross(
         (M,) bool, True where the segment start→end touches any edge (endpoints
         included, so a line grazing a wall corner counts as blocked).
     """
-    if edges_m.shape[0] == 0 or start_m.shape[0] == 0:
-        return np.zeros(start_m.shape[0], dtype=bool)
-    r = end_m - start_m  # (M, 2)
-    a = edges_m[:, :2]
-    s = edges_m[:, 2:] - a  # (E, 2)
-    denom = r[:, None, 0] * s[None, :, 1] - r[:, None, 1] * s[None, :, 0]  # (M, E)
-    ap_x = a[None, :, 0] - start_m[:, None, 0]
-    ap_y = a[None, :, 1] - start_m[:, None, 1]
-    t_num = ap_x * s[None, :, 1] - ap_y * s[None, :, 0]
-    u_num = ap_x * r[:, None, 1] - ap_y * r[:, None, 0]
-    # Compare numerators against the signed denominator instead of dividing:
-    # no division by zero for parallel lines, and one pass over (M, E).
-    sign = np.sign(denom)
-    t_s = t_num * sign
-    u_s = u_num * sign
-    d_abs = np.abs(denom)
-    hit = (d_abs > 1e-12) & (t_s >= 0) & (t_s <= d_abs) & (u_s >= 0) & (u_s <= d_abs)
-    return hit.any(axis=1)
+    start_m = np.ascontiguousarray(start_m, dtype=np.float64).reshape(-1, 2)
+    end_m = np.ascontiguousarray(end_m, dtype=np.float64).reshape(-1, 2)
+    edges_m = np.ascontiguousarray(edges_m, dtype=np.float64).reshape(-1, 4)
+    out = np.zeros(start_m.shape[0], dtype=np.bool_)
+    _segments_cross_kernel(start_m, end_m, edges_m, out)
+    return out
+
+
+@njit(cache=True)
+def _segments_cross_kernel(start_m: np.ndarray, end_m: np.ndarray, edges_m: np.ndarray,
+                           out: np.ndarray) -> None:
+    for k in range(start_m.shape[0]):
+        out[k] = crosses_any(start_m[k, 0], start_m[k, 1], end_m[k, 0], end_m[k, 1], edges_m)
+
+
+@njit(cache=True)
+def crosses_any(px: float, py: float, qx: float, qy: float, edges_m: np.ndarray) -> bool:
+    """Compiled core of `segments_cross` for one sight line (p → q) against all edges."""
+    rx, ry = qx - px, qy - py
+    for e in range(edges_m.shape[0]):
+        ax, ay = edges_m[e, 0], edges_m[e, 1]
+        sx, sy = edges_m[e, 2] - ax, edges_m[e, 3] - ay
+        denom = rx * sy - ry * sx
+        if abs(denom) <= 1e-12:
+            continue  # parallel: a collinear graze is left to the neighbouring edges
+        apx, apy = ax - px, ay - py
+        t = (apx * sy - apy * sx) / denom
+        u = (apx * ry - apy * rx) / denom
+        if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
+            return True
+    return False
 
 
 def segment_crosses_reference(

@@ -7,6 +7,7 @@ five moves go North, South, East, West or nowhere, so 4-connectivity is the move
 
 from __future__ import annotations
 
+import math
 from enum import IntEnum
 
 import numpy as np
@@ -32,6 +33,8 @@ MOVE_DIRECTIONS = np.array([[0, 0], [0, 1], [0, -1], [1, 0], [-1, 0]], dtype=flo
 #: Grid offsets (diy, dix) of each move, indexed by `Move`.
 MOVE_OFFSETS = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=int)
 
+_DIRECTION_ROWS: list[tuple[float, float]] = [(0.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 0.0),
+                                              (-1.0, 0.0)]
 #: Lateral error (in cells) at which lane keeping steers as hard as it drives forward.
 _LANE_GAIN = 4.0
 
@@ -85,6 +88,11 @@ class NavigationGrid:
         # open arena); it then navigates from the nearest free cell.
         _, (ny_idx, nx_idx) = ndimage.distance_transform_edt(arena.blocked, return_indices=True)
         self._nearest_free = self.free_index[ny_idx, nx_idx]
+        # Plain-Python copies for the scalar queries controllers make every step: indexing
+        # a list is several times cheaper than indexing an ndarray with Python ints.
+        self._nearest_rows: list[list[int]] = self._nearest_free.tolist()
+        self._neighbour_rows: list[list[int]] = neighbours.tolist()
+        self._inv_cell = 1.0 / self.cell_m
 
     @property
     def n_free(self) -> int:
@@ -105,6 +113,17 @@ class NavigationGrid:
         iy = np.clip((position_m[..., 1] / self.cell_m).astype(np.int64), 0, ny - 1)
         return self._nearest_free[iy, ix]
 
+    def cell_at(self, x_m: float, y_m: float) -> int:
+        """Free-cell index of one position given as floats (the scalar `cell_of`)."""
+        ny, nx = self.shape
+        ix = min(max(int(x_m * self._inv_cell), 0), nx - 1)
+        iy = min(max(int(y_m * self._inv_cell), 0), ny - 1)
+        return self._nearest_rows[iy][ix]
+
+    def neighbours_of(self, cell: int) -> list[int]:
+        """Free-cell index reached by each `Move` from `cell` (-1 where blocked)."""
+        return self._neighbour_rows[cell]
+
     def path_distance(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
         """Shortest-path distance in metres between positions (broadcasting (..., 2))."""
         return self.distance_m[self.cell_of(a_m), self.cell_of(b_m)]
@@ -123,11 +142,11 @@ class NavigationGrid:
         Returns:
             (5,) float, indexed by `Move`.
         """
-        cell = self.cell_of(position_m)
-        goal = self.cell_of(target_m)
-        nb = self.neighbours[cell]
-        values = np.where(nb >= 0, self.distance_m[np.maximum(nb, 0), goal], np.inf)
-        return values
+        cell = self.cell_at(float(position_m[0]), float(position_m[1]))
+        goal = self.cell_at(float(target_m[0]), float(target_m[1]))
+        column = self.distance_m[:, goal]
+        return np.array([float(column[c]) if c >= 0 else np.inf
+                         for c in self._neighbour_rows[cell]])
 
     def move_velocity(self, move: int, position_m: np.ndarray, speed_mps: float) -> np.ndarray:
         """Desired velocity that carries out a move along the grid's lanes.
@@ -144,13 +163,21 @@ class NavigationGrid:
         Returns:
             (2,) desired velocity in m/s, of length `speed_mps` (0 for STAY).
         """
+        return np.array(self.move_velocity_xy(move, float(position_m[0]),
+                                              float(position_m[1]), speed_mps))
+
+    def move_velocity_xy(self, move: int, x_m: float, y_m: float, speed_mps: float
+                         ) -> tuple[float, float]:
+        """`move_velocity` on plain floats, for the control loop."""
         if move == Move.STAY:
-            return np.zeros(2)
-        direction = MOVE_DIRECTIONS[move]
-        lateral_axis = 0 if direction[0] == 0 else 1
-        centre = (np.floor(position_m[lateral_axis] / self.cell_m) + 0.5) * self.cell_m
-        correction = np.clip(_LANE_GAIN * (centre - position_m[lateral_axis]) / self.cell_m,
-                             -1.5, 1.5)
-        v = direction.copy()
-        v[lateral_axis] = correction
-        return v * (speed_mps / np.hypot(v[0], v[1]))
+            return 0.0, 0.0
+        dx, dy = _DIRECTION_ROWS[move]
+        lateral = x_m if dx == 0 else y_m
+        centre = (math.floor(lateral * self._inv_cell) + 0.5) * self.cell_m
+        correction = min(max(_LANE_GAIN * (centre - lateral) * self._inv_cell, -1.5), 1.5)
+        if dx == 0:
+            vx, vy = correction, dy
+        else:
+            vx, vy = dx, correction
+        scale = speed_mps / math.hypot(vx, vy)
+        return vx * scale, vy * scale

@@ -12,6 +12,8 @@ This is the only module that imports pymunk; it hands out plain arrays.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pymunk
 
@@ -56,9 +58,9 @@ class Physics:
             shape.friction = world.physics.wall_friction
             space.add(body, shape)
             self.bodies.append(body)
-        self.mass_kg = np.array([r.mass_kg for r in world.robots])
-        self.max_force_n = np.array([r.max_force_n for r in world.robots])
-        self._tau = world.physics.motor_time_constant_s
+        tau = world.physics.motor_time_constant_s
+        self._gain = [r.mass_kg / tau for r in world.robots]  # force per m/s of velocity error
+        self._max_force = [r.max_force_n for r in world.robots]
         self._position = np.zeros((world.n_robots, 2))
         self._velocity = np.zeros((world.n_robots, 2))
         self.reset()
@@ -109,35 +111,33 @@ class Physics:
             desired_velocity_mps: (N, 2) what each robot's controller asks for.
             max_speed_mps: (N,) each robot's top speed now (scared pursuers are slower).
         """
-        desired = np.asarray(desired_velocity_mps, dtype=float)
-        speed = np.hypot(desired[:, 0], desired[:, 1])
-        too_fast = speed > max_speed_mps
-        if too_fast.any():
-            desired = desired.copy()
-            desired[too_fast] *= (max_speed_mps[too_fast] / speed[too_fast])[:, None]
-        gain = self.mass_kg / self._tau
-        limit = max_speed_mps.tolist()
-        bodies = self.bodies
+        # Plain floats, one body at a time: with a handful of bodies, NumPy's per-call
+        # overhead would cost more than the arithmetic.
+        desired = desired_velocity_mps.tolist()
+        limits = max_speed_mps.tolist()
+        for k, (vx, vy) in enumerate(desired):
+            speed = math.hypot(vx, vy)
+            if speed > limits[k]:
+                desired[k] = [vx * limits[k] / speed, vy * limits[k] / speed]
+        motors = list(zip(self.bodies, desired, self._gain, self._max_force, limits, strict=True))
         for _ in range(self.substeps):
-            force = (desired - self._velocity) * gain[:, None]
-            norm = np.hypot(force[:, 0], force[:, 1])
-            over = norm > self.max_force_n
-            if over.any():
-                force[over] *= (self.max_force_n[over] / norm[over])[:, None]
-            for body, (fx, fy) in zip(bodies, force.tolist(), strict=True):
+            for body, (dvx, dvy), gain, fmax, _ in motors:
+                vx, vy = body.velocity
+                fx, fy = (dvx - vx) * gain, (dvy - vy) * gain
+                f = math.hypot(fx, fy)
+                if f > fmax:
+                    fx, fy = fx * fmax / f, fy * fmax / f
                 body.force = (fx, fy)
             self.space.step(self._sub_dt)
-            for body, vmax in zip(bodies, limit, strict=True):
+            for body, _, _, _, vmax in motors:
                 v = body.velocity
                 if v.length > vmax:
                     body.velocity = v.scale_to_length(vmax)
-            self._read()
+        self._read()
 
     def _read(self) -> None:
-        for i, body in enumerate(self.bodies):
-            p, v = body.position, body.velocity
-            self._position[i, 0], self._position[i, 1] = p.x, p.y
-            self._velocity[i, 0], self._velocity[i, 1] = v.x, v.y
+        self._position[:] = [tuple(b.position) for b in self.bodies]
+        self._velocity[:] = [tuple(b.velocity) for b in self.bodies]
 
     @property
     def positions_m(self) -> np.ndarray:

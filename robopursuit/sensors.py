@@ -7,8 +7,9 @@ Every robot measures range and world-frame bearing to every other robot (paper e
 
 A measurement can be missing: beyond `max_range_m`, behind a wall (line of sight), or
 dropped at random. Missing entries are NaN with a status code that says why; they are
-never zeros. All (observer, target) pairs are computed in one vectorized call;
-`measure_pair_reference` is the scalar version kept for tests.
+never zeros. All (observer, target) pairs are computed in one compiled call (numba:
+the model branches per pair, which NumPy would pay for in many small array operations);
+`measure_pair_reference` is the readable scalar version the tests hold it to.
 
 The noise draws have a fixed shape each step whatever is visible, so the random stream —
 and with it the whole episode — does not depend on which measurements happen to be missing.
@@ -20,8 +21,9 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+from numba import njit
 
-from robopursuit.geometry import segment_crosses_reference, segments_cross, wrap_angle
+from robopursuit.geometry import crosses_any, segment_crosses_reference, wrap_angle
 from robopursuit.world import SensorSpec
 
 
@@ -132,27 +134,60 @@ def measurements_from(positions_m: np.ndarray, spec: SensorSpec, sight_edges_m: 
         The `Measurements` of this step.
     """
     n = positions_m.shape[0]
-    d, theta = true_range_bearing(positions_m)
-    status = np.zeros((n, n), dtype=np.int8)
-    status[uniform < spec.dropout_prob] = Status.DROPOUT
-    if spec.occlusion and sight_edges_m.shape[0]:
-        # Line of sight is symmetric: test each unordered pair once.
-        iu, ju = np.triu_indices(n, k=1)
-        blocked = segments_cross(positions_m[iu], positions_m[ju], sight_edges_m)
-        occluded = np.zeros((n, n), dtype=bool)
-        occluded[iu, ju] = blocked
-        occluded[ju, iu] = blocked
-        status[occluded] = Status.OCCLUDED
-    status[d > spec.max_range_m] = Status.OUT_OF_RANGE
-    np.fill_diagonal(status, Status.SELF)
-    seen = status == Status.SEEN
-    sigma_d = range_sigma(spec, d)
-    z_d = d + sigma_d * noise[0]
-    z_b = wrap_angle(theta + spec.bearing_sigma_rad * noise[1])
-    z_d = np.where(seen, z_d, np.nan)
-    z_b = np.where(seen, z_b, np.nan)
-    return Measurements(z_d, z_b, np.where(seen, range_sigma(spec, z_d), np.nan),
-                        spec.bearing_sigma_rad, status)
+    z_d = np.empty((n, n))
+    z_b = np.empty((n, n))
+    sigma = np.empty((n, n))
+    status = np.empty((n, n), dtype=np.int8)
+    edges = sight_edges_m if spec.occlusion else _NO_EDGES
+    _sense_kernel(np.ascontiguousarray(positions_m, dtype=np.float64), edges,
+                  spec.max_range_m, spec.dropout_prob, spec.range_sigma_m,
+                  spec.range_sigma_per_m, spec.bearing_sigma_rad, noise, uniform,
+                  z_d, z_b, sigma, status)
+    return Measurements(z_d, z_b, sigma, spec.bearing_sigma_rad, status)
+
+
+_NO_EDGES = np.zeros((0, 4))
+
+
+@njit(cache=True)
+def _sense_kernel(pos, edges, max_range, dropout, sigma0, sigma_per_m, sigma_b, noise,
+                  uniform, z_d, z_b, sigma, status):  # pragma: no cover - compiled
+    """Compiled core of `measurements_from`; fills the four (N, N) output arrays."""
+    n = pos.shape[0]
+    nan = np.nan
+    for i in range(n):
+        z_d[i, i] = nan
+        z_b[i, i] = nan
+        sigma[i, i] = nan
+        status[i, i] = 1  # SELF
+        for j in range(i + 1, n):
+            dx = pos[j, 0] - pos[i, 0]
+            dy = pos[j, 1] - pos[i, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            # Out of range beats occluded beats dropout (the reference's order of checks).
+            blocked = edges.shape[0] > 0 and crosses_any(pos[i, 0], pos[i, 1], pos[j, 0],
+                                                         pos[j, 1], edges)
+            for o, t, theta in ((i, j, np.arctan2(dy, dx)), (j, i, np.arctan2(-dy, -dx))):
+                if d > max_range:
+                    code = 2
+                elif blocked:
+                    code = 3
+                elif uniform[o, t] < dropout:
+                    code = 4
+                else:
+                    code = 0
+                status[o, t] = code
+                if code == 0:
+                    r = d + (sigma0 + sigma_per_m * d) * noise[0, o, t]
+                    b = theta + sigma_b * noise[1, o, t]
+                    b = np.pi - np.mod(np.pi - b, 2.0 * np.pi)
+                    z_d[o, t] = r
+                    z_b[o, t] = b
+                    sigma[o, t] = sigma0 + sigma_per_m * abs(r)
+                else:
+                    z_d[o, t] = nan
+                    z_b[o, t] = nan
+                    sigma[o, t] = nan
 
 
 def measure_pair_reference(observer_m: tuple[float, float], target_m: tuple[float, float],

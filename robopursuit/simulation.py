@@ -163,6 +163,7 @@ class Simulation:
             c.reset(np.random.default_rng(streams[_CONTROLLER_STREAMS + k]))
         self.physics.reset()
         self.game.reset()
+        self._speeds: list[float] = self.game.max_speeds_mps().tolist()
         positions, velocities = self.physics.positions_m, self.physics.velocities_mps
         self.own = self.sensor.own_state(positions, velocities)
         measurements = self.sensor.measure(positions)
@@ -194,8 +195,7 @@ class Simulation:
             beliefs = self._truth()
         return Observation(index, self.roles[index], self.own.position_m[index],
                            self.own.velocity_mps[index], beliefs, rec.pellets_left,
-                           rec.power_left, rec.scared_s,
-                           float(self.game.max_speeds_mps()[index]), rec.time_s)
+                           rec.power_left, rec.scared_s, self._speeds[index], rec.time_s)
 
     def _truth(self) -> Beliefs:
         rec = self.record
@@ -220,10 +220,11 @@ class Simulation:
         if rec is None or rec.done:
             raise RuntimeError("the episode is over; call reset() first")
         n = self.world.n_robots
-        speeds = self.game.max_speeds_mps()
+        speeds = self._speeds
         desired = np.zeros((n, 2))
         moves = np.full(n, -1)
         observations: list[Observation | None] = [None] * n
+        own_xy = self.own.position_m.tolist()
         for i in range(n):
             if commands is not None and i in commands:
                 command = commands[i]
@@ -234,9 +235,9 @@ class Simulation:
                 desired[i] = command
             else:
                 moves[i] = int(command)
-                desired[i] = self.navigation.move_velocity(int(command), self.own.position_m[i],
-                                                           float(speeds[i]))
-        self.physics.step(desired, speeds)
+                desired[i] = self.navigation.move_velocity_xy(int(command), own_xy[i][0],
+                                                              own_xy[i][1], speeds[i])
+        self.physics.step(desired, np.array(speeds))
         outcome = self.game.step(self.physics.positions_m)
         for p in outcome.events.pursuers_eaten:
             self.physics.place(p, np.asarray(self.world.robots[p].start_m))
@@ -246,6 +247,7 @@ class Simulation:
         beliefs = self._estimate(self.own, measurements, positions, velocities, predict=True)
         rewards = outcome.rewards(self.roles)
         self._truth_cache = None
+        self._speeds = self.game.max_speeds_mps().tolist()
         self.record = StepRecord(
             rec.step + 1, self.game.time_s, positions, velocities, desired, moves, measurements,
             beliefs, outcome, rewards, self.game.pellets_left.copy(),
@@ -253,8 +255,9 @@ class Simulation:
             tuple(getattr(c, "last_decision", {}) for c in self.controllers))
         done = self.record.done
         for i in range(n):
-            if observations[i] is not None:
-                self.controllers[i].feedback(float(rewards[i]), self.observation(i), done)
+            controller = self.controllers[i]
+            if observations[i] is not None and getattr(controller, "learns", True):
+                controller.feedback(float(rewards[i]), self.observation(i), done)
         return self.record
 
     def run_episode(self, seed: int | None = None) -> EpisodeResult:

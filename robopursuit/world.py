@@ -29,8 +29,11 @@ from robopursuit.geometry import distance_to_segments, point_in_polygon
 Role = Literal["pursuer", "evader"]
 
 #: Names a world may use; the registries in `controllers` and `estimation` are tested to match.
-PURSUER_CONTROLLERS = ("random", "directional", "omniscient")
-EVADER_CONTROLLERS = ("random", "greedy")
+PURSUER_CONTROLLERS = ("random", "directional", "omniscient", "learning")
+EVADER_CONTROLLERS = ("random", "greedy", "learning")
+#: Behavior names a world may list in `[behaviors]`; `behaviors.BEHAVIORS` is tested to match.
+PURSUER_BEHAVIORS = ("chase", "intercept", "flank", "cut-off", "patrol", "retreat")
+EVADER_BEHAVIORS = ("collect", "collect-safe", "flee", "hide", "power", "hunt")
 ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid")
 
 MAP_ALPHABET = {"%": "wall", ".": "pellet", "o": "power pellet", "P": "evader start",
@@ -52,8 +55,8 @@ class WorldError(ValueError):
         where = path
         if line is not None:
             where += f":{line}" + (f":{column}" if column is not None else "")
-        location = f" [{key.rsplit('.', 1)[0]}] {key.rsplit('.', 1)[-1]}" if "." in key else (
-            f" {key}" if key else "")
+        table, _, name = key.rpartition(".")
+        location = f" [{table}] {name}" if table else (f" [{key}]" if key else "")
         super().__init__(f"{where}:{location}: {message}" if location else f"{where}: {message}")
 
 
@@ -68,7 +71,8 @@ class Param:
 
     default: Any
     doc: str
-    kind: str = "float"  # float | int | bool | str | choice | point | points | segments | polygons
+    # float | int | bool | str | choice | names | point | points | segments | polygons
+    kind: str = "float"
     low: float | None = None
     high: float | None = None
     low_open: bool = False  # True: value must be > low (not >=)
@@ -78,6 +82,9 @@ class Param:
         """Human text for what a valid value looks like."""
         if self.kind == "choice":
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind == "names":
+            return ("a non-empty list of distinct names from " +
+                    ", ".join(repr(c) for c in self.choices))
         text = {"float": "a number", "int": "an integer", "bool": "true or false",
                 "str": "a string", "point": "a point [x, y] in metres",
                 "points": "a list of points [[x, y], ...] in metres",
@@ -187,6 +194,59 @@ SCHEMA: dict[str, dict[str, Param]] = {
     "controllers.greedy": {
         "danger_radius_m": Param(3.0, "flee when a pursuer is believed this close", "float",
                                  0.0, 1e4),
+    },
+    "behaviors": {
+        "pursuer": Param(list(PURSUER_BEHAVIORS), "behaviors a learning pursuer chooses from",
+                         "names", choices=PURSUER_BEHAVIORS),
+        "evader": Param(list(EVADER_BEHAVIORS), "behaviors a learning evader chooses from",
+                        "names", choices=EVADER_BEHAVIORS),
+        "intercept_horizon_s": Param(3.0, "intercept: longest look-ahead along the evader's "
+                                     "estimated motion", "float", 0.0, 1e4),
+        "flank_radius_m": Param(3.0, "flank: path radius of the ring around the evader it "
+                                "aims for, on the side away from its nearest teammate",
+                                "float", 0.0, 1e4, True),
+        "cutoff_range_m": Param(8.0, "cut-off: farthest junction or pellet ahead of the evader "
+                                "it considers (path metres from the evader)", "float",
+                                0.0, 1e4, True),
+        "danger_weight": Param(10.0, "collect-safe: a pellet's path cost is multiplied by "
+                               "1 + danger_weight · P(a pursuer gets there first)", "float",
+                               0.0, 1e6),
+    },
+    "features": {
+        "near_m": Param(2.0, "'near' in features: P(target within this path distance)",
+                        "float", 0.0, 1e4, True),
+        "far_m": Param(5.0, "'within reach' in features: a second, wider path radius",
+                       "float", 0.0, 1e4, True),
+        "path_margin_m": Param(1.0, "evader: P(a pursuer within this of my path to the "
+                               "nearest pellet)", "float", 0.0, 1e4),
+        "samples": Param(64, "samples per Gaussian belief for feature probabilities "
+                         "(grid beliefs are summed exactly)", "int", 2, 256),
+    },
+    "learning": {
+        "alpha": Param(0.1, "learning rate α at the first episode", "float", 0.0, 10.0, True),
+        "alpha_end": Param(0.02, "learning rate after the decay", "float", 0.0, 10.0),
+        "alpha_schedule": Param("linear", "how α goes from `alpha` to `alpha_end` over "
+                                "`alpha_decay_episodes`", "choice",
+                                choices=("constant", "linear", "exponential")),
+        "alpha_decay_episodes": Param(300, "episodes of the α decay", "int", 1, 10**9),
+        "normalized_step": Param(True, "divide each step by φ·φ (normalized LMS), so α is "
+                                 "the fraction of the TD error corrected, whatever the "
+                                 "number of features", "bool"),
+        "gamma": Param(0.99, "discount γ per control step", "float", 0.0, 1.0),
+        "epsilon": Param(0.3, "exploration ε at the first episode", "float", 0.0, 1.0),
+        "epsilon_end": Param(0.02, "exploration ε after the decay", "float", 0.0, 1.0),
+        "epsilon_schedule": Param("linear", "how ε goes from `epsilon` to `epsilon_end` over "
+                                  "`epsilon_decay_episodes`", "choice",
+                                  choices=("constant", "linear", "exponential")),
+        "epsilon_decay_episodes": Param(300, "episodes of the ε decay", "int", 1, 10**9),
+        "persistence_steps": Param(5, "k: a chosen behavior is held k control steps; rewards "
+                                   "in between are discounted into one SMDP update with γᵏ "
+                                   "(1: choose every step, as in the paper)", "int", 1, 10**6),
+        "share_pursuers": Param(True, "learning pursuers share one θ (parameter sharing); "
+                                "false: each learns its own", "bool"),
+        "reward_scale": Param(0.01, "rewards (score points) are multiplied by this before "
+                              "learning; Q-values are reported in score points", "float",
+                              0.0, 1e6, True),
     },
 }
 
@@ -510,6 +570,17 @@ class _Checker:
             if v not in p.choices:
                 raise bad
             return v
+        if p.kind == "names":
+            if not isinstance(v, list) or not v or not all(isinstance(n, str) for n in v):
+                raise bad
+            unknown = [n for n in v if n not in p.choices]
+            if unknown:
+                raise self.fail(table, key, f"unknown name {unknown[0]!r}; known names are "
+                                + ", ".join(repr(c) for c in p.choices))
+            if len(set(v)) != len(v):
+                twice = next(n for n in v if v.count(n) > 1)
+                raise self.fail(table, key, f"{twice!r} is listed twice; list each once")
+            return list(v)
         if p.kind == "point":
             return self.point(v, bad)
         if p.kind == "points":
@@ -631,20 +702,9 @@ def _build(data: dict[str, Any], source: str, text: str) -> World:
                             *[np.concatenate([poly, np.roll(poly, -1, axis=0)], axis=1)
                               for poly in obstacles]]).reshape(-1, 4)
 
-    def solid_distance(points: np.ndarray) -> np.ndarray:
-        """Signed-ish clearance from points to any solid (negative: inside one)."""
-        d = np.minimum.reduce([
-            points[:, 0], width_m - points[:, 0], points[:, 1], height_m - points[:, 1],
-            distance_to_segments(points, segments) - a["wall_thickness_m"] / 2,
-            _box_distance(points, boxes),
-            *[np.where(point_in_polygon(points, poly), -1.0,
-                       distance_to_segments(points, np.concatenate(
-                           [poly, np.roll(poly, -1, axis=0)], axis=1))) for poly in obstacles],
-        ])
-        return d
-
     starts_m = np.array([r.start_m for r in robots])
-    clearance = solid_distance(starts_m)
+    clearance = _clearance(starts_m, width_m, height_m, segments, a['wall_thickness_m'],
+                           boxes, obstacles)
     for r, c in zip(robots, clearance, strict=True):
         if c < r.radius_m - 1e-9:
             table, key = ("evader", "start") if r.role == "evader" else ("pursuers", "starts")
@@ -664,8 +724,10 @@ def _build(data: dict[str, Any], source: str, text: str) -> World:
     pellets = np.array(map_pellets + a["pellets"], dtype=float).reshape(-1, 2)
     power = np.array(map_power + a["power_pellets"], dtype=float).reshape(-1, 2)
     for key, pts in (("pellets", pellets), ("power_pellets", power)):
-        if len(pts) and (solid_distance(pts) < 0).any():
-            k = int(np.argmax(solid_distance(pts) < 0))
+        inside = _clearance(pts, width_m, height_m, segments, a["wall_thickness_m"], boxes,
+                            obstacles) < 0
+        if inside.any():
+            k = int(np.argmax(inside))
             raise check.fail("arena", key, f"pellet at ({pts[k, 0]:g}, {pts[k, 1]:g}) lies "
                              "inside a wall or outside the arena")
     if len(pellets) == 0:
@@ -682,6 +744,35 @@ def _build(data: dict[str, Any], source: str, text: str) -> World:
         sensor=SensorSpec(**t["sensor"]), physics=PhysicsSpec(**t["physics"]),
         game=GameSpec(**t["game"]), params=t)
     return world
+
+
+def clearance_m(arena: Arena, points_m: np.ndarray) -> np.ndarray:
+    """Distance from each point to the nearest solid (border, wall, obstacle); negative
+    inside one. A robot of radius r at p is clear of every wall iff clearance >= r.
+
+    Args:
+        arena: the arena.
+        points_m: (M, 2) points.
+
+    Returns:
+        (M,) signed clearances in metres.
+    """
+    return _clearance(np.asarray(points_m, dtype=float).reshape(-1, 2), arena.width_m,
+                      arena.height_m, arena.wall_segments_m, arena.wall_thickness_m,
+                      arena.wall_boxes_m, arena.obstacles_m)
+
+
+def _clearance(points: np.ndarray, width_m: float, height_m: float, segments: np.ndarray,
+               thickness: float, boxes: np.ndarray, obstacles: tuple[np.ndarray, ...]
+               ) -> np.ndarray:
+    return np.minimum.reduce([
+        points[:, 0], width_m - points[:, 0], points[:, 1], height_m - points[:, 1],
+        distance_to_segments(points, segments) - thickness / 2,
+        _box_distance(points, boxes),
+        *[np.where(point_in_polygon(points, poly), -1.0,
+                   distance_to_segments(points, np.concatenate(
+                       [poly, np.roll(poly, -1, axis=0)], axis=1))) for poly in obstacles],
+    ])
 
 
 def _is_convex(poly: np.ndarray) -> bool:

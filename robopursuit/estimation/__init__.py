@@ -57,9 +57,12 @@ def initial_beliefs(world: World, own: OwnState) -> Beliefs:
 def truth_beliefs(positions_m: np.ndarray, velocities_mps: np.ndarray) -> Beliefs:
     """Everyone knows everyone's true state exactly (the `truth` estimator)."""
     n = positions_m.shape[0]
-    mean = np.broadcast_to(positions_m[None], (n, n, 2)).copy()
-    vel = np.broadcast_to(velocities_mps[None], (n, n, 2)).copy()
-    cov = np.broadcast_to(np.eye(2) * 1e-12, (n, n, 2, 2)).copy()
+    mean = np.empty((n, n, 2))
+    mean[:] = positions_m
+    vel = np.empty((n, n, 2))
+    vel[:] = velocities_mps
+    cov = np.zeros((n, n, 2, 2))
+    cov[..., 0, 0] = cov[..., 1, 1] = 1e-12
     return Beliefs(mean, vel, cov)
 
 
