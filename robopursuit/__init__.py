@@ -5,6 +5,9 @@ noisy sensors, track each other with Bayesian estimators, and choose behaviors w
 linear Q-learning. See README.md for the commands and DESIGN.md for the stages.
 """
 
+# `robopursuit.envs` registers the gymnasium ids robopursuit/...-v0 on import (gymnasium
+# 1.x loads no plugin entry points).
+import robopursuit.envs  # noqa: F401
 from robopursuit.simulation import EpisodeResult, Simulation, StepRecord
 from robopursuit.world import World, WorldError, load_world
 

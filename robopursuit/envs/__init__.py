@@ -1,0 +1,59 @@
+"""Adapters: gymnasium `Env`s and PettingZoo `ParallelEnv`s around the one `Simulation`.
+
+gymnasium and pettingzoo are imported here and nowhere else in the package. Importing
+this module (which ``import robopursuit`` does) registers the gymnasium ids:
+
+* ``robopursuit/Pursuer-v0``, ``robopursuit/Evader-v0``: choose one robot's behavior,
+  observe its features (`BehaviorEnv`);
+* ``robopursuit/PursuerMotion-v0``, ``robopursuit/EvaderMotion-v0``: move one robot,
+  observe its beliefs (`MotionEnv`).
+
+gymnasium 1.x loads no plugin entry points; ``gym.make("robopursuit:robopursuit/...")``
+imports the package first. The PettingZoo envs, `BehaviorParallelEnv` and
+`MotionParallelEnv` (every robot an agent), import pettingzoo only when first used.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+#: The registered gymnasium ids, and the role each one drives.
+ENV_IDS: dict[str, tuple[str, str]] = {
+    "robopursuit/Pursuer-v0": ("robopursuit.envs.behavior:BehaviorEnv", "pursuer"),
+    "robopursuit/Evader-v0": ("robopursuit.envs.behavior:BehaviorEnv", "evader"),
+    "robopursuit/PursuerMotion-v0": ("robopursuit.envs.motion:MotionEnv", "pursuer"),
+    "robopursuit/EvaderMotion-v0": ("robopursuit.envs.motion:MotionEnv", "evader"),
+}
+
+
+def register_envs() -> None:
+    """Register the gymnasium ids (idempotent: ids already registered are kept)."""
+    for env_id, (entry_point, role) in ENV_IDS.items():
+        if env_id not in gym.registry:
+            # No max_episode_steps: the game truncates at its own time limit.
+            gym.register(id=env_id, entry_point=entry_point, kwargs={"role": role})
+
+
+register_envs()
+
+_LAZY = {
+    "MotionEnv": "robopursuit.envs.motion",
+    "BehaviorEnv": "robopursuit.envs.behavior",
+    "MotionParallelEnv": "robopursuit.envs.parallel",
+    "BehaviorParallelEnv": "robopursuit.envs.parallel",
+}
+
+
+def __getattr__(name: str) -> Any:
+    # Lazy, so `import robopursuit` costs gymnasium's import only (not pettingzoo's).
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["ENV_IDS", "BehaviorEnv", "BehaviorParallelEnv", "MotionEnv", "MotionParallelEnv",
+           "register_envs"]

@@ -1,0 +1,366 @@
+"""What every adapter in `envs/` shares: world options, the simulation, encodings, info.
+
+The adapters hold no simulation of their own. They build one `Simulation` (the class the
+CLI and the project's learners use), mark the robots their caller drives, and translate
+actions into `Command`s and `Observation`s into arrays. Nothing here moves a robot,
+estimates or learns; the encodings only rescale what the estimator already believes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from gymnasium import spaces
+
+from robopursuit.controllers import (
+    Command,
+    Controller,
+    ControllerContext,
+    Observation,
+    make_controller,
+)
+from robopursuit.navigation import Move, NavigationGrid
+from robopursuit.simulation import Simulation, StepRecord
+from robopursuit.world import World, WorldError, load_world
+
+#: A policy for a robot the caller does not drive: its observation → a command.
+Policy = Callable[[Observation], Command]
+#: How a robot that the caller does not drive is controlled: a baseline's name (see
+#: `controllers.PURSUER_FACTORIES` / `EVADER_FACTORIES`), a `Controller`, or a `Policy`.
+Opponent = str | Controller | Policy
+#: `opponents` option of every env: one `Opponent` for all the other robots, or a mapping
+#: from a robot's name (``"pursuer_1"``, ``"evader"``) or the role ``"pursuer"`` (every
+#: pursuer not named otherwise) to an `Opponent`. Robots not mentioned keep the world's.
+Opponents = Opponent | Mapping[str, Opponent] | None
+
+ActionType = Literal["discrete", "continuous"]
+ACTION_TYPES: tuple[str, ...] = ("discrete", "continuous")
+
+#: Upper bound of the seeds drawn from an env's `np_random` for the simulation.
+SEED_BOUND = 2**63 - 1
+
+#: The sensor fields `sensor_noise` scales (every noise σ; not range limits or dropout).
+NOISE_FIELDS = ("range_sigma_m", "range_sigma_per_m", "bearing_sigma_rad",
+                "own_position_sigma_m", "own_velocity_sigma_mps")
+
+
+def configure_world(world: str | Path | World, estimator: str | None = None,
+                    sensor_noise: float = 1.0) -> World:
+    """The world an env runs: loaded, with the env's estimator and sensor-noise options.
+
+    Args:
+        world: a bundled world's name, a TOML path or a `World`.
+        estimator: estimator name overriding the world's ``[estimation] method``.
+        sensor_noise: factor on every noise σ of the world's ``[sensor]`` table
+            (`NOISE_FIELDS`); 1 keeps the world's sensor, 0 makes it noiseless.
+
+    Raises:
+        WorldError: for a missing or invalid world file, an unknown estimator or a
+            sensor-noise factor that is negative or makes a σ leave its range.
+    """
+    w = world if isinstance(world, World) else load_world(world)
+    if (isinstance(sensor_noise, bool) or not isinstance(sensor_noise, (int, float))
+            or not math.isfinite(sensor_noise) or sensor_noise < 0):
+        raise WorldError(w.source, "sensor_noise", f"expected a finite number >= 0 (a factor "
+                         f"on the world's sensor noise σ), got {sensor_noise!r}")
+    overrides: dict[str, dict[str, object]] = {}
+    if estimator is not None:
+        overrides["estimation"] = {"method": estimator}
+    if not overrides and sensor_noise == 1.0:
+        return w
+    w = w.with_overrides(**overrides) if overrides else w
+    if sensor_noise != 1.0:
+        sensor = w.params["sensor"]
+        scaled = {k: float(sensor[k]) * float(sensor_noise) for k in NOISE_FIELDS}
+        try:
+            w = w.with_overrides(sensor=scaled)
+        except WorldError as exc:
+            raise WorldError(exc.path, exc.key, f"sensor_noise={sensor_noise:g} scales it "
+                             f"out of range ({exc.args[0].rsplit(': ', 1)[-1]})") from None
+    return w
+
+
+def robot_index(world: World, robot: str | None, role: str) -> int:
+    """Index of the robot an env drives: by name, or the first robot of `role`.
+
+    Raises:
+        ValueError: for a name that is not a robot of `role` in the world.
+    """
+    if robot is None:
+        return next(i for i, r in enumerate(world.robots) if r.role == role)
+    for i, r in enumerate(world.robots):
+        if r.name == robot:
+            if r.role != role:
+                raise ValueError(f"robot {robot!r} is the {r.role}, but this env drives a "
+                                 f"{role}; choose one of {_names(world, role)}")
+            return i
+    raise ValueError(f"world {world.name!r} has no robot {robot!r}; its {role}s are "
+                     f"{_names(world, role)}")
+
+
+def _names(world: World, role: str) -> str:
+    return ", ".join(repr(r.name) for r in world.robots if r.role == role)
+
+
+class DrivenByCaller:
+    """The controller slot of a robot an env's caller drives.
+
+    The simulation never asks it for a decision (the env passes the robot's command to
+    `Simulation.step`); it marks the robot as observing through its estimator, whatever
+    controller the world names for it (an ``omniscient`` one would otherwise see truth).
+    """
+
+    uses_truth = False
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def reset(self, rng: np.random.Generator) -> None:
+        del rng  # nothing to randomize: the caller decides
+
+    def decide(self, obs: Observation) -> Command:
+        raise RuntimeError(f"{self.name} is driven by the env's caller; pass its command to "
+                           "Simulation.step(commands=...)")
+
+    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
+        del reward, obs, done  # the caller's learner gets the reward from the env
+
+
+class PolicyController:
+    """A `Policy` callable as a `Controller` (it sees beliefs, and does not learn here)."""
+
+    uses_truth = False
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
+
+    def reset(self, rng: np.random.Generator) -> None:
+        del rng  # a plain callable owns no episode randomness
+
+    def decide(self, obs: Observation) -> Command:
+        return self.policy(obs)
+
+    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
+        del reward, obs, done
+
+
+def _is_controller(x: object) -> bool:
+    return all(hasattr(x, a) for a in ("decide", "reset", "feedback", "uses_truth"))
+
+
+def build_simulation(world: World, driven: Iterable[int], opponents: Opponents = None
+                     ) -> Simulation:
+    """The simulation of an env: its caller drives `driven`, `opponents` the others.
+
+    Raises:
+        WorldError: for an unknown baseline name.
+        ValueError: for an `opponents` key that names no robot, or names a driven robot.
+    """
+    driven = set(driven)
+    controllers: dict[int, Controller] = {
+        i: DrivenByCaller(world.robots[i].name) for i in driven}
+    chosen = _assign_opponents(world, driven, opponents)
+    navigation = NavigationGrid(world.arena) if any(isinstance(o, str)
+                                                    for o in chosen.values()) else None
+    for i, opponent in chosen.items():
+        robot = world.robots[i]
+        if isinstance(opponent, str):
+            assert navigation is not None
+            try:
+                controllers[i] = make_controller(
+                    opponent, ControllerContext(world, navigation, i))
+            except KeyError as exc:
+                raise WorldError(world.source, f"opponents.{robot.name}", exc.args[0]) from None
+        elif _is_controller(opponent):
+            controllers[i] = opponent  # type: ignore[assignment]
+        elif callable(opponent):
+            controllers[i] = PolicyController(opponent)
+        else:
+            raise ValueError(f"opponent for {robot.name} must be a baseline name, a "
+                             f"Controller or a callable Observation -> command; got "
+                             f"{type(opponent).__name__}")
+    return Simulation(world, controllers=controllers)
+
+
+def _assign_opponents(world: World, driven: set[int], opponents: Opponents
+                      ) -> dict[int, Opponent]:
+    """Which opponent drives each robot that the caller does not drive."""
+    others = [i for i in range(world.n_robots) if i not in driven]
+    if opponents is None:
+        return {}
+    if not isinstance(opponents, Mapping):
+        if _is_controller(opponents) and len(others) > 1:
+            raise ValueError("one Controller instance cannot drive several robots; pass a "
+                             "mapping {robot name: controller}")
+        return dict.fromkeys(others, opponents)
+    names = {r.name: i for i, r in enumerate(world.robots)}
+    chosen: dict[int, Opponent] = {}
+    for key in opponents:
+        if key != "pursuer" and key not in names:
+            raise ValueError(f"opponents: world {world.name!r} has no robot {key!r}; robots "
+                             f"are {', '.join(names)} (or 'pursuer' for every pursuer)")
+        if key in names and names[key] in driven:
+            raise ValueError(f"opponents: {key!r} is driven by the env's caller")
+    if "pursuer" in opponents:
+        pursuers = [i for i in others if world.robots[i].role == "pursuer"]
+        if _is_controller(opponents["pursuer"]) and len(pursuers) > 1:
+            raise ValueError("one Controller instance cannot drive several pursuers; name "
+                             "each pursuer in `opponents`")
+        chosen.update(dict.fromkeys(pursuers, opponents["pursuer"]))
+    for key, opponent in opponents.items():
+        if key in names:
+            chosen[names[key]] = opponent
+    return chosen
+
+
+# ------------------------------------------------------------------------------------------
+# Motion level: actions and observations
+# ------------------------------------------------------------------------------------------
+
+
+def motion_action_space(action_type: str) -> spaces.Space:
+    """`Discrete(5)` moves (`Move`) or a (2,) velocity in units of the top speed."""
+    if action_type == "discrete":
+        return spaces.Discrete(len(Move))
+    if action_type == "continuous":
+        return spaces.Box(-1.0, 1.0, (2,), np.float32)
+    raise ValueError(f"action_type must be one of {', '.join(ACTION_TYPES)}; "
+                     f"got {action_type!r}")
+
+
+def motion_command(action: object, action_type: str, max_speed_mps: float) -> Command:
+    """A motion action → the simulation's command.
+
+    Args:
+        action: a `Move` index (discrete) or a (2,) velocity in units of the top speed,
+            each component in [-1, 1]; a vector longer than 1 is shortened to length 1.
+        action_type: "discrete" or "continuous".
+        max_speed_mps: the robot's top speed now (scared pursuers are slower).
+    """
+    if action_type == "discrete":
+        move = int(action)  # type: ignore[call-overload]
+        if not 0 <= move < len(Move):
+            raise ValueError(f"a discrete motion action is a Move in 0..{len(Move) - 1} "
+                             f"({', '.join(m.name for m in Move)}); got {action!r}")
+        return move
+    v = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
+    norm = float(np.hypot(v[0], v[1]))
+    if norm > 1.0:
+        v = v / norm
+    return v * max_speed_mps
+
+
+class MotionObservation:
+    """Encodes a robot's `Observation` as the motion envs' float32 vector.
+
+    Layout (all dimensionless; `names` gives each entry's name):
+
+    * own state: x / W, y / H, vx / v_max, vy / v_max;
+    * for every other robot j, in world order: its believed mean x / W and y / H, believed
+      velocity / v_max,j (x, y), the belief's standard deviations σx / W and σy / H and
+      their correlation ρ;
+    * every pursuer's remaining scared time / `scared_time_s`;
+    * elapsed time / `time_limit_s`;
+    * 1 for each pellet and each power pellet still on the board, else 0.
+
+    W, H are the arena's width and height, v_max a robot's base top speed. Each entry is
+    clipped to its bound in `space`: a robot is inside the arena and no faster than its
+    top speed, so a belief mean outside (a noisy fix beyond a wall) is projected back; a
+    σ beyond the arena's size says no more than "anywhere", so it is capped at 1.
+    """
+
+    def __init__(self, world: World, index: int) -> None:
+        self.index = index
+        arena = world.arena
+        self.size_m = np.array([arena.width_m, arena.height_m])
+        self.speed_mps = np.array([r.max_speed_mps for r in world.robots])
+        self.others = np.array([j for j in range(world.n_robots) if j != index], dtype=int)
+        self.pursuers = np.array(world.pursuer_indices, dtype=int)
+        self.scared_time_s = world.game.scared_time_s
+        self.time_limit_s = world.game.time_limit_s
+        robots = world.robots
+        names = ["own.x", "own.y", "own.vx", "own.vy"]
+        low = [0.0, 0.0, -1.0, -1.0]
+        high = [1.0, 1.0, 1.0, 1.0]
+        for j in self.others:
+            n = robots[j].name
+            names += [f"{n}.x", f"{n}.y", f"{n}.vx", f"{n}.vy", f"{n}.sigma_x",
+                      f"{n}.sigma_y", f"{n}.rho"]
+            low += [0.0, 0.0, -1.0, -1.0, 0.0, 0.0, -1.0]
+            high += [1.0] * 7
+        names += [f"{robots[p].name}.scared" for p in self.pursuers] + ["time"]
+        names += [f"pellet_{k}" for k in range(len(arena.pellets_m))]
+        names += [f"power_pellet_{k}" for k in range(len(arena.power_pellets_m))]
+        low += [0.0] * (len(names) - len(low))
+        high += [1.0] * (len(names) - len(high))
+        #: Name of each entry of the vector.
+        self.names: tuple[str, ...] = tuple(names)
+        self.low = np.array(low, dtype=np.float32)
+        self.high = np.array(high, dtype=np.float32)
+        #: The observation space (one object, reused).
+        self.space = spaces.Box(self.low, self.high, dtype=np.float32)
+
+    def __call__(self, obs: Observation) -> np.ndarray:
+        """The (len(names),) float32 vector of one observation (a new array each call)."""
+        b = obs.beliefs
+        i, others = self.index, self.others
+        own = np.concatenate([obs.position_m / self.size_m, obs.velocity_mps / self.speed_mps[i]])
+        mean = b.mean_m[i, others] / self.size_m                       # (K, 2)
+        vel = b.velocity_mps[i, others] / self.speed_mps[others, None]  # (K, 2)
+        cov = b.cov_m2[i, others]                                      # (K, 2, 2)
+        var = np.maximum(np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1), 0.0)
+        std = np.sqrt(var)
+        denom = std[:, 0] * std[:, 1]
+        rho = np.divide(cov[:, 0, 1], denom, out=np.zeros_like(denom), where=denom > 0)
+        tracks = np.concatenate([mean, vel, std / self.size_m, rho[:, None]], axis=1)
+        scared = (obs.scared_s[self.pursuers] / self.scared_time_s if self.scared_time_s > 0
+                  else np.zeros(len(self.pursuers)))
+        vector = np.concatenate([own, tracks.ravel(), scared, [obs.time_s / self.time_limit_s],
+                                 obs.pellets_left, obs.power_left])
+        return np.clip(vector, self.low, self.high).astype(np.float32)
+
+
+# ------------------------------------------------------------------------------------------
+# Info and rendering
+# ------------------------------------------------------------------------------------------
+
+
+def step_info(sim: Simulation, index: int | None) -> dict[str, object]:
+    """The evaluation side channel: the true state and the score (never an observation).
+
+    Keys: ``score`` (the game score so far, the evader's side), ``outcome``
+    ("captured", "cleared", "timeout", or "" while the episode goes on), ``step``,
+    ``time_s``, ``positions_m`` and ``velocities_mps`` (N, 2) true state,
+    ``pellets_left`` (count), and for a robot `index`, ``belief_error_m`` (N,) the distance
+    between its believed and the true position of every robot.
+    """
+    rec = sim.record
+    assert rec is not None
+    info: dict[str, object] = {
+        "score": float(rec.game.score) if rec.game is not None else 0.0,
+        "outcome": (rec.game.outcome or "") if rec.game is not None else "",
+        "step": rec.step,
+        "time_s": float(rec.time_s),
+        "positions_m": rec.positions_m.copy(),
+        "velocities_mps": rec.velocities_mps.copy(),
+        "pellets_left": int(rec.pellets_left.sum()),
+    }
+    if index is not None:
+        err = rec.beliefs.mean_m[index] - rec.positions_m
+        info["belief_error_m"] = np.hypot(err[:, 0], err[:, 1])
+    return info
+
+
+def episode_flags(rec: StepRecord) -> tuple[bool, bool]:
+    """(terminated, truncated) of a step record."""
+    assert rec.game is not None
+    return bool(rec.game.terminated), bool(rec.game.truncated)
+
+
+def render_fps(world: World) -> int:
+    """Frames per simulated second: one frame per control step."""
+    return max(1, round(1.0 / world.physics.control_dt_s))

@@ -1,0 +1,112 @@
+"""The machinery the single-robot gymnasium envs share: reset, step, info, render.
+
+A subclass says how an action becomes a `Command` (`_command`) and how an `Observation`
+becomes the observation vector (`_encode`); everything else, in particular the one step
+loop (`Simulation.step`), is here and identical for every env.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from robopursuit.controllers import Command, Observation
+from robopursuit.envs._adapter import (
+    SEED_BOUND,
+    Opponents,
+    build_simulation,
+    configure_world,
+    episode_flags,
+    render_fps,
+    robot_index,
+    step_info,
+)
+from robopursuit.world import World
+
+#: Edge in pixels of the longer side of an ``rgb_array`` frame.
+FRAME_SIZE_PX = 480
+
+
+class SingleRobotEnv(gym.Env[np.ndarray, Any]):
+    """One robot driven by the caller in a `Simulation`; the others by their controllers.
+
+    Subclasses set `observation_space`, `action_space` and implement `_encode` and
+    `_command`; see `MotionEnv` and `BehaviorEnv` for the user manual.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "render_fps": 10}
+
+    def __init__(self, role: str, world: str | Path | World = "classic",
+                 robot: str | None = None, estimator: str | None = None,
+                 sensor_noise: float = 1.0, opponents: Opponents = None,
+                 render_mode: str | None = None) -> None:
+        if role not in ("pursuer", "evader"):
+            raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of "
+                             f"{self.metadata['render_modes']}; got {render_mode!r}")
+        self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise)
+        self.role = role
+        #: Index in `world.robots` of the robot the caller drives.
+        self.index = robot_index(self.world, robot, role)
+        self.robot = self.world.robots[self.index].name
+        self.sim = build_simulation(self.world, [self.index], opponents)
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": render_fps(self.world)}
+
+    # -- what subclasses define ------------------------------------------------------------
+
+    def _encode(self, obs: Observation) -> np.ndarray:
+        """The observation vector of the driven robot."""
+        raise NotImplementedError
+
+    def _command(self, action: Any, obs: Observation) -> Command:
+        """The simulation command for `action`."""
+        raise NotImplementedError
+
+    def _reset_parts(self, rng: np.random.Generator) -> None:
+        """Reset the subclass's own per-episode state (behaviors) from `rng`."""
+        del rng
+
+    def _extra_info(self) -> dict[str, object]:
+        return {}
+
+    # -- gymnasium API -----------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, object]]:
+        """Start an episode; its simulation seed is drawn from `self.np_random`."""
+        super().reset(seed=seed)
+        del options  # no reset options: the world file holds every setting
+        sim_seed, part_seed = self.np_random.integers(0, SEED_BOUND, size=2)
+        self.sim.reset(int(sim_seed))
+        self._reset_parts(np.random.default_rng(int(part_seed)))
+        obs = self.sim.observation(self.index)
+        return self._encode(obs), self._info()
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, object]]:
+        """Carry out `action` for one control step; the other robots ask their controllers."""
+        command = self._command(action, self.sim.observation(self.index))
+        rec = self.sim.step(commands={self.index: command})
+        terminated, truncated = episode_flags(rec)
+        obs = self.sim.observation(self.index)
+        return (self._encode(obs), float(rec.rewards[self.index]), terminated, truncated,
+                self._info())
+
+    def _info(self) -> dict[str, object]:
+        return {**step_info(self.sim, self.index), **self._extra_info()}
+
+    def render(self) -> np.ndarray | None:
+        """An (H, W, 3) uint8 frame of the arena with this robot's beliefs (``rgb_array``)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass "
+                            "render_mode='rgb_array' to gym.make")
+            return None
+        from robopursuit.rendering import render_frame  # pygame: imported only to render
+
+        assert self.sim.record is not None
+        return render_frame(self.world, self.sim.record, size=FRAME_SIZE_PX,
+                            beliefs_of=self.index)
