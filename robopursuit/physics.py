@@ -1,10 +1,14 @@
 """Stage 1 — physics: desired velocities → new true positions and velocities (pymunk).
 
 Disk robots are dynamic circles; walls, obstacles and the arena border are static shapes.
-Each control step runs `substeps` fixed physics steps. In every substep each robot's motors
-apply the force that would reach its desired velocity within the motor time constant,
-bounded by its largest force, and the speed is then clamped to the robot's current top
-speed. Robots collide with walls but pass through one another: as in Pac-Man, contact
+Each control step runs `substeps` fixed physics steps. Each robot's motors apply, for the
+whole control step, the force that would reach its desired velocity within the motor time
+constant, bounded by its largest force; the speed is then clamped to the robot's current
+top speed. Chipmunk has no continuous collision detection and resolves a contact only
+once shapes overlap, so a robot can sink into a wall by up to one substep's travel; the
+automatic substep count keeps that travel within a quarter of the smallest radius.
+
+Robots collide with walls but pass through one another: as in Pac-Man, contact
 between robots is what the game reads as a capture, not something to bounce off.
 
 This is the only module that imports pymunk; it hands out plain arrays.
@@ -113,26 +117,32 @@ class Physics:
         """
         # Plain floats, one body at a time: with a handful of bodies, NumPy's per-call
         # overhead would cost more than the arithmetic.
-        desired = desired_velocity_mps.tolist()
-        limits = max_speed_mps.tolist()
-        for k, (vx, vy) in enumerate(desired):
-            speed = math.hypot(vx, vy)
-            if speed > limits[k]:
-                desired[k] = [vx * limits[k] / speed, vy * limits[k] / speed]
-        motors = list(zip(self.bodies, desired, self._gain, self._max_force, limits, strict=True))
+        forces = []
+        for body, (dvx, dvy), gain, fmax, vmax in zip(
+                self.bodies, desired_velocity_mps.tolist(), self._gain, self._max_force,
+                max_speed_mps.tolist(), strict=True):
+            speed = math.hypot(dvx, dvy)
+            if speed > vmax:
+                dvx, dvy = dvx * vmax / speed, dvy * vmax / speed
+            vx, vy = body.velocity
+            fx, fy = (dvx - vx) * gain, (dvy - vy) * gain
+            f = math.hypot(fx, fy)
+            if f > fmax:
+                fx, fy = fx * fmax / f, fy * fmax / f
+            forces.append((body, (fx, fy)))
+        # The motor command is held for the whole control step (a zero-order hold, as a
+        # controller running at the control rate gives); Chipmunk clears forces after
+        # every step, so it is re-applied each substep.
         for _ in range(self.substeps):
-            for body, (dvx, dvy), gain, fmax, _ in motors:
-                vx, vy = body.velocity
-                fx, fy = (dvx - vx) * gain, (dvy - vy) * gain
-                f = math.hypot(fx, fy)
-                if f > fmax:
-                    fx, fy = fx * fmax / f, fy * fmax / f
-                body.force = (fx, fy)
+            for body, force in forces:
+                body.force = force
             self.space.step(self._sub_dt)
-            for body, _, _, _, vmax in motors:
-                v = body.velocity
-                if v.length > vmax:
-                    body.velocity = v.scale_to_length(vmax)
+        # Under a held force the velocity only moves towards a desired velocity that is
+        # within the limit, so only a collision can push it over: clamp once, at the end.
+        for body, vmax in zip(self.bodies, max_speed_mps.tolist(), strict=True):
+            v = body.velocity
+            if v.length > vmax:
+                body.velocity = v.scale_to_length(vmax)
         self._read()
 
     def _read(self) -> None:

@@ -36,6 +36,9 @@ PURSUER_BEHAVIORS = ("chase", "intercept", "flank", "cut-off", "patrol", "retrea
 EVADER_BEHAVIORS = ("collect", "collect-safe", "flee", "hide", "power", "hunt")
 ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid")
 
+#: Automatic substeps keep each substep's travel at top speed within this many radii.
+SUBSTEP_TRAVEL_RADII = 0.25
+
 MAP_ALPHABET = {"%": "wall", ".": "pellet", "o": "power pellet", "P": "evader start",
                 "G": "pursuer start", " ": "free"}
 
@@ -160,7 +163,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "control_dt_s": Param(0.1, "control step: sense, estimate, decide once per step",
                               "float", 0.0, 10.0, True),
         "substeps": Param(0, "physics substeps per control step (0: the fewest that keep "
-                          "every robot's per-substep travel within its radius)", "int", 0, 1000),
+                          "every robot's per-substep travel at top speed within a quarter "
+                          "of its radius, which bounds how deep it can sink into a wall)",
+                          "int", 0, 1000),
         "motor_time_constant_s": Param(0.15, "how fast the motors track the desired velocity",
                                        "float", 0.0, 100.0, True),
         "damping": Param(1.0, "fraction of velocity kept per second when no force acts",
@@ -184,8 +189,32 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "time_limit_s": Param(150.0, "episode length limit (truncation)", "float", 0.0, 1e7, True),
     },
     "estimation": {
-        "method": Param("raw", "state estimator used by every robot", "choice",
+        "method": Param("ukf", "state estimator used by every robot", "choice",
                         choices=ESTIMATORS),
+        "ukf_accel_sigma_mps2": Param(5.4, "ukf: white-acceleration σ per axis of the "
+                                      "constant-velocity model (fit: `robopursuit calibrate`)",
+                                      "float", 0.0, 1e4, True),
+        "ukf_velocity_tau_s": Param(0.88, "ukf: time constant of the velocity's decay, "
+                                    "φ = exp(−dt/τ) per step (inf: constant velocity; fit: "
+                                    "`robopursuit calibrate`)", "float", 0.0, math.inf, True),
+        "ukf_gate_nis": Param(18.42, "ukf: restart a track from its measurement when the "
+                              "innovation's NIS exceeds this (18.42 = χ²₂ at 1 − 10⁻⁴; "
+                              "inf: never)", "float", 0.0, math.inf, True),
+        "ukf_alpha": Param(1.0, "ukf: sigma-point spread α (1 with κ = 0: no negative weight)",
+                           "float", 0.0, 10.0, True),
+        "ukf_beta": Param(2.0, "ukf: prior-knowledge β (2 is optimal for Gaussians)", "float",
+                          0.0, 100.0),
+        "ukf_kappa": Param(0.0, "ukf: secondary scaling κ", "float", -3.0, 100.0),
+        "ukf_backend": Param("auto", "ukf: batched implementation (auto: numba when "
+                             "installed, else numpy; filterpy: the slow per-track reference)",
+                             "choice", choices=("auto", "numpy", "numba", "filterpy")),
+        "polar_sigma_mps": Param(1.16, "polar: process σ of the target's displacement per "
+                                 "axis per second (fit: `robopursuit calibrate`)",
+                                 "float", 0.0, 1e4, True),
+        "grid_sigma_mps": Param(1.16, "grid: diffusion σ of the target per axis per second "
+                                "(fit: `robopursuit calibrate`)", "float", 0.0, 1e4, True),
+        "grid_uniform_mix": Param(1e-6, "grid: probability mixed in uniformly each step "
+                                  "(respawns; recovery of a lost target)", "float", 0.0, 0.5),
     },
     "controllers.directional": {
         "greed": Param(0.8, "chance of the best move (the Berkeley DirectionalGhost's 0.8)",
@@ -399,10 +428,13 @@ class World:
         """Physics substeps per control step (the file's value, or the automatic choice)."""
         if self.physics.substeps > 0:
             return self.physics.substeps
-        # pymunk has no continuous collision detection: keep each substep's travel at top
-        # speed within the smallest radius (LIBRARY-NOTES: <= 1 r never tunnelled).
+        # pymunk has no continuous collision detection: a substep's travel within one radius
+        # never tunnels (LIBRARY-NOTES), and a contact is only resolved once shapes overlap,
+        # so the travel per substep also bounds how deep a robot sinks into a wall. A
+        # quarter radius keeps that sinking small.
         travel = max(r.max_speed_mps for r in self.robots) * self.physics.control_dt_s
-        return max(1, math.ceil(travel / min(r.radius_m for r in self.robots)))
+        return max(1, math.ceil(travel / (SUBSTEP_TRAVEL_RADII
+                                          * min(r.radius_m for r in self.robots)) - 1e-9))
 
     def with_overrides(self, **tables: Mapping[str, Any]) -> World:
         """A copy with some fields replaced, validated like the file itself.

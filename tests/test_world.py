@@ -84,10 +84,12 @@ def test_overrides_are_validated_like_the_file(small) -> None:
         small.with_overrides(sensor={"dropout_prob": 2.0})
 
 
-def test_substeps_keep_travel_within_the_radius(worlds) -> None:
+def test_substeps_keep_travel_within_a_quarter_radius(worlds) -> None:
     for world in worlds.values():
         travel = max(r.max_speed_mps for r in world.robots) * world.physics.control_dt_s
-        assert travel / world.substeps <= min(r.radius_m for r in world.robots) + 1e-12
+        assert travel / world.substeps <= 0.25 * min(r.radius_m for r in world.robots) + 1e-12
+        assert travel / (world.substeps - 1 or 1) > 0.25 * min(r.radius_m for r in world.robots) \
+            or world.substeps == 1  # and no more substeps than that takes
 
 
 BAD_FILES = [

@@ -1,0 +1,69 @@
+"""`robopursuit` run end to end, as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def robopursuit(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "robopursuit.cli", *args], capture_output=True,
+                          text=True, timeout=600, cwd=cwd)
+
+
+def test_run_prints_episodes_and_a_summary(tmp_path: Path) -> None:
+    proc = robopursuit("run", "small", "--episodes", "3", "--seed", "4", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 4
+    for k, line in enumerate(lines[:3]):
+        assert line.split()[:4] == ["episode", str(k + 1), "seed", str(4 + k)]
+        assert any(o in line for o in ("captured", "cleared", "timeout"))
+    assert "score" in lines[3] and "95% CI" in lines[3] and "capture rate" in lines[3]
+
+
+def test_run_json_is_one_object_per_episode_then_a_summary(tmp_path: Path) -> None:
+    proc = robopursuit("run", "small", "--episodes", "4", "--seed", "7", "--pursuers",
+                       "directional", "--evader", "greedy", "--json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    objects = [json.loads(line) for line in proc.stdout.splitlines()]
+    episodes, summary = objects[:-1], objects[-1]
+    assert [e["seed"] for e in episodes] == [7, 8, 9, 10]
+    assert all(e["type"] == "episode" for e in episodes) and summary["type"] == "summary"
+    scores = [e["score"] for e in episodes]
+    assert summary["score_mean"] == pytest.approx(sum(scores) / 4)
+    captured = [e for e in episodes if e["outcome"] == "captured"]
+    assert summary["capture_rate"] == len(captured) / 4
+    if captured:
+        assert summary["time_to_capture_s"] == pytest.approx(
+            sum(e["time_s"] for e in captured) / len(captured))
+    # The same command gives the same numbers.
+    again = robopursuit("run", "small", "--episodes", "4", "--seed", "7", "--json", cwd=tmp_path)
+    assert again.stdout == proc.stdout
+
+
+def test_run_accepts_a_path_and_the_default_world(tmp_path: Path) -> None:
+    world = Path(__file__).resolve().parent.parent / "worlds" / "small.toml"
+    assert robopursuit("run", str(world), "--episodes", "1").returncode == 0
+    proc = robopursuit("run", "--episodes", "1", "--json", cwd=tmp_path)
+    assert proc.returncode == 0 and json.loads(proc.stdout.splitlines()[-1])["episodes"] == 1
+
+
+def test_worlds_lists_every_bundled_world() -> None:
+    proc = robopursuit("worlds")
+    names = [line.split()[0] for line in proc.stdout.splitlines()]
+    assert {"classic", "small", "open", "corridors"} <= set(names)
+    schema = robopursuit("worlds", "--schema").stdout
+    assert "| `[sensor]` | `range_sigma_m` |" in schema
+
+
+@pytest.mark.parametrize("args", [["run", "--pursuers", "clever"], ["run", "--episodes", "0"],
+                                  ["run", "no_such_world"], ["launch"]])
+def test_bad_arguments_exit_2_without_traceback(args: list[str]) -> None:
+    proc = robopursuit(*args)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and proc.stderr.strip()

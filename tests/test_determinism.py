@@ -1,0 +1,44 @@
+"""Same world and seed → the same episode, bit for bit, also in another process."""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+
+from robopursuit import Simulation, load_world
+
+
+def episode_digest(world_name: str, seed: int, estimator: str | None = None) -> str:
+    """SHA-256 of every step's positions, measurements, beliefs and score."""
+    sim = Simulation(load_world(world_name), seed=seed, estimator=estimator)
+    rec = sim.reset(seed)
+    h = hashlib.sha256()
+    while not rec.done:
+        rec = sim.step()
+        for array in (rec.positions_m, rec.velocities_mps, rec.measurements.range_m,
+                      rec.measurements.bearing_rad, rec.measurements.status, rec.beliefs.mean_m,
+                      rec.beliefs.cov_m2, rec.moves):
+            h.update(array.tobytes())
+        h.update(repr(rec.game.score).encode())
+    return h.hexdigest()
+
+
+def test_same_seed_same_episode_in_process() -> None:
+    assert episode_digest("small", 11) == episode_digest("small", 11)
+    assert episode_digest("small", 11) != episode_digest("small", 12)
+
+
+def test_reset_restarts_the_same_episode() -> None:
+    sim = Simulation(load_world("small"), seed=5)
+    first = sim.run_episode(seed=5)
+    sim.run_episode(seed=6)
+    assert sim.run_episode(seed=5) == first
+
+
+def test_same_seed_same_episode_in_another_process() -> None:
+    code = ("from tests.test_determinism import episode_digest; "
+            "print(episode_digest('classic', 3))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=300).stdout.strip()
+    assert out == episode_digest("classic", 3)

@@ -1,0 +1,73 @@
+"""Physics invariants: robots never leave the arena nor pass through a wall."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from robopursuit.geometry import segments_cross
+from robopursuit.navigation import MOVE_DIRECTIONS
+from robopursuit.physics import Physics
+from robopursuit.world import bundled_worlds, clearance_m
+
+STEPS = 10_000
+
+
+@pytest.mark.parametrize("name", sorted(bundled_worlds()))
+@settings(max_examples=2, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1), continuous=st.booleans())
+def test_random_actions_never_leave_the_arena_or_cross_walls(worlds, name: str, seed: int,
+                                                             continuous: bool) -> None:
+    world = worlds[name]
+    physics = Physics(world)
+    rng = np.random.default_rng(seed)
+    n = world.n_robots
+    speeds = np.array([r.max_speed_mps for r in world.robots])
+    radii = np.array([r.radius_m for r in world.robots])
+    trail = np.empty((STEPS + 1, n, 2))
+    trail[0] = physics.positions_m
+    desired = np.zeros((n, 2))
+    for t in range(STEPS):
+        if t % 5 == 0:  # hold each random action for a few steps, so robots build up speed
+            if continuous:
+                desired = rng.uniform(-2, 2, (n, 2)) * speeds[:, None]  # often above top speed
+            else:
+                desired = MOVE_DIRECTIONS[rng.integers(0, 5, n)] * speeds[:, None]
+        physics.step(desired, speeds)
+        trail[t + 1] = physics.positions_m
+    assert np.isfinite(trail).all()
+    clearance = clearance_m(world.arena, trail.reshape(-1, 2)).reshape(STEPS + 1, n)
+    # Chipmunk resolves a contact once shapes overlap: a robot may sink into a wall by at
+    # most one substep's travel at top speed (plus the solver's slop), never further.
+    sink = speeds.max() * world.physics.control_dt_s / world.substeps + 0.005
+    assert (clearance >= radii - sink).all(), f"min clearance {clearance.min():.3f}"
+    crossed = segments_cross(trail[:-1].reshape(-1, 2), trail[1:].reshape(-1, 2),
+                             world.arena.sight_edges_m)
+    assert not crossed.any()
+    assert (np.linalg.norm(np.diff(trail, axis=0), axis=-1)
+            <= speeds * world.physics.control_dt_s + 1e-6).all()
+
+
+def test_motors_reach_the_desired_velocity_and_the_clamp_holds(worlds) -> None:
+    world = worlds["open"]
+    physics = Physics(world)
+    n = world.n_robots
+    speeds = np.full(n, 1.0)
+    desired = np.tile([[0.0, 0.0]], (n, 1))
+    desired[-1] = [1.0, 0.0]  # the evader, in open space, drives East
+    for _ in range(20):
+        physics.step(desired, speeds)
+    assert physics.velocities_mps[-1] == pytest.approx([1.0, 0.0], abs=1e-3)
+    physics.step(desired * 10, speeds)
+    assert np.linalg.norm(physics.velocities_mps, axis=1).max() <= 1.0 + 1e-9
+
+
+def test_place_teleports_and_stops(worlds) -> None:
+    physics = Physics(worlds["small"])
+    physics.step(np.ones((physics.world.n_robots, 2)), np.full(physics.world.n_robots, 2.0))
+    physics.place(0, np.array([1.5, 1.5]))
+    assert physics.positions_m[0] == pytest.approx([1.5, 1.5])
+    assert physics.velocities_mps[0] == pytest.approx([0.0, 0.0])
