@@ -145,6 +145,55 @@ def schema_markdown() -> str:
     return "\n".join(lines)
 
 
+# -- calibrate / estimate (logic in robopursuit.estimation.calibration / .evaluation) -----
+
+
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="fit the estimators' process noise from true tracks",
+                       description="Play baseline episodes and fit each estimator's process "
+                       "noise σ by maximum likelihood on the true tracks; print the fitted "
+                       "values and the [estimation] lines to paste into the world file.")
+    _add_world_argument(p)
+    p.add_argument("--episodes", type=_positive_int, default=20, help="episodes (default 20)")
+    p.add_argument("--seed", type=_natural_int, default=None,
+                   help="seed of the first episode (default: the world's)")
+    p.add_argument("--json", action="store_true", help="one JSON object, nothing else")
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from robopursuit.estimation.calibration import calibrate_report
+
+    print(calibrate_report(load_world(args.world), args.episodes, args.seed, args.json))
+    return 0
+
+
+def _add_estimate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("estimate", help="score estimators against the truth (RMSE, NEES, NIS)",
+                       description="Play baseline episodes once and replay every chosen "
+                       "estimator on the same measurements; report position RMSE, mean "
+                       "NEES and NIS with their 95 %% chi-square bounds.")
+    _add_world_argument(p)
+    p.add_argument("--estimator", action="append", choices=[*SCORED_ESTIMATORS, "all"],
+                   help="estimator to score; repeat for several, or 'all' (default: all)")
+    p.add_argument("--episodes", type=_positive_int, default=10, help="episodes (default 10)")
+    p.add_argument("--seed", type=_natural_int, default=None,
+                   help="seed of the first episode (default: the world's)")
+    p.add_argument("--json", action="store_true", help="one JSON object per estimator")
+
+
+def _cmd_estimate(args: argparse.Namespace) -> int:
+    from robopursuit.estimation.evaluation import estimate_report
+
+    chosen = args.estimator or ["all"]
+    names = list(SCORED_ESTIMATORS) if "all" in chosen else list(dict.fromkeys(chosen))
+    print(estimate_report(load_world(args.world), names, args.episodes, args.seed, args.json))
+    return 0
+
+
+#: Estimators `estimate` can score (``truth`` has no error to score).
+SCORED_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "truth")
+
+
 # -- plumbing ----------------------------------------------------------------------------
 
 
@@ -166,6 +215,8 @@ COMMANDS: dict[str, tuple[Callable[[argparse._SubParsersAction], None],
                           Callable[[argparse.Namespace], int]]] = {
     "run": (_add_run, _cmd_run),
     "worlds": (_add_worlds, _cmd_worlds),
+    "calibrate": (_add_calibrate, _cmd_calibrate),
+    "estimate": (_add_estimate, _cmd_estimate),
 }
 
 

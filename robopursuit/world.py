@@ -191,10 +191,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
     "estimation": {
         "method": Param("ukf", "state estimator used by every robot", "choice",
                         choices=ESTIMATORS),
-        "ukf_accel_sigma_mps2": Param(5.4, "ukf: white-acceleration σ per axis of the "
+        "ukf_accel_sigma_mps2": Param(5.43, "ukf: white-acceleration σ per axis of the "
                                       "constant-velocity model (fit: `robopursuit calibrate`)",
                                       "float", 0.0, 1e4, True),
-        "ukf_velocity_tau_s": Param(0.88, "ukf: time constant of the velocity's decay, "
+        "ukf_velocity_tau_s": Param(0.868, "ukf: time constant of the velocity's decay, "
                                     "φ = exp(−dt/τ) per step (inf: constant velocity; fit: "
                                     "`robopursuit calibrate`)", "float", 0.0, math.inf, True),
         "ukf_gate_nis": Param(18.42, "ukf: restart a track from its measurement when the "
@@ -208,10 +208,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "ukf_backend": Param("auto", "ukf: batched implementation (auto: numba when "
                              "installed, else numpy; filterpy: the slow per-track reference)",
                              "choice", choices=("auto", "numpy", "numba", "filterpy")),
-        "polar_sigma_mps": Param(1.16, "polar: process σ of the target's displacement per "
+        "polar_sigma_mps": Param(1.17, "polar: process σ of the target's displacement per "
                                  "axis per second (fit: `robopursuit calibrate`)",
                                  "float", 0.0, 1e4, True),
-        "grid_sigma_mps": Param(1.16, "grid: diffusion σ of the target per axis per second "
+        "grid_sigma_mps": Param(1.17, "grid: diffusion σ of the target per axis per second "
                                 "(fit: `robopursuit calibrate`)", "float", 0.0, 1e4, True),
         "grid_uniform_mix": Param(1e-6, "grid: probability mixed in uniformly each step "
                                   "(respawns; recovery of a lost target)", "float", 0.0, 0.5),

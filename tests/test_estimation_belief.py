@@ -1,0 +1,157 @@
+"""Belief probability queries: exact forms, references and Monte Carlo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import integrate, stats
+from scipy.special import ndtr
+
+from robopursuit.estimation import Beliefs
+from robopursuit.estimation.belief import STANDARD_SAMPLES
+from robopursuit.estimation.probability import (
+    gaussian_cell_masses,
+    gaussian_prob_nearer,
+    gaussian_prob_within,
+)
+
+
+def _rotated(l1: float, l2: float, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    r = np.array([[c, -s], [s, c]])
+    return r @ np.diag([l1, l2]) @ r.T
+
+
+@pytest.mark.parametrize("sigma", [1e-6, 1e-3, 0.1, 1.0, 30.0])
+def test_prob_within_matches_noncentral_chi2_for_isotropic_gaussians(sigma: float) -> None:
+    dist = np.array([0.0, 0.01, 0.5, 1.0, 3.0, 10.0])
+    radius = np.array([0.01, 0.3, 1.0, 2.0, 5.0, 20.0])
+    d, r = np.meshgrid(dist, radius)
+    mean = np.stack([d.ravel(), np.zeros(d.size)], axis=1)
+    p = gaussian_prob_within(mean, np.eye(2) * sigma ** 2, np.zeros(2), r.ravel())
+    lam = (d.ravel() / sigma) ** 2
+    x = (r.ravel() / sigma) ** 2
+    with np.errstate(all="ignore"):
+        exact = np.where(lam > 0, stats.ncx2.cdf(x, 2, np.maximum(lam, 1e-300)),
+                         stats.chi2.cdf(x, 2))
+    ok = np.isfinite(exact)  # scipy's ncx2 gives NaN for some extreme (λ, x) ≥ 1e12
+    assert ok.mean() > 0.9
+    np.testing.assert_allclose(p[ok], exact[ok], atol=1e-9)
+    assert np.isfinite(p).all()
+
+
+def test_prob_within_matches_adaptive_quadrature_for_elongated_gaussians() -> None:
+    rng = np.random.default_rng(2)
+    for _ in range(25):
+        cov = _rotated(10 ** rng.uniform(-6, 1), 10 ** rng.uniform(-6, 1), rng.uniform(0, np.pi))
+        mean, r = rng.normal(0, 2, 2), rng.uniform(0.05, 4)
+        vx, cxy = cov[0, 0], cov[0, 1]
+        sy = np.sqrt(max(cov[1, 1] - cxy * cxy / vx, 1e-30))
+
+        def f(x: float, mean=mean, r=r, vx=vx, cxy=cxy, sy=sy) -> float:
+            h = np.sqrt(max(r * r - x * x, 0.0))
+            mu = mean[1] + cxy / vx * (x - mean[0])
+            return float(np.exp(-0.5 * (x - mean[0]) ** 2 / vx) / np.sqrt(2 * np.pi * vx)
+                         * (ndtr((h - mu) / sy) - ndtr((-h - mu) / sy)))
+
+        pts = [mean[0]] if abs(mean[0]) < r else None
+        ref, _ = integrate.quad(f, -r, r, points=pts, limit=500, epsabs=1e-13, epsrel=1e-12)
+        assert gaussian_prob_within(mean, cov, np.zeros(2), r) == pytest.approx(ref, abs=1e-9)
+
+
+def _draw(rng: np.random.Generator, mean: np.ndarray, cov: np.ndarray, n: int) -> np.ndarray:
+    return mean + rng.standard_normal((n, 2)) @ np.linalg.cholesky(cov).T
+
+
+def test_prob_within_agrees_with_a_large_monte_carlo() -> None:
+    rng = np.random.default_rng(1)
+    n = 400_000
+    for _ in range(6):
+        cov = _rotated(rng.uniform(0.01, 2), rng.uniform(0.01, 2), rng.uniform(0, np.pi))
+        mean, centre, r = rng.normal(0, 1, 2), rng.normal(0, 1, 2), rng.uniform(0.3, 3)
+        x = _draw(rng, mean, cov, n)
+        mc = np.mean(np.hypot(*(x - centre).T) < r)
+        se = np.sqrt(max(mc * (1 - mc), 1e-6) / n)
+        assert abs(gaussian_prob_within(mean, cov, centre, r) - mc) < 5 * se
+
+
+def test_prob_nearer_is_the_exact_half_plane_probability() -> None:
+    rng = np.random.default_rng(3)
+    cov = _rotated(0.5, 0.05, 0.7)
+    mean = np.array([1.0, 2.0])
+    a, b = np.array([0.0, 0.0]), np.array([3.0, 1.0])
+    x = _draw(rng, mean, cov, 400_000)
+    mc = np.mean(np.linalg.norm(x - a, axis=1) < np.linalg.norm(x - b, axis=1))
+    assert gaussian_prob_nearer(mean, cov, a, b) == pytest.approx(mc, abs=4e-3)
+    assert gaussian_prob_nearer(mean, cov, a, a) == 0.0
+
+
+def test_cell_masses_sum_to_the_box_probability_and_match_monte_carlo() -> None:
+    rng = np.random.default_rng(4)
+    cov = _rotated(0.8, 0.1, 0.4)
+    mean = np.array([3.2, 2.1])
+    xe, ye = np.arange(0, 7.0), np.arange(0, 5.0)
+    m = gaussian_cell_masses(mean[None], cov[None], xe, ye)[0]
+    x = _draw(rng, mean, cov, 400_000)
+    hist, _, _ = np.histogram2d(x[:, 1], x[:, 0], bins=[ye, xe])
+    np.testing.assert_allclose(m, hist / len(x), atol=4e-3)
+    narrow = gaussian_cell_masses(np.array([[2.5, 1.5]]), np.eye(2)[None] * 1e-8, xe, ye)[0]
+    assert narrow[1, 2] == pytest.approx(1.0, abs=1e-9)
+
+
+def _grid_beliefs(mass: np.ndarray, cell_m: float) -> Beliefs:
+    n = mass.shape[0]
+    return Beliefs(np.zeros((n, n, 2)), np.zeros((n, n, 2)), np.tile(np.eye(2), (n, n, 1, 1)),
+                   mass, cell_m)
+
+
+def test_grid_queries_sum_cell_masses() -> None:
+    mass = np.zeros((2, 2, 4, 5))
+    mass[0, 1, 2, 3] = 0.75  # cell centre (3.5, 2.5) with cell_m = 1
+    mass[0, 1, 0, 0] = 0.25  # (0.5, 0.5)
+    b = _grid_beliefs(mass, 1.0)
+    mask = np.zeros((4, 5), bool)
+    mask[2, 3] = True
+    assert b.prob_in_cells(0, mask)[1] == pytest.approx(0.75)
+    assert b.prob_within(0, np.array([3.5, 2.5]), 0.1)[1] == pytest.approx(0.75 / 9)
+    assert b.prob_within(0, np.array([3.5, 2.5]), 1.0)[1] == pytest.approx(0.75)
+    assert b.prob_nearer(0, np.array([0.0, 0.0]), np.array([5.0, 4.0]))[1] == pytest.approx(0.25)
+    s = b.samples(0, 128)[1]
+    assert np.mean((s[:, 0] > 3) & (s[:, 0] < 4) & (s[:, 1] > 2) & (s[:, 1] < 3)) == 0.75
+
+
+def test_gaussian_beliefs_batch_and_single_views_agree() -> None:
+    n = 3
+    rng = np.random.default_rng(5)
+    mean = rng.uniform(0, 5, (n, n, 2))
+    cov = np.stack([[_rotated(*rng.uniform(0.01, 1, 2), rng.uniform(0, 3)) for _ in range(n)]
+                    for _ in range(n)])
+    b = Beliefs(mean, np.zeros((n, n, 2)), cov)
+    point = np.array([2.0, 2.0])
+    batch = b.prob_within(1, point, 1.5)
+    single = [b.of(1, j).prob_within(point, 1.5) for j in range(n)]
+    np.testing.assert_allclose(batch, single)
+    mask = np.zeros((6, 6), bool)
+    mask[1:4, 2:5] = True
+    np.testing.assert_allclose(b.prob_in_cells(1, mask),
+                               [b.of(1, j).prob_in_cells(mask) for j in range(n)])
+    a_pt, b_pt = np.array([0.0, 1.0]), np.array([4.0, 3.0])
+    np.testing.assert_allclose(b.prob_nearer(1, a_pt, b_pt),
+                               [b.of(1, j).prob_nearer(a_pt, b_pt) for j in range(n)])
+    per_target = b.prob_within(1, mean[1], np.full(n, 1e3))
+    np.testing.assert_allclose(per_target, 1.0)
+
+
+def test_samples_are_deterministic_antithetic_and_have_the_belief_moments() -> None:
+    assert np.allclose(STANDARD_SAMPLES[:128], -STANDARD_SAMPLES[128:])
+    cov = _rotated(0.5, 0.1, 0.3)
+    b = Beliefs(np.full((1, 1, 2), 2.0), np.zeros((1, 1, 2)), cov[None, None])
+    s1, s2 = b.samples(0), b.samples(0)
+    np.testing.assert_array_equal(s1, s2)
+    np.testing.assert_allclose(s1[0].mean(axis=0), [2.0, 2.0], atol=1e-12)
+    np.testing.assert_allclose(np.cov(s1[0].T), cov, rtol=0.25)
+    few = b.samples(0, 64)[0]
+    np.testing.assert_allclose(few.mean(axis=0), [2.0, 2.0], atol=1e-12)  # still antithetic
+    assert b.samples(0, 1001).shape == (1, 1001, 2)
+    drawn = b.samples(0, 1000, np.random.default_rng(0))
+    assert drawn.shape == (1, 1000, 2)

@@ -1,0 +1,126 @@
+"""Benchmark: µs per track update (predict + update) of the UKF implementations.
+
+Runs the per-track filterpy reference (`FilterpyUKFBank`) and the batched implementation
+(`BatchedUKF`, NumPy and — when installed — numba) on the same synthetic tracks: targets
+2–8 m from their observers moving at constant velocity with white acceleration, measured
+in range and bearing every step with a 5 % dropout. Prints one table; the ratio is
+filterpy's time over the batched one's. Also prints the full `ukf` estimator step (predict,
+update, beliefs) for a 5-robot world (20 pairs), which is what the control loop pays.
+
+    python tools/bench_estimation.py [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from robopursuit.estimation.ukf import HAVE_NUMBA, BatchedUKF, FilterpyUKFBank, UKFParams
+from robopursuit.geometry import wrap_angle
+
+DT_S = 0.1
+PARAMS = UKFParams(accel_sigma_mps2=5.4, velocity_tau_s=0.88)
+
+
+def scenario(n_tracks: int, steps: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """Synthetic truth and measurements for `n_tracks` tracks over `steps` steps."""
+    rng = np.random.default_rng(seed)
+    own = rng.uniform(0, 20, (n_tracks, 2))
+    ang = rng.uniform(-np.pi, np.pi, n_tracks)
+    rng_m = rng.uniform(2, 8, n_tracks)
+    pos = own + np.stack([rng_m * np.cos(ang), rng_m * np.sin(ang)], 1)
+    vel = rng.normal(0, 1.0, (n_tracks, 2))
+    zr, zb, vr, mask = [], [], [], []
+    for _ in range(steps):
+        a = rng.normal(0, 2.0, (n_tracks, 2))
+        pos = pos + vel * DT_S + a * DT_S ** 2 / 2
+        vel = vel + a * DT_S
+        d = np.hypot(*(pos - own).T)
+        sd = 0.15 + 0.02 * d
+        zr.append(d + sd * rng.standard_normal(n_tracks))
+        zb.append(wrap_angle(np.arctan2(pos[:, 1] - own[:, 1], pos[:, 0] - own[:, 0])
+                             + 0.05 * rng.standard_normal(n_tracks)))
+        vr.append(sd ** 2)
+        mask.append(rng.random(n_tracks) > 0.05)
+    x0 = np.zeros((n_tracks, 4))
+    x0[:, :2] = pos
+    p0 = np.tile(np.diag([0.1, 0.1, 2.0, 2.0]), (n_tracks, 1, 1))
+    return {"own": own, "zr": np.array(zr), "zb": np.array(zb), "vr": np.array(vr),
+            "mask": np.array(mask), "x0": x0, "p0": p0}
+
+
+def time_bank(bank: BatchedUKF | FilterpyUKFBank, sc: dict[str, np.ndarray],
+              repeats: int) -> float:
+    """Best-of-`repeats` seconds per (predict + update) step."""
+    n = sc["x0"].shape[0]
+    best = np.inf
+    for _ in range(repeats):
+        bank.set_state(np.ones(n, bool), sc["x0"], sc["p0"])
+        t0 = time.perf_counter()
+        for k in range(sc["zr"].shape[0]):
+            bank.predict(DT_S)
+            bank.update(sc["own"], sc["zr"][k], sc["zb"][k], sc["vr"][k], 0.05 ** 2,
+                        sc["mask"][k])
+        best = min(best, (time.perf_counter() - t0) / sc["zr"].shape[0])
+    return best
+
+
+def estimator_step_us(repeats: int) -> dict[str, float]:
+    """µs per full `ukf` estimator step on the 5-robot classic world (20 pairs)."""
+    from robopursuit.estimation import make_estimator
+    from robopursuit.estimation.evaluation import record_episodes
+    from robopursuit.world import load_world
+
+    world = load_world("classic").with_overrides(game={"time_limit_s": 20.0})
+    trace = record_episodes(world, 1)[0]
+    out = {}
+    backends = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+    for backend in backends:
+        w = world.with_overrides(estimation={"ukf_backend": backend})
+        est = make_estimator("ukf", w, np.random.default_rng(0))
+        best = np.inf
+        for _ in range(repeats + 1):  # the first pass warms up (numba loads its cache)
+            est.reset(trace.own[0])
+            est.update(trace.own[0], trace.measurements[0])
+            t0 = time.perf_counter()
+            for k in range(1, len(trace.own)):
+                est.predict(trace.own[k], trace.dt_s)
+                est.update(trace.own[k], trace.measurements[k])
+                est.beliefs()
+            best = min(best, (time.perf_counter() - t0) / (len(trace.own) - 1))
+        out[backend] = best * 1e6
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help="best of this many runs")
+    args = parser.parse_args()
+    batched = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+    print(f"UKF, 4-D state, range/bearing, µs per track per step (predict + update); "
+          f"best of {args.repeats}; numba {'on' if HAVE_NUMBA else 'not installed'}")
+    header = f"{'tracks':>7} {'filterpy':>10}" + "".join(
+        f" {b:>9} {'ratio':>7}" for b in batched)
+    print(header)
+    for n in (20, 200, 2000):
+        steps_fp = max(3, 2000 // n)
+        sc = scenario(n, max(steps_fp, 60))
+        sc_fp = {**sc, **{k: sc[k][:steps_fp] for k in ("zr", "zb", "vr", "mask")}}
+        fp = time_bank(FilterpyUKFBank(n, PARAMS), sc_fp, max(1, args.repeats // 2)) / n
+        row = f"{n:>7d} {fp * 1e6:>10.2f}"
+        for b in batched:
+            bank = BatchedUKF(n, PARAMS, b)
+            time_bank(bank, {**sc, "zr": sc["zr"][:2], "zb": sc["zb"][:2]}, 1)  # warm up
+            t = time_bank(bank, sc, args.repeats) / n
+            row += f" {t * 1e6:>9.3f} {fp / t:>6.0f}×"
+        print(row)
+    steps = estimator_step_us(args.repeats)
+    print("ukf estimator, classic (5 robots, 20 pairs), µs per control step "
+          "(predict + update + beliefs): "
+          + ", ".join(f"{b} {us:.1f}" for b, us in steps.items()))
+
+
+if __name__ == "__main__":
+    main()
