@@ -94,6 +94,25 @@ def estimator_step_us(repeats: int) -> dict[str, float]:
     return out
 
 
+def ukf_rows(repeats: int, sizes: tuple[int, ...] = (20, 200, 2000)
+             ) -> list[tuple[int, float, dict[str, float]]]:
+    """(tracks, filterpy µs/track, {batched backend: µs/track}) for each size."""
+    batched = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+    rows = []
+    for n in sizes:
+        steps_fp = max(3, 2000 // n)
+        sc = scenario(n, max(steps_fp, 60))
+        sc_fp = {**sc, **{k: sc[k][:steps_fp] for k in ("zr", "zb", "vr", "mask")}}
+        fp = time_bank(FilterpyUKFBank(n, PARAMS), sc_fp, max(1, repeats // 2)) / n
+        fast = {}
+        for b in batched:
+            bank = BatchedUKF(n, PARAMS, b)
+            time_bank(bank, {**sc, "zr": sc["zr"][:2], "zb": sc["zb"][:2]}, 1)  # warm up
+            fast[b] = time_bank(bank, sc, repeats) / n * 1e6
+        rows.append((n, fp * 1e6, fast))
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="best of this many runs")
@@ -104,18 +123,9 @@ def main() -> None:
     header = f"{'tracks':>7} {'filterpy':>10}" + "".join(
         f" {b:>9} {'ratio':>7}" for b in batched)
     print(header)
-    for n in (20, 200, 2000):
-        steps_fp = max(3, 2000 // n)
-        sc = scenario(n, max(steps_fp, 60))
-        sc_fp = {**sc, **{k: sc[k][:steps_fp] for k in ("zr", "zb", "vr", "mask")}}
-        fp = time_bank(FilterpyUKFBank(n, PARAMS), sc_fp, max(1, args.repeats // 2)) / n
-        row = f"{n:>7d} {fp * 1e6:>10.2f}"
-        for b in batched:
-            bank = BatchedUKF(n, PARAMS, b)
-            time_bank(bank, {**sc, "zr": sc["zr"][:2], "zb": sc["zb"][:2]}, 1)  # warm up
-            t = time_bank(bank, sc, args.repeats) / n
-            row += f" {t * 1e6:>9.3f} {fp / t:>6.0f}×"
-        print(row)
+    for n, fp, fast in ukf_rows(args.repeats):
+        print(f"{n:>7d} {fp:>10.2f}" + "".join(f" {fast[b]:>9.3f} {fp / fast[b]:>6.0f}×"
+                                               for b in batched))
     steps = estimator_step_us(args.repeats)
     print("ukf estimator, classic (5 robots, 20 pairs), µs per control step "
           "(predict + update + beliefs): "
