@@ -16,10 +16,9 @@ This is the only module that imports pymunk; it hands out plain arrays.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pymunk
+from pymunk import batch
 
 from robopursuit.world import World
 
@@ -28,6 +27,8 @@ _ROBOT_CATEGORY = 0b01
 #: Contact penetration the solver leaves alone, in metres (pymunk's default of 0.1 is
 #: made for pixels, not metres).
 _COLLISION_SLOP_M = 0.002
+_SOLVER_ITERATIONS = 5
+_STATE_FIELDS = batch.BodyFields.POSITION | batch.BodyFields.VELOCITY
 
 
 class Physics:
@@ -46,7 +47,10 @@ class Physics:
         space.gravity = (0.0, 0.0)
         space.damping = world.physics.damping
         space.collision_slop = _COLLISION_SLOP_M
-        space.iterations = 10
+        # Robots touch only static walls (they pass through each other): no stacks, at most
+        # two contacts at a corner, which a few solver iterations settle. Chipmunk's default
+        # of 10 is for stacking.
+        space.iterations = _SOLVER_ITERATIONS
         self.space = space
         self._add_walls()
 
@@ -63,10 +67,20 @@ class Physics:
             space.add(body, shape)
             self.bodies.append(body)
         tau = world.physics.motor_time_constant_s
-        self._gain = [r.mass_kg / tau for r in world.robots]  # force per m/s of velocity error
-        self._max_force = [r.max_force_n for r in world.robots]
+        # Force per m/s of velocity error, and the motors' limit, as (N, 1) and (N,) arrays.
+        self._gain = np.array([[r.mass_kg / tau] for r in world.robots])
+        self._max_force = np.array([r.max_force_n for r in world.robots])
+        self._force_buffer = batch.Buffer()
+        self._state_buffer = batch.Buffer()
         self._position = np.zeros((world.n_robots, 2))
         self._velocity = np.zeros((world.n_robots, 2))
+        # Batch calls address every body of the space (the static one too) in the space's
+        # own order, which is fixed once the bodies are added: find our robots' rows.
+        ids = batch.Buffer()
+        batch.get_space_bodies(space, batch.BodyFields.BODY_ID, ids)
+        row_of = {int(i): k for k, i in enumerate(np.frombuffer(ids.int_buf(), dtype=np.int64))}
+        self._rows = np.array([row_of[b.id] for b in self.bodies])
+        self._forces = np.zeros((len(row_of), 2))
         self.reset()
 
     def _add_walls(self) -> None:
@@ -115,39 +129,37 @@ class Physics:
             desired_velocity_mps: (N, 2) what each robot's controller asks for.
             max_speed_mps: (N,) each robot's top speed now (scared pursuers are slower).
         """
-        # Plain floats, one body at a time: with a handful of bodies, NumPy's per-call
-        # overhead would cost more than the arithmetic.
-        forces = []
-        for body, (dvx, dvy), gain, fmax, vmax in zip(
-                self.bodies, desired_velocity_mps.tolist(), self._gain, self._max_force,
-                max_speed_mps.tolist(), strict=True):
-            speed = math.hypot(dvx, dvy)
-            if speed > vmax:
-                dvx, dvy = dvx * vmax / speed, dvy * vmax / speed
-            vx, vy = body.velocity
-            fx, fy = (dvx - vx) * gain, (dvy - vy) * gain
-            f = math.hypot(fx, fy)
-            if f > fmax:
-                fx, fy = fx * fmax / f, fy * fmax / f
-            forces.append((body, (fx, fy)))
+        desired = np.asarray(desired_velocity_mps, dtype=float)
+        limit = np.asarray(max_speed_mps, dtype=float)
+        speed = np.hypot(desired[:, 0], desired[:, 1])
+        desired = desired * np.minimum(1.0, limit / np.maximum(speed, 1e-12))[:, None]
+        force = (desired - self._velocity) * self._gain
+        norm = np.hypot(force[:, 0], force[:, 1])
+        force *= np.minimum(1.0, self._max_force / np.maximum(norm, 1e-12))[:, None]
         # The motor command is held for the whole control step (a zero-order hold, as a
-        # controller running at the control rate gives); Chipmunk clears forces after
-        # every step, so it is re-applied each substep.
+        # controller running at the control rate gives). Chipmunk clears forces after every
+        # step, so it is re-applied each substep, for all bodies in one batch call.
+        self._forces[self._rows] = force
+        self._force_buffer.set_float_buf(self._forces.tobytes())
         for _ in range(self.substeps):
-            for body, force in forces:
-                body.force = force
+            batch.set_space_bodies(self.space, batch.BodyFields.FORCE, self._force_buffer)
             self.space.step(self._sub_dt)
+        self._read()
         # Under a held force the velocity only moves towards a desired velocity that is
         # within the limit, so only a collision can push it over: clamp once, at the end.
-        for body, vmax in zip(self.bodies, max_speed_mps.tolist(), strict=True):
-            v = body.velocity
-            if v.length > vmax:
-                body.velocity = v.scale_to_length(vmax)
-        self._read()
+        over = np.hypot(self._velocity[:, 0], self._velocity[:, 1]) > limit
+        for k in np.flatnonzero(over):
+            body = self.bodies[k]
+            body.velocity = body.velocity.scale_to_length(float(limit[k]))
+            self._velocity[k] = tuple(body.velocity)
 
     def _read(self) -> None:
-        self._position[:] = [tuple(b.position) for b in self.bodies]
-        self._velocity[:] = [tuple(b.velocity) for b in self.bodies]
+        self._state_buffer.clear()
+        batch.get_space_bodies(self.space, _STATE_FIELDS, self._state_buffer)
+        state = np.frombuffer(self._state_buffer.float_buf(), dtype=np.float64).reshape(-1, 4)
+        mine = state[self._rows]
+        self._position[:] = mine[:, :2]
+        self._velocity[:] = mine[:, 2:]
 
     @property
     def positions_m(self) -> np.ndarray:
