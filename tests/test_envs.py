@@ -12,11 +12,14 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import robopursuit
+from robopursuit.behaviors import BehaviorSet
 from robopursuit.envs import ENV_IDS
+from robopursuit.features import FeatureMap
 from robopursuit.navigation import Move, NavigationGrid
-from robopursuit.world import WorldError
+from robopursuit.world import ESTIMATORS, WorldError
 
 MOTION_IDS = ["robopursuit/PursuerMotion-v0", "robopursuit/EvaderMotion-v0"]
+BEHAVIOR_IDS = ["robopursuit/Pursuer-v0", "robopursuit/Evader-v0"]
 
 
 def rollout(env: gym.Env, seed: int, steps: int) -> list[tuple]:
@@ -64,14 +67,15 @@ def test_module_prefix_makes_an_env_without_a_prior_import() -> None:
 @pytest.mark.parametrize("env_id", MOTION_IDS)
 @pytest.mark.parametrize("action_type", ["discrete", "continuous"])
 def test_motion_envs_pass_check_env_without_warnings(env_id: str, action_type: str) -> None:
-    env = gym.make(env_id, world="small", action_type=action_type)
+    env = gym.make(env_id, world="small", action_type=action_type, render_mode="rgb_array")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
 
 
 def test_check_env_on_a_non_square_world() -> None:
-    env = gym.make("robopursuit/EvaderMotion-v0", world="corridors", action_type="continuous")
+    env = gym.make("robopursuit/EvaderMotion-v0", world="corridors", action_type="continuous",
+                   render_mode="rgb_array")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
@@ -275,3 +279,217 @@ def test_vector_envs_match_single_envs(mode: str) -> None:
         assert info["positions_m"].shape == (2, 3, 2)
     finally:
         venv.close()
+
+
+def test_rgb_array_frames_follow_the_arena_shape() -> None:
+    env = gym.make("robopursuit/PursuerMotion-v0", world="corridors", render_mode="rgb_array")
+    env.reset(seed=0)
+    first = env.render()
+    for _ in range(10):
+        env.step(int(Move.EAST))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    w, h = env.unwrapped.world.arena.width_m, env.unwrapped.world.arena.height_m
+    assert frame.shape[1] > frame.shape[0]  # 26 x 7 m: wider than tall
+    assert frame.shape[1] / frame.shape[0] == pytest.approx(w / h, rel=0.02)
+    assert not np.array_equal(first, frame)  # the robots moved
+    plain = gym.make("robopursuit/PursuerMotion-v0", world="small").unwrapped
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert plain.render() is None
+
+
+class _Scripted:
+    """A controller that replays a list of moves (to drive a bare `Simulation`)."""
+
+    uses_truth = False
+
+    def __init__(self, moves: list[int]) -> None:
+        self.moves = moves
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.k = 0
+
+    def decide(self, obs) -> int:
+        self.k += 1
+        return self.moves[self.k - 1]
+
+    def feedback(self, reward: float, obs, done: bool) -> None:
+        pass
+
+
+def test_the_env_is_the_simulation_the_cli_runs(worlds) -> None:
+    """Same seed, same moves: the env's episode is a bare Simulation's, bit for bit."""
+    moves = [int(m) for m in np.random.default_rng(0).integers(0, 5, 400)]
+    env = gym.make("robopursuit/PursuerMotion-v0", world="small").unwrapped
+    env.reset(seed=9)
+    sim_seed = int(np.random.default_rng(9).integers(0, 2**63 - 1, size=2)[0])
+    sim = robopursuit.Simulation(worlds["small"], controllers={0: _Scripted(moves)})
+    sim.reset(sim_seed)
+    for move in moves:
+        _, reward, terminated, truncated, info = env.step(move)
+        rec = sim.step()
+        np.testing.assert_array_equal(info["positions_m"], rec.positions_m)
+        np.testing.assert_array_equal(env.sim.record.beliefs.mean_m, rec.beliefs.mean_m)
+        assert reward == rec.rewards[0]
+        if terminated or truncated:
+            assert rec.done
+            break
+
+
+@pytest.mark.parametrize("estimator", ESTIMATORS)
+def test_every_estimator_gives_observations_inside_the_bounds(estimator: str) -> None:
+    env = gym.make("robopursuit/EvaderMotion-v0", world="small", estimator=estimator)
+    obs, _ = env.reset(seed=0)
+    env.action_space.seed(0)
+    for _ in range(60):
+        assert env.observation_space.contains(obs), estimator
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            break
+    assert env.observation_space.contains(obs)
+
+
+# -- the behavior level ------------------------------------------------------------------
+
+@pytest.mark.parametrize("env_id", BEHAVIOR_IDS)
+def test_behavior_envs_pass_check_env_with_render(env_id: str) -> None:
+    env = gym.make(env_id, world="small", render_mode="rgb_array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+
+
+def test_behavior_check_env_on_a_non_square_world() -> None:
+    env = gym.make("robopursuit/Pursuer-v0", world="corridors", robot="pursuer_2",
+                   estimator="raw", render_mode="rgb_array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+    assert env.unwrapped.index == 2
+
+
+@pytest.mark.parametrize("env_id", BEHAVIOR_IDS)
+def test_behavior_env_same_seed_same_rollout(env_id: str) -> None:
+    a = rollout(gym.make(env_id, world="small"), seed=11, steps=700)
+    b = rollout(gym.make(env_id, world="small"), seed=11, steps=700)
+    assert_same(a, b)
+    assert any(t or u for _, _, t, u, _ in a)
+
+
+@pytest.mark.parametrize("env_id", BEHAVIOR_IDS)
+def test_spaces_follow_the_world_lists_and_features(env_id: str, small) -> None:
+    env = gym.make(env_id, world=small).unwrapped
+    role = env.role
+    assert env.behavior_names == tuple(small.params["behaviors"][role])
+    assert env.action_space.n == len(env.behavior_names)
+    assert env.observation_names == FeatureMap(small, env.sim.navigation, env.index).names
+    assert env.observation_space.shape == (len(env.observation_names),)
+    assert env.observation_space is env.observation_space
+    assert (env.observation_space.low == 0).all() and (env.observation_space.high == 1).all()
+    obs, _ = env.reset(seed=0)
+    done = False
+    env.action_space.seed(0)
+    while not done:
+        assert env.observation_space.contains(obs)
+        assert obs[-1] == 1.0  # the bias feature
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        done = terminated or truncated
+
+
+def test_the_chosen_behavior_is_reported_and_recorded() -> None:
+    env = gym.make("robopursuit/Evader-v0", world="small", behaviors=["flee", "collect"])
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(1)
+    assert info["behavior"] == "collect"
+    assert env.unwrapped.sim.record.decisions[env.unwrapped.index] == {"behavior": "collect"}
+    with pytest.raises(ValueError, match="unknown evader behavior"):
+        gym.make("robopursuit/Evader-v0", world="small", behaviors=["chase"])
+
+
+class _FixedBehavior:
+    """One behavior all the time, as a controller of a bare `Simulation`."""
+
+    uses_truth = False
+
+    def __init__(self, behaviors: BehaviorSet, b: int, seed: int) -> None:
+        self.behaviors, self.b, self.seed = behaviors, b, seed
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.behaviors.reset(np.random.default_rng(self.seed))
+
+    def decide(self, obs):
+        return self.behaviors.command(self.b, obs)
+
+    def feedback(self, reward: float, obs, done: bool) -> None:
+        pass
+
+
+def test_the_env_is_the_simulation_with_a_behavior_controller(small) -> None:
+    """Always `intercept` through the env = a bare Simulation whose pursuer intercepts."""
+    env = gym.make("robopursuit/Pursuer-v0", world=small).unwrapped
+    b = env.behavior_names.index("intercept")
+    obs, _ = env.reset(seed=4)
+    sim_seed, part_seed = (int(s) for s in np.random.default_rng(4).integers(0, 2**63 - 1, 2))
+    sim = robopursuit.Simulation(small)
+    fixed = _FixedBehavior(BehaviorSet(small, sim.navigation, 0), b, part_seed)
+    sim = robopursuit.Simulation(small, controllers={0: fixed})
+    fixed.behaviors = BehaviorSet(small, sim.navigation, 0)
+    sim.reset(sim_seed)
+    features = FeatureMap(small, sim.navigation, 0)
+    np.testing.assert_array_equal(obs, features(sim.observation(0)).astype(np.float32))
+    done = False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(b)
+        rec = sim.step()
+        np.testing.assert_array_equal(info["positions_m"], rec.positions_m)
+        np.testing.assert_array_equal(obs, features(sim.observation(0)).astype(np.float32))
+        assert reward == rec.rewards[0]
+        done = terminated or truncated
+    assert rec.done and info["score"] == sim.result().score
+
+
+def test_teammates_and_the_evader_can_be_given(small) -> None:
+    env = gym.make("robopursuit/Pursuer-v0", world=small,
+                   opponents={"pursuer_1": "random", "evader": "random"}).unwrapped
+    assert type(env.sim.controllers[1]).__name__ == "RandomMover"
+    assert type(env.sim.controllers[2]).__name__ == "RandomMover"
+    env.reset(seed=0)
+    env.step(0)
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_vector_behavior_envs(mode: str) -> None:
+    venv = gym.make_vec("robopursuit/Pursuer-v0", num_envs=2, vectorization_mode=mode,
+                        world="small")
+    try:
+        obs, _ = venv.reset(seed=0)
+        assert obs.shape == (2, venv.single_observation_space.shape[0])
+        for _ in range(30):
+            obs, rewards, *_ = venv.step(venv.action_space.sample())
+        assert obs.dtype == np.float32 and rewards.shape == (2,)
+        assert ((obs >= 0) & (obs <= 1)).all()
+    finally:
+        venv.close()
+
+
+def test_hold_steps_carries_a_behavior_out_for_k_control_steps(small) -> None:
+    one = gym.make("robopursuit/Pursuer-v0", world=small).unwrapped
+    five = gym.make("robopursuit/Pursuer-v0", world=small, hold_steps=5).unwrapped
+    one.reset(seed=3)
+    five.reset(seed=3)
+    for _ in range(6):
+        rewards = [one.step(2)[1] for _ in range(5)]
+        _, reward, _, _, info = five.step(2)
+        assert info["step"] == one.sim.record.step
+        assert reward == pytest.approx(sum(rewards))
+        np.testing.assert_array_equal(info["positions_m"], one.sim.record.positions_m)
+    with pytest.raises(ValueError, match="hold_steps"):
+        gym.make("robopursuit/Pursuer-v0", world=small, hold_steps=0)
+
+
+def test_info_seed_replays_the_episode_with_the_world_controllers(small) -> None:
+    env = gym.make("robopursuit/Pursuer-v0", world=small).unwrapped
+    _, info = env.reset(seed=21)
+    assert info["seed"] == env.sim.seed
+    result = robopursuit.Simulation(small).run_episode(info["seed"])
+    assert result.seed == info["seed"]

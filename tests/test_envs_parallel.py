@@ -9,14 +9,15 @@ import numpy as np
 import pytest
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from robopursuit.envs import MotionParallelEnv
+from robopursuit.envs import BehaviorParallelEnv, MotionParallelEnv
 
 with warnings.catch_warnings():
     # `import pettingzoo.test` imports connect_four, which warns about its deprecation.
     warnings.simplefilter("ignore", DeprecationWarning)
     from pettingzoo.test import api_test, parallel_api_test
 
-CONSTRUCTORS: dict[str, Callable[..., object]] = {"motion": MotionParallelEnv}
+CONSTRUCTORS: dict[str, Callable[..., object]] = {"behavior": BehaviorParallelEnv,
+                                                  "motion": MotionParallelEnv}
 
 
 def rollout(env, seed: int, steps: int) -> list[tuple]:
@@ -51,18 +52,24 @@ def assert_same(a, b) -> None:
 
 
 @pytest.mark.parametrize("level", sorted(CONSTRUCTORS))
-def test_parallel_api_test_passes_with_no_arguments(level: str) -> None:
+def test_both_levels_construct_with_no_arguments(level: str) -> None:
     env = CONSTRUCTORS[level]()
     assert env.world.name == "classic"
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        parallel_api_test(env, num_cycles=1000)
+    observations, _ = env.reset(seed=0)
+    assert set(observations) == set(env.possible_agents)
+    for _ in range(20):
+        env.step({a: env.action_space(a).sample() for a in env.agents})
 
 
-@pytest.mark.parametrize("level", sorted(CONSTRUCTORS))
-def test_parallel_api_test_passes_on_a_non_square_world(level: str) -> None:
-    kwargs = {"action_type": "continuous"} if level == "motion" else {}
-    env = CONSTRUCTORS[level]("corridors", estimator="raw", sensor_noise=2.0, **kwargs)
+@pytest.mark.parametrize(("level", "world", "kwargs"), [
+    ("motion", None, {}),  # no arguments: the default world, classic
+    ("behavior", "small", {}),
+    ("motion", "corridors", {"action_type": "continuous", "estimator": "raw",
+                             "sensor_noise": 2.0}),
+    ("behavior", "corridors", {"estimator": "raw", "sensor_noise": 2.0}),
+])
+def test_parallel_api_test_passes(level: str, world: str | None, kwargs: dict) -> None:
+    env = CONSTRUCTORS[level]() if world is None else CONSTRUCTORS[level](world, **kwargs)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         parallel_api_test(env, num_cycles=1000)
@@ -73,9 +80,12 @@ def test_the_aec_conversion_passes_api_test(level: str) -> None:
     env = parallel_to_aec(CONSTRUCTORS[level]("small"))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        # The world names its robots pursuer_0, ..., evader; PettingZoo only recommends
-        # `<name>_<number>` for every agent, and the evader is one of a kind.
+        # Two recommendations that do not fit a game of two roles: the world names its
+        # robots pursuer_0, ..., evader (the evader is one of a kind, no `_<number>`),
+        # and a pursuer's features differ from the evader's (so do their sizes).
         warnings.filterwarnings("ignore", message="We recommend agents to be named")
+        warnings.filterwarnings("ignore", message="Agents have different observation space")
+        warnings.filterwarnings("ignore", message="Observations are different shapes")
         api_test(env, num_cycles=1000)
 
 
@@ -119,3 +129,28 @@ def test_step_needs_an_action_for_every_live_agent() -> None:
     env.reset(seed=0)
     with pytest.raises(ValueError, match="missing"):
         env.step({"evader": 0})
+
+
+def test_rgb_array_render() -> None:
+    env = MotionParallelEnv("corridors", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.shape[1] > frame.shape[0]
+    assert MotionParallelEnv("small").render() is None
+
+
+def test_behavior_agents_choose_from_their_role_list(worlds) -> None:
+    env = BehaviorParallelEnv(worlds["small"], behaviors={"evader": ["flee", "collect"]})
+    assert env.behavior_names["evader"] == ("flee", "collect")
+    pursuer_list = tuple(worlds["small"].params["behaviors"]["pursuer"])
+    assert env.behavior_names["pursuer_0"] == pursuer_list
+    assert env.action_space("evader").n == 2
+    env.reset(seed=0)
+    assert env.observation_names["evader"][-1] == "bias"
+    _, _, _, _, infos = env.step({"pursuer_0": 0, "pursuer_1": 1, "evader": 1})
+    assert [infos[a]["behavior"] for a in env.possible_agents] == ["chase", "intercept",
+                                                                    "collect"]
+    assert env.sim.record.decisions[2] == {"behavior": "collect"}
+    with pytest.raises(ValueError, match="roles"):
+        BehaviorParallelEnv("small", behaviors={"ghost": ["chase"]})

@@ -118,9 +118,13 @@ class DrivenByCaller:
 
     def __init__(self, name: str) -> None:
         self.name = name
+        #: What the caller chose, copied by the simulation into `StepRecord.decisions`
+        #: (e.g. ``{"behavior": "chase"}``), so recordings show it.
+        self.last_decision: dict[str, object] = {}
 
     def reset(self, rng: np.random.Generator) -> None:
         del rng  # nothing to randomize: the caller decides
+        self.last_decision = {}
 
     def decide(self, obs: Observation) -> Command:
         raise RuntimeError(f"{self.name} is driven by the env's caller; pass its command to "
@@ -333,7 +337,9 @@ def step_info(sim: Simulation, index: int | None) -> dict[str, object]:
     """The evaluation side channel: the true state and the score (never an observation).
 
     Keys: ``score`` (the game score so far, the evader's side), ``outcome``
-    ("captured", "cleared", "timeout", or "" while the episode goes on), ``step``,
+    ("captured", "cleared", "timeout", or "" while the episode goes on), ``seed`` (the
+    episode's simulation seed: ``Simulation.run_episode(seed)`` replays the world's own
+    controllers on the same noise), ``step`` (control steps),
     ``time_s``, ``positions_m`` and ``velocities_mps`` (N, 2) true state,
     ``pellets_left`` (count), and for a robot `index`, ``belief_error_m`` (N,) the distance
     between its believed and the true position of every robot.
@@ -343,6 +349,7 @@ def step_info(sim: Simulation, index: int | None) -> dict[str, object]:
     info: dict[str, object] = {
         "score": float(rec.game.score) if rec.game is not None else 0.0,
         "outcome": (rec.game.outcome or "") if rec.game is not None else "",
+        "seed": int(sim.seed),
         "step": rec.step,
         "time_s": float(rec.time_s),
         "positions_m": rec.positions_m.copy(),

@@ -37,7 +37,9 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
     `_command`; see `MotionEnv` and `BehaviorEnv` for the user manual.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    #: Control steps one `step` carries an action out for (see `BehaviorEnv`).
+    hold_steps = 1
 
     def __init__(self, role: str, world: str | Path | World = "classic",
                  robot: str | None = None, estimator: str | None = None,
@@ -88,13 +90,19 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         return self._encode(obs), self._info()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, object]]:
-        """Carry out `action` for one control step; the other robots ask their controllers."""
-        command = self._command(action, self.sim.observation(self.index))
-        rec = self.sim.step(commands={self.index: command})
-        terminated, truncated = episode_flags(rec)
+        """Carry out `action` for `hold_steps` control steps (fewer when the episode ends);
+        the other robots ask their controllers. The reward is the sum over those steps."""
+        reward = 0.0
+        terminated = truncated = False
+        for _ in range(self.hold_steps):
+            command = self._command(action, self.sim.observation(self.index))
+            rec = self.sim.step(commands={self.index: command})
+            reward += float(rec.rewards[self.index])
+            terminated, truncated = episode_flags(rec)
+            if terminated or truncated:
+                break
         obs = self.sim.observation(self.index)
-        return (self._encode(obs), float(rec.rewards[self.index]), terminated, truncated,
-                self._info())
+        return self._encode(obs), reward, terminated, truncated, self._info()
 
     def _info(self) -> dict[str, object]:
         return {**step_info(self.sim, self.index), **self._extra_info()}

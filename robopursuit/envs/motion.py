@@ -119,13 +119,16 @@ class MotionEnv(SingleRobotEnv):
     * `opponents`: who drives the other robots: a baseline name (``"random"``), a
       `Controller`, a callable `Observation -> command`, or a mapping from robot names
       (or ``"pursuer"`` for all pursuers) to these; default: the world's controllers.
-    * `render_mode`: None, or ``"rgb_array"`` when the renderer is available.
+    * `render_mode`: None, or ``"rgb_array"``: `render()` returns an (H, W, 3) uint8
+      frame of the arena, the robots' true positions and the driven robot's beliefs
+      (2σ ellipses).
 
     ## Info
 
-    ``score``, ``outcome``, ``step``, ``time_s``, true ``positions_m`` and
-    ``velocities_mps`` (N, 2), ``pellets_left`` and ``belief_error_m`` (N,): for
-    evaluation only.
+    ``score`` (the game score so far), ``outcome`` ("captured", "cleared", "timeout";
+    "" while running), ``seed`` (the episode's simulation seed), ``step``, ``time_s``,
+    true ``positions_m`` and ``velocities_mps`` (N, 2), ``pellets_left`` and
+    ``belief_error_m`` (N,, the driven robot's belief errors): for evaluation only.
 
     ## Version History
 

@@ -3,10 +3,20 @@
 Two levels, as in the gymnasium envs: `MotionParallelEnv` (moves or velocities, beliefs
 as observations) and `BehaviorParallelEnv` (behaviors, features as observations). Both
 translate one `step(actions)` into one `Simulation.step(commands=...)` for all robots.
+
+```python
+from robopursuit.envs import BehaviorParallelEnv
+env = BehaviorParallelEnv()                     # world "classic"
+observations, infos = env.reset(seed=0)
+while env.agents:
+    actions = {a: env.action_space(a).sample() for a in env.agents}
+    observations, rewards, terminations, truncations, infos = env.step(actions)
+```
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -15,6 +25,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from robopursuit.behaviors import BehaviorSet
 from robopursuit.controllers import Command, Observation
 from robopursuit.envs._adapter import (
     SEED_BOUND,
@@ -28,6 +39,7 @@ from robopursuit.envs._adapter import (
     step_info,
 )
 from robopursuit.envs.base import FRAME_SIZE_PX
+from robopursuit.features import FeatureMap
 from robopursuit.world import World
 
 
@@ -39,7 +51,7 @@ class RobotsParallelEnv(ParallelEnv):
     then removed from `agents`.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"name": "robopursuit_v0", "render_modes": [],
+    metadata: ClassVar[dict[str, Any]] = {"name": "robopursuit_v0", "render_modes": ["rgb_array"],
                                           "render_fps": 10, "is_parallelizable": True}
 
     def __init__(self, world: str | Path | World = "classic", estimator: str | None = None,
@@ -201,3 +213,100 @@ class MotionParallelEnv(RobotsParallelEnv):
 
     def _command(self, index: int, action: Any, obs: Observation) -> Command:
         return motion_command(action, self.action_type, obs.max_speed_mps)
+
+
+class BehaviorParallelEnv(RobotsParallelEnv):
+    """Every robot an agent, choosing behaviors (the paper's multiagent setting).
+
+    ## Description
+
+    The robopursuit Pac-Man game with every robot choosing a behavior each control step
+    (`BehaviorEnv`'s action, for all robots at once), in one `Simulation` (the CLI's).
+    Each agent observes its own feature vector φ(s), computed from its beliefs.
+
+    ## Action Space
+
+    Per agent, `Discrete(n_role)`: an index into `behavior_names[agent]`, the world's
+    ``[behaviors]`` list of the agent's role (or `behaviors[role]`).
+
+    ## Observation Space
+
+    Per agent, `Box(0, 1, (F_role,), float32)`: the features of its role, named in
+    `observation_names[agent]` (see `features.py`; the last is ``bias``).
+
+    ## Rewards
+
+    The evader gets the game's score change; every pursuer its negative (a team reward).
+
+    ## Episode End
+
+    For every agent at once: terminated on capture or a cleared board, truncated at the
+    world's ``[game] time_limit_s``. All agents are then removed from `agents`.
+
+    ## Arguments
+
+    ``BehaviorParallelEnv(world="classic", behaviors=None, estimator=None,
+    sensor_noise=1.0, render_mode=None)``; `behaviors` maps a role ("pursuer",
+    "evader") to the names its agents choose from; the rest mean what they mean for
+    `MotionEnv`.
+
+    ## Info
+
+    Per agent, as `MotionEnv`, plus ``behavior``: the behavior it carried out.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {**RobotsParallelEnv.metadata,
+                                          "name": "robopursuit_behavior_v0"}
+
+    def __init__(self, world: str | Path | World = "classic",
+                 behaviors: Mapping[str, Sequence[str]] | None = None,
+                 estimator: str | None = None, sensor_noise: float = 1.0,
+                 render_mode: str | None = None) -> None:
+        super().__init__(world, estimator, sensor_noise, render_mode)
+        chosen = dict(behaviors or {})
+        unknown = set(chosen) - {"pursuer", "evader"}
+        if unknown:
+            raise ValueError(f"behaviors: keys are roles 'pursuer' and 'evader'; got "
+                             f"{sorted(unknown)}")
+        nav = self.sim.navigation
+        self._behaviors: list[BehaviorSet] = []
+        self._features: list[FeatureMap] = []
+        for i, robot in enumerate(self.world.robots):
+            names = chosen.get(robot.role)
+            self._behaviors.append(BehaviorSet(self.world, nav, i,
+                                               None if names is None else tuple(names)))
+            self._features.append(FeatureMap(self.world, nav, i))
+        self.behavior_names = {a: tuple(self._behaviors[i].names)
+                               for a, i in self.agent_index.items()}
+        self.observation_names = {a: tuple(self._features[i].names)
+                                  for a, i in self.agent_index.items()}
+        for agent in self.possible_agents:
+            self._observation_spaces[agent] = spaces.Box(
+                0.0, 1.0, (len(self.observation_names[agent]),), np.float32)
+            self._action_spaces[agent] = spaces.Discrete(len(self.behavior_names[agent]))
+        self._chosen = [""] * self.world.n_robots
+
+    def _reset_parts(self, rngs: list[np.random.Generator]) -> None:
+        for behavior_set, rng in zip(self._behaviors, rngs, strict=True):
+            behavior_set.reset(rng)
+        self._chosen = [""] * self.world.n_robots
+
+    def _encode(self, index: int, obs: Observation) -> np.ndarray:
+        return self._features[index](obs).astype(np.float32)
+
+    def _command(self, index: int, action: Any, obs: Observation) -> Command:
+        names = self._behaviors[index].names
+        b = int(action)
+        if not 0 <= b < len(names):
+            raise ValueError(f"{self.possible_agents[index]}: a behavior action is an index in "
+                             f"0..{len(names) - 1} ({', '.join(names)}); got {action!r}")
+        self._chosen[index] = names[b]
+        self.sim.controllers[index].last_decision = {"behavior": names[b]}
+        return self._behaviors[index].command(b, obs)
+
+    def _info(self, agent: str) -> dict[str, object]:
+        return {**super()._info(agent), "behavior": self._chosen[self.agent_index[agent]]}

@@ -1,0 +1,143 @@
+"""gymnasium env at the behavior level: the caller chooses one robot's behavior each step."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from robopursuit.behaviors import BehaviorSet
+from robopursuit.controllers import Command, Observation
+from robopursuit.envs._adapter import Opponents
+from robopursuit.envs.base import SingleRobotEnv
+from robopursuit.features import FeatureMap
+from robopursuit.world import World
+
+
+class BehaviorEnv(SingleRobotEnv):
+    """One pursuer (``robopursuit/Pursuer-v0``) or the evader (``robopursuit/Evader-v0``)
+    choosing behaviors, as the paper's learners do.
+
+    ## Description
+
+    The robopursuit Pac-Man game (see `MotionEnv`), one level up: every `hold_steps`
+    control steps (1 by default) the caller picks a *behavior* for its robot (for a
+    pursuer: chase, intercept, ...; for the evader: collect, flee, ...) and the behavior
+    turns the robot's beliefs and the map into a move (`behaviors.BehaviorSet`). The
+    observation is the robot's feature vector φ(s) (`features.FeatureMap`):
+    probabilities computed from its estimator's beliefs, the input of the project's own
+    `LinearQ` learner. Every other robot is driven by its controller (the world's, or
+    `opponents`). The env runs the same `Simulation` as the CLI.
+
+    ## Action Space
+
+    `Discrete(n)`: the index of a behavior in `behavior_names`, the world's
+    ``[behaviors] pursuer`` (or ``evader``) list unless `behaviors` is given. With the
+    defaults a behavior is held by the robot's own move logic until it enters a new
+    grid cell, so choosing the same behavior again continues it.
+
+    ## Observation Space
+
+    `Box(0, 1, (F,), float32)`: the features of the robot's role, named in
+    `observation_names` (the last is the constant ``bias``). For a pursuer, e.g.:
+
+    | Feature            | Observation                                                |
+    |--------------------|------------------------------------------------------------|
+    | evader_near        | P(the evader within `near_m` path distance)                |
+    | evader_reach       | P(the evader within `far_m`)                               |
+    | evader_distance    | expected path distance to the evader / the longest path    |
+    | teammate_nearer    | P(a teammate is nearer the evader than I am)               |
+    | evader_in_sight    | P(the evader is in my line of sight)                       |
+    | scared             | my remaining scared time / scared_time_s                   |
+    | pellets_left       | fraction of pellets still on the board                     |
+    | bias               | 1                                                          |
+
+    `features.py` documents every feature of both roles; all are computed from beliefs,
+    never from the true state.
+
+    ## Rewards
+
+    As `MotionEnv`: the evader gets the game's score change (+10 a pellet, +500 for the
+    last one, −500 on capture, +200 for a scared pursuer, −1 per move-time); a pursuer
+    gets its negative.
+
+    ## Starting State
+
+    Every robot at its start in the world file, all pellets on the board, beliefs at
+    the estimator's prior updated by the first measurement.
+
+    ## Episode End
+
+    Terminated on capture or when every pellet is eaten; truncated at the world's
+    ``[game] time_limit_s``.
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    import robopursuit
+    env = gym.make("robopursuit/Pursuer-v0", world="classic", robot=None, behaviors=None,
+                   hold_steps=1, estimator=None, sensor_noise=1.0, opponents=None,
+                   render_mode=None)
+    ```
+
+    * `world`: a bundled world's name or a TOML path or a `World`; errors raise
+      `WorldError`.
+    * `robot`: name of the driven robot (default: the first pursuer, or the evader).
+    * `behaviors`: names of the behaviors to choose from (default: the world's list).
+    * `hold_steps`: control steps each chosen behavior drives the robot for; one `step`
+      then returns the sum of their rewards (an SMDP step). 1 by default; the project's
+      `LinearQ` learners hold a behavior for ``[learning] persistence_steps`` (5).
+    * `estimator`, `sensor_noise`, `opponents`, `render_mode`: as for `MotionEnv`.
+
+    ## Info
+
+    As `MotionEnv`, plus ``behavior``: the name of the behavior carried out.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    def __init__(self, role: str = "pursuer", world: str | Path | World = "classic",
+                 robot: str | None = None, behaviors: Sequence[str] | None = None,
+                 hold_steps: int = 1, estimator: str | None = None,
+                 sensor_noise: float = 1.0, opponents: Opponents = None,
+                 render_mode: str | None = None) -> None:
+        if isinstance(hold_steps, bool) or not isinstance(hold_steps, int) or hold_steps < 1:
+            raise ValueError(f"hold_steps must be an integer >= 1; got {hold_steps!r}")
+        self.hold_steps = hold_steps
+        super().__init__(role, world, robot, estimator, sensor_noise, opponents, render_mode)
+        self.behaviors = BehaviorSet(self.world, self.sim.navigation, self.index,
+                                     None if behaviors is None else tuple(behaviors))
+        self.features = FeatureMap(self.world, self.sim.navigation, self.index)
+        #: Behavior of each action.
+        self.behavior_names: tuple[str, ...] = tuple(self.behaviors.names)
+        #: Name of each observation entry.
+        self.observation_names: tuple[str, ...] = tuple(self.features.names)
+        self.action_space = spaces.Discrete(len(self.behavior_names))
+        self.observation_space = spaces.Box(0.0, 1.0, (len(self.observation_names),),
+                                            np.float32)
+        self._behavior = ""
+
+    def _reset_parts(self, rng: np.random.Generator) -> None:
+        self.behaviors.reset(rng)
+        self._behavior = ""
+
+    def _encode(self, obs: Observation) -> np.ndarray:
+        return self.features(obs).astype(np.float32)
+
+    def _command(self, action: Any, obs: Observation) -> Command:
+        b = int(action)
+        if not 0 <= b < len(self.behavior_names):
+            raise ValueError(f"a behavior action is an index in 0..{len(self.behavior_names) - 1}"
+                             f" ({', '.join(self.behavior_names)}); got {action!r}")
+        self._behavior = self.behavior_names[b]
+        self.sim.controllers[self.index].last_decision = {"behavior": self._behavior}
+        return self.behaviors.command(b, obs)
+
+    def _extra_info(self) -> dict[str, object]:
+        return {"behavior": self._behavior}
