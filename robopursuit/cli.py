@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 from robopursuit import __version__
 from robopursuit.simulation import EpisodeResult, Simulation
@@ -26,6 +28,9 @@ from robopursuit.world import (
     bundled_worlds,
     load_world,
 )
+
+if TYPE_CHECKING:
+    from robopursuit.recording import Recorder
 
 DEFAULT_WORLD = "classic"
 
@@ -68,6 +73,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--estimator", choices=ESTIMATORS, help="state estimator of every robot")
     p.add_argument("--json", action="store_true",
                    help="one JSON object per episode, then a summary object; nothing else")
+    add_recording_arguments(p)
 
 
 def _episode_dict(r: EpisodeResult) -> dict[str, object]:
@@ -81,7 +87,9 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, object]:
     score = mean_ci([r.score for r in results])
     captures = [r.time_s for r in results if r.captured]
     return {"type": "summary", "episodes": len(results), "score_mean": score.mean,
-            "score_ci95": score.half_width, "capture_rate": len(captures) / len(results),
+            # null, not NaN, when there is no interval: NaN is not JSON.
+            "score_ci95": score.half_width if score.n > 1 else None,
+            "capture_rate": len(captures) / len(results),
             "clear_rate": sum(r.outcome == "cleared" for r in results) / len(results),
             "time_to_capture_s": (sum(captures) / len(captures)) if captures else None}
 
@@ -91,23 +99,129 @@ def _cmd_run(args: argparse.Namespace) -> int:
     base = world.seed if args.seed is None else args.seed
     sim = Simulation(world, seed=base)
     results = []
-    for k in range(args.episodes):
-        r = sim.run_episode(seed=base + k)
-        results.append(r)
-        if args.json:
-            print(json.dumps(_episode_dict(r)), flush=True)
-        else:
-            print(f"episode {k + 1:3d}  seed {r.seed:<6d} {r.outcome:<9s} score {r.score:8.1f}  "
-                  f"steps {r.steps:5d}  pellets {r.pellets_eaten}/{r.pellets_total}", flush=True)
+    with recorder_from_args(args, world) as recorder:
+        for k in range(args.episodes):
+            r = play_episode(sim, base + k, recorder)
+            results.append(r)
+            if args.json:
+                print(json.dumps(_episode_dict(r)), flush=True)
+            else:
+                print(f"episode {k + 1:3d}  seed {r.seed:<6d} {r.outcome:<9s} score "
+                      f"{r.score:8.1f}  steps {r.steps:5d}  pellets "
+                      f"{r.pellets_eaten}/{r.pellets_total}", flush=True)
     s = summarize(results)
     if args.json:
         print(json.dumps(s))
     else:
         ttc = s["time_to_capture_s"]
-        print(f"{world.name}: {len(results)} episodes, score {s['score_mean']:.1f} ± "
-              f"{s['score_ci95']:.1f} (95% CI), capture rate {s['capture_rate']:.2f}, "
+        ci = (f" ± {s['score_ci95']:.1f} (95% CI)" if s["score_ci95"] is not None
+              else " (one episode: no CI)")
+        print(f"{world.name}: {len(results)} episodes, score {s['score_mean']:.1f}{ci}, "
+              f"capture rate {s['capture_rate']:.2f}, "
               f"mean time to capture " + (f"{ttc:.1f} s" if ttc is not None else "n/a"))
     return 0
+
+
+# -- recording (shared by run, train, evaluate) and view ---------------------------------
+
+
+def add_recording_arguments(p: argparse.ArgumentParser) -> None:
+    """Declare ``--record FILE.rrd`` and ``--spawn`` (use with `recorder_from_args`)."""
+    p.add_argument("--record", metavar="FILE.rrd", default=None,
+                   help="write a Rerun recording of every step (view it with "
+                        "`robopursuit view FILE.rrd`)")
+    p.add_argument("--spawn", action="store_true",
+                   help="also stream to a Rerun viewer opened now (needs a display)")
+
+
+@contextmanager
+def recorder_from_args(args: argparse.Namespace, world: World) -> Iterator[Recorder | None]:
+    """The recorder that ``--record``/``--spawn`` ask for, closed when the block ends.
+
+    Yields None when nothing is to be recorded (rerun is then not even imported). The
+    recording is closed in a ``finally``, so a run stopped with Ctrl-C leaves a valid file
+    of the steps done. ``--spawn`` without a display says so on stderr and goes on.
+
+    Raises:
+        UsageError: a ``--record`` path that cannot be written.
+    """
+    path, spawn = getattr(args, "record", None), bool(getattr(args, "spawn", False))
+    if path is None and not spawn:
+        yield None
+        return
+    from robopursuit import recording  # rerun is imported only when recording
+
+    if spawn and not recording.has_display():
+        what = (f"recording to {path} only; open it later with `robopursuit view {path}`"
+                if path else "nothing is recorded (add --record FILE.rrd to keep a file)")
+        print(f"robopursuit {args.command}: --spawn: no display (DISPLAY and WAYLAND_DISPLAY "
+              f"are unset), so no viewer opens; {what}", file=sys.stderr)
+        spawn = False
+        if path is None:
+            yield None
+            return
+    try:
+        recorder = recording.Recorder.open(world, path, spawn=spawn)
+    except recording.RecordingError as exc:
+        raise UsageError(f"--record: {exc}") from None
+    try:
+        yield recorder
+    finally:
+        recorder.close()
+        if path is not None:
+            print(f"robopursuit {args.command}: recorded {recorder.steps_logged} steps of "
+                  f"{recorder.episodes} episode(s) to {path}", file=sys.stderr)
+
+
+def play_episode(sim: Simulation, seed: int, recorder: Recorder | None) -> EpisodeResult:
+    """One episode, recorded when a recorder is given (otherwise exactly `run_episode`)."""
+    if recorder is None:
+        return sim.run_episode(seed=seed)
+    return recorder.record_episode(sim, seed)
+
+
+def _add_view(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("view", help="open a Rerun recording in the viewer",
+                       description="Open a recording in the native Rerun viewer; with no "
+                                   "display (or --web), serve the web viewer and print its "
+                                   "address. Ctrl-C stops the server.")
+    p.add_argument("file", metavar="FILE.rrd", help="a recording written with --record")
+    p.add_argument("--web", action="store_true",
+                   help="serve the web viewer even when there is a display")
+    p.add_argument("--web-port", type=_port, default=9090,
+                   help="HTTP port of the web viewer (default 9090)")
+    p.add_argument("--grpc-port", type=_port, default=9876,
+                   help="port of the Rerun data server the page reads from (default 9876)")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="address to serve on (default 127.0.0.1; 0.0.0.0 for every interface)")
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from robopursuit import recording  # rerun is imported only when viewing
+
+    try:
+        path = recording.check_recording(args.file)
+    except recording.RecordingError as exc:
+        raise UsageError(str(exc)) from None
+    if recording.has_display() and not args.web:
+        return recording.open_native_viewer(path)
+    if not args.web:
+        print("robopursuit view: no display (DISPLAY and WAYLAND_DISPLAY are unset): serving "
+              "the web viewer instead", file=sys.stderr)
+    try:
+        with recording.serve_web_viewer(path, args.web_port, args.grpc_port,
+                                        args.bind) as viewer:
+            print(f"Rerun web viewer for {path}: {viewer.url}", flush=True)
+            print("robopursuit view: open that address in a browser; Ctrl-C stops the server",
+                  file=sys.stderr, flush=True)
+            try:
+                code = viewer.wait()
+            except KeyboardInterrupt:
+                return 0
+    except recording.RecordingError as exc:
+        print(f"robopursuit view: error: {exc}", file=sys.stderr)
+        return 1
+    return 0 if code == 0 else 1
 
 
 # -- worlds ------------------------------------------------------------------------------
@@ -143,6 +257,179 @@ def schema_markdown() -> str:
                 default = "inf"
             lines.append(f"| `[{table}]` | `{key}` | `{default}` | {p.expectation()} | {p.doc} |")
     return "\n".join(lines)
+
+
+# -- train / evaluate / experiment (logic in robopursuit.experiments) ---------------------
+
+
+def _add_overrides(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="TABLE.KEY=VALUE",
+                   help="override a world parameter, e.g. --set learning.gamma=0.995 "
+                        "(VALUE is read as JSON, else as a string); repeatable")
+    p.add_argument("--estimator", choices=ESTIMATORS, help="state estimator of every robot")
+
+
+def _parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
+    out: dict[str, dict[str, object]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        table, dot, name = key.rpartition(".")
+        if not sep or not dot or not table or not name:
+            raise UsageError(f"--set {item!r}: expected TABLE.KEY=VALUE, e.g. "
+                             "learning.gamma=0.995")
+        try:
+            value: object = json.loads(text)
+        except ValueError:
+            value = text
+        out.setdefault(table, {})[name] = value
+    return out
+
+
+def _experiment_call(fn: Callable[[], object]) -> object:
+    from robopursuit.experiments import ExperimentError
+    from robopursuit.learning import WeightsError
+
+    try:
+        return fn()
+    except (ExperimentError, WeightsError) as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train learning robots; metrics CSV, weights, resumable",
+                       description="Train learning pursuers and/or the evader, episode by "
+                       "episode (episode k uses seed SEED + k). Writes config.json, "
+                       "metrics.csv, checkpoint.json and weights_<role>.json in --out.")
+    _add_world_argument(p)
+    p.add_argument("--learners", choices=("pursuers", "evader", "both"), default="pursuers",
+                   help="who learns (default pursuers); the others use the world's controllers")
+    p.add_argument("--episodes", type=_positive_int, default=300, help="episodes (default 300)")
+    p.add_argument("--seed", type=_natural_int, default=0, help="seed of episode 0 (default 0)")
+    p.add_argument("--out", help="run directory (default runs/{world}__train-{learners}__"
+                   "{seed}__{time})")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the interrupted run in --out (same metrics as uninterrupted)")
+    p.add_argument("--pursuers", choices=PURSUER_CONTROLLERS,
+                   help="controller of non-learning pursuers")
+    p.add_argument("--evader", choices=EVADER_CONTROLLERS, help="controller of a non-learning "
+                   "evader")
+    p.add_argument("--checkpoint-every", type=_positive_int, default=1,
+                   help="episodes between checkpoints (default 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_overrides(p)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from robopursuit.experiments import run_name, train_config, train_run
+
+    if args.resume and not args.out:
+        raise UsageError("--resume needs the --out directory of the run to continue")
+    kw = {k: v for k, v in (("pursuers", args.pursuers), ("evader", args.evader)) if v}
+    config = train_config(args.world, args.learners, args.episodes, args.seed,
+                          _parse_overrides(args.overrides), args.estimator, **kw)
+    out = args.out or f"runs/{run_name(args.world, 'train-' + args.learners, args.seed)}"
+    result = _experiment_call(lambda: train_run(
+        config, out, resume=args.resume, progress=not args.no_progress,
+        checkpoint_every=args.checkpoint_every))
+    print(json.dumps(result))
+    return 0
+
+
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="evaluate a training run's weights (ε = 0, held-out "
+                       "seeds)", description="Play a training run's learners greedily "
+                       "(ε = 0, no learning) on held-out seeds (SEED + 1000000 + k); writes "
+                       "evaluation.json and evaluation.csv in the run directory.")
+    p.add_argument("run", help="a run directory written by `robopursuit train`")
+    p.add_argument("--episodes", type=_positive_int, default=50, help="episodes (default 50)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from robopursuit.experiments import evaluate_run
+
+    summary = _experiment_call(lambda: evaluate_run(args.run, args.episodes,
+                                                    progress=not args.no_progress))
+    print(json.dumps(summary))
+    return 0
+
+
+def _add_experiment(sub: argparse._SubParsersAction) -> None:
+    from robopursuit.experiments import EXPERIMENTS
+
+    p = sub.add_parser("experiment", help="the paper's experiments (phase1|phase2|phase3) and "
+                       "the estimator ablation", description="Train and evaluate every "
+                       "controller pairing of an experiment for K seeds in a process pool; "
+                       "writes summary.json, results.md and learning-curve PNGs in --out.")
+    p.add_argument("kind", choices=EXPERIMENTS)
+    _add_world_argument(p)
+    p.add_argument("--seeds", type=_positive_int, default=5, help="seeds (default 5)")
+    p.add_argument("--episodes", type=_positive_int, default=300,
+                   help="training episodes per seed (default 300)")
+    p.add_argument("--eval-episodes", type=_positive_int, default=20,
+                   help="evaluation episodes per seed and controller (default 20)")
+    p.add_argument("--first-seed", type=_natural_int, default=0, help="first job seed")
+    p.add_argument("--workers", type=_positive_int, default=2,
+                   help="worker processes (default 2)")
+    p.add_argument("--out", help="output directory (default runs/{world}__{kind}__{seed}__"
+                   "{time})")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_overrides(p)
+
+
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    from robopursuit.experiments import run_experiment, run_name
+
+    out = args.out or f"runs/{run_name(args.world, args.kind, args.first_seed)}"
+    command = "robopursuit " + " ".join(sys.argv[1:]) if sys.argv[1:] else ""
+    summary = _experiment_call(lambda: run_experiment(
+        args.kind, args.world, args.seeds, args.episodes, out, workers=args.workers,
+        eval_episodes=args.eval_episodes, first_seed=args.first_seed,
+        overrides=_parse_overrides(args.overrides), estimator=args.estimator,
+        progress=not args.no_progress, command=command))
+    print(f"{out}/results.md")
+    print(json.dumps({k: {"score_mean": v["score_mean"], "ci95_seeds": v["score_ci95_seeds"],
+                          "capture_rate": v["capture_rate"]}
+                      for k, v in summary["rows"].items()}))  # type: ignore[index]
+    return 0
+
+
+# -- sweep -------------------------------------------------------------------------------
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sweep", help="run a grid of world parameters x seeds (local or Ray)",
+                       description="Run every grid point of a sweep file for every seed, "
+                       "then write one results table and plot across the grid.")
+    p.add_argument("spec", help="sweep file (TOML with [sweep] and [grid]; see sweeps/)")
+    p.add_argument("--out", default=None,
+                   help="output directory (default runs/sweep__<name>__<time>)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine (default); ray: Ray tasks")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (default: start a local Ray instance)")
+    p.add_argument("--workers", type=_positive_int, default=2,
+                   help="processes of the local backend (default 2)")
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import time
+
+    from robopursuit.sweep import SweepError, load_sweep, run_sweep, sweep_markdown
+
+    if args.address and args.backend != "ray":
+        raise UsageError("--address goes with --backend ray")
+    try:
+        sweep = load_sweep(args.spec)
+        out = args.out or f"runs/sweep__{sweep.name}__{time.strftime('%Y%m%d-%H%M%S')}"
+        summary = run_sweep(sweep, args.backend, args.address, args.workers, out)
+    except SweepError as exc:
+        raise UsageError(str(exc)) from None
+    print(sweep_markdown(summary), end="")
+    print(f"{summary['jobs']} jobs on {summary['backend']} in {summary['wall_s']:.1f} s; "
+          f"results in {out}/ (summary.json, results.md, sweep.png)")
+    return 0
 
 
 # -- calibrate / estimate (logic in robopursuit.estimation.calibration / .evaluation) -----
@@ -204,6 +491,13 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _port(text: str) -> int:
+    value = int(text)
+    if not 0 < value < 65536:
+        raise argparse.ArgumentTypeError(f"expected a port number in 1..65535, got {text}")
+    return value
+
+
 def _natural_int(text: str) -> int:
     value = int(text)
     if value < 0:
@@ -217,6 +511,11 @@ COMMANDS: dict[str, tuple[Callable[[argparse._SubParsersAction], None],
     "worlds": (_add_worlds, _cmd_worlds),
     "calibrate": (_add_calibrate, _cmd_calibrate),
     "estimate": (_add_estimate, _cmd_estimate),
+    "view": (_add_view, _cmd_view),
+    "train": (_add_train, _cmd_train),
+    "evaluate": (_add_evaluate, _cmd_evaluate),
+    "experiment": (_add_experiment, _cmd_experiment),
+    "sweep": (_add_sweep, _cmd_sweep),
 }
 
 

@@ -251,15 +251,25 @@ def _params(world: World, name: str) -> dict:
     return dict(world.params.get(f"controllers.{name}", {}))
 
 
+def _learning(ctx: ControllerContext) -> Controller:
+    """`learning.LearningController`, learning online from θ = 0 (imported here: the
+    learning stage builds on this module)."""
+    from robopursuit.learning import make_learning_controller
+
+    return make_learning_controller(ctx)
+
+
 PURSUER_FACTORIES: dict[str, ControllerFactory] = {
     "random": RandomMover,
     "directional": lambda ctx: DirectionalPursuer(
         ctx, **_params(ctx.world, "directional")),
     "omniscient": OmniscientPursuer,
+    "learning": _learning,
 }
 EVADER_FACTORIES: dict[str, ControllerFactory] = {
     "random": RandomMover,
     "greedy": lambda ctx: GreedyEvader(ctx, **_params(ctx.world, "greedy")),
+    "learning": _learning,
 }
 
 

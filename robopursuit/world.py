@@ -261,7 +261,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "normalized_step": Param(True, "divide each step by φ·φ (normalized LMS), so α is "
                                  "the fraction of the TD error corrected, whatever the "
                                  "number of features", "bool"),
-        "gamma": Param(0.99, "discount γ per control step", "float", 0.0, 1.0),
+        "gamma": Param(0.995, "discount γ per control step (0.995: a horizon of about "
+                       "20 s at 0.1 s steps)", "float", 0.0, 1.0),
         "epsilon": Param(0.3, "exploration ε at the first episode", "float", 0.0, 1.0),
         "epsilon_end": Param(0.02, "exploration ε after the decay", "float", 0.0, 1.0),
         "epsilon_schedule": Param("linear", "how ε goes from `epsilon` to `epsilon_end` over "
@@ -540,6 +541,10 @@ def _unflatten(tables: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
+class _Invalid(Exception):
+    """A value that does not fit its `Param` (turned into a `WorldError` by the caller)."""
+
+
 class _Checker:
     """Validates raw TOML data against SCHEMA, collecting the filled-in tables."""
 
@@ -575,7 +580,15 @@ class _Checker:
                 for key, param in schema.items()}
 
     def value(self, table: str, key: str, p: Param, v: Any) -> Any:
-        bad = self.fail(table, key, f"expected {p.expectation()}, got {v!r}")
+        try:
+            return self._value(p, v)
+        except _Invalid as invalid:
+            message = str(invalid) or f"expected {p.expectation()}, got {v!r}"
+            raise self.fail(table, key, message) from None
+
+    def _value(self, p: Param, v: Any) -> Any:
+        """The validated value; raises `_Invalid` (the caller words the error)."""
+        bad = _Invalid()
         if v is None:
             return None
         if p.kind in ("float", "int"):
@@ -607,11 +620,11 @@ class _Checker:
                 raise bad
             unknown = [n for n in v if n not in p.choices]
             if unknown:
-                raise self.fail(table, key, f"unknown name {unknown[0]!r}; known names are "
-                                + ", ".join(repr(c) for c in p.choices))
+                raise _Invalid(f"unknown name {unknown[0]!r}; known names are "
+                               + ", ".join(repr(c) for c in p.choices))
             if len(set(v)) != len(v):
                 twice = next(n for n in v if v.count(n) > 1)
-                raise self.fail(table, key, f"{twice!r} is listed twice; list each once")
+                raise _Invalid(f"{twice!r} is listed twice; list each once")
             return list(v)
         if p.kind == "point":
             return self.point(v, bad)
@@ -633,7 +646,7 @@ class _Checker:
         raise AssertionError(p.kind)
 
     @staticmethod
-    def point(v: Any, bad: WorldError) -> list[float]:
+    def point(v: Any, bad: Exception) -> list[float]:
         if not (isinstance(v, list) and len(v) == 2 and all(_finite(c) for c in v)):
             raise bad
         return [float(v[0]), float(v[1])]

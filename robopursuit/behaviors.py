@@ -1,0 +1,590 @@
+"""Stage 6 — action selection: behavior + beliefs + map → a move (paper §5.3).
+
+API (stable; the gymnasium/PettingZoo adapters build on it):
+
+* ``BehaviorSet(world, navigation, index, names=None)``: the behaviors robot `index` may
+  choose from (default: the world's ``[behaviors]`` list for its role). ``.names`` (tuple
+  of str), ``reset(rng)`` at the start of an episode, ``command(behavior_index, obs) ->
+  Command`` every control step (a `Move` int; the simulation turns it into a
+  lane-keeping velocity with `NavigationGrid.move_velocity`).
+* ``BEHAVIORS[role][name]``: the registry, a factory ``(BehaviorContext) -> Behavior``;
+  its names are `world.PURSUER_BEHAVIORS` / `world.EVADER_BEHAVIORS`.
+
+Behaviors are procedural: each reads the robot's beliefs (``obs.beliefs``, row
+``obs.index``) and the map, and scores the cells the legal moves lead to (lower is
+better). `BehaviorSet` moves like the grid baselines of `controllers`: it re-decides on
+entering a new cell, when the behavior changes, or after two move-times without a new
+cell, and otherwise keeps its move; ties are broken with the episode's generator.
+
+Pursuers: ``chase`` (shortest path to the evader's belief mean), ``intercept`` (to where
+the evader will be after the time I need to reach it, from its velocity estimate, along
+its corridor), ``flank`` (to the side of the evader away from the teammate nearest to
+it), ``cut-off`` (to the junction or pellet ahead of the evader that I reach first
+relative to it), ``patrol`` (a loop over the maze's junctions), ``retreat`` (away from the
+evader, for when scared).
+
+Evader: ``collect`` (nearest pellet by path), ``collect-safe`` (pellet cost weighted by
+the probability that a pursuer gets there first, avoiding cells next to believed
+pursuers), ``flee`` (to the reachable cell farthest from the pursuers, in expectation over
+the beliefs), ``hide`` (to the nearest cell out of every pursuer's likely line of sight),
+``power`` (nearest power pellet), ``hunt`` (chase the nearest scared pursuer it can reach
+in time). Without something to act on (no power pellet left, nobody scared, nobody
+active) a behavior falls back to ``collect-safe``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from robopursuit.controllers import Command, Observation
+from robopursuit.features import MapTables, antithetic_samples, heading_move, map_tables
+from robopursuit.navigation import Move, NavigationGrid
+from robopursuit.world import Role, World
+
+_MOVING = (int(Move.NORTH), int(Move.SOUTH), int(Move.EAST), int(Move.WEST))
+_REVERSE = {int(Move.NORTH): int(Move.SOUTH), int(Move.SOUTH): int(Move.NORTH),
+            int(Move.EAST): int(Move.WEST), int(Move.WEST): int(Move.EAST),
+            int(Move.STAY): int(Move.STAY)}
+#: Added to the cost of stepping next to a believed active pursuer (metres of path).
+_CONTACT_PENALTY_M = 100.0
+#: ... when the probability of a pursuer within one cell of it is at least this.
+_CONTACT_PROB = 0.25
+#: A kept target may cost this factor more than the best one before it is dropped.
+_HYSTERESIS = 1.25
+
+
+@dataclass(frozen=True)
+class BehaviorContext:
+    """What a behavior is built with.
+
+    Attributes:
+        world, navigation, index: the world, its grid, and the robot.
+        tables: the shared `MapTables`.
+        params: the world's validated ``[behaviors]`` table.
+        samples: (S, 2) standard-normal draws for belief → cell distributions.
+    """
+
+    world: World
+    navigation: NavigationGrid
+    index: int
+    tables: MapTables
+    params: dict
+    samples: np.ndarray
+
+    @property
+    def evader(self) -> int:
+        """Index of the evader."""
+        return self.world.evader_index
+
+    @property
+    def pursuers(self) -> tuple[int, ...]:
+        """Indices of the pursuers."""
+        return self.world.pursuer_indices
+
+    @property
+    def mates(self) -> tuple[int, ...]:
+        """The other pursuers (empty for the evader)."""
+        return tuple(j for j in self.world.pursuer_indices if j != self.index)
+
+
+class Behavior(Protocol):
+    """A procedural behavior: scores the cells a robot can move to next.
+
+    Attributes:
+        name: registry name.
+        every_step: re-decide every control step, not only on entering a cell (for
+            behaviors that react to pursuers closing in).
+        may_stay: STAY (the current cell) is among the options.
+    """
+
+    name: str
+    every_step: bool
+    may_stay: bool
+
+    def reset(self) -> None:
+        """Start of an episode: forget any internal state."""
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        """Cost of moving to each option cell from cell `here` (lower is better)."""
+
+
+class _Base:
+    """Helpers shared by the behaviors."""
+
+    name = ""
+    every_step = False
+    may_stay = False
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        self.ctx = ctx
+        self.t = ctx.tables
+        self.nav = ctx.navigation
+        self.cell_m = ctx.navigation.cell_m
+
+    def reset(self) -> None:
+        """Nothing to forget by default."""
+
+    def believed_cell(self, obs: Observation, target: int) -> int:
+        """Cell where this robot believes `target` is."""
+        x, y = obs.beliefs.mean_m[obs.index, target].tolist()
+        return self.nav.cell_at(x, y)
+
+    def toward(self, options: list[int], target: int) -> list[float]:
+        """Path distance from each option cell to `target`."""
+        row = self.t.rows[target]  # path distances are symmetric
+        return [row[c] for c in options]
+
+    def walk(self, cell: int, move: int, steps: int) -> int:
+        """Where `steps` cells of travel along `move` lead, following the corridor.
+
+        Goes straight while it can; at a bend with one way on, takes it; stops at a
+        dead end or where the way on is a choice.
+        """
+        nbs = self.t.neighbour_rows
+        for _ in range(steps):
+            nb = nbs[cell]
+            if nb[move] >= 0:
+                cell = nb[move]
+                continue
+            ways = [m for m in _MOVING if nb[m] >= 0 and m != _REVERSE[move]]
+            if len(ways) != 1:
+                break
+            move = ways[0]
+            cell = nb[move]
+        return cell
+
+
+# ----------------------------------------------------------------------------------------
+# Pursuer behaviors
+# ----------------------------------------------------------------------------------------
+
+
+class Chase(_Base):
+    """Shortest path to the evader's belief mean."""
+
+    name = "chase"
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        return self.toward(options, self.believed_cell(obs, self.ctx.evader))
+
+
+class Intercept(_Base):
+    """To the evader's predicted cell: its belief mean carried along its corridor by the
+    estimated velocity for the time I need to reach it (at most `intercept_horizon_s`)."""
+
+    name = "intercept"
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.horizon_s = float(ctx.params["intercept_horizon_s"])
+
+    def target(self, obs: Observation, here: int) -> int:
+        """The predicted cell of the evader."""
+        e_cell = self.believed_cell(obs, self.ctx.evader)
+        vx, vy = obs.beliefs.velocity_mps[obs.index, self.ctx.evader].tolist()
+        speed = math.hypot(vx, vy)
+        if speed < 0.25 * self.cell_m:
+            return e_cell
+        reach_s = min(self.horizon_s, self.t.rows[here][e_cell] / max(obs.max_speed_mps, 1e-6))
+        steps = round(speed * reach_s / self.cell_m)
+        target = self.walk(e_cell, heading_move(vx, vy), steps)
+        return e_cell if target == here else target
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        return self.toward(options, self.target(obs, here))
+
+
+class Flank(_Base):
+    """To the ring of cells `flank_radius_m` around the evader on the side away from the
+    teammate nearest to it (the cells where that teammate's path runs through the
+    evader); there already, close to the evader, or alone, it chases."""
+
+    name = "flank"
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.radius_m = float(ctx.params["flank_radius_m"])
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        e_cell = self.believed_cell(obs, self.ctx.evader)
+        target = e_cell
+        mates = self.ctx.mates
+        d = self.t.distance_m
+        if mates and self.t.rows[here][e_cell] > 1.5 * self.cell_m:
+            mate_cells = [self.believed_cell(obs, j) for j in mates]
+            mate = min(mate_cells, key=lambda c: self.t.rows[c][e_cell])
+            de = d[e_cell]
+            ring = np.flatnonzero((de <= self.radius_m) & (de >= self.cell_m))
+            if ring.size:
+                behind = d[mate, ring] - de[ring]
+                best = ring[behind >= behind.max() - 1e-6]
+                # On the far side already: close in.
+                if here not in best:
+                    target = int(best[np.argmin(d[here, best])])
+        return self.toward(options, target)
+
+
+class CutOff(_Base):
+    """To the junction or remaining pellet ahead of the evader (its estimated heading
+    shortens the path to it; between one cell and `cutoff_range_m` away) where I arrive
+    with the largest lead over the evader; chases when the evader seems to stand still."""
+
+    name = "cut-off"
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.range_m = float(ctx.params["cutoff_range_m"])
+        self._pellet_mask = np.zeros(self.t.n_cells, dtype=bool)
+
+    def target(self, obs: Observation, here: int) -> int:
+        """The cell to cut the evader off at."""
+        e_cell = self.believed_cell(obs, self.ctx.evader)
+        vx, vy = obs.beliefs.velocity_mps[obs.index, self.ctx.evader].tolist()
+        if vx * vx + vy * vy < (0.25 * self.cell_m) ** 2:
+            return e_cell
+        nxt = self.walk(e_cell, heading_move(vx, vy), 1)
+        if nxt == e_cell:
+            return e_cell
+        d = self.t.distance_m
+        de, dn = d[e_cell], d[nxt]
+        mask = self._pellet_mask
+        mask[:] = False
+        mask[self.t.pellet_cells[obs.pellets_left]] = True
+        mask |= self.t.junction
+        ahead = np.flatnonzero(mask & (de >= self.cell_m) & (de <= self.range_m) & (dn < de))
+        if ahead.size == 0:
+            return e_cell
+        lead = de[ahead] - d[here, ahead]
+        best = ahead[lead >= lead.max() - 1e-6]
+        return int(best[np.argmin(de[best])])
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        return self.toward(options, self.target(obs, here))
+
+
+class Patrol(_Base):
+    """A loop over the maze's junctions (ordered by angle around the arena's centre);
+    each pursuer starts at its own share of the loop and moves on when it arrives."""
+
+    name = "patrol"
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        t = self.t
+        points = np.flatnonzero(t.junction)
+        if points.size < 2:
+            points = np.arange(t.n_cells)
+        centres = self.nav.free_centres_m[points]
+        arena = ctx.world.arena
+        angle = np.arctan2(centres[:, 1] - arena.height_m / 2, centres[:, 0] - arena.width_m / 2)
+        self.waypoints: list[int] = points[np.argsort(angle, kind="stable")].tolist()
+        ranks = ctx.pursuers if ctx.index in ctx.pursuers else (ctx.index,)
+        rank = ranks.index(ctx.index)
+        self._start = rank * len(self.waypoints) // len(ranks)
+        self.reset()
+
+    def reset(self) -> None:
+        self._next = self._start
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        if here == self.waypoints[self._next]:
+            self._next = (self._next + 1) % len(self.waypoints)
+        return self.toward(options, self.waypoints[self._next])
+
+
+class Retreat(_Base):
+    """Away from the evader's belief mean (for when scared)."""
+
+    name = "retreat"
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        return [-d for d in self.toward(options, self.believed_cell(obs, self.ctx.evader))]
+
+
+# ----------------------------------------------------------------------------------------
+# Evader behaviors
+# ----------------------------------------------------------------------------------------
+
+
+class _EvaderBase(_Base):
+    """Evader helpers: where the pursuers are believed to be, as cell distributions."""
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.pursuers = np.array(ctx.pursuers, dtype=np.int64)
+
+    def active_weights(self, obs: Observation) -> np.ndarray:
+        """(J', F) cell distributions of the non-scared pursuers."""
+        active = self.pursuers[obs.scared_s[self.pursuers] <= 0]
+        if active.size == 0:
+            return np.zeros((0, self.t.n_cells))
+        return self.t.cell_weights(obs.beliefs, obs.index, active, self.ctx.samples)
+
+    def contact_penalty(self, w: np.ndarray, options: list[int]) -> list[float]:
+        """Penalty for each option cell: P(an active pursuer within one cell of it)."""
+        if w.shape[0] == 0:
+            return [0.0] * len(options)
+        close = self.t.distance_m[options] <= self.cell_m * 1.01  # (O, F)
+        p = 1.0 - np.prod(1.0 - w @ close.T, axis=0)
+        # Only a credible threat counts: a broad belief (a pursuer not seen for long) puts
+        # a little mass next to every cell and would make every step look dangerous.
+        return np.where(p >= _CONTACT_PROB, p * _CONTACT_PENALTY_M, 0.0).tolist()
+
+
+class Collect(_EvaderBase):
+    """Nearest remaining pellet by path distance."""
+
+    name = "collect"
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        left = self.t.pellet_cells[obs.pellets_left]
+        if left.size == 0:
+            return [0.0] * len(options)
+        return self.t.distance_m[np.ix_(options, left)].min(axis=1).tolist()
+
+
+class CollectSafe(_EvaderBase):
+    """The pellet with the lowest path cost × (1 + `danger_weight` · P(an active pursuer
+    gets there no later than me)), stepping around cells next to believed pursuers."""
+
+    name = "collect-safe"
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.weight = float(ctx.params["danger_weight"])
+        self.reset()
+
+    def reset(self) -> None:
+        self._target = -1
+
+    def target(self, obs: Observation, here: int, w: np.ndarray) -> int:
+        """The pellet cell to go for.
+
+        The current target is kept while its cost stays within `_HYSTERESIS` of the best
+        (plus a cell): costs shift with every step the robot and its beliefs take, and
+        re-targeting on every small change makes it dither between two pellets.
+        """
+        left = self.t.pellet_cells[obs.pellets_left]
+        if left.size == 0:
+            return here
+        mine = self.t.distance_m[here, left]
+        cost = mine
+        if w.shape[0]:
+            first = self.t.distance_m[:, left] <= mine  # (F, P): a pursuer there wins
+            danger = 1.0 - np.prod(1.0 - w @ first, axis=0)
+            cost = mine * (1.0 + self.weight * danger)
+        best = int(np.argmin(cost))
+        current = np.flatnonzero(left == self._target)
+        if current.size and cost[current[0]] <= _HYSTERESIS * cost[best] + self.cell_m:
+            return self._target
+        self._target = int(left[best])
+        return self._target
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        w = self.active_weights(obs)
+        target = self.target(obs, here, w)
+        return [a + b for a, b in zip(self.toward(options, target),
+                                      self.contact_penalty(w, options), strict=True)]
+
+
+class Flee(_EvaderBase):
+    """To the cell farthest (in expected path distance) from the nearest active pursuer
+    among those I reach first; no active pursuer: collect-safe."""
+
+    name = "flee"
+    every_step = True
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.fallback = CollectSafe(ctx)
+
+    def reset(self) -> None:
+        self.fallback.reset()
+
+    def safety(self, w: np.ndarray) -> np.ndarray:
+        """(F,) expected path distance from each cell to the nearest active pursuer."""
+        return (w @ self.t.distance_m).min(axis=0)
+
+    def target(self, here: int, margin: np.ndarray) -> int:
+        """Farthest-from-pursuers cell among those I reach before them."""
+        mine = self.t.distance_m[here]
+        first = np.flatnonzero(mine < margin)
+        cand = first if first.size else np.arange(self.t.n_cells)
+        best = cand[margin[cand] >= margin[cand].max() - 1e-6]
+        return int(best[np.argmin(mine[best])])
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        w = self.active_weights(obs)
+        if w.shape[0] == 0:
+            return self.fallback.costs(obs, here, options)
+        margin = self.safety(w)
+        target = self.target(here, margin)
+        return [a + b for a, b in zip(self.toward(options, target),
+                                      self.contact_penalty(w, options), strict=True)]
+
+
+class Hide(Flee):
+    """To the nearest cell I reach first that is out of every active pursuer's likely
+    line of sight (P(seen) < 1/2, cell-centre sight lines through the walls), preferring
+    cells far from them; stays there while it is hidden and safe. Nowhere to hide: flee."""
+
+    name = "hide"
+    may_stay = True
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self._visible = ctx.tables.visible.astype(np.float64)
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        w = self.active_weights(obs)
+        if w.shape[0] == 0:
+            return self.fallback.costs(obs, here, options)
+        margin = self.safety(w)
+        seen = 1.0 - np.prod(1.0 - w @ self._visible, axis=0)
+        mine = self.t.distance_m[here]
+        hidden = np.flatnonzero((seen < 0.5) & (mine < margin))
+        if hidden.size == 0:
+            target = self.target(here, margin)
+        elif seen[here] < 0.5 and margin[here] > 2 * self.cell_m:
+            target = here
+        else:
+            target = int(hidden[np.argmin(mine[hidden] - 0.5 * margin[hidden])])
+        return [a + b for a, b in zip(self.toward(options, target),
+                                      self.contact_penalty(w, options), strict=True)]
+
+
+class Power(_EvaderBase):
+    """Nearest remaining power pellet by path; none left: collect-safe."""
+
+    name = "power"
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.fallback = CollectSafe(ctx)
+
+    def reset(self) -> None:
+        self.fallback.reset()
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        left = self.t.power_cells[obs.power_left]
+        if left.size == 0:
+            return self.fallback.costs(obs, here, options)
+        target = int(left[np.argmin(self.t.distance_m[here, left])])
+        return self.toward(options, target)
+
+
+class Hunt(_EvaderBase):
+    """Chase the nearest scared pursuer (belief mean) that stays scared long enough for
+    me to get there at top speed; none: collect-safe."""
+
+    name = "hunt"
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.fallback = CollectSafe(ctx)
+
+    def reset(self) -> None:
+        self.fallback.reset()
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        row = self.t.rows[here]
+        speed = max(obs.max_speed_mps, 1e-6)
+        best, best_d = -1, math.inf
+        for j in self.ctx.pursuers:
+            left_s = float(obs.scared_s[j])
+            if left_s <= 0:
+                continue
+            c = self.believed_cell(obs, j)
+            if row[c] / speed < left_s and row[c] < best_d:
+                best, best_d = c, row[c]
+        if best < 0:
+            return self.fallback.costs(obs, here, options)
+        return self.toward(options, best)
+
+
+BehaviorFactory = Callable[[BehaviorContext], Behavior]
+
+#: Behaviors by role and name (names match `world.PURSUER_BEHAVIORS` / `EVADER_BEHAVIORS`).
+BEHAVIORS: dict[str, dict[str, BehaviorFactory]] = {
+    "pursuer": {"chase": Chase, "intercept": Intercept, "flank": Flank, "cut-off": CutOff,
+                "patrol": Patrol, "retreat": Retreat},
+    "evader": {"collect": Collect, "collect-safe": CollectSafe, "flee": Flee, "hide": Hide,
+               "power": Power, "hunt": Hunt},
+}
+
+
+class BehaviorSet:
+    """The behaviors one robot chooses from, and the grid mover that carries them out.
+
+    Args:
+        world: the world.
+        navigation: its navigation grid.
+        index: the robot.
+        names: behavior names (default: the world's ``[behaviors]`` list for the role).
+
+    Raises:
+        ValueError: for a name not registered for the robot's role (listing the known).
+    """
+
+    def __init__(self, world: World, navigation: NavigationGrid, index: int,
+                 names: Sequence[str] | None = None) -> None:
+        self.role: Role = world.robots[index].role
+        registry = BEHAVIORS[self.role]
+        chosen = tuple(world.params["behaviors"][self.role] if names is None else names)
+        unknown = [n for n in chosen if n not in registry]
+        if unknown or not chosen:
+            raise ValueError(f"unknown {self.role} behavior {unknown[0]!r}; known: "
+                             f"{', '.join(registry)}" if unknown else "no behaviors given")
+        self.names: tuple[str, ...] = chosen
+        self.index = index
+        self.nav = navigation
+        samples = antithetic_samples(world.params["features"]["samples"])
+        ctx = BehaviorContext(world, navigation, index, map_tables(world, navigation),
+                              dict(world.params["behaviors"]), samples)
+        self.behaviors: tuple[Behavior, ...] = tuple(registry[n](ctx) for n in chosen)
+        self.hold_steps = 2 * math.ceil(world.move_time_s / world.physics.control_dt_s)
+        self.reset(np.random.default_rng(0))
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start of an episode; `rng` breaks ties between equally good moves."""
+        self.rng = rng
+        self._cell = -1
+        self._move = int(Move.STAY)
+        self._held = 0
+        self._last = -1
+        for b in self.behaviors:
+            b.reset()
+
+    def command(self, behavior_index: int, obs: Observation) -> Command:
+        """The move behavior `behavior_index` makes now (a `Move` int)."""
+        x, y = obs.position_m.tolist()
+        cell = self.nav.cell_at(x, y)
+        behavior = self.behaviors[behavior_index]
+        self._held += 1
+        if (cell != self._cell or behavior_index != self._last or self._held >= self.hold_steps
+                or self._move == Move.STAY or behavior.every_step):
+            self._cell, self._held, self._last = cell, 0, behavior_index
+            self._move = self._choose(behavior, obs, cell)
+        return self._move
+
+    def _choose(self, behavior: Behavior, obs: Observation, cell: int) -> int:
+        nb = self.nav.neighbours_of(cell)
+        moves = [m for m in _MOVING if nb[m] >= 0]
+        if behavior.may_stay or not moves:
+            moves.append(int(Move.STAY))
+        options = [nb[m] if m != Move.STAY else cell for m in moves]
+        costs = behavior.costs(obs, cell, options)
+        low = min(costs)
+        best = [m for m, c in zip(moves, costs, strict=True) if c <= low + 1e-9]
+        return best[int(self.rng.random() * len(best))] if len(best) > 1 else best[0]
+
+
+__all__ = ["BEHAVIORS", "Behavior", "BehaviorContext", "BehaviorSet"]

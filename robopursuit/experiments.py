@@ -1,0 +1,900 @@
+"""Experiments: training runs, their evaluation, and the paper's three phases (§6).
+
+API (stable; issue 7 runs `run_job` on Ray):
+
+* ``run_job(config: dict, seed: int) -> dict``: the unit of work, a plain picklable
+  top-level function. Trains the learners the config names (if any) on training seeds,
+  then evaluates with ε = 0 on held-out seeds; returns per-episode training metrics and
+  evaluation episodes. `job_config(...)` documents and builds the config.
+* ``train_run(config, out_dir, resume=False)``: the ``train`` command: progress bar,
+  per-episode metrics CSV, atomic weights checkpoints, config snapshot; ``resume=True``
+  continues an interrupted run and produces the same metrics as an uninterrupted one.
+* ``evaluate_run(run_dir, episodes)``: the ``evaluate`` command.
+* ``run_experiment(kind, world, seeds, episodes, out_dir, workers)``: ``phase1``,
+  ``phase2``, ``phase3`` and the estimator ``ablation``: jobs in a local process pool,
+  then ``summary.json``, ``results.md``, learning-curve PNGs and Welch tests.
+
+Seeds. Job seed s trains on episode seeds ``s·SEED_STRIDE + k`` and evaluates on
+``s·SEED_STRIDE + EVAL_SEED_OFFSET + k``: evaluation seeds are never trained on, and every
+controller of an experiment is evaluated on the same episodes (the same seed gives the
+same start, sensor noise and dropouts; what differs is what the controllers do). A
+``train`` run with ``--seed S`` trains on S + k and ``evaluate`` uses S + EVAL_SEED_OFFSET
++ k.
+
+Controller specs in a config (per role): a registered controller name (``directional``,
+``greedy``, ``omniscient``, ...), ``learning`` (a `LearnerTeam` trained in the job),
+``behavior:<name>`` (always that behavior) or ``behavior:uniform`` (a uniformly random
+behavior every k steps).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robopursuit.controllers import Controller, ControllerContext
+from robopursuit.learning import (
+    BehaviorController,
+    LearnerTeam,
+    LearningController,
+    WeightsError,
+    write_json_atomic,
+)
+from robopursuit.navigation import NavigationGrid
+from robopursuit.simulation import EpisodeResult, Simulation
+from robopursuit.stats import mean_ci, welch_test
+from robopursuit.world import Role, World, WorldError, load_world
+
+EVAL_SEED_OFFSET = 1_000_000
+SEED_STRIDE = 2_000_000
+ROLES: tuple[Role, ...] = ("pursuer", "evader")
+LEARNERS = {"pursuers": ("pursuer",), "evader": ("evader",), "both": ("pursuer", "evader")}
+EXPERIMENTS = ("phase1", "phase2", "phase3", "ablation")
+#: Sensor noise multipliers of the ablation.
+ABLATION_NOISE = (1.0, 4.0)
+ABLATION_ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid")
+
+
+class ExperimentError(ValueError):
+    """A run directory or request that cannot be used (CLI exit status 2)."""
+
+
+# ----------------------------------------------------------------------------------------
+# Configs and worlds
+# ----------------------------------------------------------------------------------------
+
+
+def job_config(name: str, world: str, *, pursuers: str = "directional", evader: str = "greedy",
+               train_episodes: int = 0, eval_episodes: int = 20,
+               overrides: Mapping[str, Mapping[str, Any]] | None = None,
+               estimator: str | None = None, truth_fed: Sequence[Role] = (),
+               evaluations: Sequence[Mapping[str, str]] | None = None,
+               probe_every: int = 0, probe_episodes: int = 0,
+               out: str | None = None) -> dict[str, Any]:
+    """A `run_job` config (a plain dict: JSON- and pickle-friendly).
+
+    Args:
+        name: label of the controller pairing in results.
+        world: bundled world name or TOML path.
+        pursuers, evader: controller specs (see the module docstring).
+        train_episodes: training episodes (for configs with ``learning`` specs).
+        eval_episodes: evaluation episodes per evaluation.
+        overrides: world overrides ``{table: {key: value}}``.
+        estimator: estimator of every robot (default: the world's).
+        truth_fed: roles whose learners see the true state instead of beliefs.
+        evaluations: pairings to evaluate after training, each ``{"name", "pursuers",
+            "evader"}`` (``learning`` there means the team trained in this job); default
+            one, the training pairing itself, named `name`.
+        probe_every, probe_episodes: every `probe_every` training episodes, evaluate the
+            current learners (ε = 0) against the fixed opponents of phases 1–2 for
+            `probe_episodes` episodes (learning curves of co-learning).
+        out: directory for this job's files (metrics.csv, weights, evaluation.csv).
+    """
+    return {"name": name, "world": world, "pursuers": pursuers, "evader": evader,
+            "train_episodes": int(train_episodes), "eval_episodes": int(eval_episodes),
+            "overrides": {t: dict(v) for t, v in (overrides or {}).items()},
+            "estimator": estimator, "truth_fed": list(truth_fed),
+            "evaluations": [dict(e) for e in evaluations] if evaluations else None,
+            "probe_every": int(probe_every), "probe_episodes": int(probe_episodes),
+            "out": out}
+
+
+def build_world(config: Mapping[str, Any]) -> World:
+    """The config's world with its overrides (and estimator) applied."""
+    world = load_world(config["world"])
+    overrides = {t: dict(v) for t, v in (config.get("overrides") or {}).items()}
+    if config.get("estimator"):
+        overrides.setdefault("estimation", {})["method"] = config["estimator"]
+    return world.with_overrides(**overrides) if overrides else world
+
+
+def learning_roles(config: Mapping[str, Any]) -> tuple[Role, ...]:
+    """Roles the config trains."""
+    return tuple(r for r in ROLES if config[_spec_key(r)] == "learning")
+
+
+def _spec_key(role: Role) -> str:
+    return "pursuers" if role == "pursuer" else "evader"
+
+
+def _indices(world: World, role: Role) -> tuple[int, ...]:
+    return world.pursuer_indices if role == "pursuer" else (world.evader_index,)
+
+
+def _controllers(world: World, nav: NavigationGrid, specs: Mapping[Role, str],
+                 teams: Mapping[Role, LearnerTeam], learning: bool,
+                 truth_fed: Sequence[Role] = ()) -> dict[int, Controller]:
+    """Controllers for robots whose spec is not a plain registered name."""
+    out: dict[int, Controller] = {}
+    for role, spec in specs.items():
+        if spec == "learning":
+            team = teams[role]
+            ctrls = team.controllers(nav, learning=learning)
+            if role in truth_fed:
+                for c in ctrls.values():
+                    c.uses_truth = True  # this learner's observations carry the true state
+            out.update(ctrls)
+        elif spec.startswith("behavior:"):
+            choice = spec.split(":", 1)[1]
+            for i in _indices(world, role):
+                out[i] = BehaviorController(ControllerContext(world, nav, i),
+                                            None if choice == "uniform" else choice)
+    return out
+
+
+def _world_for(world: World, specs: Mapping[Role, str]) -> World:
+    """The world with plain registered controller names applied."""
+    tables = {("pursuers" if r == "pursuer" else "evader"): {"controller": s}
+              for r, s in specs.items() if s != "learning" and not s.startswith("behavior:")}
+    return world.with_overrides(**tables) if tables else world
+
+
+def _simulation(world: World, specs: Mapping[Role, str], teams: Mapping[Role, LearnerTeam],
+                learning: bool, truth_fed: Sequence[Role] = ()) -> Simulation:
+    w = _world_for(world, specs)
+    nav = NavigationGrid(w.arena)
+    return Simulation(w, seed=w.seed, controllers=_controllers(w, nav, specs, teams, learning,
+                                                               truth_fed))
+
+
+# ----------------------------------------------------------------------------------------
+# Episodes and metrics
+# ----------------------------------------------------------------------------------------
+
+
+def _hyper(teams: Mapping[Role, LearnerTeam]) -> dict[Role, tuple[float, float]]:
+    """(ε, α) each team uses in the episode about to start."""
+    return {r: (t.learners[0].epsilon, t.learners[0].alpha) for r, t in teams.items()}
+
+
+def episode_row(episode: int, result: EpisodeResult, sim: Simulation,
+                teams: Mapping[Role, LearnerTeam],
+                hyper: Mapping[Role, tuple[float, float]]) -> dict[str, Any]:
+    """One metrics row: the episode's outcome and, per learning role, the ε and α it was
+    played with (`hyper`, from `_hyper` before the episode), mean |δ| and the share of
+    decisions that went to each behavior."""
+    row: dict[str, Any] = {
+        "episode": episode, "seed": result.seed, "outcome": result.outcome,
+        "score": result.score, "steps": result.steps, "time_s": round(result.time_s, 6),
+        "pellets_eaten": result.pellets_eaten, "captured": int(result.captured)}
+    for role, team in teams.items():
+        ctrls = [sim.controllers[i] for i in team.indices]
+        row[f"{role}_epsilon"], row[f"{role}_alpha"] = hyper[role]
+        counts = np.zeros(len(team.behavior_names))
+        td_sum, td_n = 0.0, 0
+        for c in ctrls:
+            assert isinstance(c, LearningController)
+            counts += c.decisions
+            td_sum += c.td_abs_sum
+            td_n += c.td_count
+        row[f"{role}_td_abs"] = td_sum / td_n if td_n else 0.0
+        total = counts.sum() or 1.0
+        for name, n in zip(team.behavior_names, counts, strict=True):
+            row[f"{role}_share_{name}"] = float(n / total)
+    return row
+
+
+def _eval_episode(result: EpisodeResult) -> dict[str, Any]:
+    return {"seed": result.seed, "outcome": result.outcome, "score": result.score,
+            "steps": result.steps, "time_s": round(result.time_s, 6),
+            "pellets_eaten": result.pellets_eaten, "captured": int(result.captured)}
+
+
+def _train_seed(base: int, k: int) -> int:
+    return base + k
+
+
+def _eval_seed(base: int, k: int) -> int:
+    return base + EVAL_SEED_OFFSET + k
+
+
+def evaluate_pairing(world: World, specs: Mapping[Role, str],
+                     teams: Mapping[Role, LearnerTeam], episodes: int, base_seed: int,
+                     truth_fed: Sequence[Role] = ()) -> list[dict[str, Any]]:
+    """Play `episodes` held-out episodes with frozen learners (ε = 0)."""
+    frozen = {}
+    for role in specs:
+        if specs[role] == "learning":
+            copy = LearnerTeam(teams[role].world, role)
+            copy.load_dict(teams[role].to_dict(), check_world=False)
+            frozen[role] = copy
+    sim = _simulation(world, specs, frozen, learning=False, truth_fed=truth_fed)
+    return [_eval_episode(sim.run_episode(_eval_seed(base_seed, k))) for k in range(episodes)]
+
+
+# ----------------------------------------------------------------------------------------
+# The unit of work
+# ----------------------------------------------------------------------------------------
+
+
+def run_job(config: dict, seed: int) -> dict:
+    """Train (if the config has learners) and evaluate one controller pairing for one seed.
+
+    Args:
+        config: a `job_config` dict.
+        seed: the job seed s (training episodes use s·SEED_STRIDE + k, evaluation episodes
+            s·SEED_STRIDE + EVAL_SEED_OFFSET + k).
+
+    Returns:
+        ``{"name", "seed", "train": [metrics rows], "probes": [...], "eval": {name:
+        [episodes]}, "weights": {role: weights dict}, "wall_s"}``.
+    """
+    start = time.perf_counter()
+    world = build_world(config)
+    specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
+    roles = learning_roles(config)
+    truth_fed = tuple(config.get("truth_fed") or ())
+    teams = {r: LearnerTeam(world, r) for r in roles}
+    base = seed * SEED_STRIDE
+    train_rows: list[dict[str, Any]] = []
+    probes: list[dict[str, Any]] = []
+    if roles and config["train_episodes"] > 0:
+        sim = _simulation(world, specs, teams, learning=True, truth_fed=truth_fed)
+        every = config.get("probe_every") or 0
+        for k in range(config["train_episodes"]):
+            hyper = _hyper(teams)
+            result = sim.run_episode(_train_seed(base, k))
+            train_rows.append(episode_row(k, result, sim, teams, hyper))
+            if every and (k + 1) % every == 0:
+                probes.extend(_probe(world, teams, k + 1, config["probe_episodes"], base))
+    evaluations = config.get("evaluations") or [
+        {"name": config["name"], "pursuers": specs["pursuer"], "evader": specs["evader"]}]
+    results: dict[str, list[dict[str, Any]]] = {}
+    for ev in evaluations:
+        ev_specs: dict[Role, str] = {"pursuer": ev["pursuers"], "evader": ev["evader"]}
+        results[ev["name"]] = evaluate_pairing(world, ev_specs, teams, config["eval_episodes"],
+                                               base, truth_fed)
+    out = {"name": config["name"], "seed": seed, "train": train_rows, "probes": probes,
+           "eval": results, "weights": {r: t.to_dict() for r, t in teams.items()},
+           "wall_s": time.perf_counter() - start}
+    if config.get("out"):
+        _write_job(Path(config["out"]), config, out)
+    return out
+
+
+def _probe(world: World, teams: Mapping[Role, LearnerTeam], episode: int, episodes: int,
+           base: int) -> list[dict[str, Any]]:
+    """Evaluate each learning role against its fixed phase-1/2 opponent."""
+    rows = []
+    opponents = {"pursuer": {"pursuer": "learning", "evader": "greedy"},
+                 "evader": {"pursuer": "directional", "evader": "learning"}}
+    for role in teams:
+        eps = evaluate_pairing(world, opponents[role], teams, episodes, base)
+        scores = [e["score"] for e in eps]
+        rows.append({"episode": episode, "role": role, "score": float(np.mean(scores)),
+                     "capture_rate": float(np.mean([e["captured"] for e in eps]))})
+    return rows
+
+
+def _write_job(path: Path, config: Mapping[str, Any], result: Mapping[str, Any]) -> None:
+    path.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path / "config.json", dict(config))
+    if result["train"]:
+        _write_csv(path / "metrics.csv", result["train"])
+    for role, weights in result["weights"].items():
+        write_json_atomic(path / f"weights_{role}.json", weights)
+    rows = [{"evaluation": name, **e} for name, eps in result["eval"].items() for e in eps]
+    if rows:
+        _write_csv(path / "evaluation.csv", rows)
+
+
+def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(buf.getvalue(), encoding="utf-8")
+    os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------------------
+# train / evaluate commands
+# ----------------------------------------------------------------------------------------
+
+
+def train_config(world: str, learners: str, episodes: int, seed: int,
+                 overrides: Mapping[str, Mapping[str, Any]] | None = None,
+                 estimator: str | None = None, pursuers: str = "directional",
+                 evader: str = "greedy") -> dict[str, Any]:
+    """The config snapshot of a ``train`` run."""
+    from robopursuit import __version__
+
+    if learners not in LEARNERS:
+        raise ExperimentError(f"--learners must be one of {', '.join(LEARNERS)}")
+    roles = LEARNERS[learners]
+    return {"kind": "train", "world": world, "learners": learners, "episodes": int(episodes),
+            "seed": int(seed), "estimator": estimator,
+            "overrides": {t: dict(v) for t, v in (overrides or {}).items()},
+            "pursuers": "learning" if "pursuer" in roles else pursuers,
+            "evader": "learning" if "evader" in roles else evader,
+            "package_version": __version__}
+
+
+def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = False,
+              progress: bool = True, checkpoint_every: int = 1,
+              on_episode: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Train learners episode by episode, checkpointing so an interrupted run can resume.
+
+    Files in `out_dir`: ``config.json`` (snapshot, with the resolved world parameters),
+    ``metrics.csv`` (one row per episode), ``checkpoint.json`` (episodes done + every
+    learner's θ and counters, written atomically), ``weights_<role>.json``.
+
+    Every episode's randomness comes from its seed (the simulation spawns the
+    controllers' generators from it), so the learners' θ and episode counters are the
+    whole state a resumed run needs: it then plays and learns exactly as the
+    uninterrupted run would have.
+
+    Args:
+        config: a `train_config` dict.
+        out_dir: the run directory.
+        resume: continue the run in `out_dir` (its config must match `config`'s).
+        progress: show a tqdm bar on stderr.
+        checkpoint_every: write the checkpoint every this many episodes (and at the end).
+        on_episode: called with the episode index after its metrics row is written and
+            before its checkpoint (tests use it to interrupt a run).
+
+    Returns:
+        ``{"episodes": n, "out": path, "mean_score_last": ...}``.
+    """
+    from tqdm import tqdm
+
+    out = Path(out_dir)
+    config = dict(config)
+    world = build_world(config)
+    snapshot = {**config, "world_name": world.name, "world_source": world.source,
+                "world_params": _jsonable(world.params)}
+    checkpoint_path = out / "checkpoint.json"
+    metrics_path = out / "metrics.csv"
+    roles = learning_roles(config)
+    teams = {r: LearnerTeam(world, r) for r in roles}
+    done = 0
+    if resume:
+        if not (out / "config.json").exists():
+            raise ExperimentError(f"{out}: nothing to resume (no config.json)")
+        saved = json.loads((out / "config.json").read_text(encoding="utf-8"))
+        for key in ("world", "learners", "seed", "estimator", "overrides", "pursuers",
+                    "evader"):
+            if saved.get(key) != config.get(key):
+                raise ExperimentError(f"{out}: cannot resume: {key} was {saved.get(key)!r}, "
+                                      f"now {config.get(key)!r}")
+        if checkpoint_path.exists():
+            ck = json.loads(checkpoint_path.read_text(encoding="utf-8"))
+            done = int(ck["episodes_done"])
+            for role, team in teams.items():
+                team.load_dict(ck["teams"][role], str(checkpoint_path))
+        _truncate_csv(metrics_path, done)
+    else:
+        if checkpoint_path.exists() or metrics_path.exists():
+            raise ExperimentError(f"{out} already holds a run; use --resume to continue it "
+                                  "or choose another --out")
+        out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "config.json", snapshot)
+    if not roles:
+        raise ExperimentError("nothing to train")
+
+    specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
+    sim = _simulation(world, specs, teams, learning=True)
+    episodes = int(config["episodes"])
+    fields: list[str] | None = None
+    if metrics_path.exists() and done:
+        with metrics_path.open(encoding="utf-8") as f:
+            fields = next(csv.reader(f))
+    scores: list[float] = []
+
+    def checkpoint(n: int) -> None:
+        write_json_atomic(checkpoint_path, {"episodes_done": n,
+                                            "teams": {r: t.to_dict() for r, t in teams.items()}})
+        for role, team in teams.items():
+            team.save(out / f"weights_{role}.json")
+
+    bar = tqdm(total=episodes, initial=done, file=sys.stderr, disable=not progress,
+               desc=f"train {world.name}", unit="ep", dynamic_ncols=True)
+    try:
+        for k in range(done, episodes):
+            hyper = _hyper(teams)
+            result = sim.run_episode(_train_seed(config["seed"], k))
+            row = episode_row(k, result, sim, teams, hyper)
+            with metrics_path.open("a", encoding="utf-8", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=fields or list(row), lineterminator="\n")
+                if fields is None:
+                    fields = list(row)
+                    writer.writeheader()
+                writer.writerow(row)
+            scores.append(result.score)
+            if on_episode is not None:
+                on_episode(k)
+            if (k + 1) % checkpoint_every == 0 or k + 1 == episodes:
+                checkpoint(k + 1)
+            bar.update(1)
+            recent = scores[-20:]
+            bar.set_postfix(score=f"{sum(recent) / len(recent):.0f}",
+                            eps=f"{next(iter(teams.values())).learners[0].epsilon:.3f}")
+    finally:
+        bar.close()
+    if done >= episodes:
+        checkpoint(done)
+    return {"episodes": episodes, "out": str(out),
+            "mean_score_last": float(np.mean(scores[-20:])) if scores else None}
+
+
+def _truncate_csv(path: Path, rows: int) -> None:
+    """Keep the header and the first `rows` data rows (drop rows of unfinished work)."""
+    if not path.exists():
+        return
+    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    keep = lines[:1 + rows] if rows else []
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("".join(keep), encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _jsonable(params: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    def fix(v: Any) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            return str(v)
+        if isinstance(v, list):
+            return [fix(x) for x in v]
+        return v
+    return {t: {k: fix(v) for k, v in table.items() if k != "map"} for t, table in params.items()}
+
+
+def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True
+                 ) -> dict[str, Any]:
+    """Evaluate a training run's weights with ε = 0 on held-out seeds.
+
+    Writes ``evaluation.json`` (summary) and ``evaluation.csv`` (episodes) in the run
+    directory.
+
+    Raises:
+        ExperimentError: not a run directory, or weights that do not fit its world.
+    """
+    from tqdm import tqdm
+
+    run = Path(run_dir)
+    cfg_path = run / "config.json"
+    if not cfg_path.exists():
+        raise ExperimentError(f"{run}: not a training run directory (no config.json)")
+    config = json.loads(cfg_path.read_text(encoding="utf-8"))
+    world = build_world(config)
+    roles = learning_roles(config)
+    teams: dict[Role, LearnerTeam] = {}
+    for role in roles:
+        path = run / f"weights_{role}.json"
+        try:
+            teams[role] = LearnerTeam.load(path, world, role)
+        except WeightsError as exc:
+            raise ExperimentError(str(exc)) from None
+    specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
+    sim = _simulation(world, specs, teams, learning=False)
+    rows = []
+    for k in tqdm(range(episodes), file=sys.stderr, disable=not progress,
+                  desc=f"evaluate {world.name}", unit="ep", dynamic_ncols=True):
+        rows.append(_eval_episode(sim.run_episode(_eval_seed(config["seed"], k))))
+    summary = {"run": str(run), "episodes": episodes,
+               **summarize_episodes(rows),
+               "trained_episodes": {r: t.episodes for r, t in teams.items()}}
+    _write_csv(run / "evaluation.csv", rows)
+    write_json_atomic(run / "evaluation.json", summary)
+    return summary
+
+
+def summarize_episodes(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Mean score with its 95 % CI over episodes, capture rate, mean time to capture."""
+    score = mean_ci([r["score"] for r in rows])
+    captured = [r["time_s"] for r in rows if r["captured"]]
+    return {"score_mean": score.mean, "score_ci95": score.half_width,
+            "capture_rate": len(captured) / len(rows) if rows else float("nan"),
+            "time_to_capture_s": float(np.mean(captured)) if captured else None}
+
+
+# ----------------------------------------------------------------------------------------
+# The experiments
+# ----------------------------------------------------------------------------------------
+
+
+def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,
+                       overrides: Mapping[str, Mapping[str, Any]] | None = None,
+                       estimator: str | None = None) -> list[dict[str, Any]]:
+    """The controller pairings of an experiment (each becomes one job per seed).
+
+    phase1: the evader learns against directional pursuers; compared with the greedy
+    and random evaders, each single evader behavior and a uniformly random choice.
+    phase2: the pursuers learn against the greedy evader; compared with random,
+    directional and omniscient pursuers, each single behavior for all pursuers, and a
+    uniformly random behavior choice. phase3: both learn; evaluated together and each
+    against the other side's phase-1/2 baseline, with probes during training.
+    ablation: learned pursuers (phase 2) with every estimator, and fed the truth, at the
+    default sensor noise and at ABLATION_NOISE times it.
+    """
+    w = build_world({"world": world, "overrides": overrides or {}, "estimator": estimator})
+    common = {"overrides": overrides, "estimator": estimator}
+    if kind == "phase2":
+        cfgs = [job_config("learned", world, pursuers="learning", evader="greedy",
+                           train_episodes=episodes, eval_episodes=eval_episodes, **common)]
+        for p in ("random", "directional", "omniscient"):
+            cfgs.append(job_config(p, world, pursuers=p, evader="greedy",
+                                   eval_episodes=eval_episodes, **common))
+        for b in [*w.params["behaviors"]["pursuer"], "uniform"]:
+            cfgs.append(job_config(f"behavior:{b}", world, pursuers=f"behavior:{b}",
+                                   evader="greedy", eval_episodes=eval_episodes, **common))
+        return cfgs
+    if kind == "phase1":
+        cfgs = [job_config("learned", world, pursuers="directional", evader="learning",
+                           train_episodes=episodes, eval_episodes=eval_episodes, **common)]
+        for e in ("greedy", "random"):
+            cfgs.append(job_config(e, world, pursuers="directional", evader=e,
+                                   eval_episodes=eval_episodes, **common))
+        for b in [*w.params["behaviors"]["evader"], "uniform"]:
+            cfgs.append(job_config(f"behavior:{b}", world, pursuers="directional",
+                                   evader=f"behavior:{b}", eval_episodes=eval_episodes,
+                                   **common))
+        return cfgs
+    if kind == "phase3":
+        probes = max(1, episodes // 10)
+        evaluations = [
+            {"name": "learned vs learned", "pursuers": "learning", "evader": "learning"},
+            {"name": "learned pursuers vs greedy", "pursuers": "learning", "evader": "greedy"},
+            {"name": "directional vs learned evader", "pursuers": "directional",
+             "evader": "learning"}]
+        return [job_config("co-learning", world, pursuers="learning", evader="learning",
+                           train_episodes=episodes, eval_episodes=eval_episodes,
+                           evaluations=evaluations, probe_every=probes,
+                           probe_episodes=max(2, eval_episodes // 4), **common),
+                job_config("directional vs greedy", world, pursuers="directional",
+                           evader="greedy", eval_episodes=eval_episodes, **common)]
+    if kind == "ablation":
+        cfgs = []
+        sensor = w.params["sensor"]
+        for noise in ABLATION_NOISE:
+            ov = {t: dict(v) for t, v in (overrides or {}).items()}
+            if noise != 1.0:
+                ov.setdefault("sensor", {}).update({
+                    k: sensor[k] * noise for k in ("range_sigma_m", "range_sigma_per_m",
+                                                   "bearing_sigma_rad")})
+            for est in ABLATION_ESTIMATORS:
+                label = f"{est} ×{noise:g}"
+                if est == "truth":
+                    # Only the learners see the truth; the evader keeps the default estimator.
+                    cfgs.append(job_config(label, world, pursuers="learning", evader="greedy",
+                                           train_episodes=episodes,
+                                           eval_episodes=eval_episodes, overrides=ov,
+                                           estimator=estimator, truth_fed=("pursuer",)))
+                else:
+                    cfgs.append(job_config(label, world, pursuers="learning", evader="greedy",
+                                           train_episodes=episodes,
+                                           eval_episodes=eval_episodes, overrides=ov,
+                                           estimator=est))
+            cfgs.append(job_config(f"directional ×{noise:g}", world, pursuers="directional",
+                                   evader="greedy", eval_episodes=eval_episodes, overrides=ov,
+                                   estimator=estimator))
+        return cfgs
+    raise ExperimentError(f"unknown experiment {kind!r}; known: {', '.join(EXPERIMENTS)}")
+
+
+def run_name(world: str, experiment: str, seed: int) -> str:
+    """CleanRL-style run directory name ``{world}__{experiment}__{seed}__{unix time}``."""
+    return f"{Path(world).stem}__{experiment}__{seed}__{int(time.time())}"
+
+
+def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: str | Path,
+                   workers: int = 2, eval_episodes: int = 20, first_seed: int = 0,
+                   overrides: Mapping[str, Mapping[str, Any]] | None = None,
+                   estimator: str | None = None, progress: bool = True,
+                   command: str = "") -> dict[str, Any]:
+    """Run an experiment's jobs (configs × seeds) in a process pool and write the results.
+
+    Writes in `out_dir`: ``jobs/<config>__<seed>/`` (each job's files), ``summary.json``,
+    ``results.md``, ``learning_curve*.png``.
+
+    Returns:
+        The summary (also in ``summary.json``).
+    """
+    from tqdm import tqdm
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    configs = experiment_configs(kind, world, episodes, eval_episodes, overrides, estimator)
+    jobs = []
+    for cfg in configs:
+        for s in range(first_seed, first_seed + seeds):
+            c = dict(cfg)
+            c["out"] = str(out / "jobs" / f"{_slug(cfg['name'])}__{s}")
+            jobs.append((c, s))
+    # Long (training) jobs first, so the pool does not end waiting on one of them.
+    jobs.sort(key=lambda j: -j[0]["train_episodes"])
+    write_json_atomic(out / "experiment.json", {
+        "kind": kind, "world": world, "seeds": seeds, "first_seed": first_seed,
+        "episodes": episodes, "eval_episodes": eval_episodes, "workers": workers,
+        "overrides": overrides or {}, "estimator": estimator, "command": command,
+        "configs": configs})
+    results: list[dict[str, Any]] = []
+    start = time.perf_counter()
+    bar = tqdm(total=len(jobs), file=sys.stderr, disable=not progress,
+               desc=f"{kind} {Path(world).stem}", unit="job", dynamic_ncols=True)
+    try:
+        if workers <= 1:
+            for cfg, s in jobs:
+                results.append(run_job(cfg, s))
+                bar.update(1)
+        else:
+            ctx = multiprocessing.get_context("spawn")  # no fork of a numba-threaded parent
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futures = {pool.submit(_job_in_worker, cfg, s): (cfg["name"], s)
+                           for cfg, s in jobs}
+                for fut in as_completed(futures):
+                    status, value = fut.result()
+                    if status != "ok":
+                        for other in futures:
+                            other.cancel()
+                        name, s = futures[fut]
+                        raise ExperimentError(f"job {name!r} seed {s} failed: {value}")
+                    results.append(value)
+                    bar.update(1)
+    finally:
+        bar.close()
+    wall = time.perf_counter() - start
+    summary = summarize_experiment(kind, world, results, configs, wall, workers, command)
+    write_json_atomic(out / "summary.json", summary)
+    (out / "results.md").write_text(results_markdown(summary), encoding="utf-8")
+    plot_learning_curves(summary, results, out)
+    return summary
+
+
+def _job_in_worker(config: dict, seed: int) -> tuple[str, Any]:
+    """`run_job` for a pool worker: errors come back as text (not every exception type
+    survives pickling back to the parent, and a broken pool hides the cause)."""
+    try:
+        return "ok", run_job(config, seed)
+    except (WorldError, WeightsError, ExperimentError, ValueError) as exc:
+        return "error", f"{type(exc).__name__}: {exc}"
+    except Exception:  # a bug: keep the whole traceback for the report
+        import traceback
+
+        return "error", traceback.format_exc()
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "-" for c in name).strip("-")
+
+
+def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, Any]],
+                         configs: Sequence[Mapping[str, Any]], wall_s: float, workers: int,
+                         command: str = "") -> dict[str, Any]:
+    """Per evaluated pairing: score mean ± 95 % CI over seeds (each seed's mean over its
+    evaluation episodes is one sample) and over all episodes, capture rate, time to
+    capture; Welch's t of the learned pairing against each other one."""
+    by_label: dict[str, dict[int, list[dict[str, Any]]]] = {}
+    train_wall: dict[str, list[float]] = {}
+    for r in results:
+        for label, eps in r["eval"].items():
+            by_label.setdefault(label, {})[r["seed"]] = eps
+        if r["train"]:
+            train_wall.setdefault(r["name"], []).append(r["wall_s"])
+    rows = {}
+    for label, per_seed in by_label.items():
+        seed_means = [float(np.mean([e["score"] for e in eps])) for eps in per_seed.values()]
+        all_eps = [e for eps in per_seed.values() for e in eps]
+        over_seeds = mean_ci(seed_means)
+        over_eps = summarize_episodes(all_eps)
+        captured = [e["time_s"] for e in all_eps if e["captured"]]
+        rows[label] = {
+            "seeds": len(per_seed), "episodes": len(all_eps),
+            "score_mean": over_seeds.mean, "score_ci95_seeds": over_seeds.half_width,
+            "score_ci95_episodes": over_eps["score_ci95"],
+            "capture_rate": over_eps["capture_rate"],
+            "time_to_capture_s": float(np.mean(captured)) if captured else None,
+            "seed_means": seed_means, "scores": [e["score"] for e in all_eps]}
+    learned = [lab for lab in rows if lab in ("learned", "learned vs learned")
+               or lab.split(" ×")[0] in ABLATION_ESTIMATORS]
+    tests = {}
+    for lab in learned:
+        for other, row in rows.items():
+            if other == lab:
+                continue
+            a, b = rows[lab], row
+            tests.setdefault(lab, {})[other] = {
+                "p_episodes": _welch(a["scores"], b["scores"]),
+                "p_seeds": _welch(a["seed_means"], b["seed_means"]),
+                "ci_apart": _ci_apart(a, b)}
+    return {"kind": kind, "world": world, "command": command, "wall_s": wall_s,
+            "workers": workers, "training_wall_s": {k: v for k, v in train_wall.items()},
+            "rows": rows, "welch": tests,
+            "configs": [{k: v for k, v in c.items() if k != "out"} for c in configs]}
+
+
+def _welch(a: Sequence[float], b: Sequence[float]) -> float | None:
+    if len(a) < 2 or len(b) < 2:
+        return None
+    if np.std(a) == 0 and np.std(b) == 0:
+        return 0.0 if np.mean(a) != np.mean(b) else 1.0
+    return welch_test(a, b)
+
+
+def _ci_apart(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    ha, hb = a["score_ci95_seeds"], b["score_ci95_seeds"]
+    if ha is None or hb is None or math.isnan(ha) or math.isnan(hb):
+        return False
+    return (a["score_mean"] + ha < b["score_mean"] - hb
+            or b["score_mean"] + hb < a["score_mean"] - ha)
+
+
+def results_markdown(summary: Mapping[str, Any]) -> str:
+    """The results table (and the Welch tests) as Markdown."""
+    rows = summary["rows"]
+    lines = [f"### {summary['kind']} on `{Path(summary['world']).stem}`", ""]
+    if summary.get("command"):
+        lines += ["```", summary["command"], "```", ""]
+    any_row = next(iter(rows.values()))
+    lines += [f"Score: mean ± 95 % CI over {any_row['seeds']} seeds (each seed's mean over "
+              f"its evaluation episodes is one sample); in brackets the 95 % CI over all "
+              f"{any_row['episodes']} episodes. Evaluation with ε = 0 on held-out seeds. "
+              "Scores are the evader's: lower is better for the pursuers.", "",
+              "| controller | score | (CI over episodes) | capture rate | time to capture (s) |",
+              "|---|---|---|---|---|"]
+    for label, r in sorted(rows.items(), key=lambda kv: kv[1]["score_mean"]):
+        ttc = "–" if r["time_to_capture_s"] is None else f"{r['time_to_capture_s']:.1f}"
+        lines.append(f"| {label} | {r['score_mean']:.1f} ± {_fmt(r['score_ci95_seeds'])} | "
+                     f"± {_fmt(r['score_ci95_episodes'])} | {r['capture_rate']:.2f} | {ttc} |")
+    for lab, tests in summary["welch"].items():
+        lines += ["", f"Welch's t-test, **{lab}** against each (p over episodes / over seed "
+                  "means; CIs apart = the 95 % CIs over seeds do not overlap):", "",
+                  "| against | p (episodes) | p (seeds) | CIs apart |", "|---|---|---|---|"]
+        for other, t in tests.items():
+            lines.append(f"| {other} | {_fmtp(t['p_episodes'])} | {_fmtp(t['p_seeds'])} | "
+                         f"{'yes' if t['ci_apart'] else 'no'} |")
+    if summary.get("training_wall_s"):
+        lines += ["", "Training wall time per job (s): " + ", ".join(
+            f"{k}: {np.mean(v):.0f} (max {max(v):.0f})"
+            for k, v in summary["training_wall_s"].items())]
+    lines += ["", f"Whole experiment: {summary['wall_s']:.0f} s with {summary['workers']} "
+              "worker(s)."]
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(x: float | None) -> str:
+    return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
+
+
+def _fmtp(p: float | None) -> str:
+    return "–" if p is None else (f"{p:.2g}" if p >= 1e-4 else "<1e-4")
+
+
+def _curve(values: Sequence[Sequence[float]], block: int) -> tuple[np.ndarray, np.ndarray,
+                                                                    np.ndarray]:
+    """Block means per seed, then the mean and 95 % CI half-width over seeds."""
+    n = min(len(v) for v in values)
+    blocks = n // block
+    per_seed = np.array([np.asarray(v[:blocks * block], float).reshape(blocks, block).mean(1)
+                         for v in values])
+    x = (np.arange(blocks) + 1) * block
+    mean = per_seed.mean(0)
+    half = np.array([mean_ci(per_seed[:, j]).half_width for j in range(blocks)])
+    return x, mean, np.nan_to_num(half)
+
+
+def plot_learning_curves(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]],
+                         out: Path) -> list[Path]:
+    """Learning curves (training-episode score, block means; mean and 95 % CI band over
+    seeds), with the evaluation means of the baselines as horizontal lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written: list[Path] = []
+    trained = {}
+    for r in results:
+        if r["train"]:
+            trained.setdefault(r["name"], []).append(r)
+    rows = summary["rows"]
+    for name, runs in trained.items():
+        scores = [[row["score"] for row in r["train"]] for r in runs]
+        n = min(len(s) for s in scores)
+        block = max(1, n // 40)
+        x, mean, half = _curve(scores, block)
+        fig, ax = plt.subplots(figsize=(7, 4))
+        ax.plot(x, mean, label=f"{name} (training, ε-greedy)", color="C0")
+        ax.fill_between(x, mean - half, mean + half, alpha=0.25, color="C0",
+                        label="95 % CI over seeds")
+        if summary["kind"] in ("phase1", "phase2"):
+            baselines = sorted(((lab, r) for lab, r in rows.items() if lab != "learned"),
+                               key=lambda kv: kv[1]["score_mean"])
+            picks = [kv for kv in baselines if kv[0] in ("directional", "greedy")]
+            best_fixed = [kv for kv in baselines if kv[0].startswith("behavior:")
+                          and kv[0] != "behavior:uniform"]
+            if best_fixed:
+                best = (min if summary["kind"] == "phase2" else max)(
+                    best_fixed, key=lambda kv: kv[1]["score_mean"])
+                picks.append(best)
+            for k, (lab, r) in enumerate(picks):
+                ax.axhline(r["score_mean"], ls="--", color=f"C{k + 1}",
+                           label=f"{lab} (evaluation)")
+            if "learned" in rows:
+                ax.axhline(rows["learned"]["score_mean"], ls=":", color="C0",
+                           label="learned (evaluation, ε = 0)")
+        ax.set_xlabel("training episode")
+        ax.set_ylabel("score (evader's)")
+        ax.set_title(f"{summary['kind']} on {Path(summary['world']).stem}: {name}, "
+                     f"{len(runs)} seeds, block mean of {block}")
+        ax.legend(fontsize=7, loc="best")
+        fig.tight_layout()
+        path = out / f"learning_curve_{_slug(name)}.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
+        probe_runs = [r for r in runs if r["probes"]]
+        if probe_runs:
+            fig, ax = plt.subplots(figsize=(7, 4))
+            for k, role in enumerate(("pursuer", "evader")):
+                series = [[p["score"] for p in r["probes"] if p["role"] == role]
+                          for r in probe_runs]
+                if not series or not series[0]:
+                    continue
+                xs = [p["episode"] for p in probe_runs[0]["probes"] if p["role"] == role]
+                _, m, h = _curve(series, 1)
+                opp = "vs greedy evader" if role == "pursuer" else "vs directional pursuers"
+                ax.plot(xs[:len(m)], m, marker="o", color=f"C{k}",
+                        label=f"co-learning {role}s {opp}")
+                ax.fill_between(xs[:len(m)], m - h, m + h, alpha=0.2, color=f"C{k}")
+            ax.set_xlabel("training episode")
+            ax.set_ylabel("evaluation score (evader's), ε = 0")
+            ax.set_title(f"phase3 probes: each side against a fixed opponent, "
+                         f"{len(probe_runs)} seeds")
+            ax.legend(fontsize=7)
+            fig.tight_layout()
+            path = out / f"probes_{_slug(name)}.png"
+            fig.savefig(path, dpi=120)
+            plt.close(fig)
+            written.append(path)
+    return written
+
+
+__all__ = [
+    "EVAL_SEED_OFFSET",
+    "EXPERIMENTS",
+    "SEED_STRIDE",
+    "ExperimentError",
+    "build_world",
+    "evaluate_run",
+    "experiment_configs",
+    "job_config",
+    "run_experiment",
+    "run_job",
+    "run_name",
+    "summarize_experiment",
+    "train_config",
+    "train_run",
+]

@@ -1,0 +1,148 @@
+"""Behaviors: the registry matches the world's names, every behavior makes a legal move
+from random states, the simple ones move the way their definition says, and each plays a
+whole episode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from robopursuit.behaviors import BEHAVIORS, BehaviorSet
+from robopursuit.controllers import ControllerContext, Observation
+from robopursuit.estimation import truth_beliefs
+from robopursuit.learning import BehaviorController
+from robopursuit.navigation import Move, NavigationGrid
+from robopursuit.simulation import Simulation
+from robopursuit.world import EVADER_BEHAVIORS, PURSUER_BEHAVIORS, WorldError, parse_world
+
+
+def test_registry_matches_the_world_names() -> None:
+    assert tuple(BEHAVIORS["pursuer"]) == PURSUER_BEHAVIORS
+    assert tuple(BEHAVIORS["evader"]) == EVADER_BEHAVIORS
+
+
+def _world_text(behaviors: str) -> str:
+    return f'''
+[arena]
+map = """
+%%%%%%
+%P..G%
+%%%%%%
+"""
+[behaviors]
+{behaviors}
+'''
+
+
+def test_world_names_are_validated() -> None:
+    w = parse_world(_world_text('pursuer = ["chase", "patrol"]'))
+    assert w.params["behaviors"]["pursuer"] == ["chase", "patrol"]
+    with pytest.raises(WorldError, match=r"unknown name 'sprint'.*known names are 'chase'"):
+        parse_world(_world_text('pursuer = ["chase", "sprint"]'))
+    with pytest.raises(WorldError, match="listed twice"):
+        parse_world(_world_text('evader = ["flee", "flee"]'))
+    with pytest.raises(WorldError, match="non-empty list"):
+        parse_world(_world_text("evader = []"))
+    with pytest.raises(WorldError, match="non-empty list"):
+        parse_world(_world_text('evader = "flee"'))
+
+
+def test_unknown_name_in_a_set_is_an_error(small) -> None:
+    nav = NavigationGrid(small.arena)
+    with pytest.raises(ValueError, match="unknown pursuer behavior 'flee'"):
+        BehaviorSet(small, nav, small.pursuer_indices[0], ["chase", "flee"])
+
+
+def _obs(world, nav, rng, index, scared=False):
+    n = world.n_robots
+    cells = rng.choice(nav.n_free, size=n, replace=False)
+    pos = nav.free_centres_m[cells]
+    vel = rng.normal(scale=1.5, size=(n, 2))
+    beliefs = truth_beliefs(pos, vel)
+    scared_s = np.zeros(n)
+    if scared:
+        scared_s[list(world.pursuer_indices)] = world.game.scared_time_s
+    pellets = rng.random(len(world.arena.pellets_m)) < 0.5
+    pellets[rng.integers(len(pellets))] = True
+    power = rng.random(len(world.arena.power_pellets_m)) < 0.5
+    return Observation(index, world.robots[index].role, pos[index], vel[index], beliefs,
+                       pellets, power, scared_s, world.robots[index].max_speed_mps, 1.0)
+
+
+@pytest.mark.parametrize("name", ["small", "classic", "open", "corridors"])
+def test_every_behavior_makes_a_legal_move(worlds, name) -> None:
+    world = worlds[name]
+    nav = NavigationGrid(world.arena)
+    rng = np.random.default_rng(5)
+    for index in (world.pursuer_indices[0], world.evader_index):
+        role = world.robots[index].role
+        bs = BehaviorSet(world, nav, index, list(BEHAVIORS[role]))
+        for trial in range(15):
+            bs.reset(np.random.default_rng(trial))
+            obs = _obs(world, nav, rng, index, scared=trial % 3 == 0)
+            legal = nav.legal_moves(obs.position_m)
+            for b in range(len(bs)):
+                move = bs.command(b, obs)
+                assert move in list(Move) and legal[move], (bs.names[b], move)
+
+
+def _line_world():
+    # A corridor: the evader is believed east of pursuer 0 with pellets on both sides.
+    return parse_world('''
+[arena]
+map = """
+%%%%%%%%%%%%
+%...G.P...G%
+%%%%%%%%%%%%
+"""
+''')
+
+
+def test_chase_and_retreat_move_towards_and_away() -> None:
+    world = _line_world()
+    nav = NavigationGrid(world.arena)
+    p = world.pursuer_indices[0]  # the western G
+    pos = np.array([r.start_m for r in world.robots], dtype=float)
+    n = world.n_robots
+    obs = Observation(p, "pursuer", pos[p], np.zeros(2), truth_beliefs(pos, np.zeros((n, 2))),
+                      np.ones(len(world.arena.pellets_m), bool), np.zeros(0, bool),
+                      np.zeros(n), 2.0, 0.0)
+    bs = BehaviorSet(world, nav, p, ["chase", "retreat", "intercept", "cut-off", "flank"])
+    assert bs.command(0, obs) == Move.EAST
+    assert bs.command(1, obs) == Move.WEST
+    for b in (2, 3, 4):  # a standing evader in a corridor: all of them close in
+        assert bs.command(b, obs) == Move.EAST
+
+
+def test_evader_behaviors_in_a_corridor() -> None:
+    world = _line_world()
+    nav = NavigationGrid(world.arena)
+    e = world.evader_index
+    pos = np.array([r.start_m for r in world.robots], dtype=float)
+    n = world.n_robots
+    # Only the western pursuer is a threat (the eastern one is scared).
+    scared = np.zeros(n)
+    scared[world.pursuer_indices[1]] = 5.0
+    obs = Observation(e, "evader", pos[e], np.zeros(2), truth_beliefs(pos, np.zeros((n, 2))),
+                      np.ones(len(world.arena.pellets_m), bool), np.zeros(0, bool), scared,
+                      2.0, 0.0)
+    bs = BehaviorSet(world, nav, e, ["collect", "flee", "hunt", "collect-safe"])
+    assert bs.command(0, obs) in (Move.EAST, Move.WEST)
+    assert bs.command(1, obs) == Move.EAST  # away from the active pursuer
+    assert bs.command(2, obs) == Move.EAST  # towards the scared one
+    assert bs.command(3, obs) == Move.EAST  # the pellets west are where the pursuer wins
+
+
+@pytest.mark.parametrize("role", ["pursuer", "evader"])
+def test_each_fixed_behavior_plays_an_episode(small, role) -> None:
+    nav = NavigationGrid(small.arena)
+    indices = small.pursuer_indices if role == "pursuer" else (small.evader_index,)
+    for name in small.params["behaviors"][role] + [None]:
+        ctrls = {i: BehaviorController(ControllerContext(small, nav, i), name)
+                 for i in indices}
+        sim = Simulation(small, controllers=ctrls)
+        result = sim.run_episode(2)
+        assert result.outcome in ("captured", "cleared", "timeout")
+        again = Simulation(small, controllers={
+            i: BehaviorController(ControllerContext(small, nav, i), name) for i in indices})
+        assert again.run_episode(2) == result  # same seed, same episode

@@ -1,0 +1,131 @@
+"""Training runs, evaluation and experiments: resume gives the same metrics as an
+uninterrupted run, jobs are deterministic and picklable, and the CLI runs a tiny
+experiment end to end."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from robopursuit.experiments import (
+    EVAL_SEED_OFFSET,
+    ExperimentError,
+    evaluate_run,
+    job_config,
+    run_job,
+    train_config,
+    train_run,
+)
+
+CLI = [sys.executable, "-m", "robopursuit.cli"]
+
+
+def _stop_at(episode: int):
+    def hook(k: int) -> None:
+        if k == episode:
+            raise KeyboardInterrupt
+    return hook
+
+
+@pytest.mark.parametrize("every", [1, 2])
+def test_resume_after_interruption_gives_the_same_metrics(tmp_path, every) -> None:
+    config = train_config("small", "both", 6, seed=3)
+    full = tmp_path / "full"
+    train_run(config, full, progress=False, checkpoint_every=every)
+    part = tmp_path / "part"
+    with pytest.raises(KeyboardInterrupt):
+        # Interrupted after episode 3's metrics row, before its checkpoint.
+        train_run(config, part, progress=False, checkpoint_every=every, on_episode=_stop_at(3))
+    assert len((part / "metrics.csv").read_text().splitlines()) == 1 + 4
+    train_run(config, part, resume=True, progress=False, checkpoint_every=every)
+    assert (part / "metrics.csv").read_text() == (full / "metrics.csv").read_text()
+    for role in ("pursuer", "evader"):
+        a = json.loads((full / f"weights_{role}.json").read_text())
+        b = json.loads((part / f"weights_{role}.json").read_text())
+        assert a == b
+
+
+def test_a_run_directory_is_not_overwritten(tmp_path) -> None:
+    config = train_config("small", "pursuers", 1, seed=0)
+    train_run(config, tmp_path / "r", progress=False)
+    with pytest.raises(ExperimentError, match="--resume"):
+        train_run(config, tmp_path / "r", progress=False)
+    other = train_config("small", "evader", 1, seed=0)
+    with pytest.raises(ExperimentError, match="cannot resume: learners"):
+        train_run(other, tmp_path / "r", resume=True, progress=False)
+
+
+def test_cli_resume_after_a_kill(tmp_path) -> None:
+    episodes = "14"
+    full, part = tmp_path / "full", tmp_path / "part"
+    args = ["train", "small", "--learners", "pursuers", "--episodes", episodes, "--seed", "5",
+            "--no-progress"]
+    done = subprocess.run([*CLI, *args, "--out", str(full)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    proc = subprocess.Popen([*CLI, *args, "--out", str(part)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    metrics = part / "metrics.csv"
+    while proc.poll() is None:
+        if metrics.exists() and len(metrics.read_text().splitlines()) >= 4:
+            proc.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.05)
+    proc.wait(timeout=60)
+    resumed = subprocess.run([*CLI, *args, "--out", str(part), "--resume"],
+                             capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert metrics.read_text() == (full / "metrics.csv").read_text()
+
+
+def test_evaluate_uses_held_out_seeds(tmp_path) -> None:
+    config = train_config("small", "pursuers", 2, seed=4)
+    train_run(config, tmp_path / "r", progress=False)
+    summary = evaluate_run(tmp_path / "r", 3, progress=False)
+    assert summary["episodes"] == 3 and 0.0 <= summary["capture_rate"] <= 1.0
+    rows = (tmp_path / "r" / "evaluation.csv").read_text().splitlines()
+    seeds = [int(line.split(",")[0]) for line in rows[1:]]
+    assert seeds == [4 + EVAL_SEED_OFFSET + k for k in range(3)]
+    with pytest.raises(ExperimentError, match="not a training run"):
+        evaluate_run(tmp_path, 1, progress=False)
+
+
+def test_run_job_is_picklable_and_deterministic() -> None:
+    config = job_config("learned", "small", pursuers="learning", evader="greedy",
+                        train_episodes=2, eval_episodes=2)
+    pickle.loads(pickle.dumps((run_job, config)))
+    a, b = run_job(config, 1), run_job(config, 1)
+    assert a["eval"] == b["eval"] and a["train"] == b["train"] and a["weights"] == b["weights"]
+    assert [e["seed"] for e in a["eval"]["learned"]] == [2_000_000 + EVAL_SEED_OFFSET + k
+                                                         for k in range(2)]
+    fixed = run_job(job_config("chase", "small", pursuers="behavior:chase"), 1)
+    assert fixed["train"] == [] and len(fixed["eval"]["chase"]) == 20
+
+
+def test_tiny_experiment_through_the_cli(tmp_path) -> None:
+    out = tmp_path / "exp"
+    done = subprocess.run([*CLI, "experiment", "phase2", "small", "--seeds", "2",
+                           "--episodes", "2", "--eval-episodes", "2", "--workers", "2",
+                           "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    labels = set(summary["rows"])
+    assert {"learned", "random", "directional", "omniscient", "behavior:chase",
+            "behavior:uniform"} <= labels
+    assert all(r["seeds"] == 2 and r["episodes"] == 4 for r in summary["rows"].values())
+    assert set(summary["welch"]["learned"]) == labels - {"learned"}
+    table = (out / "results.md").read_text()
+    assert "| directional |" in table and "95 % CI over 2 seeds" in table
+    assert (out / "learning_curve_learned.png").stat().st_size > 1000
+    assert (out / "jobs" / "learned__0" / "metrics.csv").exists()
+    bad = subprocess.run([*CLI, "experiment", "phase2", "small", "--set", "learning.gamma=7",
+                          "--out", str(tmp_path / "bad"), "--no-progress"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "gamma" in bad.stderr and "Traceback" not in bad.stderr
