@@ -67,3 +67,14 @@ def test_bad_arguments_exit_2_without_traceback(args: list[str]) -> None:
     proc = robopursuit(*args)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and proc.stderr.strip()
+
+
+def test_json_stays_strict_json_for_a_single_episode(tmp_path: Path) -> None:
+    """One episode has no confidence interval: null, never NaN (which is not JSON)."""
+    proc = robopursuit("run", "small", "--episodes", "1", "--json", cwd=tmp_path)
+
+    def reject(constant: str) -> None:
+        raise AssertionError(f"{constant} in JSON output")
+
+    summary = [json.loads(line, parse_constant=reject) for line in proc.stdout.splitlines()][-1]
+    assert summary["score_ci95"] is None

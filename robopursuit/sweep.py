@@ -1,0 +1,323 @@
+"""Sweeps: a grid over world parameters × seeds, run locally or as Ray tasks.
+
+A sweep file (TOML) names a base world, the controllers, the budgets, and a grid of
+world keys with the values to try::
+
+    [sweep]
+    name = "noise-vs-estimator"
+    world = "classic"
+    seeds = 3                 # job seeds 0, 1, 2 for every grid point
+    pursuers = "directional"  # a controller spec per role, as in `experiment`
+    evader = "greedy"         # ("learning" trains that role first)
+    train_episodes = 0
+    eval_episodes = 10
+
+    [grid]
+    "sensor.range_sigma_m" = [0.15, 0.6]
+    "estimation.method" = ["raw", "ukf"]
+
+Every grid point × seed is one `experiments.run_job(config, seed)`: a plain, picklable
+function of its arguments, so the local process pool and Ray run the very same jobs and
+give identical results for the same seeds. Ray is an optional extra
+(``pip install "robopursuit[ray]"``): ``--backend ray`` connects to the cluster at
+``--address`` or starts a local Ray instance.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import multiprocessing
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from robopursuit.experiments import build_world, job_config, run_job
+from robopursuit.stats import mean_ci
+from robopursuit.world import SCHEMA, WorldError
+
+BACKENDS = ("local", "ray")
+
+#: The `[sweep]` table: key → (default, kind, meaning). `None` default: required.
+SWEEP_KEYS: dict[str, tuple[Any, type, str]] = {
+    "name": ("", str, "label of the sweep (default: the file name)"),
+    "world": ("classic", str, "bundled world name or TOML path (relative to the sweep file)"),
+    "seeds": (3, int, "job seeds 0 .. seeds-1 at every grid point"),
+    "first_seed": (0, int, "first job seed"),
+    "pursuers": ("directional", str, "pursuer controller spec (learning: trained first)"),
+    "evader": ("greedy", str, "evader controller spec"),
+    "train_episodes": (0, int, "training episodes per job (when a role is `learning`)"),
+    "eval_episodes": (10, int, "evaluation episodes per job"),
+}
+
+
+class SweepError(ValueError):
+    """A sweep file that cannot be used (CLI exit status 2)."""
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep: the base job and the grid."""
+
+    source: str
+    name: str
+    world: str
+    seeds: tuple[int, ...]
+    pursuers: str
+    evader: str
+    train_episodes: int
+    eval_episodes: int
+    grid: dict[str, tuple[Any, ...]] = field(default_factory=dict)
+
+    def points(self) -> list[dict[str, Any]]:
+        """Every combination of grid values, as ``{"table.key": value}`` (file order)."""
+        keys = list(self.grid)
+        return [dict(zip(keys, combo, strict=True))
+                for combo in itertools.product(*(self.grid[k] for k in keys))]
+
+    def config(self, point: Mapping[str, Any]) -> dict[str, Any]:
+        """The `run_job` config of one grid point."""
+        overrides: dict[str, dict[str, Any]] = {}
+        for dotted, value in point.items():
+            table, _, key = dotted.rpartition(".")
+            overrides.setdefault(table, {})[key] = value
+        return job_config(point_label(point), self.world, pursuers=self.pursuers,
+                          evader=self.evader, train_episodes=self.train_episodes,
+                          eval_episodes=self.eval_episodes, overrides=overrides)
+
+    def jobs(self) -> list[tuple[dict[str, Any], int]]:
+        """(config, seed) for every grid point and seed."""
+        return [(self.config(p), s) for p in self.points() for s in self.seeds]
+
+
+def point_label(point: Mapping[str, Any]) -> str:
+    """A readable name for a grid point, e.g. ``sensor.range_sigma_m=0.6 estimation.method=ukf``."""
+    return " ".join(f"{k}={v}" for k, v in point.items()) or "base"
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep file; every grid point's world is built once to check it.
+
+    Raises:
+        SweepError: naming the file and the key that is wrong.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SweepError(f"{path}: file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepError(f"{path}: cannot read the file ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{path}: not valid TOML: {exc}") from None
+    unknown = set(data) - {"sweep", "grid"}
+    if unknown:
+        raise SweepError(f"{path}: unknown table [{sorted(unknown)[0]}]; a sweep file has "
+                         "[sweep] and [grid]")
+    table = data.get("sweep", {})
+    values: dict[str, Any] = {}
+    for key in table:
+        if key not in SWEEP_KEYS:
+            raise SweepError(f"{path}: [sweep] {key}: unknown key; known keys are "
+                             + ", ".join(SWEEP_KEYS))
+    for key, (default, kind, _) in SWEEP_KEYS.items():
+        v = table.get(key, default)
+        if not isinstance(v, kind) or isinstance(v, bool) or (kind is int and v < 0):
+            raise SweepError(f"{path}: [sweep] {key}: expected "
+                             f"{'a whole number >= 0' if kind is int else 'a string'}, got {v!r}")
+        values[key] = v
+    if values["seeds"] < 1:
+        raise SweepError(f"{path}: [sweep] seeds: expected a whole number >= 1")
+    world = values["world"]
+    if world.endswith(".toml") and not Path(world).is_absolute():
+        world = str((path.parent / world).resolve())
+    grid: dict[str, tuple[Any, ...]] = {}
+    for dotted, options in data.get("grid", {}).items():
+        table_name, _, key = dotted.rpartition(".")
+        if table_name not in SCHEMA or key not in SCHEMA[table_name]:
+            raise SweepError(f"{path}: [grid] {dotted!r}: not a world key; grid keys are "
+                             "'table.key' of a world file (see `robopursuit worlds --schema`)")
+        if not isinstance(options, list) or not options:
+            raise SweepError(f"{path}: [grid] {dotted!r}: expected a non-empty list of values")
+        grid[dotted] = tuple(options)
+    sweep = Sweep(str(path), values["name"] or path.stem, world,
+                  tuple(range(values["first_seed"], values["first_seed"] + values["seeds"])),
+                  values["pursuers"], values["evader"], values["train_episodes"],
+                  values["eval_episodes"], grid)
+    for point in sweep.points():
+        try:
+            build_world(sweep.config(point))
+        except WorldError as exc:
+            raise SweepError(f"{path}: [grid] {point_label(point)}: {exc}") from None
+    return sweep
+
+
+# -- backends -----------------------------------------------------------------------------
+
+Progress = Callable[[int], None]
+
+
+def run_local(jobs: Sequence[tuple[dict, int]], workers: int, progress: Progress
+              ) -> list[dict]:
+    """The jobs in a local process pool (in this process when `workers` is 1)."""
+    if workers <= 1:
+        results = []
+        for config, seed in jobs:
+            results.append(run_job(config, seed))
+            progress(1)
+        return results
+    ctx = multiprocessing.get_context("spawn")  # no fork of a parent that has threads
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [pool.submit(run_job, config, seed) for config, seed in jobs]
+        results = []
+        for fut in futures:
+            results.append(fut.result())
+            progress(1)
+        return results
+
+
+def run_ray(jobs: Sequence[tuple[dict, int]], address: str | None, progress: Progress
+            ) -> list[dict]:
+    """The same jobs as Ray tasks: on the cluster at `address`, or a local Ray instance."""
+    try:
+        import ray
+    except ImportError:
+        raise SweepError('the ray backend needs Ray: pip install "robopursuit[ray]"') from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                 ignore_reinit_error=True)
+    try:
+        task = ray.remote(run_job)
+        pending = [task.remote(config, seed) for config, seed in jobs]
+        order = {ref: k for k, ref in enumerate(pending)}
+        results: list[dict | None] = [None] * len(pending)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                results[order[ref]] = ray.get(ref)
+                progress(1)
+        return [r for r in results if r is not None]
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def run_sweep(sweep: Sweep, backend: str = "local", address: str | None = None,
+              workers: int = 2, out_dir: str | Path | None = None, progress: bool = True
+              ) -> dict[str, Any]:
+    """Run every job of the sweep and summarize the grid.
+
+    Returns:
+        The summary (also written to ``out_dir/summary.json`` with ``results.md`` and a
+        plot ``sweep.png`` when `out_dir` is given).
+    """
+    from tqdm import tqdm
+
+    if backend not in BACKENDS:
+        raise SweepError(f"unknown backend {backend!r}; backends are {', '.join(BACKENDS)}")
+    jobs = sweep.jobs()
+    bar = tqdm(total=len(jobs), file=sys.stderr, disable=not progress, unit="job",
+               desc=f"sweep {sweep.name}", dynamic_ncols=True)
+    start = time.perf_counter()
+    try:
+        if backend == "ray":
+            results = run_ray(jobs, address, bar.update)
+        else:
+            results = run_local(jobs, workers, bar.update)
+    finally:
+        bar.close()
+    summary = summarize_sweep(sweep, results)
+    summary.update(backend=backend, wall_s=time.perf_counter() - start, jobs=len(jobs))
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+        (out / "results.md").write_text(sweep_markdown(summary), encoding="utf-8")
+        plot_sweep(summary, out / "sweep.png")
+    return summary
+
+
+def _episodes(result: Mapping[str, Any]) -> Iterator[Mapping[str, Any]]:
+    for episodes in result["eval"].values():
+        yield from episodes
+
+
+def summarize_sweep(sweep: Sweep, results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """One row per grid point: score mean ± 95 % CI over all its evaluation episodes (all
+    seeds pooled), capture rate and mean time to capture; plus per-seed means."""
+    rows = []
+    for point in sweep.points():
+        label = point_label(point)
+        mine = sorted((r for r in results if r["name"] == label), key=lambda r: r["seed"])
+        episodes = [e for r in mine for e in _episodes(r)]
+        scores = [e["score"] for e in episodes]
+        captured = [e["time_s"] for e in episodes if e["outcome"] == "captured"]
+        ci = mean_ci(scores)
+        rows.append({"point": point, "label": label, "episodes": len(episodes),
+                     "score_mean": ci.mean, "score_ci95": ci.half_width,
+                     "capture_rate": len(captured) / len(episodes) if episodes else None,
+                     "time_to_capture_s": sum(captured) / len(captured) if captured else None,
+                     "seed_means": [mean_ci([e["score"] for e in _episodes(r)]).mean
+                                    for r in mine]})
+    return {"name": sweep.name, "source": sweep.source, "world": sweep.world,
+            "seeds": list(sweep.seeds), "pursuers": sweep.pursuers, "evader": sweep.evader,
+            "train_episodes": sweep.train_episodes, "eval_episodes": sweep.eval_episodes,
+            "grid": {k: list(v) for k, v in sweep.grid.items()}, "rows": rows}
+
+
+def sweep_markdown(summary: Mapping[str, Any]) -> str:
+    """The sweep's results table."""
+    keys = list(summary["grid"])
+    head = [*keys, "score (mean ± 95 % CI)", "capture rate", "time to capture (s)"]
+    lines = [f"Sweep `{summary['name']}` on `{summary['world']}`: pursuers "
+             f"`{summary['pursuers']}`, evader `{summary['evader']}`, seeds "
+             f"{summary['seeds']}, {summary['eval_episodes']} evaluation episodes per seed "
+             "(CI over all episodes of a grid point).", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in summary["rows"]:
+        ttc = row["time_to_capture_s"]
+        cells = [str(row["point"][k]) for k in keys] + [
+            f"{row['score_mean']:.1f} ± {row['score_ci95']:.1f}",
+            f"{row['capture_rate']:.2f}", f"{ttc:.1f}" if ttc is not None else "–"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_sweep(summary: Mapping[str, Any], path: Path) -> None:
+    """Score against the first grid key, one line per combination of the others."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = list(summary["grid"])
+    fig, ax = plt.subplots(figsize=(6, 4))
+    if not keys:
+        row = summary["rows"][0]
+        ax.bar(["base"], [row["score_mean"]], yerr=[row["score_ci95"]])
+    else:
+        x_key, others = keys[0], keys[1:]
+        groups: dict[str, list[Mapping[str, Any]]] = {}
+        for row in summary["rows"]:
+            groups.setdefault(" ".join(f"{k}={row['point'][k]}" for k in others), []).append(row)
+        xs_all = [str(v) for v in summary["grid"][x_key]]
+        for label, rows in groups.items():
+            ys = [r["score_mean"] for r in rows]
+            err = [r["score_ci95"] for r in rows]
+            ax.errorbar(range(len(rows)), ys, yerr=err, marker="o", capsize=3,
+                        label=label or None)
+        ax.set_xticks(range(len(xs_all)), xs_all)
+        ax.set_xlabel(x_key)
+        if others:
+            ax.legend(fontsize=8)
+    ax.set_ylabel("evaluation score (mean ± 95 % CI)")
+    ax.set_title(f"sweep {summary['name']} on {Path(str(summary['world'])).stem}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,184 @@
+"""One side-by-side table of robopursuit's speed on this machine, from one run.
+
+    python tools/bench.py [--seconds 3] [--repeats 3] [--mpe2-python PATH]
+
+Rows: control steps per second on `classic` with baseline robots (no estimation, `ukf`,
+`grid`) and with learning pursuers (features, behavior selection and TD updates included);
+the same world with 8, 16 and 32 pursuers (and 19 + 1 = 20 robots) to show how the cost
+grows with the number of (observer, target) pairs; the batched UKF against filterpy's
+per-track loop; MPE2's `simple_tag_v3` (PettingZoo parallel API, random actions, 4
+adversaries + 1 good agent) as the nearest peer, when `mpe2` is importable here or in the
+interpreter given by `--mpe2-python` (it pins pygame-ce, which replaces pygame's files, so
+keep it in a separate virtual environment); and training episodes per second.
+
+Each figure is the median over `--repeats` runs of at least `--seconds` of stepping. The
+machine may be shared: read the ratios, which come from the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_estimation
+
+from robopursuit import Simulation, load_world
+from robopursuit.navigation import NavigationGrid
+from robopursuit.world import World
+
+MPE2_SNIPPET = r"""
+import json, sys, time
+import numpy as np
+from mpe2 import simple_tag_v3
+env = simple_tag_v3.parallel_env(num_good=1, num_adversaries=4, num_obstacles=2,
+                                 max_cycles=10**9, continuous_actions=False)
+seconds, repeats = float(sys.argv[1]), int(sys.argv[2])
+rates = []
+for r in range(repeats):
+    env.reset(seed=r)
+    rng = np.random.default_rng(r)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        actions = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
+        env.step(actions)
+        n += 1
+    rates.append(n / (time.perf_counter() - start))
+print(json.dumps(sorted(rates)[len(rates) // 2]))
+"""
+
+
+def crowd(world: World, pursuers: int) -> World:
+    """`world` with `pursuers` pursuers on free cells spread away from the evader."""
+    nav = NavigationGrid(world.arena)
+    evader = np.asarray(world.robots[world.evader_index].start_m)
+    far = nav.distance_m[nav.cell_of(evader)] >= 4 * world.arena.cell_m
+    cells = nav.free_centres_m[far]
+    pick = np.linspace(0, len(cells) - 1, pursuers).round().astype(int)
+    if len(np.unique(pick)) < pursuers:
+        raise SystemExit(f"{world.name} has only {len(cells)} free cells for {pursuers} pursuers")
+    return world.with_overrides(pursuers={"count": pursuers, "starts": cells[pick].tolist()})
+
+
+def steps_per_second(make: Callable[[], Simulation], seconds: float, repeats: int) -> float:
+    """Median control steps/s of whole episodes (a fresh simulation per repeat)."""
+    rates = []
+    for r in range(repeats):
+        sim = make()
+        sim.run_episode(seed=10_000 + r)  # warm up: caches, compiled kernels
+        n, seed, start = 0, r * 1000, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            n += sim.run_episode(seed=seed).steps
+            seed += 1
+        rates.append(n / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def episodes_per_second(make: Callable[[], Simulation], seconds: float, repeats: int
+                        ) -> float:
+    """Median training episodes/s (learners keep learning across the episodes)."""
+    rates = []
+    for r in range(repeats):
+        sim = make()
+        n, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            sim.run_episode(seed=r * 1000 + n)
+            n += 1
+        rates.append(n / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def mpe2_steps_per_second(python: str | None, seconds: float, repeats: int) -> float | None:
+    """MPE2 simple_tag_v3 steps/s, or None when mpe2 is not available."""
+    interpreter = python or sys.executable
+    proc = subprocess.run([interpreter, "-c", MPE2_SNIPPET, str(seconds), str(repeats)],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        return None
+    return float(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--world", default="classic")
+    parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--mpe2-python", default=None,
+                        help="interpreter that has mpe2 installed (default: this one)")
+    parser.add_argument("--json", action="store_true", help="also print the rows as JSON")
+    parser.add_argument("--skip-ukf", action="store_true",
+                        help="leave out the filterpy comparison (it takes about a minute)")
+    args = parser.parse_args()
+    base = load_world(args.world)
+    learning = base.with_overrides(pursuers={"controller": "learning"})
+    secs, reps = args.seconds, args.repeats
+
+    rows: list[dict[str, object]] = []
+
+    def add(label: str, world: World, estimator: str, rate: float) -> None:
+        n = world.n_robots
+        rows.append({"configuration": label, "robots": n, "pairs": n * (n - 1),
+                     "estimator": estimator, "steps_per_s": rate})
+
+    def loop(world: World, estimator: str) -> float:
+        return steps_per_second(lambda: Simulation(world, estimator=estimator), secs, reps)
+
+    add(f"{base.name}, baselines, no estimation", base, "truth", loop(base, "truth"))
+    add(f"{base.name}, baselines", base, "ukf", loop(base, "ukf"))
+    add(f"{base.name}, baselines", base, "grid", loop(base, "grid"))
+    add(f"{base.name}, learning pursuers (features + selection + TD)", learning, "ukf",
+        loop(learning, "ukf"))
+    for k in (8, 16, 19, 32):
+        w = crowd(base, k)
+        add(f"{base.name}, {k} pursuers + 1 evader, baselines", w, "ukf", loop(w, "ukf"))
+    mpe2 = mpe2_steps_per_second(args.mpe2_python, secs, reps)
+    train = episodes_per_second(lambda: Simulation(learning, estimator="ukf"), secs, reps)
+    ukf_rows = bench_estimation.ukf_rows(reps) if not args.skip_ukf else []
+
+    reference = rows[0]["steps_per_s"]
+    print(f"robopursuit benchmark on {base.name} (median of {reps} runs of >= {secs:g} s; "
+          f"ratios from this run)\n")
+    print("| configuration | estimator | robots | (observer, target) pairs | steps/s "
+          "| µs/step | µs per pair-step | vs no estimation |")
+    print("|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        rate = float(row["steps_per_s"])  # type: ignore[arg-type]
+        pairs = int(row["pairs"])  # type: ignore[call-overload]
+        print(f"| {row['configuration']} | {row['estimator']} | {row['robots']} | {pairs} "
+              f"| {rate:,.0f} | {1e6 / rate:,.0f} | {1e6 / rate / pairs:.1f} "
+              f"| {rate / reference:.2f}× |")
+    if mpe2 is not None:
+        print(f"| MPE2 simple_tag_v3, random actions (no estimation at all) | – | 5 | – "
+              f"| {mpe2:,.0f} | {1e6 / mpe2:,.0f} | – | {mpe2 / reference:.2f}× |")
+    else:
+        print("| MPE2 simple_tag_v3 | not installed here: pass --mpe2-python | | | | | | |")
+    print(f"\ntraining on {base.name} (learning pursuers, ukf): {train:.2f} episodes/s")
+    full = next(float(r["steps_per_s"]) for r in rows  # type: ignore[arg-type]
+                if str(r["configuration"]).startswith(f"{base.name}, learning"))
+    if mpe2 is not None:
+        print(f"full loop (ukf + learning pursuers) / MPE2 simple_tag: {full / mpe2:.2f}×")
+    print(f"full loop / no estimation and no learning: {full / reference:.2f}× "
+          f"({reference / full:.2f}× slower)")
+    if ukf_rows:
+        impls = list(ukf_rows[0][2])
+        print("\n| UKF tracks | filterpy per-track loop (µs/track) | "
+              + " | ".join(f"batched {b} (µs/track) | ratio" for b in impls) + " |")
+        print("|---|---|" + "---|---|" * len(impls))
+        for n_tracks, t_ref, fast in ukf_rows:
+            print(f"| {n_tracks} | {t_ref:.1f} | " + " | ".join(
+                f"{fast[b]:.2f} | {t_ref / fast[b]:.0f}×" for b in impls) + " |")
+    if args.json:
+        print(json.dumps({"rows": rows, "mpe2": mpe2, "train_episodes_per_s": train,
+                          "ukf": ukf_rows}))
+
+
+if __name__ == "__main__":
+    main()
