@@ -1,0 +1,831 @@
+"""Recording: the loop's `StepRecord`s → a Rerun recording (``.rrd``), observed, never changed.
+
+A `Recorder` watches a simulation from outside: ``start_episode(seed)``, then
+``log_step(record)`` for the record of every step (including step 0, right after reset),
+then ``close()``. It logs to its own explicit ``rr.RecordingStream`` (never the global
+one), so it can sit beside other recordings in one process. This is the only module that
+imports rerun.
+
+Cost: the recorder buffers each step's arrays (a few copies, no Rerun call) and sends
+them every `flush_every` steps (whatever the episodes; and on close) as *columns*
+(``send_columns``: one call per entity for the whole batch, covariance ellipses and rays
+computed for the whole batch in a few array operations). Each call has a fixed cost in
+Rerun, so big batches are what keeps recording cheap; a live viewer additionally gets a
+batch every `flush_interval_s`. A run without a recorder does not touch this module.
+
+What a recording holds (entity paths; ``<name>`` is a robot name such as ``pursuer_0``):
+
+====================================  ==========================================================
+``world``                             static transform that shows y (north) up in 2D views
+``world/arena/solid``                 static image of walls and obstacles, filled
+``world/arena/walls``                 static wall edges (line strips)
+``world/pellets``                     pellets still on the board (re-logged when one is eaten)
+``world/power_pellets``               power pellets still on the board
+``world/robots/<name>``               true position (disk of the robot's radius; blue = scared)
+``world/robots/<name>/trail``         one segment per step; the blueprint shows the last
+                                      `trail_s` seconds
+``world/robots/<name>/behavior``      ring around the robot: colour and label = chosen behavior
+``world/beliefs/<obs>/<tgt>``         what robot obs believes of robot tgt: mean (point) and
+                                      2σ covariance ellipse (closed line strip)
+``world/beliefs/<obs>/<tgt>/grid``    the grid filter's belief as a heat map (grid estimator)
+``world/rays/<obs>/seen``             observer → measured position of every target it saw
+``world/rays/<obs>/missed``           observer → true position of every target it missed;
+                                      class id = `sensors.Status` code, named and coloured
+                                      by the annotation context on ``world/rays`` (occluded,
+                                      out of range, dropout)
+``metrics/score``                     the game score
+``metrics/reward/<name>``             each robot's reward
+``metrics/q/<name>/<behavior>``       Q-value of each behavior (learning robots)
+``metrics/td_error/<name>``           TD error (learning robots)
+``metrics/epsilon/<name>``            exploration rate (learning robots)
+``log/events``                        episode start/end, pellets, power pellets, scared pursuers
+                                      eaten, capture
+====================================  ==========================================================
+
+Timelines: ``step`` counts control steps over the whole file (episode after episode, so
+episodes never overlap), ``sim_time`` is the simulated time on the same scale, and
+``episode`` is the episode's index in the file (0, 1, ...). ``log/events`` marks where each
+episode starts, with its seed. A default blueprint (one arena tab per observer, the
+time series and the event log) is saved in the same file.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+from rerun.blueprint.encodings import TextLogColumn
+from rerun.encodings import Vec2DBatch
+
+from robopursuit.rendering import (
+    BACKGROUND_RGB,
+    MISS_RGB,
+    PELLET_RGB,
+    POWER_PELLET_RADIUS_FACTOR,
+    POWER_PELLET_RGB,
+    SCARED_RGB,
+    WALL_EDGE_RGB,
+    WALL_FILL_RGB,
+    behavior_color,
+    ellipse_points,
+    has_display,
+    robot_colors,
+    solid_mask,
+)
+from robopursuit.rendering import PELLET_RADIUS_FACTOR as _PELLET_R
+from robopursuit.sensors import Status
+from robopursuit.world import World
+
+if TYPE_CHECKING:
+    from robopursuit.simulation import EpisodeResult, Simulation, StepRecord
+
+APPLICATION_ID = "robopursuit"
+#: Status names shown on missed rays.
+_MISS_NAMES = {int(Status.OUT_OF_RANGE): "out of range", int(Status.OCCLUDED): "occluded",
+               int(Status.DROPOUT): "dropout"}
+#: Background of the arena views (the frames' background).
+ARENA_BACKGROUND_RGB = BACKGROUND_RGB
+#: Segments of a covariance ellipse outline (smooth at arena scale, small in the file).
+_ELLIPSE_SEGMENTS = 24
+#: Largest side of the static wall image, in pixels.
+_SOLID_MAX_PX = 512
+
+
+class RecordingError(Exception):
+    """A recording that cannot be written or opened; the message says why."""
+
+
+def _strips(points_m: np.ndarray) -> pa.Array:
+    """Equal-length line strips (S, K, 2) as the Arrow array ``LineStrips2D`` stores.
+
+    Built directly with the offsets of equal-length strips: rerun's generic conversion
+    walks the strips one by one in Python, which was most of a flush's cost.
+    """
+    s, k = points_m.shape[:2]
+    inner = Vec2DBatch(np.ascontiguousarray(points_m, dtype=np.float32).reshape(-1, 2)
+                       ).as_arrow_array()
+    offsets = pa.array(np.arange(s + 1, dtype=np.int32) * k)
+    return pa.ListArray.from_arrays(offsets, inner,
+                                    type=pa.list_(pa.field("item", inner.type, nullable=False)))
+
+
+def _rgba(rgb: tuple[int, int, int] | np.ndarray, alpha: int = 255) -> np.ndarray:
+    return np.append(np.asarray(rgb, dtype=np.uint8), np.uint8(alpha))
+
+
+class _Buffer:
+    """Steps logged since the last flush, row by row into preallocated arrays.
+
+    Writing a row is a handful of array assignments and no Rerun call; a flush hands
+    whole columns (``[:rows]`` views) to Rerun. The arrays double when full. A new buffer
+    is made for every batch, so nothing Rerun may still reference is overwritten.
+
+    Args:
+        n: robots.
+        pairs: (observer, target) pairs whose beliefs are kept.
+        capacity: rows allocated at first.
+    """
+
+    def __init__(self, n: int, pairs: int, capacity: int) -> None:
+        self.rows = 0
+        c = max(1, capacity)
+        self.step = np.zeros(c, np.int64)
+        self.sim_time_s = np.zeros(c)
+        self.episode = np.zeros(c, np.int64)
+        self.positions = np.zeros((c, n, 2))
+        self.previous = np.zeros((c, n, 2))
+        self.scared = np.zeros((c, n), bool)
+        self.mean = np.zeros((c, pairs, 2), np.float32)  # float32: what the file stores
+        self.cov = np.zeros((c, pairs, 2, 2), np.float32)
+        self.range_m = np.zeros((c, n, n))
+        self.bearing = np.zeros((c, n, n))
+        self.status = np.zeros((c, n, n), np.int8)
+        self.score = np.zeros(c)
+        self.rewards = np.zeros((c, n))
+        self.behaviors: list[tuple[str | None, ...]] = []
+        self.cell_mass: list[tuple[int, np.ndarray, float]] = []
+        #: series path → (rows, values) for sparse scalar series (Q, TD error, epsilon).
+        self.series: dict[str, tuple[list[int], list[float]]] = {}
+        self.pellets: list[tuple[int, np.ndarray]] = []
+        self.power: list[tuple[int, np.ndarray]] = []
+        self.events: list[tuple[int, str, str]] = []
+
+    _ARRAYS = ("step", "sim_time_s", "episode", "positions", "previous", "scared", "mean",
+               "cov", "range_m", "bearing", "status", "score", "rewards")
+
+    def next_row(self) -> int:
+        """Index of the row to fill (grows the arrays when they are full)."""
+        row = self.rows
+        if row == len(self.step):
+            for name in self._ARRAYS:
+                a = getattr(self, name)
+                setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
+        self.rows += 1
+        return row
+
+    def __len__(self) -> int:
+        return self.rows
+
+    def view(self, name: str) -> np.ndarray:
+        """The filled rows of one array."""
+        return getattr(self, name)[:self.rows]
+
+
+class Recorder:
+    """Logs a world's step records to a Rerun recording stream.
+
+    Args:
+        world: the world every logged record comes from.
+        stream: an explicit recording stream with its sinks set (see `Recorder.open` for
+            the usual file/viewer setup).
+        flush_every: steps buffered before they are sent to the stream.
+        flush_interval_s: also send once this much wall-clock time has passed since the
+            last send (None: only by count; `open` sets it for a live viewer).
+        trail_s: how many seconds of trail the default blueprint shows.
+
+    Use it as a context manager (``with Recorder.open(world, path) as rec:``) so the file
+    is complete even when the run is interrupted.
+    """
+
+    def __init__(self, world: World, stream: rr.RecordingStream, *, flush_every: int = 1024,
+                 flush_interval_s: float | None = None, trail_s: float = 20.0) -> None:
+        self.world = world
+        self.stream = stream
+        self.flush_every = max(1, int(flush_every))
+        self.flush_interval_s = flush_interval_s
+        self._last_flush = time.monotonic()
+        self.trail_s = trail_s
+        self.names = tuple(r.name for r in world.robots)
+        self.colors = robot_colors(world)
+        self.radii_m = np.array([r.radius_m for r in world.robots])
+        self.dt_s = world.physics.control_dt_s
+        self.episodes = 0  #: episodes started so far
+        self.steps_logged = 0  #: records logged so far
+        self._episode = -1
+        self._seed: int | None = None
+        self._episode_steps = 0
+        self._next_step = 0
+        self._step_base = 0
+        self._time_base_s = 0.0
+        self._last_positions: np.ndarray | None = None
+        self._series_styled: set[str] = set()
+        n = world.n_robots
+        self._obs_idx, self._tgt_idx = np.nonzero(~np.eye(n, dtype=bool))  # (observer, target)
+        self._buffer = self._new_buffer()
+        self._closed = False
+        stream.set_log_time_enabled(False)
+        self._log_static()
+
+    def _new_buffer(self) -> _Buffer:
+        return _Buffer(self.world.n_robots, len(self._obs_idx), min(self.flush_every, 1024))
+
+    # -- construction -----------------------------------------------------------------
+
+    @classmethod
+    def open(cls, world: World, path: str | Path | None = None, *, spawn: bool = False,
+             recording_id: str | None = None, **kwargs: float) -> Recorder:
+        """A recorder writing to `path` and/or a freshly spawned viewer, with the blueprint.
+
+        Args:
+            world: the world.
+            path: the ``.rrd`` file to write (None: no file).
+            spawn: also open the native viewer; requires a display (`has_display`).
+            recording_id: Rerun recording id (default: a random one).
+            **kwargs: passed to `Recorder` (``flush_every``, ``flush_interval_s``,
+                ``trail_s``).
+
+        Raises:
+            RecordingError: nothing to record to, no display for `spawn`, or a path
+                that cannot be written.
+        """
+        if path is None and not spawn:
+            raise RecordingError("nothing to record to: give a file, or spawn a viewer")
+        if spawn and not has_display():
+            raise RecordingError("no display (DISPLAY and WAYLAND_DISPLAY are unset): cannot "
+                                 "open the viewer")
+        sinks: list[object] = []
+        if path is not None:
+            p = Path(path)
+            if p.suffix != ".rrd":
+                raise RecordingError(f"{p}: a recording file name must end in .rrd")
+            if not p.parent.is_dir():
+                raise RecordingError(f"{p}: the folder {p.parent} does not exist")
+            if p.is_dir():
+                raise RecordingError(f"{p}: is a folder, not a file")
+            sinks.append(rr.FileSink(str(p)))
+        # The recorder batches steps itself; Rerun's own batcher would only re-batch them.
+        stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id,
+                                    batcher_config=rr.ChunkBatcherConfig.NEVER())
+        trail_s = float(kwargs.get("trail_s", 20.0))
+        blueprint = default_blueprint(world, trail_s=trail_s)
+        if spawn:
+            port = _free_port()
+            command = rerun_command()
+            try:
+                rr.spawn(port=port, connect=False,
+                         executable_path=command[0] if len(command) == 1 else None)
+            except Exception as exc:  # a broken viewer must not lose the file recording
+                raise RecordingError(f"could not start the Rerun viewer: {exc}") from exc
+            sinks.insert(0, rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+        stream.set_sinks(*sinks, default_blueprint=blueprint)  # type: ignore[arg-type]
+        if spawn:
+            kwargs.setdefault("flush_interval_s", 0.5)  # a live viewer sees steps as they come
+        return cls(world, stream, **kwargs)  # type: ignore[arg-type]
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    # -- static content ---------------------------------------------------------------
+
+    def _log_static(self) -> None:
+        rec, world, arena = self.stream, self.world, self.world.arena
+        # Rerun's 2D views draw y down; a half-turn about x shows the arena north-up while
+        # every logged coordinate stays in world metres.
+        rec.log("world", rr.Transform3D(
+            translation=[0.0, arena.height_m, 0.0],
+            rotation_axis_angle=rr.RotationAxisAngle(axis=[1.0, 0.0, 0.0], radians=np.pi)),
+            static=True)
+        # A pure maze is drawn exactly at one pixel per cell; anything else finely enough.
+        maze_only = (arena.wall_boxes_m.shape[0] and not arena.obstacles_m
+                     and not arena.wall_segments_m.shape[0])
+        pixel_m = arena.cell_m if maze_only else max(arena.width_m, arena.height_m) / _SOLID_MAX_PX
+        solid = solid_mask(world, pixel_m)
+        image = np.zeros((*solid.shape, 4), dtype=np.uint8)
+        image[solid] = _rgba(WALL_FILL_RGB)
+        rec.log("world/arena/solid", rr.Transform3D(scale=[pixel_m, pixel_m, 1.0]), static=True)
+        rec.log("world/arena/solid", rr.Image(image, opacity=1.0, draw_order=-10.0),
+                static=True)
+        edges = arena.sight_edges_m.reshape(-1, 2, 2)
+        rec.log("world/rays", rr.AnnotationContext([
+            rr.AnnotationInfo(id=code, label=label, color=_rgba(MISS_RGB[code], 200))
+            for code, label in _MISS_NAMES.items()]), static=True)
+        rec.log("world/arena/walls", rr.LineStrips2D(edges, radii=0.04, colors=WALL_EDGE_RGB,
+                                                     draw_order=-5.0), static=True)
+        evader_r = world.robots[world.evader_index].radius_m
+        rec.log("world/pellets", rr.Points2D.from_fields(
+            radii=_PELLET_R * evader_r, colors=PELLET_RGB, draw_order=0.0), static=True)
+        rec.log("world/power_pellets", rr.Points2D.from_fields(
+            radii=POWER_PELLET_RADIUS_FACTOR * evader_r, colors=POWER_PELLET_RGB,
+            draw_order=0.0), static=True)
+        for i, name in enumerate(self.names):
+            rec.log(f"world/robots/{name}", rr.Points2D.from_fields(
+                radii=self.radii_m[i], labels=name, show_labels=True, draw_order=20.0),
+                static=True)
+            rec.log(f"world/robots/{name}/trail", rr.LineStrips2D.from_fields(
+                radii=0.05, colors=self.colors[i], draw_order=5.0), static=True)
+            # No static half-size: a static shape alone would draw a ring at the origin.
+            rec.log(f"world/robots/{name}/behavior", rr.Ellipses2D.from_fields(
+                line_radii=0.06, show_labels=True, draw_order=19.0), static=True)
+            rec.log(f"metrics/reward/{name}", rr.SeriesLines(
+                colors=self.colors[i], names=f"reward {name}", widths=1.5), static=True)
+            rec.log(f"world/rays/{name}/seen", rr.LineStrips2D.from_fields(
+                radii=0.03, draw_order=8.0), static=True)
+            rec.log(f"world/rays/{name}/missed", rr.LineStrips2D.from_fields(
+                radii=0.02, show_labels=False, draw_order=7.0), static=True)
+            for j, target in enumerate(self.names):
+                if i == j:
+                    continue
+                rec.log(f"world/beliefs/{name}/{target}",
+                        rr.Points2D.from_fields(radii=0.12, colors=self.colors[j],
+                                                draw_order=15.0),
+                        rr.LineStrips2D.from_fields(radii=0.05, colors=self.colors[j],
+                                                    draw_order=14.0), static=True)
+        rec.log("metrics/score", rr.SeriesLines(colors=[240, 240, 240], names="score",
+                                                widths=2.0), static=True)
+
+    # -- logging ----------------------------------------------------------------------
+
+    def start_episode(self, seed: int | None = None) -> None:
+        """Mark the start of a new episode; the next record logged is its step 0.
+
+        Args:
+            seed: the episode's seed (shown in the event log).
+        """
+        if self._episode >= 0 and self._episode_steps == 0:
+            self._seed = seed  # started twice without a step: keep one episode
+            return
+        self._episode += 1
+        self.episodes += 1
+        self._seed = seed
+        self._episode_steps = 0
+        self._step_base = self._next_step
+        self._time_base_s = self._next_step * self.dt_s
+        self._last_positions = None
+
+    def log_step(self, record: StepRecord) -> None:
+        """Buffer one step's record (sent to the stream every `flush_every` steps).
+
+        A record with ``step == 0`` that does not directly follow `start_episode` starts a
+        new episode by itself, so a caller that only logs records still gets episodes.
+        """
+        if self._closed:
+            raise RecordingError("the recorder is closed")
+        if self._episode < 0 or (record.step == 0 and self._episode_steps > 0):
+            self.start_episode(None)
+        b = self._buffer
+        row = b.next_row()
+        step = self._step_base + record.step
+        self._next_step = step + 1
+        self._episode_steps += 1
+        self.steps_logged += 1
+        b.step[row] = step
+        b.sim_time_s[row] = self._time_base_s + record.time_s
+        b.episode[row] = self._episode
+        b.positions[row] = record.positions_m
+        b.previous[row] = (record.positions_m if self._last_positions is None
+                           else self._last_positions)
+        if record.game is not None and record.game.events.pursuers_eaten:
+            # An eaten pursuer respawns at its start: no trail segment across the arena.
+            eaten = list(record.game.events.pursuers_eaten)
+            b.previous[row, eaten] = record.positions_m[eaten]
+        self._last_positions = b.positions[row]
+        b.scared[row] = record.scared_s > 0
+        beliefs = record.beliefs
+        b.mean[row] = beliefs.mean_m[self._obs_idx, self._tgt_idx]
+        b.cov[row] = beliefs.cov_m2[self._obs_idx, self._tgt_idx]
+        if beliefs.cell_mass is not None:
+            b.cell_mass.append((row, np.array(beliefs.cell_mass, dtype=float), beliefs.cell_m))
+        m = record.measurements
+        b.range_m[row] = m.range_m
+        b.bearing[row] = m.bearing_rad
+        b.status[row] = m.status
+        game = record.game
+        b.score[row] = 0.0 if game is None else game.score
+        b.rewards[row] = record.rewards
+        self._log_decisions(row, record)
+        self._log_board(row, record)
+        self._log_events(row, record)
+        if len(b) >= self.flush_every or (
+                self.flush_interval_s is not None
+                and time.monotonic() - self._last_flush >= self.flush_interval_s):
+            self.flush()
+
+    def _log_decisions(self, row: int, record: StepRecord) -> None:
+        b = self._buffer
+        behaviors: list[str | None] = []
+        for name, decision in zip(self.names, record.decisions, strict=True):
+            behavior = decision.get("behavior") if decision else None
+            behaviors.append(None if behavior is None else str(behavior))
+            if not decision:
+                continue
+            q = decision.get("q")
+            if isinstance(q, dict):
+                for bname, value in q.items():
+                    self._series(f"metrics/q/{name}/{bname}", row, value,
+                                 behavior_color(str(bname)), f"Q {name} {bname}")
+            self._series(f"metrics/td_error/{name}", row, decision.get("td_error"),
+                         None, f"TD error {name}")
+            self._series(f"metrics/epsilon/{name}", row, decision.get("epsilon"),
+                         None, f"epsilon {name}")
+        b.behaviors.append(tuple(behaviors))
+
+    def _series(self, path: str, row: int, value: object, rgb: tuple[int, int, int] | None,
+                label: str) -> None:
+        if value is None:
+            return
+        try:
+            v = float(value)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            return
+        if path not in self._series_styled:
+            self._series_styled.add(path)
+            self.stream.log(path, rr.SeriesLines(names=label, widths=1.5,
+                                                 colors=rgb if rgb is not None else None),
+                            static=True)
+        rows, values = self._buffer.series.setdefault(path, ([], []))
+        rows.append(row)
+        values.append(v)
+
+    def _log_board(self, row: int, record: StepRecord) -> None:
+        # The board only changes when the game says something was eaten (or a new episode
+        # starts), so the per-step check is O(1).
+        arena, b = self.world.arena, self._buffer
+        events = record.game.events if record.game is not None else None
+        if self._episode_steps == 1 or (events is not None and events.pellets_eaten):
+            b.pellets.append((row, arena.pellets_m[np.asarray(record.pellets_left, bool)]))
+        if self._episode_steps == 1 or (events is not None and events.power_pellets_eaten):
+            b.power.append((row, arena.power_pellets_m[np.asarray(record.power_left, bool)]))
+
+    def _log_events(self, row: int, record: StepRecord) -> None:
+        ev = self._buffer.events
+        if self._episode_steps == 1:
+            seed = "" if self._seed is None else f" (seed {self._seed})"
+            ev.append((row, f"episode {self._episode} starts{seed}", "INFO"))
+        game = record.game
+        if game is None:
+            return
+        e = game.events
+        left = int(np.count_nonzero(record.pellets_left))
+        for _ in e.pellets_eaten:
+            ev.append((row, f"pellet eaten ({left} left)", "DEBUG"))
+        if e.power_pellets_eaten:
+            ev.append((row, "power pellet eaten: pursuers are scared", "INFO"))
+        for p in e.pursuers_eaten:
+            ev.append((row, f"scared {self.names[p]} eaten by the evader", "INFO"))
+        if e.captured_by is not None:
+            ev.append((row, f"evader captured by {self.names[e.captured_by]}", "WARN"))
+        if game.outcome is not None:
+            ev.append((row, f"episode {self._episode} ends: {game.outcome}, score "
+                            f"{game.score:.1f} after {record.step} steps "
+                            f"({record.time_s:.1f} s)", "INFO"))
+
+    # -- sending ----------------------------------------------------------------------
+
+    def flush(self) -> None:
+        """Send every buffered step to the stream (cheap when nothing is buffered)."""
+        b = self._buffer
+        self._last_flush = time.monotonic()
+        if not len(b):
+            return
+        self._buffer = self._new_buffer()
+        self._send(b)
+
+    def _send(self, b: _Buffer) -> None:
+        rec = self.stream
+        steps = b.view("step")
+        # Whole nanoseconds: float seconds such as 0.1 * 41 would otherwise carry noise.
+        times = np.round(b.view("sim_time_s") * 1e9).astype(np.int64).astype("timedelta64[ns]")
+        episodes = b.view("episode")
+
+        def index(rows: np.ndarray | slice = slice(None)) -> list[rr.TimeColumn]:
+            return [rr.TimeColumn("step", sequence=steps[rows]),
+                    rr.TimeColumn("sim_time", duration=times[rows]),
+                    rr.TimeColumn("episode", sequence=episodes[rows])]
+
+        everything = index()
+        positions = b.view("positions")  # (T, N, 2)
+        previous = b.view("previous")
+        scared = b.view("scared")  # (T, N)
+        t = len(b)
+        for i, name in enumerate(self.names):
+            colors = np.where(scared[:, i, None], _rgba(SCARED_RGB), _rgba(self.colors[i]))
+            rec.send_columns(f"world/robots/{name}", everything,
+                             rr.Points2D.columns(positions=positions[:, i], colors=colors))
+            segments = np.stack([previous[:, i], positions[:, i]], axis=1)  # (T, 2, 2)
+            rec.send_columns(f"world/robots/{name}/trail", everything,
+                             rr.LineStrips2D.columns(strips=_strips(segments)))
+            chosen = [k for k in range(t) if b.behaviors[k][i] is not None]
+            if chosen:
+                labels = [b.behaviors[k][i] for k in chosen]
+                rec.send_columns(
+                    f"world/robots/{name}/behavior", index(np.asarray(chosen)),
+                    rr.Ellipses2D.columns(
+                        centers=positions[chosen, i], labels=labels,
+                        half_sizes=np.full((len(chosen), 2), 1.6 * self.radii_m[i]),
+                        colors=np.array([_rgba(behavior_color(s)) for s in labels])))  # type: ignore[arg-type]
+            rec.send_columns(f"metrics/reward/{name}", everything,
+                             rr.Scalars.columns(scalars=b.view("rewards")[:, i]))
+        rec.send_columns("metrics/score", everything,
+                         rr.Scalars.columns(scalars=b.view("score")))
+        self._send_beliefs(b, index)
+        self._send_rays(b, positions, everything)
+        for path, (rows, values) in b.series.items():
+            rec.send_columns(path, index(np.asarray(rows)),
+                             rr.Scalars.columns(scalars=np.asarray(values)))
+        for path, changes in (("world/pellets", b.pellets), ("world/power_pellets", b.power)):
+            if changes:
+                rows = np.array([r for r, _ in changes])
+                pts = np.concatenate([p for _, p in changes]).reshape(-1, 2)
+                rec.send_columns(path, index(rows), rr.Points2D.columns(positions=pts).partition(
+                    [len(p) for _, p in changes]))
+        if b.events:
+            rows = np.array([r for r, _, _ in b.events])
+            rec.send_columns("log/events", index(rows), rr.TextLog.columns(
+                text=[s for _, s, _ in b.events], level=[lv for _, _, lv in b.events]))
+
+    def _send_beliefs(self, b: _Buffer, index: object) -> None:
+        rec = self.stream
+        obs_idx, tgt_idx = self._obs_idx, self._tgt_idx
+        mean, cov = b.view("mean"), b.view("cov")  # (T, P, 2), (T, P, 2, 2)
+        outlines = ellipse_points(mean, cov, n=_ELLIPSE_SEGMENTS)  # (T, P, K, 2)
+        everything = index()  # type: ignore[operator]
+        for k, (i, j) in enumerate(zip(obs_idx, tgt_idx, strict=True)):
+            columns = [*rr.Points2D.columns(positions=mean[:, k]),
+                       *rr.LineStrips2D.columns(strips=_strips(outlines[:, k]))]
+            rec.send_columns(f"world/beliefs/{self.names[i]}/{self.names[j]}", everything,
+                             columns)
+        if not b.cell_mass:
+            return
+        rows = np.array([r for r, _, _ in b.cell_mass])
+        mass = np.stack([m for _, m, _ in b.cell_mass])  # (R, N, N, ny, nx)
+        cell_m = b.cell_mass[0][2]
+        ny, nx = mass.shape[-2:]
+        peak = mass.max(axis=(-2, -1), keepdims=True)
+        alpha = (np.sqrt(mass / np.where(peak > 0, peak, 1.0)) * 200).astype(np.uint8)
+        fmt = rr.components.ImageFormat(width=nx, height=ny, color_model="RGBA",
+                                        channel_datatype="U8")
+        for i, obs in enumerate(self.names):
+            for j, tgt in enumerate(self.names):
+                if i == j:
+                    continue
+                path = f"world/beliefs/{obs}/{tgt}/grid"
+                if path not in self._series_styled:
+                    self._series_styled.add(path)
+                    rec.log(path, rr.Transform3D(scale=[cell_m, cell_m, 1.0]), static=True)
+                    rec.log(path, rr.Image.from_fields(format=fmt, draw_order=-1.0),
+                            static=True)
+                # Image row 0 is grid row iy = 0 (south); the parent transform puts it there.
+                img = np.empty((len(rows), ny, nx, 4), dtype=np.uint8)
+                img[..., :3] = self.colors[j]
+                img[..., 3] = alpha[:, i, j]
+                rec.send_columns(path, index(rows),  # type: ignore[operator]
+                                 rr.Image.columns(buffer=img.reshape(len(rows), -1)))
+
+    def _send_rays(self, b: _Buffer, positions: np.ndarray, everything: list) -> None:
+        rec = self.stream
+        rng = b.view("range_m")  # (T, N, N)
+        brg = b.view("bearing")
+        status = b.view("status")
+        seen = status == Status.SEEN
+        missed = (status != Status.SEEN) & (status != Status.SELF)
+        rays_end = positions[:, :, None, :] + np.stack(
+            [np.nan_to_num(rng) * np.cos(np.nan_to_num(brg)),
+             np.nan_to_num(rng) * np.sin(np.nan_to_num(brg))], axis=-1)  # (T, N, N, 2)
+        target_rgba = np.concatenate([self.colors, np.full((len(self.names), 1), 160,
+                                                           np.uint8)], axis=1)
+        for i, obs in enumerate(self.names):
+            t_idx, j_idx = np.nonzero(seen[:, i])
+            strips = np.stack([positions[t_idx, i], rays_end[t_idx, i, j_idx]], axis=1)
+            rec.send_columns(f"world/rays/{obs}/seen", everything, rr.LineStrips2D.columns(
+                strips=_strips(strips), colors=target_rgba[j_idx],
+            ).partition(seen[:, i].sum(axis=1)))
+            t_idx, j_idx = np.nonzero(missed[:, i])
+            strips = np.stack([positions[t_idx, i], positions[t_idx, j_idx]], axis=1)
+            # Why it was missed is a class id: names and colours come from the annotation
+            # context, which is far cheaper than a label string per ray.
+            rec.send_columns(f"world/rays/{obs}/missed", everything, rr.LineStrips2D.columns(
+                strips=_strips(strips), class_ids=status[t_idx, i, j_idx].astype(np.uint16),
+            ).partition(missed[:, i].sum(axis=1)))
+
+    def close(self) -> None:
+        """Send what is buffered and close the stream (the file gets its footer)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.flush()
+        finally:
+            self.stream.flush()
+            self.stream.disconnect()
+
+    # -- convenience ------------------------------------------------------------------
+
+    def record_episode(self, sim: Simulation, seed: int | None = None) -> EpisodeResult:
+        """Play one episode of `sim` like ``sim.run_episode(seed)``, logging every step."""
+        rec = sim.reset(seed)
+        self.start_episode(sim.seed)
+        self.log_step(rec)
+        while not rec.done:
+            rec = sim.step()
+            self.log_step(rec)
+        return sim.result()
+
+
+# -- blueprint ---------------------------------------------------------------------------
+
+
+def default_blueprint(world: World, trail_s: float = 20.0) -> rrb.Blueprint:
+    """The layout saved into every recording.
+
+    Left: one arena tab per observer (the arena, pellets, robots with trails and
+    behaviors, and that observer's beliefs and sensor rays). Right: the score, the
+    rewards, Q-values and TD errors, and the event log.
+    """
+    names = [r.name for r in world.robots]
+    arena = world.arena
+    margin = 0.5
+    bounds = rrb.VisualBounds2D(x_range=[-margin, arena.width_m + margin],
+                                y_range=[-margin, arena.height_m + margin])
+    trail_steps = max(1, round(trail_s / world.physics.control_dt_s))
+    trail = rrb.VisibleTimeRanges([
+        rrb.VisibleTimeRange("step", start=rrb.TimeRangeBoundary.cursor_relative(
+            seq=-trail_steps), end=rrb.TimeRangeBoundary.cursor_relative()),
+        rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.cursor_relative(
+            seconds=-trail_s), end=rrb.TimeRangeBoundary.cursor_relative()),
+    ])
+    overrides = {f"/world/robots/{n}/trail": trail for n in names}
+    tabs = [rrb.Spatial2DView(
+        origin="/", name=f"{obs} believes",
+        contents=["+ /world", "+ /world/arena/**", "+ /world/pellets", "+ /world/power_pellets",
+                  "+ /world/robots/**", f"+ /world/beliefs/{obs}/**", f"+ /world/rays/{obs}/**"],
+        visual_bounds=bounds, overrides=overrides, background=ARENA_BACKGROUND_RGB)
+        for obs in names]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Tabs(*tabs, name="Arena"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/metrics/score", name="Score"),
+                rrb.TimeSeriesView(origin="/metrics/reward", name="Rewards"),
+                rrb.TimeSeriesView(origin="/metrics", name="Q-values and TD error",
+                                   contents=["+ /metrics/q/**", "+ /metrics/td_error/**"]),
+                rrb.TextLogView(origin="/log", name="Events", columns=rrb.TextLogColumns(
+                    text_log_columns=[TextLogColumn("LogLevel"), TextLogColumn("Body"),
+                                      TextLogColumn("EntityPath", visible=False)])),
+                row_shares=[2, 2, 2, 3]),
+            column_shares=[3, 2]),
+        rrb.TimePanel(timeline="step"),
+        collapse_panels=True)
+
+
+# -- viewing -----------------------------------------------------------------------------
+
+
+def rerun_command() -> list[str]:
+    """How to run the Rerun binary bundled with rerun-sdk.
+
+    Tried in order: ``rerun`` next to the Python executable, the binary inside the
+    ``rerun_cli`` package, ``rerun`` on PATH, and ``python -m rerun``.
+    """
+    beside = Path(sys.executable).with_name("rerun")
+    if beside.is_file() and os.access(beside, os.X_OK):
+        return [str(beside)]
+    try:
+        import rerun_cli  # the wheel's own binary, whatever PATH says
+
+        binary = Path(rerun_cli.__file__).with_name("rerun")
+        if binary.is_file() and os.access(binary, os.X_OK):
+            return [str(binary)]
+    except ImportError:
+        pass
+    found = shutil.which("rerun")
+    if found:
+        return [found]
+    return [sys.executable, "-m", "rerun"]
+
+
+def check_recording(path: str | Path) -> Path:
+    """The path of a readable Rerun recording, or a `RecordingError` saying what is wrong."""
+    p = Path(path)
+    if not p.exists():
+        raise RecordingError(f"{p}: no such file")
+    if not p.is_file():
+        raise RecordingError(f"{p}: not a file")
+    try:
+        with p.open("rb") as f:
+            magic = f.read(4)
+    except OSError as exc:
+        raise RecordingError(f"{p}: cannot read it ({exc.strerror})") from None
+    if magic not in (b"RRF2", b"RRF1", b"RRF0"):
+        raise RecordingError(f"{p}: not a Rerun recording (.rrd files start with 'RRF2'); "
+                             "write one with `robopursuit run --record FILE.rrd`")
+    return p
+
+
+def open_native_viewer(path: str | Path) -> int:
+    """Open the recording in the native viewer and wait for it to close; its exit code."""
+    return subprocess.call([*rerun_command(), str(check_recording(path))])
+
+
+def web_viewer_url(web_port: int, grpc_port: int, host: str = "127.0.0.1") -> str:
+    """The address at which `serve_web_viewer` shows its recording."""
+    proxy = f"rerun%2Bhttp%3A%2F%2F{host}%3A{grpc_port}%2Fproxy"
+    return f"http://{host}:{web_port}/?url={proxy}"
+
+
+@dataclass
+class ServedViewer:
+    """A web viewer being served: its address and the server process."""
+
+    url: str
+    process: subprocess.Popen[bytes]
+
+    def wait(self) -> int:
+        """Block until the server stops; its exit code."""
+        return self.process.wait()
+
+
+@contextmanager
+def serve_web_viewer(path: str | Path, web_port: int = 9090, grpc_port: int = 9876,
+                     bind: str = "127.0.0.1", timeout_s: float = 30.0
+                     ) -> Iterator[ServedViewer]:
+    """Serve a recording in the web viewer for as long as the context lasts.
+
+    Runs ``rerun --web-viewer --web-viewer-port WEB --port GRPC --bind BIND FILE`` and
+    waits until the page answers; the server stops when the context ends.
+
+    Yields:
+        The served viewer (`ServedViewer.url` is `web_viewer_url`).
+
+    Raises:
+        RecordingError: the file is not a recording, or the server did not come up (for
+            instance because a port is taken).
+    """
+    p = check_recording(path)
+    cmd = [*rerun_command(), "--web-viewer", "--web-viewer-port", str(web_port), "--port",
+           str(grpc_port), "--bind", bind, str(p)]
+    # The server's log goes to a file, not a pipe: a pipe nobody reads would fill and
+    # stall the server during a long session.
+    log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the child
+    child = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL)
+    host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
+    try:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if child.poll() is not None:
+                log.seek(0)
+                err = log.read().decode(errors="replace")
+                last = [ln for ln in err.splitlines() if ln.strip()][-3:]
+                raise RecordingError("the Rerun web viewer stopped (exit code "
+                                     f"{child.returncode}): " + " | ".join(last))
+            try:
+                with urllib.request.urlopen(f"http://{host}:{web_port}/", timeout=1.0):
+                    break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise RecordingError(f"the Rerun web viewer did not answer on port "
+                                         f"{web_port} within {timeout_s:g} s") from None
+                time.sleep(0.1)
+        yield ServedViewer(web_viewer_url(web_port, grpc_port, host), child)
+    finally:
+        if child.poll() is None:
+            child.terminate()
+            try:
+                child.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+        log.close()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+__all__ = [
+    "APPLICATION_ID",
+    "ARENA_BACKGROUND_RGB",
+    "Recorder",
+    "RecordingError",
+    "ServedViewer",
+    "check_recording",
+    "default_blueprint",
+    "has_display",
+    "open_native_viewer",
+    "rerun_command",
+    "serve_web_viewer",
+    "web_viewer_url",
+]
