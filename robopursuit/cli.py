@@ -204,7 +204,12 @@ def _cmd_view(args: argparse.Namespace) -> int:
     except recording.RecordingError as exc:
         raise UsageError(str(exc)) from None
     if recording.has_display() and not args.web:
-        return recording.open_native_viewer(path)
+        code = recording.open_native_viewer(path)
+        if code != 0:
+            print(f"robopursuit view: the native viewer stopped with status {code}; "
+                  f"`robopursuit view --web {args.file}` serves the web viewer instead",
+                  file=sys.stderr)
+        return code
     if not args.web:
         print("robopursuit view: no display (DISPLAY and WAYLAND_DISPLAY are unset): serving "
               "the web viewer instead", file=sys.stderr)

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -277,7 +278,7 @@ class Recorder:
             port = _free_port()
             command = rerun_command()
             try:
-                rr.spawn(port=port, connect=False,
+                rr.spawn(port=port, connect=False, recording=stream,
                          executable_path=command[0] if len(command) == 1 else None)
             except Exception as exc:  # a broken viewer must not lose the file recording
                 raise RecordingError(f"could not start the Rerun viewer: {exc}") from exc
@@ -624,7 +625,13 @@ class Recorder:
         try:
             self.flush()
         finally:
-            self.stream.flush()
+            # Bounded, and a viewer that went away (closed, or crashed for lack of a GPU)
+            # must not fail the run: the file sink is finished by disconnect() either way.
+            try:
+                self.stream.flush(timeout_sec=10.0)
+            except RuntimeError as exc:
+                print(f"robopursuit: the Rerun viewer is gone ({exc}); a file recording is "
+                      "complete all the same", file=sys.stderr)
             self.stream.disconnect()
 
     # -- convenience ------------------------------------------------------------------
@@ -692,12 +699,11 @@ def default_blueprint(world: World, trail_s: float = 20.0) -> rrb.Blueprint:
 def rerun_command() -> list[str]:
     """How to run the Rerun binary bundled with rerun-sdk.
 
-    Tried in order: ``rerun`` next to the Python executable, the binary inside the
-    ``rerun_cli`` package, ``rerun`` on PATH, and ``python -m rerun``.
+    Tried in order: the binary inside the ``rerun_cli`` package, ``rerun`` next to the
+    Python executable, ``rerun`` on PATH, and ``python -m rerun``. The binary itself comes
+    first because the ``rerun`` console script is a Python wrapper that runs it as a
+    *child*: stopping the wrapper would leave the viewer running.
     """
-    beside = Path(sys.executable).with_name("rerun")
-    if beside.is_file() and os.access(beside, os.X_OK):
-        return [str(beside)]
     try:
         import rerun_cli  # the wheel's own binary, whatever PATH says
 
@@ -706,6 +712,9 @@ def rerun_command() -> list[str]:
             return [str(binary)]
     except ImportError:
         pass
+    beside = Path(sys.executable).with_name("rerun")
+    if beside.is_file() and os.access(beside, os.X_OK):
+        return [str(beside)]
     found = shutil.which("rerun")
     if found:
         return [found]
@@ -775,8 +784,10 @@ def serve_web_viewer(path: str | Path, web_port: int = 9090, grpc_port: int = 98
     # The server's log goes to a file, not a pipe: a pipe nobody reads would fill and
     # stall the server during a long session.
     log = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the child
+    # Its own process group, so stopping it also stops anything it started (a wrapper
+    # script's binary), and a Ctrl-C meant for us does not reach it first.
     child = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL)
+                             stdin=subprocess.DEVNULL, start_new_session=True)
     host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
     try:
         deadline = time.monotonic() + timeout_s
@@ -797,14 +808,24 @@ def serve_web_viewer(path: str | Path, web_port: int = 9090, grpc_port: int = 98
                 time.sleep(0.1)
         yield ServedViewer(web_viewer_url(web_port, grpc_port, host), child)
     finally:
-        if child.poll() is None:
-            child.terminate()
-            try:
-                child.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                child.kill()
-                child.wait()
+        _stop_group(child)
         log.close()
+
+
+def _stop_group(child: subprocess.Popen[bytes]) -> None:
+    """Stop a child started with ``start_new_session`` and everything in its group."""
+    for sig, wait_s in ((signal.SIGTERM, 5.0), (signal.SIGKILL, None)):
+        try:
+            os.killpg(child.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            child.wait(timeout=wait_s)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    if child.poll() is None:
+        child.wait()
 
 
 def _free_port() -> int:

@@ -410,10 +410,12 @@ def test_view_without_display_serves_the_web_viewer(recorded) -> None:
         with urllib.request.urlopen(url, timeout=10) as page:
             assert page.status == 200
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=90)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     assert proc.returncode == 0, err
     assert "no display" in err
+    with pytest.raises(OSError):  # the server stopped with the command
+        urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=5)
