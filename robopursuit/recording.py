@@ -51,6 +51,7 @@ time series and the event log) is saved in the same file.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -787,7 +788,8 @@ def serve_web_viewer(path: str | Path, web_port: int = 9090, grpc_port: int = 98
     # Its own process group, so stopping it also stops anything it started (a wrapper
     # script's binary), and a Ctrl-C meant for us does not reach it first.
     child = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, start_new_session=True)
+                             stdin=subprocess.DEVNULL, start_new_session=True,
+                             preexec_fn=_die_with_parent if sys.platform == "linux" else None)
     host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
     try:
         deadline = time.monotonic() + timeout_s
@@ -810,6 +812,21 @@ def serve_web_viewer(path: str | Path, web_port: int = 9090, grpc_port: int = 98
     finally:
         _stop_group(child)
         log.close()
+
+
+def _die_with_parent() -> None:
+    """In the viewer's process, before exec: ask Linux to SIGTERM it when we die.
+
+    The context manager stops the server on every orderly exit; this covers the others
+    (robopursuit killed with SIGKILL), which would otherwise leave a web viewer serving,
+    and using CPU, with nobody to stop it.
+    """
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    # No prctl here: the orderly stop still applies.
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
 
 
 def _stop_group(child: subprocess.Popen[bytes]) -> None:

@@ -6,6 +6,8 @@ import hashlib
 import subprocess
 import sys
 
+import pytest
+
 from robopursuit import Simulation, load_world
 
 
@@ -29,11 +31,15 @@ def test_same_seed_same_episode_in_process() -> None:
     assert episode_digest("small", 11) != episode_digest("small", 12)
 
 
-def test_reset_restarts_the_same_episode() -> None:
-    sim = Simulation(load_world("small"), seed=5)
+@pytest.mark.parametrize("estimator", ["raw", "polar", "ukf", "grid"])
+def test_reset_restarts_the_same_episode(estimator: str) -> None:
+    """Resetting one simulation to a seed replays that seed's episode, whatever came
+    before (no state of an estimator, controller or the physics carries over)."""
+    sim = Simulation(load_world("small"), seed=5, estimator=estimator)
     first = sim.run_episode(seed=5)
     sim.run_episode(seed=6)
     assert sim.run_episode(seed=5) == first
+    assert Simulation(load_world("small"), seed=0, estimator=estimator).run_episode(5) == first
 
 
 def test_same_seed_same_episode_in_another_process() -> None:

@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 import urllib.request
 from collections import defaultdict
 from pathlib import Path
@@ -419,3 +420,26 @@ def test_view_without_display_serves_the_web_viewer(recorded) -> None:
     assert "no display" in err
     with pytest.raises(OSError):  # the server stopped with the command
         urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=5)
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="parent-death signal is Linux-only")
+def test_web_viewer_dies_with_a_killed_view_command(recorded) -> None:
+    """A `view` killed outright (no chance to clean up) leaves no web viewer serving."""
+    web, grpc = _free_port(), _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "robopursuit.cli", "view", str(recorded[0]), "--web-port",
+         str(web), "--grpc-port", str(grpc)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_subprocess_env())
+    try:
+        assert f"127.0.0.1:{web}" in proc.stdout.readline()
+    finally:
+        proc.kill()
+        proc.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        left = subprocess.run(["pgrep", "-f", f"--web-viewer-port {web} "],
+                              capture_output=True, text=True).stdout.split()
+        if not left:
+            break
+        time.sleep(0.2)
+    assert not left, f"web viewer still running: {left}"
