@@ -240,6 +240,8 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "danger_weight": Param(10.0, "collect-safe: a pellet's path cost is multiplied by "
                                "1 + danger_weight · P(a pursuer gets there first)", "float",
                                0.0, 1e6),
+        "flee_radius_m": Param(3.0, "flee: it runs to the safest cell within this path "
+                               "distance, re-chosen every step", "float", 0.0, 1e4, True),
     },
     "features": {
         "near_m": Param(2.0, "'near' in features: P(target within this path distance)",
@@ -252,23 +254,24 @@ SCHEMA: dict[str, dict[str, Param]] = {
                          "(grid beliefs are summed exactly)", "int", 2, 256),
     },
     "learning": {
-        "alpha": Param(0.1, "learning rate α at the first episode", "float", 0.0, 10.0, True),
-        "alpha_end": Param(0.02, "learning rate after the decay", "float", 0.0, 10.0),
+        "alpha": Param(0.05, "learning rate α at the first episode", "float", 0.0, 10.0,
+                       True),
+        "alpha_end": Param(0.002, "learning rate after the decay", "float", 0.0, 10.0),
         "alpha_schedule": Param("linear", "how α goes from `alpha` to `alpha_end` over "
                                 "`alpha_decay_episodes`", "choice",
                                 choices=("constant", "linear", "exponential")),
-        "alpha_decay_episodes": Param(300, "episodes of the α decay", "int", 1, 10**9),
+        "alpha_decay_episodes": Param(400, "episodes of the α decay", "int", 1, 10**9),
         "normalized_step": Param(True, "divide each step by φ·φ (normalized LMS), so α is "
                                  "the fraction of the TD error corrected, whatever the "
                                  "number of features", "bool"),
         "gamma": Param(0.995, "discount γ per control step (0.995: a horizon of about "
                        "20 s at 0.1 s steps)", "float", 0.0, 1.0),
-        "epsilon": Param(0.3, "exploration ε at the first episode", "float", 0.0, 1.0),
+        "epsilon": Param(0.1, "exploration ε at the first episode", "float", 0.0, 1.0),
         "epsilon_end": Param(0.02, "exploration ε after the decay", "float", 0.0, 1.0),
         "epsilon_schedule": Param("linear", "how ε goes from `epsilon` to `epsilon_end` over "
                                   "`epsilon_decay_episodes`", "choice",
                                   choices=("constant", "linear", "exponential")),
-        "epsilon_decay_episodes": Param(300, "episodes of the ε decay", "int", 1, 10**9),
+        "epsilon_decay_episodes": Param(400, "episodes of the ε decay", "int", 1, 10**9),
         "persistence_steps": Param(5, "k: a chosen behavior is held k control steps; rewards "
                                    "in between are discounted into one SMDP update with γᵏ "
                                    "(1: choose every step, as in the paper)", "int", 1, 10**6),
@@ -827,23 +830,20 @@ def _is_convex(poly: np.ndarray) -> bool:
     return bool((cross > 1e-12).all() or (cross < -1e-12).all())
 
 
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs of True in a 1-D bool array, as half-open (start, stop) pairs."""
+    padded = np.concatenate([[False], flags, [False]]).astype(np.int8)
+    changes = np.flatnonzero(np.diff(padded))
+    return list(zip(changes[::2].tolist(), changes[1::2].tolist(), strict=True))
+
+
 def _merge_cells(cells: np.ndarray, cell: float) -> np.ndarray:
     """Cover wall cells with few rectangles: row runs, merged upwards when identical."""
-    ny, nx = cells.shape
+    ny = cells.shape[0]
     boxes: list[list[float]] = []
     open_runs: dict[tuple[int, int], int] = {}  # (ix0, ix1) -> iy0 of the open box
     for iy in range(ny + 1):
-        runs: set[tuple[int, int]] = set()
-        if iy < ny:
-            ix = 0
-            while ix < nx:
-                if cells[iy, ix]:
-                    start = ix
-                    while ix < nx and cells[iy, ix]:
-                        ix += 1
-                    runs.add((start, ix))
-                else:
-                    ix += 1
+        runs = set(_runs(cells[iy])) if iy < ny else set()
         for run in list(open_runs):
             if run not in runs:
                 iy0 = open_runs.pop(run)
@@ -855,32 +855,13 @@ def _merge_cells(cells: np.ndarray, cell: float) -> np.ndarray:
 
 def _cell_edges(cells: np.ndarray, cell: float) -> np.ndarray:
     """The boundary between wall and free cells, merged into maximal straight edges."""
-    ny, nx = cells.shape
     padded = np.pad(cells, 1, constant_values=True)  # outside the map counts as wall
-    edges: list[list[float]] = []
-    # Horizontal edges at y = iy * cell between rows iy-1 and iy.
-    horiz = padded[1:, 1:-1] != padded[:-1, 1:-1]  # (ny+1, nx)
-    for iy in range(ny + 1):
-        ix = 0
-        while ix < nx:
-            if horiz[iy, ix]:
-                start = ix
-                while ix < nx and horiz[iy, ix]:
-                    ix += 1
-                edges.append([start * cell, iy * cell, ix * cell, iy * cell])
-            else:
-                ix += 1
-    vert = padded[1:-1, 1:] != padded[1:-1, :-1]  # (ny, nx+1)
-    for ix in range(nx + 1):
-        iy = 0
-        while iy < ny:
-            if vert[iy, ix]:
-                start = iy
-                while iy < ny and vert[iy, ix]:
-                    iy += 1
-                edges.append([ix * cell, start * cell, ix * cell, iy * cell])
-            else:
-                iy += 1
+    horiz = padded[1:, 1:-1] != padded[:-1, 1:-1]  # (ny+1, nx): y = iy between rows
+    vert = padded[1:-1, 1:] != padded[1:-1, :-1]  # (ny, nx+1): x = ix between columns
+    edges = [[a * cell, iy * cell, b * cell, iy * cell]
+             for iy in range(horiz.shape[0]) for a, b in _runs(horiz[iy])]
+    edges += [[ix * cell, a * cell, ix * cell, b * cell]
+              for ix in range(vert.shape[1]) for a, b in _runs(vert[:, ix])]
     return np.array(edges, dtype=float).reshape(-1, 4)
 
 
