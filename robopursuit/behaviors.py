@@ -25,11 +25,12 @@ evader, for when scared).
 
 Evader: ``collect`` (nearest pellet by path), ``collect-safe`` (pellet cost weighted by
 the probability that a pursuer gets there first, avoiding cells next to believed
-pursuers), ``flee`` (to the reachable cell farthest from the pursuers, in expectation over
-the beliefs), ``hide`` (to the nearest cell out of every pursuer's likely line of sight),
-``power`` (nearest power pellet), ``hunt`` (chase the nearest scared pursuer it can reach
-in time). Without something to act on (no power pellet left, nobody scared, nobody
-active) a behavior falls back to ``collect-safe``.
+pursuers), ``flee`` (to the nearby cell, within ``flee_radius_m``, farthest from the
+pursuers in expectation over the beliefs, re-chosen every step), ``hide`` (to the nearest
+cell out of every pursuer's likely line of sight), ``power`` (nearest power pellet),
+``hunt`` (chase the nearest scared pursuer it can reach in time). Without something to
+act on (no power pellet left, nobody scared, no active pursuer within
+``threat_radius_m``) a behavior falls back to ``collect-safe``.
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ _REVERSE = {int(Move.NORTH): int(Move.SOUTH), int(Move.SOUTH): int(Move.NORTH),
 _CONTACT_PENALTY_M = 100.0
 #: ... when the probability of a pursuer within one cell of it is at least this.
 _CONTACT_PROB = 0.25
+#: flee and hide act when some active pursuer is within `threat_radius_m` with at least
+#: this probability (a broad, stale belief spreads a little mass everywhere).
+_THREAT_PROB = 0.1
 #: A kept target may cost this factor more than the best one before it is dropped.
 _HYSTERESIS = 1.25
 
@@ -393,8 +397,12 @@ class CollectSafe(_EvaderBase):
 
 
 class Flee(_EvaderBase):
-    """To the cell farthest (in expected path distance) from the nearest active pursuer
-    among those I reach first; no active pursuer: collect-safe."""
+    """To the cell within `flee_radius_m` that is farthest (in expected path distance)
+    from the nearest active pursuer among those I reach first, re-chosen every step. (A
+    far target looks safe now but its path often runs past another pursuer; a near one,
+    re-chosen every step, steers away from them all.) Nothing to flee from — no active
+    pursuer believed within `threat_radius_m` with probability ≥ `_THREAT_PROB` —:
+    collect-safe."""
 
     name = "flee"
     every_step = True
@@ -402,6 +410,15 @@ class Flee(_EvaderBase):
     def __init__(self, ctx: BehaviorContext) -> None:
         super().__init__(ctx)
         self.fallback = CollectSafe(ctx)
+        self.radius_m = float(ctx.params["flee_radius_m"])
+        self.threat_m = float(ctx.params["threat_radius_m"])
+
+    def threatened(self, w: np.ndarray, here: int) -> bool:
+        """Whether an active pursuer is credibly within `threat_radius_m` of cell `here`."""
+        if w.shape[0] == 0:
+            return False
+        p = w @ (self.t.distance_m[here] < self.threat_m)
+        return bool(p.max() >= _THREAT_PROB)
 
     def reset(self) -> None:
         self.fallback.reset()
@@ -411,16 +428,17 @@ class Flee(_EvaderBase):
         return (w @ self.t.distance_m).min(axis=0)
 
     def target(self, here: int, margin: np.ndarray) -> int:
-        """Farthest-from-pursuers cell among those I reach before them."""
+        """Farthest-from-pursuers cell nearby among those I reach before them."""
         mine = self.t.distance_m[here]
-        first = np.flatnonzero(mine < margin)
-        cand = first if first.size else np.arange(self.t.n_cells)
+        near = mine <= self.radius_m
+        first = np.flatnonzero(near & (mine < margin))
+        cand = first if first.size else np.flatnonzero(near)
         best = cand[margin[cand] >= margin[cand].max() - 1e-6]
         return int(best[np.argmin(mine[best])])
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
         w = self.active_weights(obs)
-        if w.shape[0] == 0:
+        if not self.threatened(w, here):
             return self.fallback.costs(obs, here, options)
         margin = self.safety(w)
         target = self.target(here, margin)
@@ -431,7 +449,8 @@ class Flee(_EvaderBase):
 class Hide(Flee):
     """To the nearest cell I reach first that is out of every active pursuer's likely
     line of sight (P(seen) < 1/2, cell-centre sight lines through the walls), preferring
-    cells far from them; stays there while it is hidden and safe. Nowhere to hide: flee."""
+    cells far from them; stays there while it is hidden and safe. Nowhere to hide: flee;
+    nothing to hide from (as for flee): collect-safe."""
 
     name = "hide"
     may_stay = True
@@ -442,7 +461,7 @@ class Hide(Flee):
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
         w = self.active_weights(obs)
-        if w.shape[0] == 0:
+        if not self.threatened(w, here):
             return self.fallback.costs(obs, here, options)
         margin = self.safety(w)
         seen = 1.0 - np.prod(1.0 - w @ self._visible, axis=0)

@@ -536,8 +536,9 @@ def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,
     directional and omniscient pursuers, each single behavior for all pursuers, and a
     uniformly random behavior choice. phase3: both learn; evaluated together and each
     against the other side's phase-1/2 baseline, with probes during training.
-    ablation: learned pursuers (phase 2) with every estimator, and fed the truth, at the
-    default sensor noise and at ABLATION_NOISE times it.
+    ablation: learned pursuers (phase 2) and directional ones with every estimator
+    (``truth``: the true state as every robot's belief), at the default sensor noise and
+    at ABLATION_NOISE times its σ.
     """
     w = build_world({"world": world, "overrides": overrides or {}, "estimator": estimator})
     common = {"overrides": overrides, "estimator": estimator}
@@ -584,22 +585,20 @@ def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,
                 ov.setdefault("sensor", {}).update({
                     k: sensor[k] * noise for k in ("range_sigma_m", "range_sigma_per_m",
                                                    "bearing_sigma_rad")})
+            # Every robot uses the estimator of the row (the evader too): the learners'
+            # beliefs change, and so do the greedy evader's; the directional rows show how
+            # much of a difference is the evader's.
             for est in ABLATION_ESTIMATORS:
-                label = f"{est} ×{noise:g}"
-                if est == "truth":
-                    # Only the learners see the truth; the evader keeps the default estimator.
-                    cfgs.append(job_config(label, world, pursuers="learning", evader="greedy",
-                                           train_episodes=episodes,
-                                           eval_episodes=eval_episodes, overrides=ov,
-                                           estimator=estimator, truth_fed=("pursuer",)))
-                else:
-                    cfgs.append(job_config(label, world, pursuers="learning", evader="greedy",
-                                           train_episodes=episodes,
-                                           eval_episodes=eval_episodes, overrides=ov,
-                                           estimator=est))
-            cfgs.append(job_config(f"directional ×{noise:g}", world, pursuers="directional",
-                                   evader="greedy", eval_episodes=eval_episodes, overrides=ov,
-                                   estimator=estimator))
+                if est == "truth" and noise != 1.0:
+                    continue  # sensor noise does not reach true beliefs: the ×1 row serves
+                cfgs.append(job_config(f"{est} ×{noise:g}", world, pursuers="learning",
+                                       evader="greedy", train_episodes=episodes,
+                                       eval_episodes=eval_episodes, overrides=ov,
+                                       estimator=est))
+                cfgs.append(job_config(f"directional {est} ×{noise:g}", world,
+                                       pursuers="directional", evader="greedy",
+                                       eval_episodes=eval_episodes, overrides=ov,
+                                       estimator=est))
         return cfgs
     raise ExperimentError(f"unknown experiment {kind!r}; known: {', '.join(EXPERIMENTS)}")
 
@@ -721,9 +720,13 @@ def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, A
                or lab.split(" ×")[0] in ABLATION_ESTIMATORS]
     tests = {}
     for lab in learned:
-        for other, row in rows.items():
-            if other == lab:
-                continue
+        others = [o for o in rows if o != lab]
+        if kind == "ablation":  # against the truth-fed learners and its own directional row
+            est, noise = lab.split(" ×")
+            others = [o for o in (_truth_label(rows, noise), f"directional {est} ×{noise}")
+                      if o in rows and o != lab]
+        for other in others:
+            row = rows[other]
             a, b = rows[lab], row
             tests.setdefault(lab, {})[other] = {
                 "p_episodes": _welch(a["scores"], b["scores"]),
@@ -751,6 +754,45 @@ def _ci_apart(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
             or b["score_mean"] + hb < a["score_mean"] - ha)
 
 
+def _truth_label(rows: Mapping[str, Any], noise: str) -> str:
+    """The truth-fed learners' row for a noise level (true beliefs ignore the noise)."""
+    label = f"truth ×{noise}"
+    return label if label in rows else "truth ×1"
+
+
+def _ablation_markdown(summary: Mapping[str, Any]) -> list[str]:
+    """Estimator × noise table: learned and directional scores, learned vs truth."""
+    rows = summary["rows"]
+    lines = ["", "| estimator | " + " | ".join(
+        f"learned ×{n:g} | directional ×{n:g} | learned vs truth ×{n:g}"
+        for n in ABLATION_NOISE) + " |", "|---" * (1 + 3 * len(ABLATION_NOISE)) + "|"]
+    for est in ABLATION_ESTIMATORS:
+        cells = [f"`{est}`"]
+        for n in ABLATION_NOISE:
+            learned = rows.get(f"{est} ×{n:g}")
+            base = rows.get(f"directional {est} ×{n:g}")
+            truth_label = _truth_label(rows, f"{n:g}")
+            truth = rows.get(truth_label)
+            if est == "truth":
+                learned, base = rows.get("truth ×1"), rows.get("directional truth ×1")
+            cells.append("–" if learned is None else
+                         f"{learned['score_mean']:.1f} ± {_fmt(learned['score_ci95_seeds'])}")
+            cells.append("–" if base is None else
+                         f"{base['score_mean']:.1f} ± {_fmt(base['score_ci95_seeds'])}")
+            if learned is None or truth is None or truth["score_mean"] == 0:
+                cells.append("–")
+            else:
+                rel = (learned["score_mean"] - truth["score_mean"]) / abs(truth["score_mean"])
+                p = summary["welch"].get(f"{est} ×{n:g}", {}).get(truth_label, {})
+                cells.append(f"{100 * rel:+.0f} %" + (f" (p = {_fmtp(p['p_episodes'])})"
+                                                       if p else ""))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "“learned vs truth”: (score − truth-fed learners' score) / |truth-fed "
+              "score| at the same noise; positive = worse for the pursuers; p: Welch over "
+              "episodes."]
+    return lines
+
+
 def results_markdown(summary: Mapping[str, Any]) -> str:
     """The results table (and the Welch tests) as Markdown."""
     rows = summary["rows"]
@@ -768,6 +810,8 @@ def results_markdown(summary: Mapping[str, Any]) -> str:
         ttc = "–" if r["time_to_capture_s"] is None else f"{r['time_to_capture_s']:.1f}"
         lines.append(f"| {label} | {r['score_mean']:.1f} ± {_fmt(r['score_ci95_seeds'])} | "
                      f"± {_fmt(r['score_ci95_episodes'])} | {r['capture_rate']:.2f} | {ttc} |")
+    if summary["kind"] == "ablation":
+        lines += _ablation_markdown(summary)
     for lab, tests in summary["welch"].items():
         lines += ["", f"Welch's t-test, **{lab}** against each (p over episodes / over seed "
                   "means; CIs apart = the 95 % CIs over seeds do not overlap):", "",

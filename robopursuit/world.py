@@ -242,6 +242,9 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                0.0, 1e6),
         "flee_radius_m": Param(3.0, "flee: it runs to the safest cell within this path "
                                "distance, re-chosen every step", "float", 0.0, 1e4, True),
+        "threat_radius_m": Param(5.0, "flee and hide act only while an active pursuer is "
+                                 "believed within this path distance (else collect-safe)",
+                                 "float", 0.0, 1e4, True),
     },
     "features": {
         "near_m": Param(2.0, "'near' in features: P(target within this path distance)",

@@ -146,3 +146,33 @@ def test_each_fixed_behavior_plays_an_episode(small, role) -> None:
         again = Simulation(small, controllers={
             i: BehaviorController(ControllerContext(small, nav, i), name) for i in indices})
         assert again.run_episode(2) == result  # same seed, same episode
+
+
+def test_flee_and_hide_collect_safely_when_nothing_threatens() -> None:
+    world = parse_world('''
+[arena]
+map = """
+%%%%%%%%%%%%%%%
+%G........P..G%
+%%%%%%%%%%%%%%%
+"""
+''')
+    nav = NavigationGrid(world.arena)
+    e = world.evader_index
+    pos = np.array([r.start_m for r in world.robots], dtype=float)
+    n = world.n_robots
+    scared = np.zeros(n)
+    scared[world.pursuer_indices[1]] = 5.0  # the eastern one cannot hurt
+    obs = Observation(e, "evader", pos[e], np.zeros(2), truth_beliefs(pos, np.zeros((n, 2))),
+                      np.ones(len(world.arena.pellets_m), bool), np.zeros(0, bool), scared,
+                      2.0, 0.0)
+    bs = BehaviorSet(world, nav, e, ["collect-safe", "flee", "hide"])
+    # The active pursuer is 9 m away (threat radius 5 m): all three go for the pellets,
+    # and the nearest pellets are west of the evader (the eastern ones are fewer).
+    moves = {bs.command(b, obs) for b in range(3)}
+    assert len(moves) == 1
+    # Bring it within 2 m: flee now runs east, away from it.
+    pos[world.pursuer_indices[0]] = [8.5, 1.5]
+    near = Observation(e, "evader", pos[e], np.zeros(2), truth_beliefs(pos, np.zeros((n, 2))),
+                       obs.pellets_left, obs.power_left, scared, 2.0, 0.0)
+    assert bs.command(1, near) == Move.EAST
