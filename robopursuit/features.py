@@ -85,8 +85,8 @@ PURSUER_FEATURES = (
 )
 EVADER_FEATURES = (
     "danger_near", "danger_reach", "danger_on_path", "danger_in_sight", "prey_near",
-    "prey_reachable", "scared", "pellet_distance", "power_distance", "power_near", "power_left", "junction",
-    "pellets_left", "bias",
+    "prey_reachable", "scared", "pellet_distance", "power_distance", "power_near",
+    "power_left", "junction", "pellets_left", "bias",
 )
 #: Feature names by role; the last is always "bias".
 FEATURE_NAMES: dict[str, tuple[str, ...]] = {"pursuer": PURSUER_FEATURES,
