@@ -56,8 +56,9 @@ _CONTACT_PENALTY_M = 100.0
 #: ... when the probability of a pursuer within one cell of it is at least this.
 _CONTACT_PROB = 0.25
 #: flee and hide act when some active pursuer is within `threat_radius_m` with at least
-#: this probability (a broad, stale belief spreads a little mass everywhere).
-_THREAT_PROB = 0.1
+#: this probability: more likely than not (a broad, stale belief — a pursuer not seen for
+#: long — puts a quarter of its mass within 5 m of most cells of `classic`).
+_THREAT_PROB = 0.5
 #: A kept target may cost this factor more than the best one before it is dropped.
 _HYSTERESIS = 1.25
 

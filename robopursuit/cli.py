@@ -309,7 +309,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     _add_world_argument(p)
     p.add_argument("--learners", choices=("pursuers", "evader", "both"), default="pursuers",
                    help="who learns (default pursuers); the others use the world's controllers")
-    p.add_argument("--episodes", type=_positive_int, default=300, help="episodes (default 300)")
+    p.add_argument("--episodes", type=_positive_int, default=400, help="episodes (default 400)")
     p.add_argument("--seed", type=_natural_int, default=0, help="seed of episode 0 (default 0)")
     p.add_argument("--out", help="run directory (default runs/{world}__train-{learners}__"
                    "{seed}__{time})")
@@ -370,8 +370,8 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("kind", choices=EXPERIMENTS)
     _add_world_argument(p)
     p.add_argument("--seeds", type=_positive_int, default=5, help="seeds (default 5)")
-    p.add_argument("--episodes", type=_positive_int, default=300,
-                   help="training episodes per seed (default 300)")
+    p.add_argument("--episodes", type=_positive_int, default=400,
+                   help="training episodes per seed (default 400)")
     p.add_argument("--eval-episodes", type=_positive_int, default=20,
                    help="evaluation episodes per seed and controller (default 20)")
     p.add_argument("--first-seed", type=_natural_int, default=0, help="first job seed")
