@@ -17,6 +17,7 @@ import statistics
 import time
 
 import numpy as np
+from bench_sim import episodes_rate
 
 from robopursuit import Simulation, load_world
 from robopursuit.features import FeatureMap
@@ -31,13 +32,7 @@ def steps_per_second(world, estimator, roles, learning: bool, steps: int) -> flo
     for role in roles:
         controllers.update(LearnerTeam(world, role).controllers(nav, learning=learning))
     sim = Simulation(world, seed=0, estimator=estimator, controllers=controllers)
-    sim.run_episode(seed=0)  # warm caches and compiled kernels outside the timing
-    done, seed = 0, 1
-    start = time.perf_counter()
-    while done < steps:
-        done += sim.run_episode(seed=seed).steps
-        seed += 1
-    return done / (time.perf_counter() - start)
+    return episodes_rate(sim, steps)
 
 
 def per_call_us(fn, n: int = 2000) -> float:

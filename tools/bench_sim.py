@@ -17,16 +17,21 @@ import time
 from robopursuit import Simulation, load_world
 
 
-def steps_per_second(world_name: str, estimator: str | None, steps: int) -> float:
-    """Run whole episodes until at least `steps` control steps; return steps/s."""
-    sim = Simulation(load_world(world_name), seed=0, estimator=estimator)
-    sim.run_episode(seed=0)  # warm caches and compiled kernels outside the timing
-    done, seed = 0, 1
+def episodes_rate(sim: Simulation, steps: int, first_seed: int = 1) -> float:
+    """Steps/s of whole episodes of `sim` until at least `steps` control steps, after one
+    untimed warm-up episode (caches, compiled kernels)."""
+    sim.run_episode(seed=0)
+    done, seed = 0, first_seed
     start = time.perf_counter()
     while done < steps:
         done += sim.run_episode(seed=seed).steps
         seed += 1
     return done / (time.perf_counter() - start)
+
+
+def steps_per_second(world_name: str, estimator: str | None, steps: int) -> float:
+    """Run whole episodes until at least `steps` control steps; return steps/s."""
+    return episodes_rate(Simulation(load_world(world_name), seed=0, estimator=estimator), steps)
 
 
 def main() -> None:
