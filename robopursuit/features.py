@@ -60,8 +60,12 @@ Evader features (observer e; "active" pursuers are the non-scared ones):
 ``bias``               1
 =====================  ==========================================================
 
-Cost: one call computes one robot's vector with a few dozen NumPy operations on
-(targets, cells) arrays; nothing loops over samples in Python.
+Cost: for Gaussian beliefs one call is two compiled (numba) kernels around one NumPy
+product, about 6 µs on `classic`. Every cell weight is then a multiple of 1/S and every
+predicate 0 or 1, so all the probabilities are exact sums and the compiled path gives,
+bit for bit, what the NumPy formulation (`FeatureMap.reference`, kept for tests) gives;
+the one inexact entry, an expected distance, comes from the same NumPy product in both.
+Grid beliefs, whose cell masses are arbitrary floats, take the NumPy path.
 """
 
 from __future__ import annotations
@@ -70,6 +74,7 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from robopursuit.controllers import Observation
 from robopursuit.estimation import Beliefs
@@ -142,6 +147,12 @@ class MapTables:
         probe = np.stack(np.meshgrid((np.arange(nx) + 0.5) * nav.cell_m,
                                      (np.arange(ny) + 0.5) * nav.cell_m), axis=-1)
         self._nearest_flat = nav.cell_of(probe).reshape(-1)
+        self.inv_cell, self.nearest_flat, self.ny, self.nx = (self._inv_cell, self._nearest_flat,
+                                                               ny, nx)
+        self.neighbours = np.ascontiguousarray(nav.neighbours, dtype=np.int64)
+        self.degree = np.ascontiguousarray(self.degree, dtype=np.int64)
+        self.pellet_cells = np.ascontiguousarray(self.pellet_cells, dtype=np.int64)
+        self.power_cells = np.ascontiguousarray(self.power_cells, dtype=np.int64)
         self._predicates: dict[tuple[float, ...], np.ndarray] = {}
 
     def cells_of(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
@@ -177,27 +188,41 @@ class MapTables:
         Args:
             beliefs: the beliefs batch.
             observer: whose beliefs.
-            targets: (T,) robot indices.
+            targets: (T,) int64 robot indices.
             samples: (S, 2) standard-normal draws used for Gaussian beliefs.
 
         Returns:
             (T, F) float64, rows summing to 1.
         """
+        if not self.uses_cell_mass(beliefs):
+            return self._gaussian(beliefs, observer, targets, samples)
+        w = beliefs.cell_mass[observer, targets][:, self.free_iy, self.free_ix].astype(  # type: ignore[index]
+            np.float64)
+        total = w.sum(axis=1, keepdims=True)
+        ok = total[:, 0] > 0
+        if ok.all():
+            return w / total
+        # A grid belief with no mass on free cells: fall back to its Gaussian moments.
+        w[ok] /= total[ok]
+        w[~ok] = self._gaussian(beliefs, observer, targets[~ok], samples)
+        return w
+
+    def uses_cell_mass(self, beliefs: Beliefs) -> bool:
+        """True when `beliefs` carry grid cell masses on this map (they are used as is)."""
         mass = beliefs.cell_mass
-        if mass is not None and mass.shape[-2:] == self._shape:
-            w = mass[observer, targets][:, self.free_iy, self.free_ix].astype(np.float64)
-            total = w.sum(axis=1, keepdims=True)
-            ok = total[:, 0] > 0
-            if ok.all():
-                return w / total
-            # A grid belief with no mass on free cells: fall back to its Gaussian moments.
-            w[ok] /= total[ok]
-            w[~ok] = self._gaussian(beliefs, observer, targets[~ok], samples)
-            return w
-        return self._gaussian(beliefs, observer, targets, samples)
+        return mass is not None and mass.shape[-2:] == self._shape
 
     def _gaussian(self, beliefs: Beliefs, observer: int, targets: np.ndarray,
                   samples: np.ndarray) -> np.ndarray:
+        return _gaussian_weights(beliefs.mean_m[observer], beliefs.cov_m2[observer],
+                                 np.asarray(targets, dtype=np.int64), samples, self._inv_cell,
+                                 self._nearest_flat, self._shape[0], self._shape[1],
+                                 self.n_cells)
+
+    def gaussian_reference(self, beliefs: Beliefs, observer: int, targets: np.ndarray,
+                           samples: np.ndarray) -> np.ndarray:
+        """The NumPy formulation of the Gaussian `cell_weights` (tests hold the kernel to
+        it bit for bit)."""
         mean = beliefs.mean_m[observer, targets]  # (T, 2)
         cov = beliefs.cov_m2[observer, targets].reshape(-1, 4)  # (T, [xx, xy, yx, yy])
         # Closed-form Cholesky of 2×2 covariances (jittered: truth beliefs are ~0).
@@ -213,6 +238,40 @@ class MapTables:
             cells += self.n_cells * np.arange(t)[:, None]
         counts = np.bincount(cells.ravel(), minlength=t * self.n_cells)
         return counts.reshape(t, self.n_cells) * (1.0 / s)
+
+
+@njit(cache=True)
+def _cell_at(x_m: float, y_m: float, inv_cell: float, nearest_flat: np.ndarray, ny: int,
+             nx: int) -> int:
+    """`MapTables.cells_of` for one position, inside kernels."""
+    ix = min(max(int(x_m * inv_cell), 0), nx - 1)
+    iy = min(max(int(y_m * inv_cell), 0), ny - 1)
+    return nearest_flat[iy * nx + ix]
+
+
+@njit(cache=True)
+def _gaussian_weights(mean_m: np.ndarray, cov_m2: np.ndarray, targets: np.ndarray,
+                      z: np.ndarray, inv_cell: float, nearest_flat: np.ndarray, ny: int,
+                      nx: int, n_cells: int) -> np.ndarray:
+    """(T, F) share of the S samples of each target's Gaussian belief in each free cell.
+
+    mean_m (N, 2), cov_m2 (N, 2, 2): one observer's beliefs; z (S, 2) standard normals.
+    The arithmetic is `MapTables.gaussian_reference`'s, operation for operation.
+    """
+    n_t, n_s = targets.shape[0], z.shape[0]
+    w = np.zeros((n_t, n_cells))
+    for a in range(n_t):
+        j = targets[a]
+        l11 = np.sqrt(max(cov_m2[j, 0, 0], 1e-12))
+        l21 = cov_m2[j, 1, 0] / l11
+        l22 = np.sqrt(max(cov_m2[j, 1, 1] - l21 * l21, 1e-12))
+        mx, my = mean_m[j, 0], mean_m[j, 1]
+        for k in range(n_s):
+            x = mx + l11 * z[k, 0]
+            y = (my + l21 * z[k, 0]) + l22 * z[k, 1]
+            w[a, _cell_at(x, y, inv_cell, nearest_flat, ny, nx)] += 1.0
+    w *= 1.0 / n_s
+    return w
 
 
 def _visibility(centres_m: np.ndarray, edges_m: np.ndarray) -> np.ndarray:
@@ -284,11 +343,48 @@ class FeatureMap:
         self._pursuer_targets = np.concatenate([[self.evader], self.mates]).astype(np.int64)
         self.scared_time_s = max(world.game.scared_time_s, 1e-9)
         self.cell_m = navigation.cell_m
+        # Below a quarter of a cell per second the estimated heading is mostly noise.
+        self._min_speed2 = (0.25 * self.cell_m) ** 2
 
     def __call__(self, obs: Observation) -> np.ndarray:
         """(F,) float64 feature vector in [0, 1] for this robot's observation."""
+        if self.tables.uses_cell_mass(obs.beliefs):
+            return self.reference(obs)
+        return self._pursuer_fast(obs) if self.role == "pursuer" else self._evader_fast(obs)
+
+    def reference(self, obs: Observation) -> np.ndarray:
+        """The NumPy formulation of `__call__` (grid beliefs take it; tests hold the
+        compiled path to it bit for bit)."""
         x = self._pursuer(obs) if self.role == "pursuer" else self._evader(obs)
         return np.clip(x, 0.0, 1.0, out=x)
+
+    def _pursuer_fast(self, obs: Observation) -> np.ndarray:
+        t, i, b = self.tables, self.index, obs.beliefs
+        x, y = obs.position_m.tolist()
+        here = self.nav.cell_at(x, y)
+        w = t.cell_weights(b, i, self._pursuer_targets, self.samples)
+        vals = self._predicates[:, here] @ w.T  # the one NumPy product, as in `reference`
+        out = np.empty(len(self.names))
+        _pursuer_features(out, w, vals, here, b.mean_m[i], b.velocity_mps[i, self.evader],
+                          self.mates, self.evader, t.distance_m, t.neighbours,
+                          t.power_cells, obs.power_left, obs.pellets_left, self.radii.near_m,
+                          self._min_speed2, float(obs.scared_s[i]) / self.scared_time_s,
+                          t.inv_cell, t.nearest_flat, t.ny, t.nx)
+        return out
+
+    def _evader_fast(self, obs: Observation) -> np.ndarray:
+        t, i = self.tables, self.index
+        x, y = obs.position_m.tolist()
+        here = self.nav.cell_at(x, y)
+        w = t.cell_weights(obs.beliefs, i, self.pursuers, self.samples)
+        vals = self._predicates[:, here] @ w.T
+        out = np.empty(len(self.names))
+        _evader_features(out, w, vals, here, self.pursuers, obs.scared_s,
+                         float(obs.max_speed_mps), t.distance_m, t.distance_norm, t.degree,
+                         t.pellet_cells, obs.pellets_left, t.power_cells, obs.power_left,
+                         t.longest_m, self.radii.far_m, self.radii.path_margin_m,
+                         self.scared_time_s)
+        return out
 
     # -- pursuers ----------------------------------------------------------------------
 
@@ -326,8 +422,7 @@ class FeatureMap:
 
     def _approaching(self, obs: Observation, here: int, e_cell: int) -> float:
         vx, vy = obs.beliefs.velocity_mps[self.index, self.evader].tolist()
-        # Below a quarter of a cell per second the estimated heading is mostly noise.
-        if vx * vx + vy * vy < (0.25 * self.cell_m) ** 2:
+        if vx * vx + vy * vy < self._min_speed2:
             return 0.0
         nxt = self.tables.neighbour_rows[e_cell][heading_move(vx, vy)]
         if nxt < 0:
@@ -382,6 +477,165 @@ class FeatureMap:
                          prey, scared, pellet_distance, power_distance, power_near,
                          _fraction(obs.power_left), junction, _fraction(obs.pellets_left),
                          1.0])
+
+
+_STAY, _NORTH, _SOUTH, _EAST, _WEST = (int(m) for m in Move)
+
+
+@njit(cache=True)
+def _heading(vx_mps: float, vy_mps: float) -> int:
+    """`heading_move` inside kernels (for a non-zero velocity)."""
+    if abs(vx_mps) >= abs(vy_mps):
+        return _EAST if vx_mps > 0 else _WEST
+    return _NORTH if vy_mps > 0 else _SOUTH
+
+
+@njit(cache=True)
+def _any_of(p: np.ndarray, take: np.ndarray) -> float:
+    """P(at least one of independent events p[k] for k where take[k]) (`_any`'s order)."""
+    prod, n = 1.0, 0
+    for k in range(p.shape[0]):
+        if take[k]:
+            prod *= 1.0 - p[k]
+            n += 1
+    return 1.0 - prod if n else 0.0
+
+
+@njit(cache=True)
+def _pursuer_features(out, w, vals, here, mean_m, evader_velocity_mps, mates, evader,
+                      distance_m, neighbours, power_cells, power_left, pellets_left, near_m,
+                      min_speed2, scared, inv_cell, nearest_flat, ny, nx):
+    """`FeatureMap._pursuer` + clip, compiled; w (1+M, F) evader then mates, vals (4, 1+M)."""
+    n_cells, n_m = w.shape[1], mates.shape[0]
+    e_cell = _cell_at(mean_m[evader, 0], mean_m[evader, 1], inv_cell, nearest_flat, ny, nx)
+    p_mate_nearer = frac_nearer = p_mate_near_me = 0.0
+    if n_m:
+        cells = np.empty(n_m, dtype=np.int64)
+        for m in range(n_m):
+            cells[m] = _cell_at(mean_m[mates[m], 0], mean_m[mates[m], 1], inv_cell,
+                                nearest_flat, ny, nx)
+        per_mate = np.zeros(n_m)
+        for c in range(n_cells):
+            wc = w[0, c]
+            if wc == 0.0:
+                continue
+            mine = distance_m[here, c]
+            hit = False
+            for m in range(n_m):
+                if distance_m[cells[m], c] < mine:
+                    per_mate[m] += wc
+                    hit = True
+            if hit:
+                p_mate_nearer += wc
+        total = 0.0
+        for m in range(n_m):
+            total += per_mate[m]
+        frac_nearer = total / n_m
+        p_mate_near_me = _any_of(vals[0, 1:], np.ones(n_m, dtype=np.bool_))
+    around = 0.0
+    for k in range(5):
+        c = neighbours[e_cell, k]
+        if c >= 0:
+            around += w[0, c]
+    lost = 1.0 - around
+    approaching = 0.0
+    vx, vy = evader_velocity_mps[0], evader_velocity_mps[1]
+    if vx * vx + vy * vy >= min_speed2:
+        nxt = neighbours[e_cell, _heading(vx, vy)]
+        if nxt >= 0 and distance_m[here, nxt] < distance_m[here, e_cell]:
+            approaching = 1.0
+    p_power = 0.0
+    for c in range(n_cells):
+        wc = w[0, c]
+        if wc == 0.0:
+            continue
+        for q in range(power_cells.shape[0]):
+            if power_left[q] and distance_m[power_cells[q], c] < near_m:
+                p_power += wc
+                break
+    left = 0
+    for k in range(pellets_left.shape[0]):
+        left += pellets_left[k]
+    pellets = left / pellets_left.shape[0] if pellets_left.shape[0] else 0.0
+    values = (vals[0, 0], vals[1, 0], vals[2, 0], p_mate_nearer, frac_nearer, p_mate_near_me,
+              vals[3, 0], lost, approaching, p_power, scared, pellets, 1.0)
+    for k in range(13):
+        out[k] = min(max(values[k], 0.0), 1.0)
+
+
+@njit(cache=True)
+def _evader_features(out, w, vals, here, pursuers, scared_s, max_speed_mps, distance_m,
+                     distance_norm, degree, pellet_cells, pellets_left, power_cells,
+                     power_left, longest_m, far_m, path_margin_m,
+                     scared_time_s):
+    """`FeatureMap._evader` + clip, compiled; w (J, F) per pursuer, vals (4, J)."""
+    n_p, n_cells = pursuers.shape[0], w.shape[1]
+    active = np.empty(n_p, dtype=np.bool_)
+    any_active, all_active = False, True
+    for a in range(n_p):
+        active[a] = scared_s[pursuers[a]] <= 0
+        any_active |= active[a]
+        all_active &= active[a]
+    scared_mask = ~active
+    danger_near = _any_of(vals[0], active)
+    danger_reach = _any_of(vals[1], active)
+    danger_seen = _any_of(vals[3], active)
+    prey_near = _any_of(vals[0], scared_mask)
+    prey = 0.0
+    if not all_active:
+        reach = np.zeros(n_p)
+        for a in range(n_p):
+            if active[a]:
+                continue
+            run_m = max_speed_mps * scared_s[pursuers[a]]
+            for c in range(n_cells):
+                if distance_m[here, c] < run_m:
+                    reach[a] += w[a, c]
+        prey = _any_of(reach, scared_mask)
+    goal, best = -1, np.inf
+    for k in range(pellet_cells.shape[0]):
+        if pellets_left[k] and distance_m[here, pellet_cells[k]] < best:
+            goal, best = pellet_cells[k], distance_m[here, pellet_cells[k]]
+    pellet_distance = danger_path = 0.0
+    if goal >= 0:
+        pellet_distance = distance_norm[here, goal]
+        if any_active:
+            near_path = np.zeros(n_cells, dtype=np.bool_)
+            bound = distance_m[here, goal] + 1e-6
+            for c in range(n_cells):
+                if distance_m[here, c] + distance_m[goal, c] <= bound:
+                    for c2 in range(n_cells):
+                        if distance_m[c, c2] <= path_margin_m:
+                            near_path[c2] = True
+            on_path = np.zeros(n_p)
+            for a in range(n_p):
+                if active[a]:
+                    for c in range(n_cells):
+                        if near_path[c]:
+                            on_path[a] += w[a, c]
+            danger_path = _any_of(on_path, active)
+    nearest_power_m, n_power = np.inf, 0
+    for q in range(power_cells.shape[0]):
+        if power_left[q]:
+            n_power += 1
+            nearest_power_m = min(nearest_power_m, distance_m[here, power_cells[q]])
+    power_distance, power_near = 1.0, 0.0
+    if n_power:
+        power_distance = min(nearest_power_m / longest_m, 1.0)
+        power_near = 1.0 if nearest_power_m < far_m else 0.0
+    longest_scare = -np.inf
+    for a in range(n_p):
+        longest_scare = max(longest_scare, scared_s[pursuers[a]])
+    n_pellets = 0
+    for k in range(pellets_left.shape[0]):
+        n_pellets += pellets_left[k]
+    power_frac = n_power / power_left.shape[0] if power_left.shape[0] else 0.0
+    pellets = n_pellets / pellets_left.shape[0] if pellets_left.shape[0] else 0.0
+    values = (danger_near, danger_reach, danger_path, danger_seen, prey_near, prey,
+              longest_scare / scared_time_s, pellet_distance, power_distance, power_near,
+              power_frac, (degree[here] - 1) / 3.0, pellets, 1.0)
+    for k in range(14):
+        out[k] = min(max(values[k], 0.0), 1.0)
 
 
 def heading_move(vx_mps: float, vy_mps: float) -> int:

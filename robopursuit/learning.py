@@ -150,8 +150,10 @@ class LinearQ:
         explore = rng.random() < epsilon
         if explore:
             return int(rng.integers(len(q)))
-        best = np.flatnonzero(q >= q.max() - 1e-12)
-        return int(best[0]) if best.size == 1 else int(best[rng.integers(best.size)])
+        values = q.tolist()  # a handful of behaviors: plain floats beat NumPy calls here
+        top = max(values) - 1e-12
+        best = [b for b, v in enumerate(values) if v >= top]
+        return best[0] if len(best) == 1 else best[int(rng.integers(len(best)))]
 
     def td_target(self, reward: float, phi_next: np.ndarray | None, discount: float,
                   terminal: bool) -> float:
@@ -297,7 +299,7 @@ class LearningController:
             names = self.behaviors.names
             self.last_decision = {
                 "behavior": names[b],
-                "q": {n: float(v) / self.scale for n, v in zip(names, q, strict=True)},
+                "q": dict(zip(names, (q / self.scale).tolist(), strict=True)),
                 "td_error": td, "epsilon": epsilon}
         self._held += 1
         return self.behaviors.command(self._b, obs)

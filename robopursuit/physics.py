@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 import pymunk
+from numba import njit
 from pymunk import batch
 
 from robopursuit.world import World
@@ -67,8 +68,8 @@ class Physics:
             space.add(body, shape)
             self.bodies.append(body)
         tau = world.physics.motor_time_constant_s
-        # Force per m/s of velocity error, and the motors' limit, as (N, 1) and (N,) arrays.
-        self._gain = np.array([[r.mass_kg / tau] for r in world.robots])
+        # Force per m/s of velocity error, and the motors' limit, (N,) each.
+        self._gain = np.array([r.mass_kg / tau for r in world.robots])
         self._max_force = np.array([r.max_force_n for r in world.robots])
         self._force_buffer = batch.Buffer()
         self._state_buffer = batch.Buffer()
@@ -129,17 +130,12 @@ class Physics:
             desired_velocity_mps: (N, 2) what each robot's controller asks for.
             max_speed_mps: (N,) each robot's top speed now (scared pursuers are slower).
         """
-        desired = np.asarray(desired_velocity_mps, dtype=float)
-        limit = np.asarray(max_speed_mps, dtype=float)
-        speed = np.hypot(desired[:, 0], desired[:, 1])
-        desired = desired * np.minimum(1.0, limit / np.maximum(speed, 1e-12))[:, None]
-        force = (desired - self._velocity) * self._gain
-        norm = np.hypot(force[:, 0], force[:, 1])
-        force *= np.minimum(1.0, self._max_force / np.maximum(norm, 1e-12))[:, None]
+        limit = np.asarray(max_speed_mps, dtype=np.float64)
+        _motor_forces(np.asarray(desired_velocity_mps, dtype=np.float64), self._velocity,
+                      limit, self._gain, self._max_force, self._rows, self._forces)
         # The motor command is held for the whole control step (a zero-order hold, as a
         # controller running at the control rate gives). Chipmunk clears forces after every
         # step, so it is re-applied each substep, for all bodies in one batch call.
-        self._forces[self._rows] = force
         self._force_buffer.set_float_buf(self._forces.tobytes())
         for _ in range(self.substeps):
             batch.set_space_bodies(self.space, batch.BodyFields.FORCE, self._force_buffer)
@@ -147,8 +143,7 @@ class Physics:
         self._read()
         # Under a held force the velocity only moves towards a desired velocity that is
         # within the limit, so only a collision can push it over: clamp once, at the end.
-        over = np.hypot(self._velocity[:, 0], self._velocity[:, 1]) > limit
-        for k in np.flatnonzero(over):
+        for k in _over_limit(self._velocity, limit):
             body = self.bodies[k]
             body.velocity = body.velocity.scale_to_length(float(limit[k]))
             self._velocity[k] = tuple(body.velocity)
@@ -170,3 +165,32 @@ class Physics:
     def velocities_mps(self) -> np.ndarray:
         """(N, 2) true velocities (a copy)."""
         return self._velocity.copy()
+
+
+@njit(cache=True)
+def _motor_forces(desired_mps: np.ndarray, velocity_mps: np.ndarray, limit_mps: np.ndarray,
+                  gain: np.ndarray, max_force_n: np.ndarray, rows: np.ndarray,
+                  forces_n: np.ndarray) -> None:
+    """Each robot's motor force into `forces_n[rows[k]]`: the desired velocity capped at
+    the robot's top speed, the force towards it (`gain` per m/s of error), capped at its
+    largest force."""
+    for k in range(desired_mps.shape[0]):
+        dx, dy = desired_mps[k, 0], desired_mps[k, 1]
+        cap = min(1.0, limit_mps[k] / max(np.hypot(dx, dy), 1e-12))
+        fx = (dx * cap - velocity_mps[k, 0]) * gain[k]
+        fy = (dy * cap - velocity_mps[k, 1]) * gain[k]
+        cap = min(1.0, max_force_n[k] / max(np.hypot(fx, fy), 1e-12))
+        forces_n[rows[k], 0] = fx * cap
+        forces_n[rows[k], 1] = fy * cap
+
+
+@njit(cache=True)
+def _over_limit(velocity_mps: np.ndarray, limit_mps: np.ndarray) -> np.ndarray:
+    """(K,) int64 indices of the robots whose speed is above their limit."""
+    over = np.empty(velocity_mps.shape[0], dtype=np.int64)
+    n = 0
+    for k in range(velocity_mps.shape[0]):
+        if np.hypot(velocity_mps[k, 0], velocity_mps[k, 1]) > limit_mps[k]:
+            over[n] = k
+            n += 1
+    return over[:n]

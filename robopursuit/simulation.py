@@ -169,6 +169,7 @@ class Simulation:
         measurements = self.sensor.measure(positions)
         beliefs = self._estimate(self.own, measurements, positions, velocities, predict=False)
         n = self.world.n_robots
+        self._observations = [None] * n
         self.record = StepRecord(
             0, 0.0, positions, velocities, np.zeros((n, 2)), np.full(n, -1), measurements,
             beliefs, None, np.zeros(n), self.game.pellets_left.copy(),
@@ -187,15 +188,26 @@ class Simulation:
         return self._estimator.beliefs()
 
     def observation(self, index: int) -> Observation:
-        """What robot `index` knows now (its controller's input)."""
+        """What robot `index` knows now (its controller's input).
+
+        Built once per step and robot: the observation a step led to (its learners'
+        feedback) is the one the next step's decision reads.
+        """
+        obs = self._observations[index]
+        if obs is not None:
+            return obs
         rec = self.record
         assert rec is not None
         beliefs = rec.beliefs
         if self.controllers[index].uses_truth:
             beliefs = self._truth()
-        return Observation(index, self.roles[index], self.own.position_m[index],
-                           self.own.velocity_mps[index], beliefs, rec.pellets_left,
-                           rec.power_left, rec.scared_s, self._speeds[index], rec.time_s)
+        obs = Observation(index, self.roles[index], self.own.position_m[index],
+                          self.own.velocity_mps[index], beliefs, rec.pellets_left,
+                          rec.power_left, rec.scared_s, self._speeds[index], rec.time_s)
+        self._observations[index] = obs
+        return obs
+
+    _observations: list[Observation | None]
 
     def _truth(self) -> Beliefs:
         rec = self.record
@@ -221,8 +233,9 @@ class Simulation:
             raise RuntimeError("the episode is over; call reset() first")
         n = self.world.n_robots
         speeds = self._speeds
-        desired = np.zeros((n, 2))
-        moves = np.full(n, -1)
+        # Per-robot rows in plain lists, made arrays once: cheaper than item assignment.
+        desired_rows: list[object] = [None] * n
+        move_list = [-1] * n
         observations: list[Observation | None] = [None] * n
         own_xy = self.own.position_m.tolist()
         for i in range(n):
@@ -232,11 +245,13 @@ class Simulation:
                 observations[i] = self.observation(i)
                 command = self.controllers[i].decide(observations[i])
             if isinstance(command, np.ndarray) and command.shape == (2,):
-                desired[i] = command
+                desired_rows[i] = command
             else:
-                moves[i] = int(command)
-                desired[i] = self.navigation.move_velocity_xy(int(command), own_xy[i][0],
-                                                              own_xy[i][1], speeds[i])
+                move = move_list[i] = int(command)
+                desired_rows[i] = self.navigation.move_velocity_xy(move, own_xy[i][0],
+                                                                   own_xy[i][1], speeds[i])
+        desired = np.array(desired_rows, dtype=np.float64)
+        moves = np.array(move_list)
         self.physics.step(desired, np.array(speeds))
         outcome = self.game.step(self.physics.positions_m)
         for p in outcome.events.pursuers_eaten:
@@ -248,6 +263,7 @@ class Simulation:
         rewards = outcome.rewards(self.roles)
         self._truth_cache = None
         self._speeds = self.game.max_speeds_mps().tolist()
+        self._observations = [None] * n
         self.record = StepRecord(
             rec.step + 1, self.game.time_s, positions, velocities, desired, moves, measurements,
             beliefs, outcome, rewards, self.game.pellets_left.copy(),

@@ -55,12 +55,17 @@ class WorldError(ValueError):
     def __init__(self, path: str, key: str, message: str, line: int | None = None,
                  column: int | None = None) -> None:
         self.path, self.key, self.line, self.column = path, key, line, column
+        self.message = message
         where = path
         if line is not None:
             where += f":{line}" + (f":{column}" if column is not None else "")
         table, _, name = key.rpartition(".")
         location = f" [{table}] {name}" if table else (f" [{key}]" if key else "")
         super().__init__(f"{where}:{location}: {message}" if location else f"{where}: {message}")
+
+    def __reduce__(self) -> tuple[type[WorldError], tuple[object, ...]]:
+        # Rebuilt from its parts, so it crosses process boundaries (pool and Ray workers).
+        return (type(self), (self.path, self.key, self.message, self.line, self.column))
 
 
 # --------------------------------------------------------------------------------------

@@ -94,6 +94,47 @@ def test_cell_weights_match_the_per_sample_reference(worlds, nav_by_world) -> No
     np.testing.assert_allclose(fast.sum(axis=1), 1.0)
 
 
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), name=st.sampled_from(["small", "classic", "open",
+                                                             "corridors"]))
+def test_compiled_features_equal_the_numpy_formulation_bit_for_bit(worlds, nav_by_world, seed,
+                                                                   name) -> None:
+    """Gaussian beliefs: the kernels give exactly what `FeatureMap.reference` gives."""
+    world, nav = worlds[name], nav_by_world[name]
+    rng = np.random.default_rng(seed)
+    pos, beliefs, pellets, power, scared = _random_state(world, nav, rng, grid=False)
+    tables = map_tables(world, nav)
+    everyone = np.arange(world.n_robots)
+    for i, robot in enumerate(world.robots):
+        fm = FeatureMap(world, nav, i)
+        obs = Observation(i, robot.role, pos[i], rng.normal(size=2), beliefs, pellets, power,
+                          scared, robot.max_speed_mps, 1.0)
+        assert np.array_equal(fm(obs), fm.reference(obs)), robot.role
+        assert np.array_equal(tables.cell_weights(beliefs, i, everyone, fm.samples),
+                              tables.gaussian_reference(beliefs, i, everyone, fm.samples))
+
+
+def test_compiled_features_equal_the_numpy_formulation_along_an_episode(worlds) -> None:
+    """The same along a real episode (UKF beliefs, pellets eaten, scared pursuers), on a
+    crowded world too (19 teammates, so products of many probabilities)."""
+    from robopursuit import Simulation
+    classic = worlds["classic"]
+    nav = NavigationGrid(classic.arena)
+    evader_cell = nav.cell_of(np.asarray(classic.robots[classic.evader_index].start_m))
+    far = nav.free_centres_m[nav.distance_m[evader_cell] >= 4 * nav.cell_m]
+    starts = far[np.linspace(0, len(far) - 1, 19).round().astype(int)]
+    crowded = classic.with_overrides(pursuers={"count": 19, "starts": starts.tolist()})
+    for world in (classic, crowded):
+        sim = Simulation(world, seed=4, estimator="ukf")
+        rec = sim.record
+        maps = [FeatureMap(world, sim.navigation, i) for i in range(world.n_robots)]
+        while not rec.done and rec.step < 150:
+            for i, fm in enumerate(maps):
+                obs = sim.observation(i)
+                assert np.array_equal(fm(obs), fm.reference(obs)), (world.name, rec.step, i)
+            rec = sim.step()
+
+
 def test_grid_beliefs_are_summed_exactly(worlds, nav_by_world) -> None:
     world, nav = worlds["small"], nav_by_world["small"]
     rng = np.random.default_rng(3)

@@ -71,3 +71,28 @@ def test_place_teleports_and_stops(worlds) -> None:
     physics.place(0, np.array([1.5, 1.5]))
     assert physics.positions_m[0] == pytest.approx([1.5, 1.5])
     assert physics.velocities_mps[0] == pytest.approx([0.0, 0.0])
+
+
+def test_compiled_motor_forces_equal_the_array_formulation() -> None:
+    """`_motor_forces` is the NumPy expression of the motor law, bit for bit."""
+    from robopursuit.physics import _motor_forces, _over_limit
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        n = int(rng.integers(1, 12))
+        desired = rng.normal(scale=rng.choice([1e-14, 0.5, 5.0]), size=(n, 2))
+        velocity = rng.normal(size=(n, 2))
+        limit = rng.uniform(0.1, 3.0, size=n)
+        gain = rng.uniform(0.5, 20.0, size=n)
+        max_force = rng.uniform(0.1, 50.0, size=n)
+        capped = desired * np.minimum(1.0, limit / np.maximum(
+            np.hypot(desired[:, 0], desired[:, 1]), 1e-12))[:, None]
+        force = (capped - velocity) * gain[:, None]
+        force *= np.minimum(1.0, max_force / np.maximum(
+            np.hypot(force[:, 0], force[:, 1]), 1e-12))[:, None]
+        rows = rng.permutation(n + 1)[:n]
+        out = np.zeros((n + 1, 2))
+        _motor_forces(desired, velocity, limit, gain, max_force, rows, out)
+        assert np.array_equal(out[rows], force)
+        assert not out[np.setdiff1d(np.arange(n + 1), rows)].any()
+        over = np.flatnonzero(np.hypot(velocity[:, 0], velocity[:, 1]) > limit)
+        assert np.array_equal(_over_limit(velocity, limit), over)

@@ -157,6 +157,19 @@ def test_error_names_the_line_of_the_key(tmp_path: Path) -> None:
     assert info.value.line == 10 and f"{path}:10:" in str(info.value)
 
 
+def test_world_errors_survive_pickling(tmp_path: Path) -> None:
+    """Pool and Ray workers send errors back pickled: the message and its parts survive."""
+    import pickle
+
+    path = tmp_path / "bad.toml"
+    path.write_text(GOOD_MAP + "[sensor]\nrange_sigma_m = 0.1\ndropout_prob = -1\n")
+    with pytest.raises(WorldError) as info:
+        load_world(path)
+    back = pickle.loads(pickle.dumps(info.value))
+    assert type(back) is WorldError and str(back) == str(info.value)
+    assert (back.path, back.key, back.line) == (info.value.path, "sensor.dropout_prob", 10)
+
+
 @pytest.mark.parametrize("case", ["unknown key", "no evader start", "syntax"])
 def test_cli_exits_2_without_a_traceback(tmp_path: Path, case: str) -> None:
     text = next(t for c, t, _ in BAD_FILES if c == case)

@@ -162,6 +162,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     model = make_model(args.algo, env, args, gamma)
+    # SB3's default logger makes a /tmp/SB3-<time> folder on every learn(), even when it
+    # writes nothing: a logger without outputs keeps the disk clean.
+    from stable_baselines3.common.logger import Logger
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=args.timesteps)
     train_s = time.perf_counter() - t0
 
