@@ -193,11 +193,15 @@ class Simulation:
         Built once per step and robot: the observation a step led to (its learners'
         feedback) is the one the next step's decision reads.
         """
+        rec = self.record
+        assert rec is not None
+        if self._observed_record is not rec or self._observed_own is not self.own:
+            # The state was replaced since the cache was filled (e.g. by a test): rebuild.
+            self._observed_record, self._observed_own = rec, self.own
+            self._observations = [None] * len(self._observations)
         obs = self._observations[index]
         if obs is not None:
             return obs
-        rec = self.record
-        assert rec is not None
         beliefs = rec.beliefs
         if self.controllers[index].uses_truth:
             beliefs = self._truth()
@@ -208,6 +212,8 @@ class Simulation:
         return obs
 
     _observations: list[Observation | None]
+    _observed_record: StepRecord | None = None
+    _observed_own: OwnState | None = None
 
     def _truth(self) -> Beliefs:
         rec = self.record
@@ -263,7 +269,6 @@ class Simulation:
         rewards = outcome.rewards(self.roles)
         self._truth_cache = None
         self._speeds = self.game.max_speeds_mps().tolist()
-        self._observations = [None] * n
         self.record = StepRecord(
             rec.step + 1, self.game.time_s, positions, velocities, desired, moves, measurements,
             beliefs, outcome, rewards, self.game.pellets_left.copy(),
