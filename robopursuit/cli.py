@@ -323,20 +323,69 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                    help="episodes between checkpoints (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_overrides(p)
+    add_recording_arguments(p)
+    _add_record_every(p, "training")
+
+
+def _add_record_every(p: argparse.ArgumentParser, what: str) -> None:
+    """``--record-every N`` of train and evaluate (see `experiments.is_recorded`)."""
+    p.add_argument("--record-every", type=_positive_int, default=None, metavar="N",
+                   help=f"with --record/--spawn: record {what} episodes 0, N, 2N, ... and "
+                        "the last (default: N = ceil(episodes / 20), about 20 episodes; "
+                        "1 records every episode)")
+
+
+def _check_record_every(args: argparse.Namespace) -> None:
+    if args.record_every is not None and not (args.record or args.spawn):
+        raise UsageError("--record-every needs --record FILE.rrd (or --spawn)")
+
+
+def _say_recorded(args: argparse.Namespace, what: str, every: int, episodes: int) -> None:
+    """Tell on stderr which episodes a recorded train/evaluate records."""
+    from robopursuit.experiments import is_recorded
+
+    picked = [k for k in range(episodes) if is_recorded(k, episodes, every)]
+    shown = (", ".join(map(str, picked)) if len(picked) <= 6 else
+             ", ".join(map(str, picked[:3])) + f", ..., {picked[-2]}, {picked[-1]}")
+    which = (f"every {what} episode" if every == 1 else
+             f"{len(picked)} {what} episode(s): {shown} (--record-every {every}; 1 records "
+             "every episode)")
+    print(f"robopursuit {args.command}: recording {which} to {args.record or 'the viewer'}",
+          file=sys.stderr)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from robopursuit.experiments import run_name, train_config, train_run
+    from pathlib import Path
+
+    from robopursuit.experiments import (
+        build_world,
+        check_train_dir,
+        default_record_every,
+        run_name,
+        train_config,
+        train_run,
+    )
 
     if args.resume and not args.out:
         raise UsageError("--resume needs the --out directory of the run to continue")
+    _check_record_every(args)
     kw = {k: v for k, v in (("pursuers", args.pursuers), ("evader", args.evader)) if v}
     config = train_config(args.world, args.learners, args.episodes, args.seed,
                           _parse_overrides(args.overrides), args.estimator, **kw)
     out = args.out or f"runs/{run_name(args.world, 'train-' + args.learners, args.seed)}"
-    result = _experiment_call(lambda: train_run(
-        config, out, resume=args.resume, progress=not args.no_progress,
-        checkpoint_every=args.checkpoint_every))
+    # Refused runs are refused before a recording is opened (no empty file left behind).
+    _experiment_call(lambda: check_train_dir(config, out, args.resume))
+    if args.resume and args.record and Path(args.record).exists():
+        raise UsageError(f"--record: {args.record} exists (the interrupted part's recording?); "
+                         "give the resumed part a new file name")
+    world = build_world(config)
+    every = args.record_every or default_record_every(args.episodes)
+    with recorder_from_args(args, world) as recorder:
+        if recorder is not None:
+            _say_recorded(args, "training", every, args.episodes)
+        result = _experiment_call(lambda: train_run(
+            config, out, resume=args.resume, progress=not args.no_progress,
+            checkpoint_every=args.checkpoint_every, recorder=recorder, record_every=every))
     print(json.dumps(result))
     return 0
 
@@ -349,13 +398,22 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("run", help="a run directory written by `robopursuit train`")
     p.add_argument("--episodes", type=_positive_int, default=50, help="episodes (default 50)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_recording_arguments(p)
+    _add_record_every(p, "evaluation")
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from robopursuit.experiments import evaluate_run
+    from robopursuit.experiments import default_record_every, evaluate_run, load_run
 
-    summary = _experiment_call(lambda: evaluate_run(args.run, args.episodes,
-                                                    progress=not args.no_progress))
+    _check_record_every(args)
+    loaded = _experiment_call(lambda: load_run(args.run))  # bad runs: refused before recording
+    every = args.record_every or default_record_every(args.episodes)
+    with recorder_from_args(args, loaded.world) as recorder:  # type: ignore[attr-defined]
+        if recorder is not None:
+            _say_recorded(args, "evaluation", every, args.episodes)
+        summary = _experiment_call(lambda: evaluate_run(
+            args.run, args.episodes, progress=not args.no_progress, recorder=recorder,
+            record_every=every))
     print(json.dumps(summary))
     return 0
 

@@ -10,6 +10,8 @@ API (stable; issue 7 runs `run_job` on Ray):
   per-episode metrics CSV, atomic weights checkpoints, config snapshot; ``resume=True``
   continues an interrupted run and produces the same metrics as an uninterrupted one.
 * ``evaluate_run(run_dir, episodes)``: the ``evaluate`` command.
+* Both take an optional `Recorder` (``--record``): the episodes `is_recorded` picks are
+  played through it, the others as usual; what is learned and measured is the same.
 * ``run_experiment(kind, world, seeds, episodes, out_dir, workers)``: ``phase1``,
   ``phase2``, ``phase3`` and the estimator ``ablation``: jobs in a local process pool,
   then ``summary.json``, ``results.md``, learning-curve PNGs and Welch tests.
@@ -39,8 +41,9 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -57,6 +60,9 @@ from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci, welch_test
 from robopursuit.world import Role, World, WorldError, load_world
 
+if TYPE_CHECKING:  # rerun is imported only by a caller that records
+    from robopursuit.recording import Recorder
+
 EVAL_SEED_OFFSET = 1_000_000
 SEED_STRIDE = 2_000_000
 ROLES: tuple[Role, ...] = ("pursuer", "evader")
@@ -65,6 +71,10 @@ EXPERIMENTS = ("phase1", "phase2", "phase3", "ablation")
 #: Sensor noise multipliers of the ablation.
 ABLATION_NOISE = (1.0, 4.0)
 ABLATION_ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid")
+#: Episodes a recorded ``train``/``evaluate`` records by default, spread over the run: a
+#: classic episode takes up to ~6 MB, so recording all 400 training episodes would fill
+#: gigabytes, while ~20 (start to end of learning) show how behavior changed.
+RECORDED_EPISODES = 20
 
 
 class ExperimentError(ValueError):
@@ -325,6 +335,29 @@ def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
 # ----------------------------------------------------------------------------------------
 
 
+def default_record_every(episodes: int) -> int:
+    """The default ``--record-every``: ⌈episodes / RECORDED_EPISODES⌉ (1 for short runs)."""
+    return max(1, math.ceil(episodes / RECORDED_EPISODES))
+
+
+def is_recorded(k: int, episodes: int, every: int) -> bool:
+    """Whether episode `k` (of `episodes`) is recorded with ``--record-every every``.
+
+    Episodes 0, every, 2·every, ... and the last one: the first and last show the
+    learners before and after, whatever `every`. Numbers are the run's own (a resumed
+    run records the episodes the uninterrupted one would have).
+    """
+    return k % every == 0 or k == episodes - 1
+
+
+def _play(sim: Simulation, seed: int, recorder: Recorder | None, k: int, note: str
+          ) -> EpisodeResult:
+    """Episode `k`, through `recorder` when one is given (else exactly `run_episode`)."""
+    if recorder is None:
+        return sim.run_episode(seed)
+    return recorder.record_episode(sim, seed, index=k, note=note)
+
+
 def train_config(world: str, learners: str, episodes: int, seed: int,
                  overrides: Mapping[str, Mapping[str, Any]] | None = None,
                  estimator: str | None = None, pursuers: str = "directional",
@@ -343,9 +376,38 @@ def train_config(world: str, learners: str, episodes: int, seed: int,
             "package_version": __version__}
 
 
+def check_train_dir(config: Mapping[str, Any], out_dir: str | Path, resume: bool) -> None:
+    """Whether `train_run` can start (or, with `resume`, continue) a run in `out_dir`.
+
+    Changes nothing; the CLI calls it before it opens a recording, so a refused run
+    leaves no empty recording behind.
+
+    Raises:
+        ExperimentError: nothing to train, a fresh run in a directory that holds one, or
+            a resume whose config does not match the saved one.
+    """
+    out = Path(out_dir)
+    if not learning_roles(config):
+        raise ExperimentError("nothing to train")
+    if resume:
+        if not (out / "config.json").exists():
+            raise ExperimentError(f"{out}: nothing to resume (no config.json)")
+        saved = json.loads((out / "config.json").read_text(encoding="utf-8"))
+        for key in ("world", "learners", "seed", "estimator", "overrides", "pursuers",
+                    "evader"):
+            if saved.get(key) != config.get(key):
+                raise ExperimentError(f"{out}: cannot resume: {key} was {saved.get(key)!r}, "
+                                      f"now {config.get(key)!r}")
+    elif (out / "checkpoint.json").exists() or (out / "metrics.csv").exists():
+        raise ExperimentError(f"{out} already holds a run; use --resume to continue it "
+                              "or choose another --out")
+
+
 def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = False,
               progress: bool = True, checkpoint_every: int = 1,
-              on_episode: Callable[[int], None] | None = None) -> dict[str, Any]:
+              on_episode: Callable[[int], None] | None = None,
+              recorder: Recorder | None = None, record_every: int | None = None
+              ) -> dict[str, Any]:
     """Train learners episode by episode, checkpointing so an interrupted run can resume.
 
     Files in `out_dir`: ``config.json`` (snapshot, with the resolved world parameters),
@@ -365,9 +427,15 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
         checkpoint_every: write the checkpoint every this many episodes (and at the end).
         on_episode: called with the episode index after its metrics row is written and
             before its checkpoint (tests use it to interrupt a run).
+        recorder: record the episodes `is_recorded` picks (their ``episode`` timeline is
+            the training episode). None: nothing recording-related runs, and the results
+            are bit for bit those of a recorded run (the recorder only reads records).
+        record_every: with a `recorder`, record every this many episodes and the last
+            (default `default_record_every`).
 
     Returns:
-        ``{"episodes": n, "out": path, "mean_score_last": ...}``.
+        ``{"episodes": n, "out": path, "mean_score_last": ...}``, and with a recorder
+        ``"recorded_episodes"``.
     """
     from tqdm import tqdm
 
@@ -379,17 +447,10 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
     checkpoint_path = out / "checkpoint.json"
     metrics_path = out / "metrics.csv"
     roles = learning_roles(config)
+    check_train_dir(config, out, resume)
     teams = {r: LearnerTeam(world, r) for r in roles}
     done = 0
     if resume:
-        if not (out / "config.json").exists():
-            raise ExperimentError(f"{out}: nothing to resume (no config.json)")
-        saved = json.loads((out / "config.json").read_text(encoding="utf-8"))
-        for key in ("world", "learners", "seed", "estimator", "overrides", "pursuers",
-                    "evader"):
-            if saved.get(key) != config.get(key):
-                raise ExperimentError(f"{out}: cannot resume: {key} was {saved.get(key)!r}, "
-                                      f"now {config.get(key)!r}")
         if checkpoint_path.exists():
             ck = json.loads(checkpoint_path.read_text(encoding="utf-8"))
             done = int(ck["episodes_done"])
@@ -397,17 +458,14 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
                 team.load_dict(ck["teams"][role], str(checkpoint_path))
         _truncate_csv(metrics_path, done)
     else:
-        if checkpoint_path.exists() or metrics_path.exists():
-            raise ExperimentError(f"{out} already holds a run; use --resume to continue it "
-                                  "or choose another --out")
         out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", snapshot)
-    if not roles:
-        raise ExperimentError("nothing to train")
 
     specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
     sim = _simulation(world, specs, teams, learning=True)
     episodes = int(config["episodes"])
+    every = record_every or default_record_every(episodes)
+    recorded = 0
     fields: list[str] | None = None
     if metrics_path.exists() and done:
         with metrics_path.open(encoding="utf-8") as f:
@@ -425,7 +483,14 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
     try:
         for k in range(done, episodes):
             hyper = _hyper(teams)
-            result = sim.run_episode(_train_seed(config["seed"], k))
+            seed = _train_seed(config["seed"], k)
+            if recorder is not None and is_recorded(k, episodes, every):
+                note = "training, " + ", ".join(f"{r} ε = {e:.3g}" for r, (e, _) in
+                                                 hyper.items())
+                result = _play(sim, seed, recorder, k, note)
+                recorded += 1
+            else:
+                result = sim.run_episode(seed)
             row = episode_row(k, result, sim, teams, hyper)
             with metrics_path.open("a", encoding="utf-8", newline="") as f:
                 writer = csv.DictWriter(f, fieldnames=fields or list(row), lineterminator="\n")
@@ -446,8 +511,12 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
         bar.close()
     if done >= episodes:
         checkpoint(done)
-    return {"episodes": episodes, "out": str(out),
-            "mean_score_last": float(np.mean(scores[-20:])) if scores else None}
+    summary: dict[str, Any] = {"episodes": episodes, "out": str(out),
+                               "mean_score_last": float(np.mean(scores[-20:])) if scores
+                               else None}
+    if recorder is not None:
+        summary["recorded_episodes"] = recorded
+    return summary
 
 
 def _truncate_csv(path: Path, rows: int) -> None:
@@ -471,43 +540,81 @@ def _jsonable(params: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     return {t: {k: fix(v) for k, v in table.items() if k != "map"} for t, table in params.items()}
 
 
-def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True
-                 ) -> dict[str, Any]:
-    """Evaluate a training run's weights with ε = 0 on held-out seeds.
+@dataclass(frozen=True)
+class TrainedRun:
+    """A training run directory, loaded: its config, world and learner teams."""
 
-    Writes ``evaluation.json`` (summary) and ``evaluation.csv`` (episodes) in the run
-    directory.
+    path: Path
+    config: dict[str, Any]
+    world: World
+    teams: dict[Role, LearnerTeam]
+
+
+def load_run(run_dir: str | Path) -> TrainedRun:
+    """Load a run directory written by `train_run` (config.json and weights).
 
     Raises:
         ExperimentError: not a run directory, or weights that do not fit its world.
     """
-    from tqdm import tqdm
-
     run = Path(run_dir)
     cfg_path = run / "config.json"
     if not cfg_path.exists():
         raise ExperimentError(f"{run}: not a training run directory (no config.json)")
     config = json.loads(cfg_path.read_text(encoding="utf-8"))
     world = build_world(config)
-    roles = learning_roles(config)
     teams: dict[Role, LearnerTeam] = {}
-    for role in roles:
+    for role in learning_roles(config):
         path = run / f"weights_{role}.json"
         try:
             teams[role] = LearnerTeam.load(path, world, role)
         except WeightsError as exc:
             raise ExperimentError(str(exc)) from None
+    return TrainedRun(run, config, world, teams)
+
+
+def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
+                 recorder: Recorder | None = None, record_every: int | None = None
+                 ) -> dict[str, Any]:
+    """Evaluate a training run's weights with ε = 0 on held-out seeds.
+
+    Writes ``evaluation.json`` (summary) and ``evaluation.csv`` (episodes) in the run
+    directory.
+
+    Args:
+        run_dir: a directory written by `train_run`.
+        episodes: evaluation episodes (episode k uses seed SEED + EVAL_SEED_OFFSET + k).
+        progress: show a tqdm bar on stderr.
+        recorder, record_every: record the episodes `is_recorded` picks, as in
+            `train_run` (None: nothing recording-related runs; the results are the same).
+
+    Raises:
+        ExperimentError: not a run directory, or weights that do not fit its world.
+    """
+    from tqdm import tqdm
+
+    loaded = load_run(run_dir)
+    run, config, world, teams = loaded.path, loaded.config, loaded.world, loaded.teams
     specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
     sim = _simulation(world, specs, teams, learning=False)
+    every = record_every or default_record_every(episodes)
     rows = []
+    recorded = 0
     for k in tqdm(range(episodes), file=sys.stderr, disable=not progress,
                   desc=f"evaluate {world.name}", unit="ep", dynamic_ncols=True):
-        rows.append(_eval_episode(sim.run_episode(_eval_seed(config["seed"], k))))
+        seed = _eval_seed(config["seed"], k)
+        if recorder is not None and is_recorded(k, episodes, every):
+            result = _play(sim, seed, recorder, k, "evaluation, ε = 0")
+            recorded += 1
+        else:
+            result = sim.run_episode(seed)
+        rows.append(_eval_episode(result))
     summary = {"run": str(run), "episodes": episodes,
                **summarize_episodes(rows),
                "trained_episodes": {r: t.episodes for r, t in teams.items()}}
     _write_csv(run / "evaluation.csv", rows)
     write_json_atomic(run / "evaluation.json", summary)
+    if recorder is not None:
+        summary = {**summary, "recorded_episodes": recorded}
     return summary
 
 
@@ -929,12 +1036,18 @@ def plot_learning_curves(summary: Mapping[str, Any], results: Sequence[Mapping[s
 __all__ = [
     "EVAL_SEED_OFFSET",
     "EXPERIMENTS",
+    "RECORDED_EPISODES",
     "SEED_STRIDE",
     "ExperimentError",
+    "TrainedRun",
     "build_world",
+    "check_train_dir",
+    "default_record_every",
     "evaluate_run",
     "experiment_configs",
+    "is_recorded",
     "job_config",
+    "load_run",
     "run_experiment",
     "run_job",
     "run_name",

@@ -35,23 +35,27 @@ What a recording holds (entity paths; ``<name>`` is a robot name such as ``pursu
                                       out of range, dropout)
 ``metrics/score``                     the game score
 ``metrics/reward/<name>``             each robot's reward
-``metrics/q/<name>/<behavior>``       Q-value of each behavior (learning robots)
-``metrics/td_error/<name>``           TD error (learning robots)
-``metrics/epsilon/<name>``            exploration rate (learning robots)
+``metrics/q/<name>/<behavior>``       Q-value of each behavior (learning robots), logged at
+                                      the steps where a decision is made
+``metrics/td_error/<name>``           TD error (learning robots; at decisions)
+``metrics/epsilon/<name>``            exploration rate (learning robots; at decisions)
 ``log/events``                        episode start/end, pellets, power pellets, scared pursuers
                                       eaten, capture
 ====================================  ==========================================================
 
 Timelines: ``step`` counts control steps over the whole file (episode after episode, so
 episodes never overlap), ``sim_time`` is the simulated time on the same scale, and
-``episode`` is the episode's index in the file (0, 1, ...). ``log/events`` marks where each
-episode starts, with its seed. A default blueprint (one arena tab per observer, the
+``episode`` is the episode's number: its index in the file (0, 1, ...), or the number
+the caller gives (``train``/``evaluate`` use the run's episode numbers, so a recording of
+every Nth training episode shows 0, N, 2N, ...). ``log/events`` marks where each episode
+starts, with its seed. A default blueprint (one arena tab per observer, the
 time series and the event log) is saved in the same file.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import shutil
 import signal
@@ -130,6 +134,12 @@ def _rgba(rgb: tuple[int, int, int] | np.ndarray, alpha: int = 255) -> np.ndarra
     return np.append(np.asarray(rgb, dtype=np.uint8), np.uint8(alpha))
 
 
+@functools.lru_cache(maxsize=256)
+def _behavior_rgba(name: str) -> np.ndarray:
+    """The RGBA of a behavior's ring (cached: a flush asks once per logged step)."""
+    return _rgba(behavior_color(name))
+
+
 class _Buffer:
     """Steps logged since the last flush, row by row into preallocated arrays.
 
@@ -171,14 +181,35 @@ class _Buffer:
                "cov", "range_m", "bearing", "status", "score", "rewards")
 
     def next_row(self) -> int:
-        """Index of the row to fill (grows the arrays when they are full)."""
+        """Index of the row to fill (grows the arrays when they are full).
+
+        The row counts (`rows`, ``len``) only once `commit` is called, after everything
+        of the step is written: a step interrupted half-way (Ctrl-C) is then left out
+        whole by `trim` instead of leaving the lists out of step with the arrays.
+        """
         row = self.rows
         if row == len(self.step):
             for name in self._ARRAYS:
                 a = getattr(self, name)
                 setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
-        self.rows += 1
         return row
+
+    def commit(self) -> None:
+        """The row `next_row` gave is complete."""
+        self.rows += 1
+
+    def trim(self) -> None:
+        """Drop whatever an interrupted step wrote for a row it did not commit."""
+        t = self.rows
+        del self.behaviors[t:]
+        for changes in (self.cell_mass, self.pellets, self.power, self.events):
+            while changes and changes[-1][0] >= t:
+                changes.pop()
+        for rows, values in self.series.values():
+            n = min(len(rows), len(values))
+            while n and rows[n - 1] >= t:
+                n -= 1
+            del rows[n:], values[n:]
 
     def __len__(self) -> int:
         return self.rows
@@ -220,6 +251,9 @@ class Recorder:
         self.steps_logged = 0  #: records logged so far
         self._episode = -1
         self._seed: int | None = None
+        self._note: str | None = None
+        #: Per robot, the decision mapping last logged (see `_log_decisions`).
+        self._decisions_logged: list[object] = [None] * world.n_robots
         self._episode_steps = 0
         self._next_step = 0
         self._step_base = 0
@@ -356,18 +390,28 @@ class Recorder:
 
     # -- logging ----------------------------------------------------------------------
 
-    def start_episode(self, seed: int | None = None) -> None:
+    def start_episode(self, seed: int | None = None, index: int | None = None,
+                      note: str | None = None) -> None:
         """Mark the start of a new episode; the next record logged is its step 0.
 
         Args:
             seed: the episode's seed (shown in the event log).
+            index: the episode's number on the ``episode`` timeline and in the event log
+                (default: the previous number + 1, from 0). ``train --record-every N``
+                passes the training episode, so a recording of episodes 0, N, 2N, ...
+                is numbered like ``metrics.csv``. Numbers should increase through a file.
+            note: appended to the "episode starts" event (e.g. "training, ε = 0.05").
         """
         if self._episode >= 0 and self._episode_steps == 0:
-            self._seed = seed  # started twice without a step: keep one episode
+            # Started twice without a step: keep one episode, with the latest details.
+            self._seed, self._note = seed, note
+            if index is not None:
+                self._episode = int(index)
             return
-        self._episode += 1
+        self._episode = self._episode + 1 if index is None else int(index)
         self.episodes += 1
-        self._seed = seed
+        self._seed, self._note = seed, note
+        self._decisions_logged = [None] * self.world.n_robots
         self._episode_steps = 0
         self._step_base = self._next_step
         self._time_base_s = self._next_step * self.dt_s
@@ -388,7 +432,6 @@ class Recorder:
         step = self._step_base + record.step
         self._next_step = step + 1
         self._episode_steps += 1
-        self.steps_logged += 1
         b.step[row] = step
         b.sim_time_s[row] = self._time_base_s + record.time_s
         b.episode[row] = self._episode
@@ -416,6 +459,8 @@ class Recorder:
         self._log_decisions(row, record)
         self._log_board(row, record)
         self._log_events(row, record)
+        b.commit()
+        self.steps_logged += 1
         if len(b) >= self.flush_every or (
                 self.flush_interval_s is not None
                 and time.monotonic() - self._last_flush >= self.flush_interval_s):
@@ -424,24 +469,31 @@ class Recorder:
     def _log_decisions(self, row: int, record: StepRecord) -> None:
         b = self._buffer
         behaviors: list[str | None] = []
-        for name, decision in zip(self.names, record.decisions, strict=True):
+        logged = self._decisions_logged
+        for i, decision in enumerate(record.decisions):
             behavior = decision.get("behavior") if decision else None
             behaviors.append(None if behavior is None else str(behavior))
-            if not decision:
+            # A learner holds a decision (the same mapping) for several steps: its Q-values
+            # and TD error are logged once, at the step it was made (a held behavior is
+            # not re-evaluated, and logging it again would only repeat the numbers).
+            if not decision or decision is logged[i]:
                 continue
+            logged[i] = decision
+            name = self.names[i]
             q = decision.get("q")
             if isinstance(q, dict):
                 for bname, value in q.items():
-                    self._series(f"metrics/q/{name}/{bname}", row, value,
-                                 behavior_color(str(bname)), f"Q {name} {bname}")
+                    self._series(f"metrics/q/{name}/{bname}", row, value, str(bname),
+                                 f"Q {name} {bname}")
             self._series(f"metrics/td_error/{name}", row, decision.get("td_error"),
                          None, f"TD error {name}")
             self._series(f"metrics/epsilon/{name}", row, decision.get("epsilon"),
                          None, f"epsilon {name}")
         b.behaviors.append(tuple(behaviors))
 
-    def _series(self, path: str, row: int, value: object, rgb: tuple[int, int, int] | None,
+    def _series(self, path: str, row: int, value: object, behavior: str | None,
                 label: str) -> None:
+        """Buffer one value of a sparse series (styled on first use: colour of `behavior`)."""
         if value is None:
             return
         try:
@@ -450,8 +502,8 @@ class Recorder:
             return
         if path not in self._series_styled:
             self._series_styled.add(path)
-            self.stream.log(path, rr.SeriesLines(names=label, widths=1.5,
-                                                 colors=rgb if rgb is not None else None),
+            rgb = behavior_color(behavior) if behavior is not None else None
+            self.stream.log(path, rr.SeriesLines(names=label, widths=1.5, colors=rgb),
                             static=True)
         rows, values = self._buffer.series.setdefault(path, ([], []))
         rows.append(row)
@@ -470,8 +522,10 @@ class Recorder:
     def _log_events(self, row: int, record: StepRecord) -> None:
         ev = self._buffer.events
         if self._episode_steps == 1:
-            seed = "" if self._seed is None else f" (seed {self._seed})"
-            ev.append((row, f"episode {self._episode} starts{seed}", "INFO"))
+            details = [f"seed {self._seed}"] if self._seed is not None else []
+            details += [self._note] if self._note else []
+            more = f" ({'; '.join(details)})" if details else ""
+            ev.append((row, f"episode {self._episode} starts{more}", "INFO"))
         game = record.game
         if game is None:
             return
@@ -502,6 +556,7 @@ class Recorder:
         self._send(b)
 
     def _send(self, b: _Buffer) -> None:
+        b.trim()
         rec = self.stream
         steps = b.view("step")
         # Whole nanoseconds: float seconds such as 0.1 * 41 would otherwise carry noise.
@@ -533,7 +588,7 @@ class Recorder:
                     rr.Ellipses2D.columns(
                         centers=positions[chosen, i], labels=labels,
                         half_sizes=np.full((len(chosen), 2), 1.6 * self.radii_m[i]),
-                        colors=np.array([_rgba(behavior_color(s)) for s in labels])))  # type: ignore[arg-type]
+                        colors=np.array([_behavior_rgba(s) for s in labels])))  # type: ignore[arg-type]
             rec.send_columns(f"metrics/reward/{name}", everything,
                              rr.Scalars.columns(scalars=b.view("rewards")[:, i]))
         rec.send_columns("metrics/score", everything,
@@ -541,6 +596,8 @@ class Recorder:
         self._send_beliefs(b, index)
         self._send_rays(b, positions, everything)
         for path, (rows, values) in b.series.items():
+            if not rows:  # only an interrupted step's value, trimmed
+                continue
             rec.send_columns(path, index(np.asarray(rows)),
                              rr.Scalars.columns(scalars=np.asarray(values)))
         for path, changes in (("world/pellets", b.pellets), ("world/power_pellets", b.power)):
@@ -637,10 +694,16 @@ class Recorder:
 
     # -- convenience ------------------------------------------------------------------
 
-    def record_episode(self, sim: Simulation, seed: int | None = None) -> EpisodeResult:
-        """Play one episode of `sim` like ``sim.run_episode(seed)``, logging every step."""
+    def record_episode(self, sim: Simulation, seed: int | None = None,
+                       index: int | None = None, note: str | None = None) -> EpisodeResult:
+        """Play one episode of `sim` like ``sim.run_episode(seed)``, logging every step.
+
+        The simulation is driven exactly as ``run_episode`` drives it (the recorder only
+        reads the records), so a recorded episode has the same outcome, and learners
+        learn the same, as an unrecorded one. `index` and `note`: see `start_episode`.
+        """
         rec = sim.reset(seed)
-        self.start_episode(sim.seed)
+        self.start_episode(sim.seed, index=index, note=note)
         self.log_step(rec)
         while not rec.done:
             rec = sim.step()

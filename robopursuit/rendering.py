@@ -346,43 +346,96 @@ def render_frame(world: World, record: StepRecord | None, size: int | tuple[int,
 
 
 class NoDisplayWarning(UserWarning):
-    """Human rendering was asked for on a machine without a display."""
+    """Human rendering was asked for, but no window can be shown (no usable display)."""
+
+
+#: SDL video drivers that draw without showing anything.
+_INVISIBLE_DRIVERS = ("dummy", "offscreen")
+#: Open `HumanRenderer`s: pygame has one display per process, closed with the last one.
+_open_windows = 0
+
+
+def _init_display(pg: Any, driver: str | None) -> None:
+    """``pygame.display.init()``, with SDL's video driver forced to `driver` if given.
+
+    The variable is set only while SDL reads it, so the process environment (and a
+    later renderer's choice) is left as it was.
+    """
+    if driver is None:
+        pg.display.init()
+        return
+    old = os.environ.get("SDL_VIDEODRIVER")
+    os.environ["SDL_VIDEODRIVER"] = driver
+    try:
+        pg.display.init()
+    finally:
+        if old is None:
+            del os.environ["SDL_VIDEODRIVER"]
+        else:
+            os.environ["SDL_VIDEODRIVER"] = old
 
 
 class HumanRenderer:
     """Shows frames in a window (gymnasium's ``human`` mode).
 
-    Without a display (no ``DISPLAY``/``WAYLAND_DISPLAY``) it warns once with
-    `NoDisplayWarning` and draws into an invisible window (SDL's dummy driver), so code
-    that renders keeps working headless; `visible` tells which.
+    With a display it opens a pygame window and holds `fps`; closing the window (its
+    close button) makes later `render` calls no-ops. Without one (no ``DISPLAY`` or
+    ``WAYLAND_DISPLAY``, or a display SDL cannot reach) it warns once with
+    `NoDisplayWarning` and draws into SDL's invisible dummy driver, so code that renders
+    keeps working headless; `visible` tells which. An ``SDL_VIDEODRIVER`` set by the
+    user is obeyed (``dummy`` then draws invisibly without a warning: it was asked for).
+
+    pygame has one display per process: renderers open at the same time share its
+    window (it shows the latest frame), and it closes with the last of them.
 
     Args:
         world: the world to draw.
         size: as for `render_frame`.
-        fps: frames per second to hold to (None: as fast as frames come).
+        fps: frames per second to hold to in a visible window (None: as fast as frames
+            come; an invisible window never waits).
         title: window title.
     """
 
     def __init__(self, world: World, size: int | tuple[int, int] = 640,
                  fps: float | None = None, title: str = "robopursuit") -> None:
-        self.visible = has_display()
-        if not self.visible:
-            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-            warnings.warn("no display (DISPLAY and WAYLAND_DISPLAY are unset): human "
-                          "rendering draws into an invisible window; use "
-                          "render_mode='rgb_array' for frames", NoDisplayWarning, stacklevel=2)
+        global _open_windows
         self.frames = FrameRenderer(world, size)
         pg = self.frames._pg
-        pg.display.init()
-        self._window = pg.display.set_mode((self.frames.pixels.width_px,
-                                            self.frames.pixels.height_px))
+        self._size = (self.frames.pixels.width_px, self.frames.pixels.height_px)
+        requested = os.environ.get("SDL_VIDEODRIVER")
+        reason = None
+        if not pg.display.get_init():
+            if requested is None and not has_display():
+                reason = "no display (DISPLAY and WAYLAND_DISPLAY are unset)"
+                _init_display(pg, "dummy")
+            else:
+                try:
+                    _init_display(pg, None)
+                    pg.display.set_mode(self._size)
+                except pg.error as exc:
+                    reason = f"pygame could not open a window ({exc})"
+                    pg.display.quit()
+                    _init_display(pg, "dummy")
+        #: The SDL video driver in use ("x11", "wayland", ...; "dummy" when invisible).
+        self.driver = str(pg.display.get_driver())
+        #: Whether the window can be seen.
+        self.visible = self.driver not in _INVISIBLE_DRIVERS
+        if reason is None and not self.visible and requested not in _INVISIBLE_DRIVERS:
+            reason = (f"SDL found no usable display and chose its {self.driver!r} video "
+                      f"driver (is DISPLAY={os.environ.get('DISPLAY', '')!r} reachable?)")
+        if reason is not None:
+            warnings.warn(f"{reason}: render_mode='human' shows nothing; use "
+                          "render_mode='rgb_array' for frames", NoDisplayWarning,
+                          stacklevel=2)
+        self._window = pg.display.set_mode(self._size)
         pg.display.set_caption(title)
+        _open_windows += 1
         self._clock = pg.time.Clock()
         self.fps = fps
         self.closed = False
 
     def render(self, record: StepRecord | None, beliefs_of: int | None = None) -> None:
-        """Draw one step into the window (a no-op once the user closed it)."""
+        """Draw one step into the window (a no-op once the user or `close` closed it)."""
         if self.closed:
             return
         pg = self.frames._pg
@@ -390,15 +443,28 @@ class HumanRenderer:
             if event.type == pg.QUIT:
                 self.close()
                 return
-        self._window.blit(self.frames.draw(record, beliefs_of), (0, 0))
+        window = pg.display.get_surface()
+        if window is None or window.get_size() != self._size:  # another renderer's size
+            window = pg.display.set_mode(self._size)
+        self._window = window
+        window.blit(self.frames.draw(record, beliefs_of), (0, 0))
         pg.display.flip()
-        if self.fps:
+        if self.fps and self.visible:
             self._clock.tick(self.fps)
 
+    def frame(self) -> np.ndarray:
+        """What the window shows now, as ``(height_px, width_px, 3)`` uint8 (for tests)."""
+        pg = self.frames._pg
+        return pg.surfarray.array3d(self._window).transpose(1, 0, 2).copy()
+
     def close(self) -> None:
-        """Close the window."""
-        if not self.closed:
-            self.closed = True
+        """Close the window (idempotent); the display closes with the last renderer."""
+        global _open_windows
+        if self.closed:
+            return
+        self.closed = True
+        _open_windows = max(0, _open_windows - 1)
+        if _open_windows == 0:
             self.frames._pg.display.quit()
 
 

@@ -17,3 +17,10 @@ def worlds() -> dict[str, World]:
 def small(worlds: dict[str, World]) -> World:
     """The quick test maze."""
     return worlds["small"]
+
+
+@pytest.fixture(autouse=True)
+def no_windows(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tests never open a window, display or not: pygame draws with SDL's dummy driver
+    (tests of the headless path unset it themselves)."""
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")

@@ -7,6 +7,8 @@ puts robots at the wrong pixels.
 from __future__ import annotations
 
 import dataclasses
+import os
+import warnings
 
 import numpy as np
 import pytest
@@ -141,11 +143,43 @@ def test_human_renderer_without_display_warns_and_keeps_working(
         corridors: World, start: StepRecord, monkeypatch) -> None:
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
-    with pytest.warns(NoDisplayWarning):
+    monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+    with pytest.warns(NoDisplayWarning, match="no display"):
         window = HumanRenderer(corridors, size=260, fps=1000)
-    assert not window.visible
+    assert not window.visible and window.driver == "dummy"
+    assert "SDL_VIDEODRIVER" not in os.environ  # forced for SDL only, not left behind
     window.render(start, beliefs_of=0)
     window.close()
     window.render(start)  # closed: a no-op
     assert window.closed
+
+
+def test_human_renderer_with_an_unreachable_display_warns(corridors: World, start: StepRecord,
+                                                          monkeypatch) -> None:
+    monkeypatch.setenv("DISPLAY", ":987")  # no X server there
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+    with pytest.warns(NoDisplayWarning, match="shows nothing"):
+        window = HumanRenderer(corridors, size=200)
+    assert not window.visible
+    window.render(start)
+    window.close()
+
+
+def test_human_window_shows_the_rgb_frame(corridors: World, start: StepRecord) -> None:
+    # The window path (display init, blit, flip, events) on SDL's dummy driver, which
+    # the test asks for (conftest): no warning, and the window holds the very frame.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        window = HumanRenderer(corridors, size=260, fps=1000)
+        other = HumanRenderer(corridors, size=180)  # one display per process: shared
+    window.render(start, beliefs_of=1)
+    np.testing.assert_array_equal(window.frame(),
+                                  render_frame(corridors, start, size=260, beliefs_of=1))
+    other.render(start)
+    assert other.frame().shape == render_frame(corridors, start, size=180).shape
+    other.close()
+    window.render(start)  # still open after the other one closed
+    np.testing.assert_array_equal(window.frame(), render_frame(corridors, start, size=260))
+    window.close()
+    window.close()

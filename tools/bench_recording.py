@@ -12,9 +12,15 @@ the CPU time is the steadier measure of the work recording adds):
 - ``recorded``: the same episodes through a `Recorder` writing an ``.rrd`` file, including
   creating the recorder and closing the file (everything a ``--record`` run pays).
 
+With ``--train pursuers|evader|both`` it times a *training run* instead
+(`experiments.train_run`, learners choosing behaviors and learning every step, metrics
+and checkpoints written every episode), unrecorded and recording every episode
+(``train --record FILE --record-every 1``), interleaved the same way.
+
 Usage::
 
     python tools/bench_recording.py [--world classic] [--episodes 3] [--repeats 5]
+    python tools/bench_recording.py --train pursuers [--world classic] [--episodes 3]
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import time
 from pathlib import Path
 
 from robopursuit.cli import play_episode
+from robopursuit.experiments import build_world, train_config, train_run
 from robopursuit.recording import Recorder
 from robopursuit.simulation import Simulation
 from robopursuit.world import load_world
@@ -38,7 +45,12 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--estimator", default=None)
+    parser.add_argument("--train", choices=("pursuers", "evader", "both"), default=None,
+                        help="time a training run with these learners instead")
     args = parser.parse_args()
+    if args.train:
+        bench_train(args)
+        return
 
     world = load_world(args.world)
     sim = Simulation(world, seed=args.seed, estimator=args.estimator)
@@ -84,6 +96,43 @@ def main() -> None:
     print(f"  recording overhead: wall {(rec - plain) / steps * 1e3:.3f} ms/step, cpu "
           f"{(rec_cpu - plain_cpu) / steps * 1e3:.3f} ms/step; file {size / 1e6:.2f} MB "
           f"({size / steps / 1e3:.2f} kB/step)")
+
+
+def bench_train(args: argparse.Namespace) -> None:
+    """Training episodes unrecorded and recorded (every episode), interleaved."""
+    config = train_config(args.world, args.train, args.episodes, args.seed,
+                          estimator=args.estimator)
+    world = build_world(config)
+    times: dict[str, list[float]] = {"train": [], "train-recorded": []}
+    cpu: dict[str, list[float]] = {k: [] for k in times}
+    size = steps = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        train_run({**config, "episodes": 1}, Path(tmp) / "warm", progress=False)  # warm-up
+        for k in range(args.repeats):
+            t0, c0 = time.perf_counter(), time.process_time()
+            train_run(config, Path(tmp) / f"plain{k}", progress=False)
+            times["train"].append(time.perf_counter() - t0)
+            cpu["train"].append(time.process_time() - c0)
+
+            path = Path(tmp) / f"rec{k}.rrd"
+            t0, c0 = time.perf_counter(), time.process_time()
+            with Recorder.open(world, path) as recorder:
+                train_run(config, Path(tmp) / f"rec{k}", progress=False, recorder=recorder,
+                          record_every=1)
+                steps = recorder.steps_logged
+            times["train-recorded"].append(time.perf_counter() - t0)
+            cpu["train-recorded"].append(time.process_time() - c0)
+            size = path.stat().st_size
+    plain, plain_cpu = statistics.median(times["train"]), statistics.median(cpu["train"])
+    print(f"world {world.name}, training {args.train}, {args.episodes} episodes = {steps} "
+          f"records, {args.repeats} repeats (median)")
+    for name, values in times.items():
+        med, med_cpu = statistics.median(values), statistics.median(cpu[name])
+        print(f"  {name:<15s} wall {med:7.3f} s = {med / steps * 1e3:6.3f} ms/step, ratio "
+              f"{med / plain:5.2f} (min {min(values):.3f}, max {max(values):.3f}) | cpu "
+              f"{med_cpu / steps * 1e3:6.3f} ms/step, ratio {med_cpu / plain_cpu:5.2f}")
+    print(f"  file {size / 1e6:.2f} MB ({size / steps / 1e3:.2f} kB/step, "
+          f"{size / args.episodes / 1e6:.2f} MB/episode)")
 
 
 if __name__ == "__main__":

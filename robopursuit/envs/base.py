@@ -1,5 +1,10 @@
 """The machinery the single-robot gymnasium envs share: reset, step, info, render.
 
+Rendering: ``rgb_array`` returns frames from `rendering.render_frame`; ``human`` shows
+the same frames in a pygame window (`rendering.HumanRenderer`, opened on the first
+reset), one per control step at ``metadata["render_fps"]`` (real time); without a display
+it warns `rendering.NoDisplayWarning` and shows nothing.
+
 A subclass says how an action becomes a `Command` (`_command`) and how an `Observation`
 becomes the observation vector (`_encode`); everything else, in particular the one step
 loop (`Simulation.step`), is here and identical for every env.
@@ -8,7 +13,7 @@ loop (`Simulation.step`), is here and identical for every env.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -26,6 +31,9 @@ from robopursuit.envs._adapter import (
 )
 from robopursuit.world import World
 
+if TYPE_CHECKING:
+    from robopursuit.rendering import HumanRenderer
+
 #: Edge in pixels of the longer side of an ``rgb_array`` frame.
 FRAME_SIZE_PX = 480
 
@@ -37,7 +45,8 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
     `_command`; see `MotionEnv` and `BehaviorEnv` for the user manual.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"],
+                                          "render_fps": 10}
     #: Control steps one `step` carries an action out for (see `BehaviorEnv`).
     hold_steps = 1
 
@@ -58,6 +67,7 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         self.sim = build_simulation(self.world, [self.index], opponents)
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_fps": render_fps(self.world)}
+        self._window: HumanRenderer | None = None  # human mode, opened on first render
 
     # -- what subclasses define ------------------------------------------------------------
 
@@ -86,6 +96,8 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         sim_seed, part_seed = self.np_random.integers(0, SEED_BOUND, size=2)
         self.sim.reset(int(sim_seed))
         self._reset_parts(np.random.default_rng(int(part_seed)))
+        if self.render_mode == "human":
+            self.render()
         obs = self.sim.observation(self.index)
         return self._encode(obs), self._info()
 
@@ -98,6 +110,8 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
             command = self._command(action, self.sim.observation(self.index))
             rec = self.sim.step(commands={self.index: command})
             reward += float(rec.rewards[self.index])
+            if self.render_mode == "human":
+                self.render()  # every control step: the window plays in real time
             terminated, truncated = episode_flags(rec)
             if terminated or truncated:
                 break
@@ -108,13 +122,32 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         return {**step_info(self.sim, self.index), **self._extra_info()}
 
     def render(self) -> np.ndarray | None:
-        """An (H, W, 3) uint8 frame of the arena with this robot's beliefs (``rgb_array``)."""
+        """The arena with this robot's beliefs: an (H, W, 3) uint8 frame (``rgb_array``),
+        or drawn into the window (``human``, which `reset` and `step` do by themselves;
+        returns None)."""
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass "
-                            "render_mode='rgb_array' to gym.make")
+                            "render_mode='rgb_array' (or 'human') to gym.make")
+            return None
+        assert self.sim.record is not None
+        if self.render_mode == "human":
+            if self._window is None:
+                from robopursuit.rendering import HumanRenderer  # pygame: only to render
+
+                self._window = HumanRenderer(self.world, size=FRAME_SIZE_PX,
+                                             fps=self.metadata["render_fps"],
+                                             title=f"robopursuit {self.world.name}: "
+                                                   f"{self.robot}")
+            self._window.render(self.sim.record, beliefs_of=self.index)
             return None
         from robopursuit.rendering import render_frame  # pygame: imported only to render
 
-        assert self.sim.record is not None
         return render_frame(self.world, self.sim.record, size=FRAME_SIZE_PX,
                             beliefs_of=self.index)
+
+    def close(self) -> None:
+        """Close the ``human`` window, if one is open (idempotent)."""
+        if self._window is not None:
+            self._window.close()
+            self._window = None
+        super().close()

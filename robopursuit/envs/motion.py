@@ -119,9 +119,11 @@ class MotionEnv(SingleRobotEnv):
     * `opponents`: who drives the other robots: a baseline name (``"random"``), a
       `Controller`, a callable `Observation -> command`, or a mapping from robot names
       (or ``"pursuer"`` for all pursuers) to these; default: the world's controllers.
-    * `render_mode`: None, or ``"rgb_array"``: `render()` returns an (H, W, 3) uint8
+    * `render_mode`: None, ``"rgb_array"``: `render()` returns an (H, W, 3) uint8
       frame of the arena, the robots' true positions and the driven robot's beliefs
-      (2σ ellipses).
+      (2σ ellipses), or ``"human"``: `reset` and `step` show that frame in a pygame
+      window, one per control step at ``metadata["render_fps"]`` (real time; without a
+      display it warns `NoDisplayWarning` and shows nothing). `close()` closes it.
 
     ## Info
 

@@ -51,7 +51,8 @@ class RobotsParallelEnv(ParallelEnv):
     then removed from `agents`.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"name": "robopursuit_v0", "render_modes": ["rgb_array"],
+    metadata: ClassVar[dict[str, Any]] = {"name": "robopursuit_v0",
+                                          "render_modes": ["human", "rgb_array"],
                                           "render_fps": 10, "is_parallelizable": True}
 
     def __init__(self, world: str | Path | World = "classic", estimator: str | None = None,
@@ -62,6 +63,7 @@ class RobotsParallelEnv(ParallelEnv):
         self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise)
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_fps": render_fps(self.world)}
+        self._window: Any = None  # human mode: a rendering.HumanRenderer, opened on first use
         self.possible_agents = [r.name for r in self.world.robots]
         self.agent_index = {name: i for i, name in enumerate(self.possible_agents)}
         self.agents: list[str] = []
@@ -107,6 +109,8 @@ class RobotsParallelEnv(ParallelEnv):
         self.sim.reset(int(seeds[0]))
         self._reset_parts([np.random.default_rng(int(s)) for s in seeds[1:]])
         self.agents = self.possible_agents[:]
+        if self.render_mode == "human":
+            self.render()
         return self._observations(), {a: self._info(a) for a in self.agents}
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
@@ -123,6 +127,8 @@ class RobotsParallelEnv(ParallelEnv):
             commands[i] = self._command(i, action, self.sim.observation(i))
         rec = self.sim.step(commands=commands)
         assert rec.game is not None
+        if self.render_mode == "human":
+            self.render()
         observations = self._observations()
         rewards = {a: float(rec.rewards[self.agent_index[a]]) for a in self.agents}
         terminations = dict.fromkeys(self.agents, bool(rec.game.terminated))
@@ -140,16 +146,31 @@ class RobotsParallelEnv(ParallelEnv):
         return step_info(self.sim, self.agent_index[agent])
 
     def render(self) -> np.ndarray | None:
-        """An (H, W, 3) uint8 frame of the arena and the true state (``rgb_array``)."""
+        """The arena and the true state: an (H, W, 3) uint8 frame (``rgb_array``), or
+        drawn into a pygame window (``human``: `reset` and `step` do it by themselves, at
+        ``metadata["render_fps"]``; without a display it warns `NoDisplayWarning` and
+        shows nothing); None otherwise."""
         if self.render_mode is None:
+            return None
+        assert self.sim.record is not None
+        if self.render_mode == "human":
+            if self._window is None:
+                from robopursuit.rendering import HumanRenderer  # pygame: only to render
+
+                self._window = HumanRenderer(self.world, size=FRAME_SIZE_PX,
+                                             fps=self.metadata["render_fps"],
+                                             title=f"robopursuit {self.world.name}")
+            self._window.render(self.sim.record)
             return None
         from robopursuit.rendering import render_frame  # pygame: imported only to render
 
-        assert self.sim.record is not None
         return render_frame(self.world, self.sim.record, size=FRAME_SIZE_PX)
 
     def close(self) -> None:
-        """Nothing to release (no window is ever opened)."""
+        """Close the ``human`` window, if one is open (idempotent)."""
+        if self._window is not None:
+            self._window.close()
+            self._window = None
 
 
 class MotionParallelEnv(RobotsParallelEnv):
