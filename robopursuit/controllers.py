@@ -215,13 +215,15 @@ class GreedyEvader(GridMover):
 
     def _threat_cells(self, obs: Observation) -> list[int]:
         """Cells of the non-scared pursuers believed within the danger radius."""
-        here = self.nav.cell_at(float(obs.position_m[0]), float(obs.position_m[1]))
-        row = self.nav.distance_m[here]
+        x, y = obs.position_m.tolist()
+        row = self.nav.distance_m[self.nav.cell_at(x, y)]
+        scared = obs.scared_s.tolist()
+        means = obs.beliefs.mean_m[obs.index].tolist()
         threats = []
         for p in self.pursuers:
-            if obs.scared_s[p] > 0:
+            if scared[p] > 0:
                 continue
-            c = self.cell_of_belief(obs, p)
+            c = self.nav.cell_at(*means[p])  # `cell_of_belief`, on plain floats
             if row[c] < self.danger_radius_m:
                 threats.append(c)
         return threats

@@ -13,6 +13,7 @@ northern edge. Grid arrays are indexed ``[iy, ix]`` with ``iy = 0`` the southern
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import tomllib
@@ -416,12 +417,13 @@ class World:
         """Number of robots."""
         return len(self.robots)
 
-    @property
+    # Cached (the robots never change): the control loop asks for these every step.
+    @functools.cached_property
     def evader_index(self) -> int:
         """Index of the (single) evader in `robots`."""
         return next(i for i, r in enumerate(self.robots) if r.role == "evader")
 
-    @property
+    @functools.cached_property
     def pursuer_indices(self) -> tuple[int, ...]:
         """Indices of the pursuers in `robots`."""
         return tuple(i for i, r in enumerate(self.robots) if r.role == "pursuer")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -59,6 +60,24 @@ def test_worlds_lists_every_bundled_world() -> None:
     assert {"classic", "small", "open", "corridors"} <= set(names)
     schema = robopursuit("worlds", "--schema").stdout
     assert "| `[sensor]` | `range_sigma_m` |" in schema
+
+
+def test_python_dash_m_and_a_closed_pipe(tmp_path: Path) -> None:
+    """`python -m robopursuit` is the CLI; a reader that stops early (`| head -1`) ends
+    the command quietly, without a traceback."""
+    proc = subprocess.run([sys.executable, "-m", "robopursuit", "worlds"], capture_output=True,
+                          text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0 and "classic" in proc.stdout
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the first line: every write fails
+    try:
+        closed = subprocess.run([sys.executable, "-m", "robopursuit", "worlds", "--schema"],
+                                stdout=write_end, stderr=subprocess.PIPE, text=True,
+                                timeout=120, cwd=tmp_path)
+    finally:
+        os.close(write_end)
+    assert closed.returncode == 141, closed.stderr  # 128 + SIGPIPE, as a shell reports it
+    assert closed.stderr == ""
 
 
 @pytest.mark.parametrize("args", [["run", "--pursuers", "clever"], ["run", "--episodes", "0"],
