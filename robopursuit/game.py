@@ -104,6 +104,8 @@ class Game:
 
     def max_speeds_mps(self) -> np.ndarray:
         """(N,) every robot's top speed now (scared pursuers are slower)."""
+        if not self.scared_s.any():  # the common case, without the array arithmetic
+            return self.base_speed_mps.copy()
         factor = np.where(self.scared_s > 0, self.spec.scared_speed_factor, 1.0)
         return self.base_speed_mps * factor
 
@@ -118,13 +120,15 @@ class Game:
         spec = self.spec
         self.steps += 1
         self.time_s = self.steps * self.dt_s
-        self.scared_s = np.maximum(self.scared_s - self.dt_s, 0.0)
+        if self.scared_s.any():
+            self.scared_s = np.maximum(self.scared_s - self.dt_s, 0.0)
         delta = -self.time_penalty_per_step
         xy = positions_m.tolist()
         ex, ey = xy[self.evader]
 
         eaten = self._pellets.reached(ex, ey, self.pellets_left)
-        self.pellets_left[eaten] = False
+        if eaten:
+            self.pellets_left[eaten] = False
         delta += spec.pellet_points * len(eaten)
         power = self._power.reached(ex, ey, self.power_left)
         if power:
