@@ -135,8 +135,8 @@ class _Base:
         """Nothing to forget by default."""
 
     def believed_cell(self, obs: Observation, target: int) -> int:
-        """Cell where this robot believes `target` is."""
-        x, y = obs.beliefs.mean_m[obs.index, target].tolist()
+        """Cell where this robot believes `target` is (`Beliefs.point_m`)."""
+        x, y = obs.beliefs.point_m[obs.index, target].tolist()
         return self.nav.cell_at(x, y)
 
     def toward(self, options: list[int], target: int) -> list[float]:

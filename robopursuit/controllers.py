@@ -67,7 +67,7 @@ class Observation:
 
     def believed_position(self, target: int) -> np.ndarray:
         """(2,) where this robot believes `target` is."""
-        return self.beliefs.mean_m[self.index, target]
+        return self.beliefs.point_m[self.index, target]
 
 
 class Controller(Protocol):
@@ -152,7 +152,7 @@ class GridMover:
 
     def cell_of_belief(self, obs: Observation, target: int) -> int:
         """Cell where this robot believes `target` is."""
-        p = obs.beliefs.mean_m[obs.index, target]
+        p = obs.beliefs.point_m[obs.index, target]
         return self.nav.cell_at(float(p[0]), float(p[1]))
 
 
@@ -218,7 +218,7 @@ class GreedyEvader(GridMover):
         x, y = obs.position_m.tolist()
         row = self.nav.distance_m[self.nav.cell_at(x, y)]
         scared = obs.scared_s.tolist()
-        means = obs.beliefs.mean_m[obs.index].tolist()
+        means = obs.beliefs.point_m[obs.index].tolist()
         threats = []
         for p in self.pursuers:
             if scared[p] > 0:

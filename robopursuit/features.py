@@ -365,7 +365,7 @@ class FeatureMap:
         w = t.cell_weights(b, i, self._pursuer_targets, self.samples)
         vals = self._predicates[:, here] @ w.T  # the one NumPy product, as in `reference`
         out = np.empty(len(self.names))
-        _pursuer_features(out, w, vals, here, b.mean_m[i], b.velocity_mps[i, self.evader],
+        _pursuer_features(out, w, vals, here, b.point_m[i], b.velocity_mps[i, self.evader],
                           self.mates, self.evader, t.distance_m, t.neighbours,
                           t.power_cells, obs.power_left, obs.pellets_left, self.radii.near_m,
                           self._min_speed2, float(obs.scared_s[i]) / self.scared_time_s,
@@ -396,7 +396,7 @@ class FeatureMap:
         we = w[0]
         # near, reach, normalized distance, line of sight; for the evader and every mate.
         vals = self._predicates[:, here] @ w.T  # (4, 1+M)
-        means = obs.beliefs.mean_m[i].tolist()
+        means = obs.beliefs.point_m[i].tolist()
         if len(self.mates):
             mate_cells = [self.nav.cell_at(*means[j]) for j in self.mates]
             nearer = t.distance_m[mate_cells] < t.distance_m[here]  # (M, F)
@@ -502,17 +502,17 @@ def _any_of(p: np.ndarray, take: np.ndarray) -> float:
 
 
 @njit(cache=True)
-def _pursuer_features(out, w, vals, here, mean_m, evader_velocity_mps, mates, evader,
+def _pursuer_features(out, w, vals, here, point_m, evader_velocity_mps, mates, evader,
                       distance_m, neighbours, power_cells, power_left, pellets_left, near_m,
                       min_speed2, scared, inv_cell, nearest_flat, ny, nx):
     """`FeatureMap._pursuer` + clip, compiled; w (1+M, F) evader then mates, vals (4, 1+M)."""
     n_cells, n_m = w.shape[1], mates.shape[0]
-    e_cell = _cell_at(mean_m[evader, 0], mean_m[evader, 1], inv_cell, nearest_flat, ny, nx)
+    e_cell = _cell_at(point_m[evader, 0], point_m[evader, 1], inv_cell, nearest_flat, ny, nx)
     p_mate_nearer = frac_nearer = p_mate_near_me = 0.0
     if n_m:
         cells = np.empty(n_m, dtype=np.int64)
         for m in range(n_m):
-            cells[m] = _cell_at(mean_m[mates[m], 0], mean_m[mates[m], 1], inv_cell,
+            cells[m] = _cell_at(point_m[mates[m], 0], point_m[mates[m], 1], inv_cell,
                                 nearest_flat, ny, nx)
         per_mate = np.zeros(n_m)
         for c in range(n_cells):

@@ -155,3 +155,20 @@ def test_samples_are_deterministic_antithetic_and_have_the_belief_moments() -> N
     assert b.samples(0, 1001).shape == (1, 1001, 2)
     drawn = b.samples(0, 1000, np.random.default_rng(0))
     assert drawn.shape == (1, 1000, 2)
+
+
+def test_point_estimate_is_the_mean_of_a_gaussian_and_the_mode_of_a_grid_belief() -> None:
+    """A bimodal grid belief: its mean lies between the modes, where the target is not;
+    `point_m` is the centre of the heavier mode. A robot's point of itself is its own
+    position."""
+    n, ny, nx, cell = 2, 4, 6, 0.5
+    mean = np.array([[[0.3, 0.4], [1.0, 1.0]], [[0.0, 0.0], [2.9, 1.6]]])
+    gaussian = Beliefs(mean, np.zeros((n, n, 2)), np.tile(np.eye(2), (n, n, 1, 1)))
+    assert gaussian.point_m is gaussian.mean_m
+    mass = np.zeros((n, n, ny, nx))
+    mass[0, 1, 0, 0], mass[0, 1, 3, 5] = 0.45, 0.55  # cells (ix 0, iy 0) and (ix 5, iy 3)
+    mass[1, 0, 2, 1] = 1.0
+    grid = Beliefs(mean, np.zeros((n, n, 2)), np.tile(np.eye(2), (n, n, 1, 1)), mass, cell)
+    np.testing.assert_array_equal(grid.point_m[0, 1], [5.5 * cell, 3.5 * cell])
+    np.testing.assert_array_equal(grid.point_m[1, 0], [1.5 * cell, 2.5 * cell])
+    np.testing.assert_array_equal(grid.point_m[[0, 1], [0, 1]], mean[[0, 1], [0, 1]])
