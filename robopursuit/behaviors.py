@@ -16,7 +16,7 @@ better). `BehaviorSet` moves like the grid baselines of `controllers`: it re-dec
 entering a new cell, when the behavior changes, or after two move-times without a new
 cell, and otherwise keeps its move; ties are broken with the episode's generator.
 
-Pursuers: ``chase`` (shortest path to the evader's belief mean), ``intercept`` (to where
+Pursuers: ``chase`` (shortest path to the evader's believed cell), ``intercept`` (to where
 the evader will be after the time I need to reach it, from its velocity estimate, along
 its corridor), ``flank`` (to the side of the evader away from the teammate nearest to
 it), ``cut-off`` (to the junction or pellet ahead of the evader that I reach first
@@ -170,7 +170,7 @@ class _Base:
 
 
 class Chase(_Base):
-    """Shortest path to the evader's belief mean."""
+    """Shortest path to the evader's believed cell (`Beliefs.point_m`)."""
 
     name = "chase"
 
@@ -179,7 +179,7 @@ class Chase(_Base):
 
 
 class Intercept(_Base):
-    """To the evader's predicted cell: its belief mean carried along its corridor by the
+    """To the evader's predicted cell: its believed cell carried along its corridor by the
     estimated velocity for the time I need to reach it (at most `intercept_horizon_s`)."""
 
     name = "intercept"
@@ -303,7 +303,7 @@ class Patrol(_Base):
 
 
 class Retreat(_Base):
-    """Away from the evader's belief mean (for when scared)."""
+    """Away from the evader's believed cell (for when scared)."""
 
     name = "retreat"
 
@@ -499,7 +499,7 @@ class Power(_EvaderBase):
 
 
 class Hunt(_EvaderBase):
-    """Chase the nearest scared pursuer (belief mean) that stays scared long enough for
+    """Chase the nearest scared pursuer (believed cell) that stays scared long enough for
     me to get there at top speed; none: collect-safe."""
 
     name = "hunt"
