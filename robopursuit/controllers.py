@@ -52,6 +52,9 @@ class Observation:
         scared_s: (N,) seconds each pursuer stays scared (visible, as in Pac-Man).
         max_speed_mps: own top speed now.
         time_s: time since the episode started.
+        terminated: the episode ended here by a capture or a cleared board (the game's
+            verdict, which every player sees; a time-limit end is not a termination);
+            None for an observation the simulation did not build.
     """
 
     index: int
@@ -64,6 +67,7 @@ class Observation:
     scared_s: np.ndarray
     max_speed_mps: float
     time_s: float
+    terminated: bool | None = None
 
     def believed_position(self, target: int) -> np.ndarray:
         """(2,) where this robot believes `target` is."""

@@ -206,7 +206,9 @@ def _terminal(obs: Observation, reward: float, world: World) -> bool:
 
     Before the limit an episode can only end by terminating. At the limit the game calls
     it a truncation unless the board was cleared or a capture happened in that same step;
-    a capture moves the score by `capture_points`, which no other event in one step does.
+    a capture moves the score by `capture_points`, which in the bundled worlds no other
+    event in one step does (a world whose scared-pursuer points come near the capture
+    points would fool it; the simulation's observations carry the game's verdict).
     """
     game = world.game
     if obs.time_s < game.time_limit_s - 0.5 * world.physics.control_dt_s:
@@ -319,8 +321,9 @@ class LearningController:
             reward: this step's reward (score points).
             obs: the observation the step led to.
             done: the episode ended.
-            truncated: it ended by the time limit (bootstrap); None: inferred from the
-                observation (see `_terminal`).
+            truncated: it ended by the time limit (bootstrap); None: the game's verdict
+                the observation carries (`Observation.terminated`), else inferred
+                (`_terminal`, for observations built by hand).
         """
         if not self.learning or self._phi is None:
             if done and self.learning:
@@ -330,8 +333,12 @@ class LearningController:
         self._discount *= self.gamma
         if not done:
             return
-        terminal = (not truncated) if truncated is not None else _terminal(obs, reward,
-                                                                             self.world)
+        if truncated is not None:
+            terminal = not truncated
+        elif obs.terminated is not None:
+            terminal = obs.terminated
+        else:
+            terminal = _terminal(obs, reward, self.world)
         target = self._return
         if not terminal:
             target += self._discount * float(self.learner.q(self.features(obs)).max())

@@ -207,7 +207,8 @@ class Simulation:
             beliefs = self._truth()
         obs = Observation(index, self.roles[index], self.own.position_m[index],
                           self.own.velocity_mps[index], beliefs, rec.pellets_left,
-                          rec.power_left, rec.scared_s, self._speeds[index], rec.time_s)
+                          rec.power_left, rec.scared_s, self._speeds[index], rec.time_s,
+                          rec.game is not None and rec.game.terminated)
         self._observations[index] = obs
         return obs
 

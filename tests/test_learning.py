@@ -175,6 +175,32 @@ def test_truncation_is_inferred_from_the_time_limit(small) -> None:
     assert len(c.features.vectors) == 1  # no features computed for a terminal state
 
 
+def test_the_games_verdict_beats_the_inference(small) -> None:
+    """At the time limit a reward as large as a capture's (eating scared pursuers, in a
+    world that pays much for them) is not a capture when the game says so: bootstrap."""
+    import dataclasses
+
+    c, _ = _controller(small, [[1.0, 1.0], [0.0, 1.0]], k=5, gamma=0.5)
+    i = c.index
+    limit = small.game.time_limit_s
+    c.decide(_obs(small, i, limit - 0.1))
+    q_before = c.last_decision["q"][c.last_decision["behavior"]]
+    big = -small.game.capture_points
+    c.feedback(big, dataclasses.replace(_obs(small, i, limit), terminated=False), True)
+    assert c.last_decision["td_error"] == pytest.approx(big + 0.5 * 0.5 - q_before)  # γ·max Q(φ′)
+
+
+def test_simulation_observations_carry_the_games_verdict(small) -> None:
+    from robopursuit import Simulation
+
+    sim = Simulation(small, seed=3)
+    assert sim.observation(0).terminated is False
+    rec = sim.record
+    while not rec.done:
+        rec = sim.step()
+    assert sim.observation(0).terminated is rec.game.terminated
+
+
 def test_inferred_terminal_at_limit_with_capture(small) -> None:
     from robopursuit.learning import _terminal
 
