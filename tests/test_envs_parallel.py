@@ -124,6 +124,30 @@ def test_every_agent_leaves_when_the_episode_ends_and_rewards_are_zero_sum() -> 
     assert steps == infos["evader"]["step"]
 
 
+@pytest.mark.parametrize("level", sorted(CONSTRUCTORS))
+def test_state_is_the_true_global_state_in_its_space(level: str) -> None:
+    """`state()` for centralized training: every robot's true state, the scare timers,
+    the time and the board, inside `state_space`, through a whole episode."""
+    env = CONSTRUCTORS[level]("small")
+    env.reset(seed=2)
+    assert len(env.state_names) == env.state_space.shape[0]
+    world, size = env.world, np.array([env.world.arena.width_m, env.world.arena.height_m])
+    while True:
+        state = env.state()
+        assert state.dtype == np.float32 and env.state_space.contains(state)
+        rec = env.sim.record
+        named = dict(zip(env.state_names, state.tolist(), strict=True))
+        for i, robot in enumerate(world.robots):
+            xy = np.array([named[f"{robot.name}.x"], named[f"{robot.name}.y"]])
+            np.testing.assert_allclose(xy * size, rec.positions_m[i], atol=1e-5)
+        assert named["time"] == pytest.approx(rec.time_s / world.game.time_limit_s)
+        assert sum(named[f"pellet_{k}"] for k in range(len(world.arena.pellets_m))) \
+            == rec.pellets_left.sum()
+        if not env.agents:
+            break
+        env.step({a: env.action_space(a).sample() for a in env.agents})
+
+
 def test_step_needs_an_action_for_every_live_agent() -> None:
     env = MotionParallelEnv("small")
     env.reset(seed=0)

@@ -328,6 +328,50 @@ class MotionObservation:
         return np.clip(vector, self.low, self.high).astype(np.float32)
 
 
+class GlobalState:
+    """Encodes the true state of a simulation as one float32 vector, for centralized
+    training (a critic or mixer that sees everything, as in QMIX or MAPPO; PettingZoo's
+    ``state()``).
+
+    Layout (dimensionless, the motion observations' scales; `names` gives each entry):
+    every robot in world order: x / W, y / H, vx / v_max, vy / v_max (true state); every
+    pursuer's remaining scared time / `scared_time_s`; elapsed time / `time_limit_s`;
+    1 for each pellet and each power pellet still on the board.
+    """
+
+    def __init__(self, world: World) -> None:
+        arena = world.arena
+        self.size_m = np.array([arena.width_m, arena.height_m])
+        self.speed_mps = np.array([[r.max_speed_mps] for r in world.robots])
+        self.pursuers = np.array(world.pursuer_indices, dtype=int)
+        self.scared_time_s = world.game.scared_time_s
+        self.time_limit_s = world.game.time_limit_s
+        names: list[str] = []
+        for r in world.robots:
+            names += [f"{r.name}.x", f"{r.name}.y", f"{r.name}.vx", f"{r.name}.vy"]
+        low = [0.0, 0.0, -1.0, -1.0] * world.n_robots
+        names += [f"{world.robots[p].name}.scared" for p in self.pursuers] + ["time"]
+        names += [f"pellet_{k}" for k in range(len(arena.pellets_m))]
+        names += [f"power_pellet_{k}" for k in range(len(arena.power_pellets_m))]
+        low += [0.0] * (len(names) - len(low))
+        #: Name of each entry of the vector.
+        self.names: tuple[str, ...] = tuple(names)
+        self.low = np.array(low, dtype=np.float32)
+        self.high = np.ones(len(names), dtype=np.float32)
+        #: The state space (one object, reused).
+        self.space = spaces.Box(self.low, self.high, dtype=np.float32)
+
+    def __call__(self, record: StepRecord) -> np.ndarray:
+        """The (len(names),) float32 vector of a step's true state (a new array)."""
+        robots = np.concatenate([record.positions_m / self.size_m,
+                                 record.velocities_mps / self.speed_mps], axis=1)
+        scared = (record.scared_s[self.pursuers] / self.scared_time_s if self.scared_time_s > 0
+                  else np.zeros(len(self.pursuers)))
+        vector = np.concatenate([robots.ravel(), scared, [record.time_s / self.time_limit_s],
+                                 record.pellets_left, record.power_left])
+        return np.clip(vector, self.low, self.high).astype(np.float32)
+
+
 # ------------------------------------------------------------------------------------------
 # Info and rendering
 # ------------------------------------------------------------------------------------------

@@ -30,6 +30,7 @@ from robopursuit.controllers import Command, Observation
 from robopursuit.envs._adapter import (
     SEED_BOUND,
     ActionType,
+    GlobalState,
     MotionObservation,
     build_simulation,
     configure_world,
@@ -68,6 +69,10 @@ class RobotsParallelEnv(ParallelEnv):
         self.agent_index = {name: i for i, name in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self.sim = build_simulation(self.world, range(self.world.n_robots))
+        self._state = GlobalState(self.world)
+        #: Space of `state()` (see `GlobalState` for its layout and `state_names`).
+        self.state_space = self._state.space
+        self.state_names = self._state.names
         self._np_random: np.random.Generator | None = None
         # Spaces are built once and returned as the same objects (PettingZoo's API test
         # checks `action_space(a) is action_space(a)`, and seeding a space relies on it).
@@ -94,6 +99,11 @@ class RobotsParallelEnv(ParallelEnv):
     def action_space(self, agent: str) -> spaces.Space:
         """The (cached) action space of `agent`."""
         return self._action_spaces[agent]
+
+    def state(self) -> np.ndarray:
+        """The true global state, for centralized training (layout: `GlobalState`)."""
+        assert self.sim.record is not None
+        return self._state(self.sim.record)
 
     def reset(self, seed: int | None = None, options: dict | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
