@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from robopursuit.estimation import Beliefs
 from robopursuit.navigation import Move, NavigationGrid
@@ -207,12 +208,16 @@ class GreedyEvader(GridMover):
         super().__init__(ctx)
         self.danger_radius_m = danger_radius_m
         arena = ctx.world.arena
-        self.pellet_cells = self.nav.cell_of(arena.pellets_m)
-        self.power_cells = self.nav.cell_of(arena.power_pellets_m)
+        self.pellet_cells = np.ascontiguousarray(self.nav.cell_of(arena.pellets_m), np.int64)
+        self.power_cells = np.ascontiguousarray(self.nav.cell_of(arena.power_pellets_m),
+                                                np.int64)
         self.pursuers = list(ctx.world.pursuer_indices)
+        self._threats: tuple[Observation | None, list[int]] = (None, [])
 
     def decide(self, obs: Observation) -> Command:
-        if self._threat_cells(obs) and self._move != Move.STAY:
+        threats = self._threat_cells(obs)
+        self._threats = (obs, threats)  # `choose` may follow, on the same observation
+        if threats and self._move != Move.STAY:
             # Danger is judged every step, not only on entering a cell.
             self._cell = -1
         return super().decide(obs)
@@ -235,19 +240,36 @@ class GreedyEvader(GridMover):
     def choose(self, obs: Observation, cell: int) -> int:
         legal = self.legal(cell)
         moves = [m for m, _ in legal]
-        nexts = np.array([c for _, c in legal])
-        threats = self._threat_cells(obs)
+        nexts = np.array([c for _, c in legal], dtype=np.int64)
+        seen, threats = self._threats
+        if seen is not obs:
+            threats = self._threat_cells(obs)
         if threats:
-            clearance = self.nav.distance_m[np.ix_(nexts, threats)].min(axis=1)
-            return self.pick([m for m, c in zip(moves, clearance, strict=True)
-                              if c == clearance.max()])
-        targets = np.concatenate([self.pellet_cells[obs.pellets_left],
-                                  self.power_cells[obs.power_left]])
-        if targets.size == 0:
+            clearance = _nearest(self.nav.distance_m, nexts, np.array(threats, np.int64),
+                                 np.ones(len(threats), np.bool_)).tolist()
+            widest = max(clearance)
+            return self.pick([m for m, c in zip(moves, clearance, strict=True) if c == widest])
+        to_target = _nearest(self.nav.distance_m, nexts, self.pellet_cells, obs.pellets_left)
+        to_target = np.minimum(to_target, _nearest(self.nav.distance_m, nexts,
+                                                   self.power_cells, obs.power_left)).tolist()
+        shortest = min(to_target)
+        if shortest == math.inf:  # nothing left to eat
             return self.pick(moves)
-        to_target = self.nav.distance_m[np.ix_(nexts, targets)].min(axis=1)
-        return self.pick([m for m, d in zip(moves, to_target, strict=True)
-                          if d == to_target.min()])
+        return self.pick([m for m, d in zip(moves, to_target, strict=True) if d == shortest])
+
+
+@njit(cache=True)
+def _nearest(distance_m: np.ndarray, sources: np.ndarray, cells: np.ndarray,
+             take: np.ndarray) -> np.ndarray:
+    """(K,) float64: for each source cell, the path distance to the nearest of the
+    `cells` where `take` (inf when none is taken)."""
+    out = np.full(sources.shape[0], np.inf)
+    for k in range(sources.shape[0]):
+        row = distance_m[sources[k]]
+        for c in range(cells.shape[0]):
+            if take[c] and row[cells[c]] < out[k]:
+                out[k] = row[cells[c]]
+    return out
 
 
 ControllerFactory = Callable[[ControllerContext], Controller]
