@@ -82,20 +82,38 @@ def main() -> None:
             cpu["recorded"].append(time.process_time() - c0)
             size = path.stat().st_size
 
+            # What a recording costs before its first step and after its last: file sink,
+            # blueprint, the static arena, and closing (paid once per file).
+            t0 = time.perf_counter()
+            with Recorder.open(world, Path(tmp) / "empty.rrd"):
+                pass
+            times.setdefault("open+close", []).append(time.perf_counter() - t0)
+
     plain = statistics.median(times["plain"])
     plain_cpu = statistics.median(cpu["plain"])
     print(f"world {world.name} ({world.n_robots} robots, estimator {sim.estimator_name}), "
           f"{args.episodes} episodes = {steps} records, {args.repeats} repeats (median)")
+    print_rows({k: v for k, v in times.items() if k in cpu}, cpu, steps, plain, plain_cpu)
+    rec = statistics.median(times["recorded"])
+    rec_cpu = statistics.median(cpu["recorded"])
+    fixed = statistics.median(times["open+close"])
+    print(f"  recording overhead: wall {(rec - plain) / steps * 1e3:.3f} ms/step, cpu "
+          f"{(rec_cpu - plain_cpu) / steps * 1e3:.3f} ms/step; file {size / 1e6:.2f} MB "
+          f"({size / steps / 1e3:.2f} kB/step)")
+    print(f"  of which once per file (open + close an empty recording): {fixed * 1e3:.1f} ms; "
+          f"without it the recorded steps take {(rec - fixed) / plain:.2f}x the plain ones "
+          "(the ratio a long run tends to)")
+
+
+def print_rows(times: dict[str, list[float]], cpu: dict[str, list[float]], steps: int,
+               plain: float, plain_cpu: float) -> None:
+    """One line per variant: median wall and CPU time per step, and their ratios to the
+    unrecorded variant's (`plain`, `plain_cpu`)."""
     for name, values in times.items():
         med, med_cpu = statistics.median(values), statistics.median(cpu[name])
         print(f"  {name:<15s} wall {med:7.3f} s = {med / steps * 1e3:6.3f} ms/step, ratio "
               f"{med / plain:5.2f} (min {min(values):.3f}, max {max(values):.3f}) | cpu "
               f"{med_cpu / steps * 1e3:6.3f} ms/step, ratio {med_cpu / plain_cpu:5.2f}")
-    rec = statistics.median(times["recorded"])
-    rec_cpu = statistics.median(cpu["recorded"])
-    print(f"  recording overhead: wall {(rec - plain) / steps * 1e3:.3f} ms/step, cpu "
-          f"{(rec_cpu - plain_cpu) / steps * 1e3:.3f} ms/step; file {size / 1e6:.2f} MB "
-          f"({size / steps / 1e3:.2f} kB/step)")
 
 
 def bench_train(args: argparse.Namespace) -> None:
@@ -126,11 +144,7 @@ def bench_train(args: argparse.Namespace) -> None:
     plain, plain_cpu = statistics.median(times["train"]), statistics.median(cpu["train"])
     print(f"world {world.name}, training {args.train}, {args.episodes} episodes = {steps} "
           f"records, {args.repeats} repeats (median)")
-    for name, values in times.items():
-        med, med_cpu = statistics.median(values), statistics.median(cpu[name])
-        print(f"  {name:<15s} wall {med:7.3f} s = {med / steps * 1e3:6.3f} ms/step, ratio "
-              f"{med / plain:5.2f} (min {min(values):.3f}, max {max(values):.3f}) | cpu "
-              f"{med_cpu / steps * 1e3:6.3f} ms/step, ratio {med_cpu / plain_cpu:5.2f}")
+    print_rows(times, cpu, steps, plain, plain_cpu)
     print(f"  file {size / 1e6:.2f} MB ({size / steps / 1e3:.2f} kB/step, "
           f"{size / args.episodes / 1e6:.2f} MB/episode)")
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from gymnasium import spaces
@@ -26,6 +26,12 @@ from robopursuit.controllers import (
 from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.simulation import Simulation, StepRecord
 from robopursuit.world import World, WorldError, load_world
+
+if TYPE_CHECKING:
+    from robopursuit.rendering import HumanRenderer
+
+#: Edge in pixels of the longer side of a rendered frame.
+FRAME_SIZE_PX = 480
 
 #: A policy for a robot the caller does not drive: its observation → a command.
 Policy = Callable[[Observation], Command]
@@ -415,3 +421,26 @@ def episode_flags(rec: StepRecord) -> tuple[bool, bool]:
 def render_fps(world: World) -> int:
     """Frames per simulated second: one frame per control step."""
     return max(1, round(1.0 / world.physics.control_dt_s))
+
+
+def draw_scene(world: World, record: StepRecord, mode: str, window: HumanRenderer | None, *,
+               fps: float, title: str, beliefs_of: int | None = None
+               ) -> tuple[np.ndarray | None, HumanRenderer | None]:
+    """What the adapters' ``render()`` draws, for both render modes.
+
+    ``rgb_array``: returns the (H, W, 3) uint8 frame. ``human``: draws it into `window`,
+    opening one on first use. pygame is imported only here, when something is drawn.
+
+    Returns:
+        (frame or None, the window to keep for the next call).
+    """
+    if mode == "human":
+        if window is None:
+            from robopursuit.rendering import HumanRenderer
+
+            window = HumanRenderer(world, size=FRAME_SIZE_PX, fps=fps, title=title)
+        window.render(record, beliefs_of=beliefs_of)
+        return None, window
+    from robopursuit.rendering import render_frame
+
+    return render_frame(world, record, size=FRAME_SIZE_PX, beliefs_of=beliefs_of), window

@@ -20,10 +20,12 @@ import numpy as np
 
 from robopursuit.controllers import Command, Observation
 from robopursuit.envs._adapter import (
+    FRAME_SIZE_PX,
     SEED_BOUND,
     Opponents,
     build_simulation,
     configure_world,
+    draw_scene,
     episode_flags,
     render_fps,
     robot_index,
@@ -34,8 +36,7 @@ from robopursuit.world import World
 if TYPE_CHECKING:
     from robopursuit.rendering import HumanRenderer
 
-#: Edge in pixels of the longer side of an ``rgb_array`` frame.
-FRAME_SIZE_PX = 480
+__all__ = ["FRAME_SIZE_PX", "SingleRobotEnv"]
 
 
 class SingleRobotEnv(gym.Env[np.ndarray, Any]):
@@ -130,20 +131,11 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
                             "render_mode='rgb_array' (or 'human') to gym.make")
             return None
         assert self.sim.record is not None
-        if self.render_mode == "human":
-            if self._window is None:
-                from robopursuit.rendering import HumanRenderer  # pygame: only to render
-
-                self._window = HumanRenderer(self.world, size=FRAME_SIZE_PX,
-                                             fps=self.metadata["render_fps"],
-                                             title=f"robopursuit {self.world.name}: "
-                                                   f"{self.robot}")
-            self._window.render(self.sim.record, beliefs_of=self.index)
-            return None
-        from robopursuit.rendering import render_frame  # pygame: imported only to render
-
-        return render_frame(self.world, self.sim.record, size=FRAME_SIZE_PX,
-                            beliefs_of=self.index)
+        frame, self._window = draw_scene(
+            self.world, self.sim.record, self.render_mode, self._window,
+            fps=self.metadata["render_fps"],
+            title=f"robopursuit {self.world.name}: {self.robot}", beliefs_of=self.index)
+        return frame
 
     def close(self) -> None:
         """Close the ``human`` window, if one is open (idempotent)."""

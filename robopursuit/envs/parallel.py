@@ -34,12 +34,12 @@ from robopursuit.envs._adapter import (
     MotionObservation,
     build_simulation,
     configure_world,
+    draw_scene,
     motion_action_space,
     motion_command,
     render_fps,
     step_info,
 )
-from robopursuit.envs.base import FRAME_SIZE_PX
 from robopursuit.features import FeatureMap
 from robopursuit.world import World
 
@@ -163,18 +163,10 @@ class RobotsParallelEnv(ParallelEnv):
         if self.render_mode is None:
             return None
         assert self.sim.record is not None
-        if self.render_mode == "human":
-            if self._window is None:
-                from robopursuit.rendering import HumanRenderer  # pygame: only to render
-
-                self._window = HumanRenderer(self.world, size=FRAME_SIZE_PX,
-                                             fps=self.metadata["render_fps"],
-                                             title=f"robopursuit {self.world.name}")
-            self._window.render(self.sim.record)
-            return None
-        from robopursuit.rendering import render_frame  # pygame: imported only to render
-
-        return render_frame(self.world, self.sim.record, size=FRAME_SIZE_PX)
+        frame, self._window = draw_scene(self.world, self.sim.record, self.render_mode,
+                                         self._window, fps=self.metadata["render_fps"],
+                                         title=f"robopursuit {self.world.name}")
+        return frame
 
     def close(self) -> None:
         """Close the ``human`` window, if one is open (idempotent)."""
