@@ -376,6 +376,30 @@ def train_config(world: str, learners: str, episodes: int, seed: int,
             "package_version": __version__}
 
 
+#: Keys of a run's config.json that evaluating or resuming it reads.
+RUN_CONFIG_KEYS = ("world", "learners", "seed", "episodes", "estimator", "overrides",
+                   "pursuers", "evader")
+
+
+def read_run_json(path: Path, what: str, keys: Sequence[str] = ()) -> dict[str, Any]:
+    """A JSON object of a run directory, with `keys` present.
+
+    Raises:
+        ExperimentError: naming the file, for an unreadable file, malformed JSON, not an
+            object, or a missing key (a file edited by hand, or from another program).
+    """
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ExperimentError(f"{path}: cannot read this {what} ({exc})") from None
+    if not isinstance(data, dict):
+        raise ExperimentError(f"{path}: not a {what} (expected a JSON object)")
+    missing = [k for k in keys if k not in data]
+    if missing:
+        raise ExperimentError(f"{path}: not a {what}: no {', '.join(map(repr, missing))}")
+    return data
+
+
 def check_train_dir(config: Mapping[str, Any], out_dir: str | Path, resume: bool) -> None:
     """Whether `train_run` can start (or, with `resume`, continue) a run in `out_dir`.
 
@@ -392,7 +416,7 @@ def check_train_dir(config: Mapping[str, Any], out_dir: str | Path, resume: bool
     if resume:
         if not (out / "config.json").exists():
             raise ExperimentError(f"{out}: nothing to resume (no config.json)")
-        saved = json.loads((out / "config.json").read_text(encoding="utf-8"))
+        saved = read_run_json(out / "config.json", "run configuration", RUN_CONFIG_KEYS)
         for key in ("world", "learners", "seed", "estimator", "overrides", "pursuers",
                     "evader"):
             if saved.get(key) != config.get(key):
@@ -452,10 +476,16 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
     done = 0
     if resume:
         if checkpoint_path.exists():
-            ck = json.loads(checkpoint_path.read_text(encoding="utf-8"))
-            done = int(ck["episodes_done"])
-            for role, team in teams.items():
-                team.load_dict(ck["teams"][role], str(checkpoint_path))
+            ck = read_run_json(checkpoint_path, "checkpoint", ("episodes_done", "teams"))
+            try:
+                done = int(ck["episodes_done"])
+                for role, team in teams.items():
+                    team.load_dict(ck["teams"][role], str(checkpoint_path))
+            except WeightsError as exc:
+                raise ExperimentError(str(exc)) from None
+            except (TypeError, ValueError, KeyError) as exc:
+                raise ExperimentError(f"{checkpoint_path}: not a checkpoint of this run "
+                                      f"({type(exc).__name__}: {exc})") from None
         _truncate_csv(metrics_path, done)
     else:
         out.mkdir(parents=True, exist_ok=True)
@@ -560,7 +590,7 @@ def load_run(run_dir: str | Path) -> TrainedRun:
     cfg_path = run / "config.json"
     if not cfg_path.exists():
         raise ExperimentError(f"{run}: not a training run directory (no config.json)")
-    config = json.loads(cfg_path.read_text(encoding="utf-8"))
+    config = read_run_json(cfg_path, "run configuration", RUN_CONFIG_KEYS)
     world = build_world(config)
     teams: dict[Role, LearnerTeam] = {}
     for role in learning_roles(config):

@@ -295,6 +295,32 @@ def test_cli_evaluate_exits_2_on_mismatched_weights(tmp_path) -> None:
     assert "feature names" in bad.stderr and "Traceback" not in bad.stderr
 
 
+@pytest.mark.parametrize(("name", "text", "command", "message"), [
+    ("config.json", "not json", "evaluate", "cannot read this run configuration"),
+    ("config.json", '{"world": "small"}', "evaluate", "no 'learners'"),
+    ("checkpoint.json", "[1, 2", "resume", "cannot read this checkpoint"),
+    ("checkpoint.json", '{"episodes_done": "x", "teams": {}}', "resume",
+     "not a checkpoint of this run"),
+    ("checkpoint.json", '{"episodes_done": 1, "teams": {"pursuer": []}}', "resume",
+     "not a robopursuit weights file"),
+])
+def test_cli_exits_2_on_a_damaged_run_directory(tmp_path, name, text, command,
+                                                message) -> None:
+    """A run file edited by hand or cut short: one error naming it, no traceback."""
+    run = tmp_path / "run"
+    cli = [sys.executable, "-m", "robopursuit.cli"]
+    train = [*cli, "train", "small", "--episodes", "1", "--out", str(run), "--no-progress"]
+    done = subprocess.run(train, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    (run / name).write_text(text)
+    args = ([*cli, "evaluate", str(run), "--episodes", "1", "--no-progress"]
+            if command == "evaluate" else [*train, "--resume"])
+    bad = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2, bad.stderr
+    assert message in bad.stderr and str(run / name) in bad.stderr
+    assert "Traceback" not in bad.stderr
+
+
 def test_learning_params_come_from_the_world(small) -> None:
     p = LearningParams.from_world(small)
     assert dataclasses.asdict(p) == dict(small.params["learning"])
