@@ -44,13 +44,13 @@ class UsageError(Exception):
 def _world_with_options(args: argparse.Namespace) -> World:
     """Load WORLD and apply the controller options shared by several commands."""
     world = load_world(args.world)
-    overrides: dict[str, dict[str, object]] = {}
+    overrides = _parse_overrides(getattr(args, "overrides", None) or [])
     if getattr(args, "pursuers", None):
-        overrides["pursuers"] = {"controller": args.pursuers}
+        overrides.setdefault("pursuers", {})["controller"] = args.pursuers
     if getattr(args, "evader", None):
-        overrides["evader"] = {"controller": args.evader}
+        overrides.setdefault("evader", {})["controller"] = args.evader
     if getattr(args, "estimator", None):
-        overrides["estimation"] = {"method": args.estimator}
+        overrides.setdefault("estimation", {})["method"] = args.estimator
     return world.with_overrides(**overrides) if overrides else world
 
 
@@ -73,6 +73,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pursuers", choices=PURSUER_CONTROLLERS, help="controller for every pursuer")
     p.add_argument("--evader", choices=EVADER_CONTROLLERS, help="controller for the evader")
     p.add_argument("--estimator", choices=ESTIMATORS, help="state estimator of every robot")
+    _add_set(p)
     p.add_argument("--json", action="store_true",
                    help="one JSON object per episode, then a summary object; nothing else")
     add_recording_arguments(p)
@@ -269,11 +270,15 @@ def schema_markdown() -> str:
 # -- train / evaluate / experiment (logic in robopursuit.experiments) ---------------------
 
 
-def _add_overrides(p: argparse.ArgumentParser) -> None:
+def _add_set(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="TABLE.KEY=VALUE",
                    help="override a world parameter, e.g. --set learning.gamma=0.995 "
                         "(VALUE is read as JSON, else as a string); repeatable")
+
+
+def _add_overrides(p: argparse.ArgumentParser) -> None:
+    _add_set(p)
     p.add_argument("--estimator", choices=ESTIMATORS, help="state estimator of every robot")
 
 

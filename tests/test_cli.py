@@ -62,6 +62,17 @@ def test_worlds_lists_every_bundled_world() -> None:
     assert "| `[sensor]` | `range_sigma_m` |" in schema
 
 
+def test_run_set_overrides_a_world_parameter(tmp_path: Path) -> None:
+    short = robopursuit("run", "small", "--episodes", "3", "--json", "--set",
+                        "game.time_limit_s=3", cwd=tmp_path)
+    assert short.returncode == 0, short.stderr
+    episodes = [json.loads(line) for line in short.stdout.splitlines()][:-1]
+    assert all(e["time_s"] <= 3.0 + 1e-9 for e in episodes)
+    bad = robopursuit("run", "small", "--set", "sensor.range_sigma_m=-1", cwd=tmp_path)
+    assert bad.returncode == 2 and "range_sigma_m" in bad.stderr
+    assert "Traceback" not in bad.stderr
+
+
 def test_python_dash_m_and_a_closed_pipe(tmp_path: Path) -> None:
     """`python -m robopursuit` is the CLI; a reader that stops early (`| head -1`) ends
     the command quietly, without a traceback."""
