@@ -114,6 +114,36 @@ def test_chase_and_retreat_move_towards_and_away() -> None:
         assert bs.command(b, obs) == Move.EAST
 
 
+def test_behaviors_steer_by_the_mode_of_a_bimodal_grid_belief() -> None:
+    """The evader is believed in one of two dead ends, a little more likely the western
+    one. The belief's mean lies east of the pursuer, between the modes, where the evader
+    is believed not to be; chase heads west, for the more probable end."""
+    from robopursuit.estimation import Beliefs
+
+    world = _line_world()
+    nav = NavigationGrid(world.arena)
+    p, e = world.pursuer_indices[0], world.evader_index  # p: the western G, at x cell 4
+    pos = np.array([r.start_m for r in world.robots], dtype=float)
+    n, (ny, nx), cell = world.n_robots, world.arena.shape, world.arena.cell_m
+    row = int(pos[p, 1] / cell)
+    mass = np.zeros((n, n, ny, nx))
+    for i in range(n):
+        for j in range(n):
+            mass[i, j, row, int(pos[j, 0] / cell)] = 1.0
+    mass[p, e, row] = 0.0
+    mass[p, e, row, 1], mass[p, e, row, 10] = 0.55, 0.45
+    mean = np.broadcast_to(pos, (n, n, 2)).copy()
+    mean[p, e, 0] = (0.55 * 1.5 + 0.45 * 10.5) * cell
+    beliefs = Beliefs(mean, np.zeros((n, n, 2)), np.tile(np.eye(2), (n, n, 1, 1)), mass, cell)
+    assert mean[p, e, 0] > pos[p, 0] and beliefs.point_m[p, e, 0] < pos[p, 0]
+    obs = Observation(p, "pursuer", pos[p], np.zeros(2), beliefs,
+                      np.ones(len(world.arena.pellets_m), bool), np.zeros(0, bool),
+                      np.zeros(n), 2.0, 0.0)
+    bs = BehaviorSet(world, nav, p, ["chase", "retreat"])
+    assert bs.command(0, obs) == Move.WEST
+    assert bs.command(1, obs) == Move.EAST
+
+
 def test_evader_behaviors_in_a_corridor() -> None:
     world = _line_world()
     nav = NavigationGrid(world.arena)
