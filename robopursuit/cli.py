@@ -459,9 +459,10 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
         overrides=_parse_overrides(args.overrides), estimator=args.estimator,
         progress=not args.no_progress, command=command))
     print(f"{out}/results.md")
-    print(json.dumps({k: {"score_mean": v["score_mean"], "ci95_seeds": v["score_ci95_seeds"],
-                          "capture_rate": v["capture_rate"]}
-                      for k, v in summary["rows"].items()}))  # type: ignore[index]
+    rows = {k: {"score_mean": v["score_mean"], "ci95_seeds": v["score_ci95_seeds"],
+                "capture_rate": v["capture_rate"]}
+            for k, v in summary["rows"].items()}  # type: ignore[index]
+    print(json.dumps(rows, ensure_ascii=False))  # "ukf ×1", not "ukf \u00d71"
     return 0
 
 

@@ -1060,7 +1060,38 @@ def plot_learning_curves(summary: Mapping[str, Any], results: Sequence[Mapping[s
             fig.savefig(path, dpi=120)
             plt.close(fig)
             written.append(path)
+    if summary["kind"] == "ablation" and trained:
+        written.append(_plot_ablation(summary, trained, out, plt))
     return written
+
+
+def _plot_ablation(summary: Mapping[str, Any], trained: Mapping[str, Sequence[Mapping]],
+                   out: Path, plt: Any) -> Path:
+    """All the ablation's learners in one figure: a panel per noise level, a line per
+    estimator (mean over seeds of block means; the per-row PNGs carry the CI bands)."""
+    noises = sorted({name.rsplit("×", 1)[1] for name in trained}, key=float)
+    fig, axes = plt.subplots(1, len(noises), figsize=(6 * len(noises), 4), sharey=True,
+                             squeeze=False)
+    for ax, noise in zip(axes[0], noises, strict=True):
+        for k, estimator in enumerate(ABLATION_ESTIMATORS):
+            runs = trained.get(f"{estimator} ×{noise}") or trained.get(f"{estimator} ×1")
+            if not runs:
+                continue
+            scores = [[row["score"] for row in r["train"]] for r in runs]
+            block = max(1, min(len(v) for v in scores) // 20)
+            x, mean, _ = _curve(scores, block)
+            ax.plot(x, mean, color=f"C{k}", label=estimator if estimator != "truth" or
+                    noise == "1" else "truth (×1)")
+        ax.set_title(f"sensor noise ×{noise}")
+        ax.set_xlabel("training episode")
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel("training score (evader's), mean over seeds")
+    fig.suptitle(f"ablation on {Path(summary['world']).stem}: learned pursuers by estimator")
+    fig.tight_layout()
+    path = out / "learning_curves_ablation.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 __all__ = [

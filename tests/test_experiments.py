@@ -125,6 +125,14 @@ def test_tiny_experiment_through_the_cli(tmp_path) -> None:
     assert "| directional |" in table and "95 % CI over 2 seeds" in table
     assert (out / "learning_curve_learned.png").stat().st_size > 1000
     assert (out / "jobs" / "learned__0" / "metrics.csv").exists()
+    ablation = subprocess.run([*CLI, "experiment", "ablation", "small", "--seeds", "2",
+                               "--episodes", "4", "--eval-episodes", "1", "--out",
+                               str(tmp_path / "abl"), "--no-progress"],
+                              capture_output=True, text=True, timeout=600)
+    assert ablation.returncode == 0, ablation.stderr
+    assert '"grid ×4"' in ablation.stdout
+    assert "| `grid` |" in (tmp_path / "abl" / "results.md").read_text()
+    assert (tmp_path / "abl" / "learning_curves_ablation.png").stat().st_size > 1000
     bad = subprocess.run([*CLI, "experiment", "phase2", "small", "--set", "learning.gamma=7",
                           "--out", str(tmp_path / "bad"), "--no-progress"],
                          capture_output=True, text=True, timeout=120)
