@@ -119,6 +119,10 @@ class MapTables:
         neighbour_rows: `NavigationGrid.neighbours` as nested lists.
         pellet_cells: (P,) cell of each pellet; power_cells: (Q,) of each power pellet.
         free_iy, free_ix: (F,) grid indices of the free cells (for grid beliefs).
+        neighbours: (F, 5) int64 `NavigationGrid.neighbours` (for kernels).
+        ny, nx, inv_cell, nearest_flat: the grid's shape, 1 / cell edge, and the
+            nearest free cell of every grid cell, flattened row-major (position → cell in
+            one gather, or inside kernels).
     """
 
     def __init__(self, world: World, navigation: NavigationGrid) -> None:
@@ -143,12 +147,11 @@ class MapTables:
         # Flat copy of the nearest-free-cell lookup: one gather instead of 2-D indexing.
         ny, nx = nav.shape
         self._shape = (ny, nx)
-        self._inv_cell = 1.0 / nav.cell_m
+        self.ny, self.nx = ny, nx
+        self.inv_cell = 1.0 / nav.cell_m
         probe = np.stack(np.meshgrid((np.arange(nx) + 0.5) * nav.cell_m,
                                      (np.arange(ny) + 0.5) * nav.cell_m), axis=-1)
-        self._nearest_flat = nav.cell_of(probe).reshape(-1)
-        self.inv_cell, self.nearest_flat, self.ny, self.nx = (self._inv_cell, self._nearest_flat,
-                                                               ny, nx)
+        self.nearest_flat = nav.cell_of(probe).reshape(-1)
         self.neighbours = np.ascontiguousarray(nav.neighbours, dtype=np.int64)
         self.degree = np.ascontiguousarray(self.degree, dtype=np.int64)
         self.pellet_cells = np.ascontiguousarray(self.pellet_cells, dtype=np.int64)
@@ -158,14 +161,14 @@ class MapTables:
     def cells_of(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """Free-cell index of positions given as separate x and y arrays (any shape)."""
         ny, nx = self._shape
-        ix = (x_m * self._inv_cell).astype(np.intp)
-        iy = (y_m * self._inv_cell).astype(np.intp)
+        ix = (x_m * self.inv_cell).astype(np.intp)
+        iy = (y_m * self.inv_cell).astype(np.intp)
         # maximum/minimum with out=: several times cheaper than np.clip on small arrays.
         np.minimum(np.maximum(ix, 0, out=ix), nx - 1, out=ix)
         np.minimum(np.maximum(iy, 0, out=iy), ny - 1, out=iy)
         iy *= nx
         iy += ix
-        return self._nearest_flat[iy]
+        return self.nearest_flat[iy]
 
     def predicates(self, radii_m: tuple[float, ...]) -> np.ndarray:
         """(K, F, F) float64 cell predicates for observer cell a and target cell b.
@@ -215,8 +218,8 @@ class MapTables:
     def _gaussian(self, beliefs: Beliefs, observer: int, targets: np.ndarray,
                   samples: np.ndarray) -> np.ndarray:
         return _gaussian_weights(beliefs.mean_m[observer], beliefs.cov_m2[observer],
-                                 np.asarray(targets, dtype=np.int64), samples, self._inv_cell,
-                                 self._nearest_flat, self._shape[0], self._shape[1],
+                                 np.asarray(targets, dtype=np.int64), samples, self.inv_cell,
+                                 self.nearest_flat, self.ny, self.nx,
                                  self.n_cells)
 
     def gaussian_reference(self, beliefs: Beliefs, observer: int, targets: np.ndarray,
