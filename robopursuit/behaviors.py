@@ -397,7 +397,18 @@ class CollectSafe(_EvaderBase):
                                       self.contact_penalty(w, options), strict=True)]
 
 
-class Flee(_EvaderBase):
+class _FallsBackToCollectSafe(_EvaderBase):
+    """An evader behavior that collects safely when it has nothing to act on."""
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.fallback = CollectSafe(ctx)
+
+    def reset(self) -> None:
+        self.fallback.reset()
+
+
+class Flee(_FallsBackToCollectSafe):
     """To the cell within `flee_radius_m` that is farthest (in expected path distance)
     from the nearest active pursuer among those I reach first, re-chosen every step. (A
     far target looks safe now but its path often runs past another pursuer; a near one,
@@ -410,7 +421,6 @@ class Flee(_EvaderBase):
 
     def __init__(self, ctx: BehaviorContext) -> None:
         super().__init__(ctx)
-        self.fallback = CollectSafe(ctx)
         self.radius_m = float(ctx.params["flee_radius_m"])
         self.threat_m = float(ctx.params["threat_radius_m"])
 
@@ -420,9 +430,6 @@ class Flee(_EvaderBase):
             return False
         p = w @ (self.t.distance_m[here] < self.threat_m)
         return bool(p.max() >= _THREAT_PROB)
-
-    def reset(self) -> None:
-        self.fallback.reset()
 
     def safety(self, w: np.ndarray) -> np.ndarray:
         """(F,) expected path distance from each cell to the nearest active pursuer."""
@@ -478,17 +485,10 @@ class Hide(Flee):
                                       self.contact_penalty(w, options), strict=True)]
 
 
-class Power(_EvaderBase):
+class Power(_FallsBackToCollectSafe):
     """Nearest remaining power pellet by path; none left: collect-safe."""
 
     name = "power"
-
-    def __init__(self, ctx: BehaviorContext) -> None:
-        super().__init__(ctx)
-        self.fallback = CollectSafe(ctx)
-
-    def reset(self) -> None:
-        self.fallback.reset()
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
         left = self.t.power_cells[obs.power_left]
@@ -498,18 +498,11 @@ class Power(_EvaderBase):
         return self.toward(options, target)
 
 
-class Hunt(_EvaderBase):
+class Hunt(_FallsBackToCollectSafe):
     """Chase the nearest scared pursuer (believed cell) that stays scared long enough for
     me to get there at top speed; none: collect-safe."""
 
     name = "hunt"
-
-    def __init__(self, ctx: BehaviorContext) -> None:
-        super().__init__(ctx)
-        self.fallback = CollectSafe(ctx)
-
-    def reset(self) -> None:
-        self.fallback.reset()
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
         row = self.t.rows[here]

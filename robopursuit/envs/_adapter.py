@@ -264,6 +264,30 @@ def motion_command(action: object, action_type: str, max_speed_mps: float) -> Co
     return v * max_speed_mps
 
 
+class _Board:
+    """The entries both observation vectors end with, as everyone sees them: every
+    pursuer's remaining scared time / `scared_time_s`, elapsed time / `time_limit_s`, and
+    1 for each pellet and each power pellet still on the board."""
+
+    def __init__(self, world: World) -> None:
+        arena = world.arena
+        self.pursuers = np.array(world.pursuer_indices, dtype=int)
+        self.scared_time_s = world.game.scared_time_s
+        self.time_limit_s = world.game.time_limit_s
+        #: Names of the entries (all in [0, 1]).
+        self.names: list[str] = [f"{world.robots[p].name}.scared" for p in self.pursuers]
+        self.names += ["time"]
+        self.names += [f"pellet_{k}" for k in range(len(arena.pellets_m))]
+        self.names += [f"power_pellet_{k}" for k in range(len(arena.power_pellets_m))]
+
+    def __call__(self, scared_s: np.ndarray, time_s: float, pellets_left: np.ndarray,
+                 power_left: np.ndarray) -> np.ndarray:
+        scared = (scared_s[self.pursuers] / self.scared_time_s if self.scared_time_s > 0
+                  else np.zeros(len(self.pursuers)))
+        return np.concatenate([scared, [time_s / self.time_limit_s], pellets_left,
+                               power_left])
+
+
 class MotionObservation:
     """Encodes a robot's `Observation` as the motion envs' float32 vector.
 
@@ -289,9 +313,7 @@ class MotionObservation:
         self.size_m = np.array([arena.width_m, arena.height_m])
         self.speed_mps = np.array([r.max_speed_mps for r in world.robots])
         self.others = np.array([j for j in range(world.n_robots) if j != index], dtype=int)
-        self.pursuers = np.array(world.pursuer_indices, dtype=int)
-        self.scared_time_s = world.game.scared_time_s
-        self.time_limit_s = world.game.time_limit_s
+        self._board = _Board(world)
         robots = world.robots
         names = ["own.x", "own.y", "own.vx", "own.vy"]
         low = [0.0, 0.0, -1.0, -1.0]
@@ -302,9 +324,7 @@ class MotionObservation:
                       f"{n}.sigma_y", f"{n}.rho"]
             low += [0.0, 0.0, -1.0, -1.0, 0.0, 0.0, -1.0]
             high += [1.0] * 7
-        names += [f"{robots[p].name}.scared" for p in self.pursuers] + ["time"]
-        names += [f"pellet_{k}" for k in range(len(arena.pellets_m))]
-        names += [f"power_pellet_{k}" for k in range(len(arena.power_pellets_m))]
+        names += self._board.names
         low += [0.0] * (len(names) - len(low))
         high += [1.0] * (len(names) - len(high))
         #: Name of each entry of the vector.
@@ -327,10 +347,8 @@ class MotionObservation:
         denom = std[:, 0] * std[:, 1]
         rho = np.divide(cov[:, 0, 1], denom, out=np.zeros_like(denom), where=denom > 0)
         tracks = np.concatenate([mean, vel, std / self.size_m, rho[:, None]], axis=1)
-        scared = (obs.scared_s[self.pursuers] / self.scared_time_s if self.scared_time_s > 0
-                  else np.zeros(len(self.pursuers)))
-        vector = np.concatenate([own, tracks.ravel(), scared, [obs.time_s / self.time_limit_s],
-                                 obs.pellets_left, obs.power_left])
+        board = self._board(obs.scared_s, obs.time_s, obs.pellets_left, obs.power_left)
+        vector = np.concatenate([own, tracks.ravel(), board])
         return np.clip(vector, self.low, self.high).astype(np.float32)
 
 
@@ -349,16 +367,12 @@ class GlobalState:
         arena = world.arena
         self.size_m = np.array([arena.width_m, arena.height_m])
         self.speed_mps = np.array([[r.max_speed_mps] for r in world.robots])
-        self.pursuers = np.array(world.pursuer_indices, dtype=int)
-        self.scared_time_s = world.game.scared_time_s
-        self.time_limit_s = world.game.time_limit_s
+        self._board = _Board(world)
         names: list[str] = []
         for r in world.robots:
             names += [f"{r.name}.x", f"{r.name}.y", f"{r.name}.vx", f"{r.name}.vy"]
         low = [0.0, 0.0, -1.0, -1.0] * world.n_robots
-        names += [f"{world.robots[p].name}.scared" for p in self.pursuers] + ["time"]
-        names += [f"pellet_{k}" for k in range(len(arena.pellets_m))]
-        names += [f"power_pellet_{k}" for k in range(len(arena.power_pellets_m))]
+        names += self._board.names
         low += [0.0] * (len(names) - len(low))
         #: Name of each entry of the vector.
         self.names: tuple[str, ...] = tuple(names)
@@ -371,10 +385,9 @@ class GlobalState:
         """The (len(names),) float32 vector of a step's true state (a new array)."""
         robots = np.concatenate([record.positions_m / self.size_m,
                                  record.velocities_mps / self.speed_mps], axis=1)
-        scared = (record.scared_s[self.pursuers] / self.scared_time_s if self.scared_time_s > 0
-                  else np.zeros(len(self.pursuers)))
-        vector = np.concatenate([robots.ravel(), scared, [record.time_s / self.time_limit_s],
-                                 record.pellets_left, record.power_left])
+        board = self._board(record.scared_s, record.time_s, record.pellets_left,
+                            record.power_left)
+        vector = np.concatenate([robots.ravel(), board])
         return np.clip(vector, self.low, self.high).astype(np.float32)
 
 

@@ -523,6 +523,12 @@ if HAVE_NUMBA:
         return True
 
     @njit(cache=True)
+    def _update_scratch():  # pragma: no cover - compiled
+        """The scratch arrays `_update_one` works in, allocated once per kernel call."""
+        return (np.empty((4, 4)), np.zeros((4, 4)), np.empty((9, 4)), np.empty((9, 2)),
+                np.empty(9), np.empty(9), np.empty((4, 2)))
+
+    @njit(cache=True)
     def _update_one(x, p, t, ox, oy, z_r, z_b, var_r, var_b, wm, wc, scale, m, chol, dx, dz,
                     r, th, gain):  # pragma: no cover - compiled
         """UKF update of track t in place (scratch arrays passed in); returns its NIS."""
@@ -593,13 +599,7 @@ if HAVE_NUMBA:
     @njit(cache=True)
     def _update_kernel(x, p, own, z_r, z_b, var_r, var_b, mask, wm, wc, scale,
                        nis):  # pragma: no cover - compiled
-        m = np.empty((4, 4))
-        chol = np.zeros((4, 4))
-        dx = np.empty((9, 4))
-        dz = np.empty((9, 2))
-        r = np.empty(9)
-        th = np.empty(9)
-        gain = np.empty((4, 2))
+        m, chol, dx, dz, r, th, gain = _update_scratch()
         for t in range(x.shape[0]):
             if not mask[t]:
                 nis[t] = np.nan
@@ -625,13 +625,7 @@ if HAVE_NUMBA:
                                  ):  # pragma: no cover - compiled
         """`UKFEstimator.update` fused: the same decisions as its NumPy path, per pair."""
         n = own.shape[0]
-        m = np.empty((4, 4))
-        chol = np.zeros((4, 4))
-        dx = np.empty((9, 4))
-        dz = np.empty((9, 2))
-        r = np.empty(9)
-        th = np.empty(9)
-        gain = np.empty((4, 2))
+        m, chol, dx, dz, r, th, gain = _update_scratch()
         for i in range(n):
             for j in range(n):
                 t = i * n + j
