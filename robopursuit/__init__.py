@@ -8,10 +8,10 @@ linear Q-learning. See README.md for the commands and DESIGN.md for the stages.
 # `robopursuit.envs` registers the gymnasium ids robopursuit/...-v0 on import (gymnasium
 # 1.x loads no plugin entry points).
 import robopursuit.envs  # noqa: F401
-from robopursuit.simulation import EpisodeResult, Simulation, StepRecord
+from robopursuit.simulation import CommandError, EpisodeResult, Simulation, StepRecord
 from robopursuit.world import World, WorldError, load_world
 
 __version__ = "0.1.0"
 
-__all__ = ["EpisodeResult", "Simulation", "StepRecord", "World", "WorldError", "__version__",
-           "load_world"]
+__all__ = ["CommandError", "EpisodeResult", "Simulation", "StepRecord", "World", "WorldError",
+           "__version__", "load_world"]

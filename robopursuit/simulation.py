@@ -16,8 +16,10 @@ seed give the same episode bit for bit.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
@@ -31,13 +33,58 @@ from robopursuit.controllers import (
 )
 from robopursuit.estimation import Beliefs, Estimator, make_estimator, truth_beliefs
 from robopursuit.game import Game, GameStep, Outcome
-from robopursuit.navigation import NavigationGrid
+from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.physics import Physics
 from robopursuit.sensors import Measurements, OwnState, Sensor
 from robopursuit.world import World, WorldError, load_world
 
 # Order of the per-episode random streams spawned from the episode's seed.
 _SENSOR_STREAM, _ESTIMATOR_STREAM, _CONTROLLER_STREAMS = 0, 1, 2
+
+
+class CommandError(ValueError):
+    """A command given to `Simulation.step` that no robot can carry out: an unknown robot,
+    a move outside the five, or a velocity that is not two finite numbers."""
+
+
+def check_command(world: World, index: object, command: object) -> int | np.ndarray:
+    """A caller's command for robot `index`, checked where it enters the simulation.
+
+    Args:
+        world: the simulation's world.
+        index: the robot's index in `World.robots`.
+        command: a `Move` (an integer 0..4) or a desired velocity (vx, vy) in m/s as a
+            tuple, list or (2,) array of finite numbers (a speed above the robot's top
+            speed is limited to it by the motors, as a controller's would be).
+
+    Returns:
+        The move as an int, or the velocity as a (2,) float64 array.
+
+    Raises:
+        CommandError: naming the robot and the value.
+    """
+    n = world.n_robots
+    if isinstance(index, bool) or not isinstance(index, Integral) or not 0 <= index < n:
+        names = ", ".join(f"{i} ({r.name})" for i, r in enumerate(world.robots))
+        raise CommandError(f"no robot {index!r}: commands are keyed by robot index, one of "
+                           f"{names}")
+    robot = f"robot {index} ({world.robots[int(index)].name})"
+    if isinstance(command, np.ndarray) and command.shape == () and command.dtype.kind in "iu":
+        command = int(command)
+    if isinstance(command, Integral) and not isinstance(command, bool):
+        if not 0 <= command < len(Move):
+            raise CommandError(f"{robot}: move {command!r} is not one of the five moves "
+                               f"0..{len(Move) - 1} ({', '.join(m.name for m in Move)})")
+        return int(command)
+    if isinstance(command, np.ndarray) and command.shape == (2,) and command.dtype.kind in "fiu":
+        command = command.tolist()
+    if (isinstance(command, (tuple, list)) and len(command) == 2
+            and all(isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in command)):
+        return np.array([float(command[0]), float(command[1])])
+    raise CommandError(f"{robot}: command {command!r} is neither a move (an integer "
+                       f"0..{len(Move) - 1}) nor a velocity (vx, vy) of two finite numbers "
+                       "in m/s")
 
 
 @dataclass(frozen=True, eq=False)
@@ -229,15 +276,25 @@ class Simulation:
         """Advance one control step.
 
         Args:
-            commands: commands for robots the caller drives (by index); every other robot
-                asks its controller.
+            commands: commands for robots the caller drives (by index: a `Move` or a
+                velocity (vx, vy) in m/s, see `check_command`); every other robot asks its
+                controller.
 
         Returns:
             The step's record (also kept as `self.record`).
+
+        Raises:
+            CommandError: a command no robot can carry out (nothing has moved then).
         """
         rec = self.record
         if rec is None or rec.done:
             raise RuntimeError("the episode is over; call reset() first")
+        if commands:
+            # Checked before anyone decides: a refused step leaves the episode as it was.
+            checked: dict[int, Command] = {}
+            for i, c in commands.items():
+                checked[int(i)] = check_command(self.world, i, c)  # type: ignore[call-overload]
+            commands = checked
         n = self.world.n_robots
         speeds = self._speeds
         # Per-robot rows in plain lists, made arrays once: cheaper than item assignment.

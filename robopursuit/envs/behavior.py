@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from robopursuit.behaviors import BehaviorSet
 from robopursuit.controllers import Command, Observation
-from robopursuit.envs._adapter import Opponents
+from robopursuit.envs._adapter import Opponents, action_index
 from robopursuit.envs.base import SingleRobotEnv
 from robopursuit.features import FeatureMap
 from robopursuit.world import World
@@ -131,10 +131,11 @@ class BehaviorEnv(SingleRobotEnv):
         return self.features(obs).astype(np.float32)
 
     def _command(self, action: Any, obs: Observation) -> Command:
-        b = int(action)
-        if not 0 <= b < len(self.behavior_names):
-            raise ValueError(f"a behavior action is an index in 0..{len(self.behavior_names) - 1}"
-                             f" ({', '.join(self.behavior_names)}); got {action!r}")
+        b = action_index(action, len(self.behavior_names))
+        if b is None:
+            raise ValueError(f"{self.robot}: a behavior action is an index in "
+                             f"0..{len(self.behavior_names) - 1} "
+                             f"({', '.join(self.behavior_names)}); got {action!r}")
         self._behavior = self.behavior_names[b]
         self.sim.controllers[self.index].last_decision = {"behavior": self._behavior}
         return self.behaviors.command(b, obs)

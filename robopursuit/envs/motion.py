@@ -153,4 +153,4 @@ class MotionEnv(SingleRobotEnv):
         return self._encoder(obs)
 
     def _command(self, action: Any, obs: Observation) -> Command:
-        return motion_command(action, self.action_type, obs.max_speed_mps)
+        return motion_command(action, self.action_type, obs.max_speed_mps, self.robot)

@@ -32,6 +32,7 @@ from robopursuit.envs._adapter import (
     ActionType,
     GlobalState,
     MotionObservation,
+    action_index,
     build_simulation,
     configure_world,
     draw_scene,
@@ -235,7 +236,8 @@ class MotionParallelEnv(RobotsParallelEnv):
         return self._encoders[index](obs)
 
     def _command(self, index: int, action: Any, obs: Observation) -> Command:
-        return motion_command(action, self.action_type, obs.max_speed_mps)
+        return motion_command(action, self.action_type, obs.max_speed_mps,
+                              self.possible_agents[index])
 
 
 class BehaviorParallelEnv(RobotsParallelEnv):
@@ -323,8 +325,8 @@ class BehaviorParallelEnv(RobotsParallelEnv):
 
     def _command(self, index: int, action: Any, obs: Observation) -> Command:
         names = self._behaviors[index].names
-        b = int(action)
-        if not 0 <= b < len(names):
+        b = action_index(action, len(names))
+        if b is None:
             raise ValueError(f"{self.possible_agents[index]}: a behavior action is an index in "
                              f"0..{len(names) - 1} ({', '.join(names)}); got {action!r}")
         self._chosen[index] = names[b]
