@@ -179,8 +179,9 @@ class MapTables:
         """
         table = self._predicates.get(radii_m)
         if table is None:
+            # copy=False: the stack is float64 already; a second copy would double the peak.
             table = np.stack([*(self.distance_m < r for r in radii_m), self.distance_norm,
-                              self.visible]).astype(np.float64)
+                              self.visible]).astype(np.float64, copy=False)
             self._predicates[radii_m] = table
         return table
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import re
 import tomllib
 from collections.abc import Mapping
@@ -39,6 +40,18 @@ ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid")
 
 #: Automatic substeps keep each substep's travel at top speed within this many radii.
 SUBSTEP_TRAVEL_RADII = 0.25
+
+#: Bytes the map tables take at their peak per ordered pair of free cells: the navigation
+#: grid's all-pairs path distances, the features' distance, sight and predicate tables and
+#: the grid filter's visibility all grow with the square of the free cells. Measured (peak
+#: RSS) on open arenas of 1,444 and 3,364 free cells with learning pursuers and the grid
+#: filter: 133 and 110 bytes.
+TABLE_BYTES_PER_CELL_PAIR = 140
+#: Environment variable holding the budget of the map tables, in MiB.
+TABLE_BUDGET_ENV = "ROBOPURSUIT_TABLE_BUDGET_MB"
+#: The budget when the variable is unset: tables of about 2,700 free cells, room for a
+#: small machine (the bundled worlds need at most 44 MiB).
+DEFAULT_TABLE_BUDGET_MB = 1024.0
 
 MAP_ALPHABET = {"%": "wall", ".": "pellet", "o": "power pellet", "P": "evader start",
                 "G": "pursuer start", " ": "free"}
@@ -134,8 +147,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "seed": Param(0, "seed of the first episode; episode k uses seed + k", "int", 0, 2**63 - 1),
     },
     "arena": {
-        "cell_m": Param(1.0, "edge of one grid cell: map cells, navigation grid, grid filter",
-                        "float", 0.0, 100.0, True),
+        "cell_m": Param(1.0, "edge of one grid cell: map cells, navigation grid, grid filter "
+                        f"(error: a grid whose map tables, {TABLE_BYTES_PER_CELL_PAIR} bytes "
+                        f"per pair of free cells, exceed the budget in {TABLE_BUDGET_ENV}, "
+                        f"default {DEFAULT_TABLE_BUDGET_MB:g} MiB)", "float", 0.0, 100.0, True),
         "map": Param("", "ASCII map in the Berkeley Pac-Man alphabet (% wall, . pellet, "
                      "o power pellet, P evader start, G pursuer start, space free); "
                      "when given, width and height follow from it", "str"),
@@ -669,6 +684,56 @@ def _finite(c: Any) -> bool:
     return isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
 
 
+def table_budget_bytes() -> float:
+    """The map tables' budget: `TABLE_BUDGET_ENV` in MiB, else `DEFAULT_TABLE_BUDGET_MB`.
+
+    Raises:
+        WorldError: a value of the variable that is not a number of MiB > 0.
+    """
+    text = os.environ.get(TABLE_BUDGET_ENV, "").strip()
+    if not text:
+        return DEFAULT_TABLE_BUDGET_MB * 2**20
+    try:
+        mb = float(text)
+    except ValueError:
+        mb = math.nan
+    if not (mb > 0):  # also refuses NaN
+        raise WorldError(TABLE_BUDGET_ENV, "", f"expected a number of MiB > 0, got {text!r}")
+    return mb * 2**20
+
+
+def table_bytes(free_cells: int) -> float:
+    """Peak bytes of the map tables of a world with `free_cells` free cells."""
+    return float(free_cells) ** 2 * TABLE_BYTES_PER_CELL_PAIR
+
+
+def _check_table_budget(check: _Checker, cells: int, cell_m: float, has_map: bool) -> None:
+    """Refuse, before anything is built, a grid whose tables would exceed the budget.
+
+    Args:
+        check: the world's checker (for the error's file and line).
+        cells: grid cells that are not map walls (at least the free cells).
+        cell_m: the cell edge.
+        has_map: the arena comes from a map (its size is the map's, not width/height).
+    """
+    budget, need = table_budget_bytes(), table_bytes(cells)
+    if need <= budget:
+        return
+    # Free cells go with 1 / cell², the tables with their square.
+    fits = cell_m * (need / budget) ** 0.25
+    size = "a smaller map" if has_map else "a smaller arena (width_m, height_m)"
+    coarser = ("" if has_map else
+               f"a coarser cell_m (>= {math.ceil(fits * 100) / 100:g} m fits here), or ")
+    raise check.fail("arena", "cell_m", f"the map tables of this grid ({cells} cells of "
+                     f"{cell_m:g} m) would take up to {_size(need)}, more than the budget of "
+                     f"{_size(budget)}; choose {coarser}{size}, or raise the budget with the "
+                     f"environment variable {TABLE_BUDGET_ENV} (MiB)")
+
+
+def _size(n_bytes: float) -> str:
+    return f"{n_bytes / 2**30:.1f} GiB" if n_bytes >= 2**30 else f"{n_bytes / 2**20:.0f} MiB"
+
+
 def _build(data: dict[str, Any], source: str, text: str) -> World:
     check = _Checker(data, source, text)
     t = check.tables()
@@ -707,6 +772,7 @@ def _build(data: dict[str, Any], source: str, text: str) -> World:
                 elif ch == "G":
                     map_pursuers.append(centre)
         width_m, height_m = nx * cell, ny * cell
+        _check_table_budget(check, int(wall_cells.size - wall_cells.sum()), cell, True)
         if a["width_m"] or a["height_m"]:
             raise check.fail("arena", "width_m", "leave width_m and height_m out when a map "
                              "is given: the map sets the arena's size")
@@ -716,6 +782,7 @@ def _build(data: dict[str, Any], source: str, text: str) -> World:
             raise check.fail("arena", "width_m" if width_m <= 0 else "height_m",
                              "expected a number > 0 (or give a `map`)")
         nx, ny = max(1, math.ceil(width_m / cell - 1e-9)), max(1, math.ceil(height_m / cell - 1e-9))
+        _check_table_budget(check, nx * ny, cell, False)  # before the grid is allocated
         wall_cells = np.zeros((ny, nx), dtype=bool)
 
     # Robots --------------------------------------------------------------------------

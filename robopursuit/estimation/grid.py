@@ -113,14 +113,17 @@ class GridModel:
                               self.centres_m[:, None, :] + np.array(
                                   [[-q, -q], [q, -q], [-q, q], [q, q]])[None]], axis=1)
         pts = pts.reshape(-1, 2)  # (F*5, 2), cell-major
-        starts = np.repeat(self.centres_m, 5 * f, axis=0)
-        ends = np.tile(pts, (f, 1))
-        blocked = np.zeros(starts.shape[0], dtype=bool)
+        vis = np.ones((f, f))
         if edges.shape[0]:
-            for a in range(0, starts.shape[0], _CHUNK):
-                blocked[a:a + _CHUNK] = segments_cross(starts[a:a + _CHUNK], ends[a:a + _CHUNK],
-                                                       edges)
-        vis = (~blocked).reshape(f, f, 5).mean(axis=2)
+            # Rows of observer cells at a time: the (F·5F, 2) segment arrays of all pairs at
+            # once would take 160 bytes per pair of cells (gigabytes on a fine grid).
+            rows = max(1, _CHUNK // (5 * f))
+            for a in range(0, f, rows):
+                k = min(rows, f - a)
+                starts = np.repeat(self.centres_m[a:a + k], 5 * f, axis=0)
+                ends = np.tile(pts, (k, 1))
+                blocked = segments_cross(starts, ends, edges)
+                vis[a:a + k] = (~blocked).reshape(k, f, 5).mean(axis=2)
         np.fill_diagonal(vis, 1.0)
         return vis
 
