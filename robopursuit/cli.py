@@ -13,6 +13,7 @@ import json
 import os
 import signal
 import sys
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
@@ -27,6 +28,7 @@ from robopursuit.world import (
     SCHEMA,
     World,
     WorldError,
+    WorldWarning,
     bundled_worlds,
     load_world,
 )
@@ -602,6 +604,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@contextmanager
+def world_warnings_as_lines(prefix: str) -> Iterator[None]:
+    """Within the block, print each `WorldWarning` as one line ``PREFIX: warning: ...``
+    on stderr (other warnings keep Python's format)."""
+    with warnings.catch_warnings():  # restores the previous hook when the block ends
+        shown = warnings.showwarning
+
+        def show(message: Warning | str, category: type[Warning], filename: str,
+                 lineno: int, file: object = None, line: str | None = None) -> None:
+            if issubclass(category, WorldWarning):
+                print(f"{prefix}: warning: {message}", file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)  # type: ignore[arg-type]
+
+        warnings.showwarning = show
+        yield
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `robopursuit` console script."""
     parser = build_parser()
@@ -609,7 +629,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         args = parser.parse_args(["run", *(argv or [])])
     try:
-        return COMMANDS[args.command][1](args)
+        with world_warnings_as_lines(f"robopursuit {args.command}"):
+            return COMMANDS[args.command][1](args)
     except (WorldError, UsageError) as exc:
         print(f"robopursuit {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -18,6 +18,7 @@ import math
 import os
 import re
 import tomllib
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -25,6 +26,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from scipy import ndimage
 
 from robopursuit.geometry import distance_to_segments, point_in_polygon
 
@@ -82,6 +84,11 @@ class WorldError(ValueError):
         return (type(self), (self.path, self.key, self.message, self.line, self.column))
 
 
+class WorldWarning(UserWarning):
+    """A world that can be played, but maybe not as its author meant (e.g. a pursuer
+    walled off from the evader); the CLI prints it as one line on stderr."""
+
+
 # --------------------------------------------------------------------------------------
 # Schema
 # --------------------------------------------------------------------------------------
@@ -129,10 +136,12 @@ def _robot_table(role: Role, controller: str, choices: tuple[str, ...]) -> dict[
                        "int", -1 if many else 1, 64 if many else 1),
         "starts" if many else "start": Param(
             [] if many else None,
-            "start positions in metres (default: the map's `G` cells)" if many
-            else "start position in metres (default: the map's `P` cell)",
+            "start positions in metres (default: the map's `G` cells; error: more than 64 "
+            "without `count`, or none that can reach the evader; warning: some that cannot)"
+            if many else "start position in metres (default: the map's `P` cell)",
             "points" if many else "point"),
-        "radius_m": Param(0.35, "disk radius", "float", 0.0, 10.0, True),
+        "radius_m": Param(0.35, "disk radius (error: as wide as a maze's one-cell passages)",
+                          "float", 0.0, 10.0, True),
         "mass_kg": Param(1.0, "mass", "float", 0.0, 1000.0, True),
         "max_speed_mps": Param(2.0, "top speed", "float", 0.0, 100.0, True),
         "max_force_n": Param(20.0, "largest force the motors can apply", "float", 0.0, 1e5, True),
@@ -159,9 +168,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "walls": Param([], "extra wall segments", "segments"),
         "wall_thickness_m": Param(0.1, "thickness of wall segments", "float", 0.0, 10.0, True),
         "obstacles": Param([], "solid convex polygons", "polygons"),
-        "pellets": Param([], "pellet positions (added to the map's `.` cells)", "points"),
-        "power_pellets": Param([], "power pellet positions (added to the map's `o` cells)",
-                               "points"),
+        "pellets": Param([], "pellet positions (added to the map's `.` cells; error: one the "
+                         "evader cannot reach)", "points"),
+        "power_pellets": Param([], "power pellet positions (added to the map's `o` cells; "
+                               "error: one the evader cannot reach)", "points"),
     },
     "pursuers": _robot_table("pursuer", "directional", PURSUER_CONTROLLERS),
     "evader": _robot_table("evader", "greedy", EVADER_CONTROLLERS),
@@ -790,6 +800,11 @@ def _build(data: dict[str, Any], source: str, text: str) -> World:
     pt, ev = t["pursuers"], t["evader"]
     starts = pt["starts"] or map_pursuers
     count = pt["count"] if pt["count"] >= 0 else len(starts)
+    cap = int(SCHEMA["pursuers"]["count"].high or 0)
+    if count > cap:
+        raise check.fail("pursuers", "starts" if pt["starts"] else "map",
+                         f"{count} pursuer starts, but the game takes at most {cap} pursuers "
+                         f"(set [pursuers] count <= {cap} to use the first ones)")
     if count > len(starts):
         raise check.fail("pursuers", "count", f"{count} pursuers but only {len(starts)} starts "
                          "(give `starts` or put more `G` in the map)")
@@ -860,6 +875,9 @@ def _build(data: dict[str, Any], source: str, text: str) -> World:
                          "collect (`.` in the map or `pellets = [[x, y], ...]`; power "
                          "pellets alone do not make a board to clear)")
 
+    _check_playable(check, robots, blocked, cell, pellets, power, pure_maze=bool(
+        wall_cells.any() and not segments.size and not obstacles))
+
     arena = Arena(width_m, height_m, cell, _frozen(blocked), _frozen(boxes), _frozen(segments),
                   a["wall_thickness_m"], tuple(_frozen(p) for p in obstacles), _frozen(sight),
                   _frozen(pellets), _frozen(power))
@@ -869,6 +887,68 @@ def _build(data: dict[str, Any], source: str, text: str) -> World:
         sensor=SensorSpec(**t["sensor"]), physics=PhysicsSpec(**t["physics"]),
         game=GameSpec(**t["game"]), params=t)
     return world
+
+
+def _check_playable(check: _Checker, robots: list[RobotSpec], blocked: np.ndarray, cell: float,
+                    pellets: np.ndarray, power: np.ndarray, pure_maze: bool) -> None:
+    """Refuse a world that can never be played as meant; warn where its author may mean it.
+
+    On the navigation grid (4-connected free cells, which is where robots go):
+
+    * a robot wider than the maze's one-cell passages: error (it would stick in them);
+    * a pellet or power pellet the evader cannot reach: error (the board can never be
+      cleared, or a power pellet never eaten);
+    * no pursuer can reach the evader: error (nobody can ever capture it); some
+      pursuers cannot: `WorldWarning` (a guard in its pen may be meant).
+    """
+    if pure_maze:
+        # The grid of a pure maze is its map, whatever the robots' size: a cell with walls
+        # on two opposite sides is a passage one cell wide.
+        walls = np.pad(blocked, 1, constant_values=True)
+        free = ~walls[1:-1, 1:-1]
+        narrow = free & ((walls[:-2, 1:-1] & walls[2:, 1:-1])
+                         | (walls[1:-1, :-2] & walls[1:-1, 2:]))
+        widest = max(robots, key=lambda r: r.radius_m)
+        if narrow.any() and 2 * widest.radius_m >= cell:
+            table = "evader" if widest.role == "evader" else "pursuers"
+            raise check.fail(table, "radius_m", f"{widest.name} is {2 * widest.radius_m:g} m "
+                             f"wide and the map has passages one cell ({cell:g} m) wide: it "
+                             f"would stick in them; choose radius_m < {cell / 2:g} (or a "
+                             "larger cell_m)")
+    labels, _ = ndimage.label(~blocked)  # 4-connected components of the free cells
+    # A point in a blocked cell (near a wall in an open arena) belongs to its nearest free
+    # cell, as `NavigationGrid.cell_of` has it.
+    _, (near_y, near_x) = ndimage.distance_transform_edt(blocked, return_indices=True)
+    ny, nx = blocked.shape
+
+    def region(points_m: np.ndarray) -> np.ndarray:
+        pts = np.asarray(points_m, dtype=float).reshape(-1, 2)
+        ix = np.clip((pts[:, 0] / cell).astype(np.int64), 0, nx - 1)
+        iy = np.clip((pts[:, 1] / cell).astype(np.int64), 0, ny - 1)
+        return labels[near_y[iy, ix], near_x[iy, ix]]
+
+    evader = next(r for r in robots if r.role == "evader")
+    home = int(region(np.array([evader.start_m]))[0])
+    why = (f"walled off from the evader's start on the {cell:g} m navigation grid (a passage "
+           "narrower than the robots counts as a wall)")
+    for key, pts in (("pellets", pellets), ("power_pellets", power)):
+        away = np.flatnonzero(region(pts) != home)
+        if away.size:
+            k = int(away[0])
+            raise check.fail("arena", key, f"{'power ' if key == 'power_pellets' else ''}"
+                             f"pellet at ({pts[k, 0]:g}, {pts[k, 1]:g}) cannot be reached: "
+                             f"{why}" + (f"; so are {away.size - 1} more" if away.size > 1
+                                         else ""))
+    pursuers = [r for r in robots if r.role == "pursuer"]
+    cut_off = [r for r, g in zip(pursuers, region(np.array([r.start_m for r in pursuers])),
+                                 strict=True) if int(g) != home]
+    if len(cut_off) == len(pursuers):
+        raise check.fail("pursuers", "starts", f"no pursuer can reach the evader: every start "
+                         f"is {why}")
+    if cut_off:
+        names = ", ".join(r.name for r in cut_off)
+        warnings.warn(str(check.fail("pursuers", "starts", f"{names} can never reach the "
+                                     f"evader: {why}")), WorldWarning, stacklevel=2)
 
 
 def clearance_m(arena: Arena, points_m: np.ndarray) -> np.ndarray:
@@ -986,6 +1066,7 @@ __all__ = [
     "SensorSpec",
     "World",
     "WorldError",
+    "WorldWarning",
     "bundled_worlds",
     "load_world",
     "parse_world",

@@ -60,3 +60,58 @@ def test_the_bundled_worlds_stay_far_under_the_budget(worlds) -> None:
     for name, world in worlds.items():
         free = int(np.count_nonzero(~world.arena.blocked))
         assert table_bytes(free) * 10 < DEFAULT_TABLE_BUDGET_MB * 2**20, name
+
+
+WALLED_OFF = '''
+[arena]
+map = """
+%%%%%%%%%
+%P..G%..%
+%%%%%%%%%
+"""
+'''
+
+
+def test_pellets_the_evader_cannot_reach_are_an_error() -> None:
+    """A region walled off with pellets in it: the board could never be cleared."""
+    with pytest.raises(WorldError, match=r"\[arena\] pellets: pellet at \(6.5, 1.5\) cannot "
+                                         r"be reached: walled off.*so are 1 more"):
+        parse_world(WALLED_OFF, "walled.toml")
+
+
+def test_an_open_arena_split_by_a_wall_with_a_gap_narrower_than_the_robots() -> None:
+    split = open_arena(10, 0.5).replace("[pursuers]", "walls = [[5, 0, 5, 4.8], [5, 5.2, 5, 10]]"
+                                        "\n[pursuers]")
+    split = split.replace("pellets = [[5.0, 5.0]]", "pellets = [[2.0, 8.0]]")
+    with pytest.raises(WorldError, match=r"pellet at \(2, 8\) cannot be reached.*narrower"):
+        parse_world(split, "split.toml")
+    wide = split.replace("[5, 0, 5, 4.8], [5, 5.2, 5, 10]", "[5, 0, 5, 3.5], [5, 6.5, 5, 10]")
+    assert parse_world(wide, "wide.toml").arena.pellets_m.tolist() == [[2.0, 8.0]]
+
+
+def test_a_pursuer_walled_off_from_the_evader_is_a_warning_and_all_of_them_an_error() -> None:
+    pen = WALLED_OFF.replace("%P..G%..%", "%P..G% G%")
+    with pytest.warns(UserWarning, match=r"\[pursuers\] starts: pursuer_1 can never reach"):
+        world = parse_world(pen, "pen.toml")
+    assert len(world.pursuer_indices) == 2
+    with pytest.raises(WorldError, match="no pursuer can reach the evader"):
+        parse_world(WALLED_OFF.replace("%P..G%..%", "%P...% G%"), "pen.toml")
+
+
+def test_a_robot_as_wide_as_the_mazes_passages_is_an_error() -> None:
+    fat = WALLED_OFF.replace("%P..G%..%", "%P..G...%") + "[pursuers]\nradius_m = 0.5\n"
+    with pytest.raises(WorldError, match=r"\[pursuers\] radius_m: pursuer_0 is 1 m wide.*"
+                                         r"radius_m < 0.5"):
+        parse_world(fat, "fat.toml")
+    assert parse_world(fat.replace("0.5\n", "0.45\n"), "ok.toml")
+
+
+def test_more_starts_than_the_pursuer_cap_is_an_error() -> None:
+    starts = ", ".join(f"[{1 + (k % 16) * 1.0}, {1 + (k // 16) * 1.0}]" for k in range(65))
+    text = open_arena(20, 1.0).replace("starts = [[1.0, 1.0]]", f"starts = [{starts}]")
+    text = text.replace("start = [19, 19]", "start = [18.5, 18.5]")
+    with pytest.raises(WorldError, match=r"\[pursuers\] starts: 65 pursuer starts, but the "
+                                         r"game takes at most 64"):
+        parse_world(text, "crowd.toml")
+    capped = text.replace("[pursuers]\n", "[pursuers]\ncount = 64\n")
+    assert len(parse_world(capped, "capped.toml").pursuer_indices) == 64
