@@ -79,6 +79,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true",
                    help="one JSON object per episode, then a summary object; nothing else")
     add_recording_arguments(p)
+    _add_force(p, "an existing --record file")
 
 
 def _episode_dict(r: EpisodeResult) -> dict[str, object]:
@@ -130,6 +131,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 # -- recording (shared by run, train, evaluate) and view ---------------------------------
 
 
+def _add_force(p: argparse.ArgumentParser, what: str) -> None:
+    """``--force``: overwrite outputs that exist (without it they are refused, exit 2)."""
+    p.add_argument("--force", action="store_true",
+                   help=f"overwrite {what} (default: refuse, so nothing is lost)")
+
+
 def add_recording_arguments(p: argparse.ArgumentParser) -> None:
     """Declare ``--record FILE.rrd`` and ``--spawn`` (use with `recorder_from_args`)."""
     p.add_argument("--record", metavar="FILE.rrd", default=None,
@@ -154,6 +161,9 @@ def recorder_from_args(args: argparse.Namespace, world: World) -> Iterator[Recor
     if path is None and not spawn:
         yield None
         return
+    if path is not None and os.path.exists(path) and not getattr(args, "force", False):
+        raise UsageError(f"--record: {path} exists; add --force to overwrite it, or choose "
+                         "another file name")
     from robopursuit import recording  # rerun is imported only when recording
 
     if spawn and not recording.has_display():
@@ -334,6 +344,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     _add_overrides(p)
     add_recording_arguments(p)
     _add_record_every(p, "training")
+    _add_force(p, "an existing --record file, and replace a run already in --out with a "
+                  "fresh one")
 
 
 def _add_record_every(p: argparse.ArgumentParser, what: str) -> None:
@@ -370,6 +382,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         build_world,
         check_train_dir,
         default_record_every,
+        prepare_run_dir,
+        remove_if_empty,
         run_name,
         train_config,
         train_run,
@@ -383,18 +397,26 @@ def _cmd_train(args: argparse.Namespace) -> int:
                           _parse_overrides(args.overrides), args.estimator, **kw)
     out = args.out or f"runs/{run_name(args.world, 'train-' + args.learners, args.seed)}"
     # Refused runs are refused before a recording is opened (no empty file left behind).
-    _experiment_call(lambda: check_train_dir(config, out, args.resume))
-    if args.resume and args.record and Path(args.record).exists():
+    _experiment_call(lambda: check_train_dir(config, out, args.resume, args.force))
+    if args.resume and args.record and Path(args.record).exists() and not args.force:
         raise UsageError(f"--record: {args.record} exists (the interrupted part's recording?); "
-                         "give the resumed part a new file name")
+                         "give the resumed part a new file name, or add --force")
     world = build_world(config)
     every = args.record_every or default_record_every(args.episodes)
-    with recorder_from_args(args, world) as recorder:
-        if recorder is not None:
-            _say_recorded(args, "training", every, args.episodes)
-        result = _experiment_call(lambda: train_run(
-            config, out, resume=args.resume, progress=not args.no_progress,
-            checkpoint_every=args.checkpoint_every, recorder=recorder, record_every=every))
+    # The run directory exists and is writable before any work; a failure before anything
+    # is written into it removes it again.
+    created = _experiment_call(lambda: prepare_run_dir(out, clear=args.force))
+    try:
+        with recorder_from_args(args, world) as recorder:
+            if recorder is not None:
+                _say_recorded(args, "training", every, args.episodes)
+            result = _experiment_call(lambda: train_run(
+                config, out, resume=args.resume, progress=not args.no_progress,
+                checkpoint_every=args.checkpoint_every, recorder=recorder,
+                record_every=every, force=args.force))
+    finally:
+        if created:
+            remove_if_empty(out)
     print(json.dumps(result))
     return 0
 
@@ -409,13 +431,26 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_recording_arguments(p)
     _add_record_every(p, "evaluation")
+    _add_force(p, "the run's evaluation.json and evaluation.csv, and an existing --record "
+                  "file")
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from robopursuit.experiments import default_record_every, evaluate_run, load_run
+    from robopursuit.experiments import (
+        default_record_every,
+        evaluate_run,
+        load_run,
+        prepare_run_dir,
+    )
 
     _check_record_every(args)
     loaded = _experiment_call(lambda: load_run(args.run))  # bad runs: refused before recording
+    done = [n for n in ("evaluation.json", "evaluation.csv")
+            if os.path.exists(os.path.join(args.run, n))]
+    if done and not args.force:
+        raise UsageError(f"{args.run} already holds an evaluation ({', '.join(done)}); add "
+                         "--force to replace it")
+    _experiment_call(lambda: prepare_run_dir(args.run))  # writable before any episode
     every = args.record_every or default_record_every(args.episodes)
     with recorder_from_args(args, loaded.world) as recorder:  # type: ignore[attr-defined]
         if recorder is not None:

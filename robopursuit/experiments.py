@@ -31,6 +31,7 @@ behavior every k steps).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -400,19 +401,35 @@ def read_run_json(path: Path, what: str, keys: Sequence[str] = ()) -> dict[str, 
     return data
 
 
-def check_train_dir(config: Mapping[str, Any], out_dir: str | Path, resume: bool) -> None:
+#: Files `train_run` and `evaluate_run` write in a run directory (``--force`` replaces them).
+RUN_FILES = ("config.json", "metrics.csv", "checkpoint.json", "weights_pursuer.json",
+             "weights_evader.json", "evaluation.json", "evaluation.csv")
+
+
+def check_train_dir(config: Mapping[str, Any], out_dir: str | Path, resume: bool,
+                    force: bool = False) -> None:
     """Whether `train_run` can start (or, with `resume`, continue) a run in `out_dir`.
 
     Changes nothing; the CLI calls it before it opens a recording, so a refused run
     leaves no empty recording behind.
 
+    Args:
+        config, out_dir, resume: as `train_run`'s.
+        force: a fresh run may replace a run already in `out_dir`.
+
     Raises:
-        ExperimentError: nothing to train, a fresh run in a directory that holds one, or
-            a resume whose config does not match the saved one.
+        ExperimentError: nothing to train, `out_dir` a file, a fresh run in a directory
+            that holds one (without `force`), or a resume whose config does not match
+            the saved one.
     """
     out = Path(out_dir)
     if not learning_roles(config):
         raise ExperimentError("nothing to train")
+    if resume and force:
+        raise ExperimentError("--resume continues the run in --out, --force replaces it: "
+                              "choose one")
+    if out.exists() and not out.is_dir():
+        raise ExperimentError(f"--out {out}: is a file, not a run directory")
     if resume:
         if not (out / "config.json").exists():
             raise ExperimentError(f"{out}: nothing to resume (no config.json)")
@@ -422,16 +439,54 @@ def check_train_dir(config: Mapping[str, Any], out_dir: str | Path, resume: bool
             if saved.get(key) != config.get(key):
                 raise ExperimentError(f"{out}: cannot resume: {key} was {saved.get(key)!r}, "
                                       f"now {config.get(key)!r}")
-    elif (out / "checkpoint.json").exists() or (out / "metrics.csv").exists():
-        raise ExperimentError(f"{out} already holds a run; use --resume to continue it "
-                              "or choose another --out")
+    elif not force and ((out / "checkpoint.json").exists() or (out / "metrics.csv").exists()):
+        raise ExperimentError(f"{out} already holds a run; use --resume to continue it, "
+                              "--force to replace it, or choose another --out")
+
+
+def prepare_run_dir(out_dir: str | Path, clear: bool = False) -> bool:
+    """Create a run directory (and its parents) and check it can be written, before work.
+
+    Args:
+        out_dir: the directory.
+        clear: remove the `RUN_FILES` of an earlier run in it (``--force``).
+
+    Returns:
+        Whether the directory was created now (`remove_if_empty` undoes that after a
+        failure, so a failed command leaves no empty folder).
+
+    Raises:
+        ExperimentError: the directory cannot be created or written, naming why.
+    """
+    out = Path(out_dir)
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test.{os.getpid()}"
+        probe.touch()
+        probe.unlink()
+        if clear:
+            for name in RUN_FILES:
+                (out / name).unlink(missing_ok=True)
+    except OSError as exc:
+        if created:
+            remove_if_empty(out)
+        raise ExperimentError(f"{out}: cannot write the run directory "
+                              f"({exc.strerror or exc})") from None
+    return created
+
+
+def remove_if_empty(directory: str | Path) -> None:
+    """Remove `directory` if it holds nothing (a failed command's untouched output)."""
+    with contextlib.suppress(OSError):
+        Path(directory).rmdir()  # fails, as meant, on a directory with files in it
 
 
 def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = False,
               progress: bool = True, checkpoint_every: int = 1,
               on_episode: Callable[[int], None] | None = None,
-              recorder: Recorder | None = None, record_every: int | None = None
-              ) -> dict[str, Any]:
+              recorder: Recorder | None = None, record_every: int | None = None,
+              force: bool = False) -> dict[str, Any]:
     """Train learners episode by episode, checkpointing so an interrupted run can resume.
 
     Files in `out_dir`: ``config.json`` (snapshot, with the resolved world parameters),
@@ -456,6 +511,7 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
             are bit for bit those of a recorded run (the recorder only reads records).
         record_every: with a `recorder`, record every this many episodes and the last
             (default `default_record_every`).
+        force: a fresh run replaces a run already in `out_dir` (its `RUN_FILES`).
 
     Returns:
         ``{"episodes": n, "out": path, "mean_score_last": ...}``, and with a recorder
@@ -471,7 +527,7 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
     checkpoint_path = out / "checkpoint.json"
     metrics_path = out / "metrics.csv"
     roles = learning_roles(config)
-    check_train_dir(config, out, resume)
+    check_train_dir(config, out, resume, force)
     teams = {r: LearnerTeam(world, r) for r in roles}
     done = 0
     if resume:
@@ -488,7 +544,7 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
                                       f"({type(exc).__name__}: {exc})") from None
         _truncate_csv(metrics_path, done)
     else:
-        out.mkdir(parents=True, exist_ok=True)
+        prepare_run_dir(out, clear=force)
     write_json_atomic(out / "config.json", snapshot)
 
     specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}

@@ -32,7 +32,7 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
+import secrets
 import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -523,18 +523,35 @@ class LearnerTeam:
 
 
 def write_json_atomic(path: str | Path, data: Any) -> None:
-    """Write JSON to `path` so that readers see the old file or the new one, never half."""
+    """Write JSON to `path` so that readers see the old file or the new one, never half.
+
+    The file gets the mode any file of the run directory gets (0666 less the umask, so
+    readable by the group like the CSVs), not `tempfile.mkstemp`'s private 0600.
+    Non-finite floats are written as null: NaN and Infinity are not JSON.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    text = json.dumps(_strict_json(data), indent=1, allow_nan=False) + "\n"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=1)
-            f.write("\n")
+            f.write(text)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def _strict_json(data: Any) -> Any:
+    """`data` with every non-finite float replaced by None (JSON's null)."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, Mapping):
+        return {k: _strict_json(v) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [_strict_json(v) for v in data]
+    return data
 
 
 # ----------------------------------------------------------------------------------------

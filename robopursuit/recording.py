@@ -303,6 +303,11 @@ class Recorder:
                 raise RecordingError(f"{p}: the folder {p.parent} does not exist")
             if p.is_dir():
                 raise RecordingError(f"{p}: is a folder, not a file")
+            try:  # writable now, before any work (Rerun would only fail when its sink opens)
+                with p.open("ab"):
+                    pass
+            except OSError as exc:
+                raise RecordingError(f"{p}: cannot be written ({exc.strerror or exc})") from None
             sinks.append(rr.FileSink(str(p)))
         # The recorder batches steps itself; Rerun's own batcher would only re-batch them.
         stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id,
@@ -318,7 +323,10 @@ class Recorder:
             except Exception as exc:  # a broken viewer must not lose the file recording
                 raise RecordingError(f"could not start the Rerun viewer: {exc}") from exc
             sinks.insert(0, rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
-        stream.set_sinks(*sinks, default_blueprint=blueprint)  # type: ignore[arg-type]
+        try:
+            stream.set_sinks(*sinks, default_blueprint=blueprint)  # type: ignore[arg-type]
+        except RuntimeError as exc:  # Rerun's "Failed to create file: ..."
+            raise RecordingError(f"{path}: {exc}") from None
         if spawn:
             kwargs.setdefault("flush_interval_s", 0.5)  # a live viewer sees steps as they come
         return cls(world, stream, **kwargs)  # type: ignore[arg-type]
