@@ -379,7 +379,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from robopursuit.experiments import (
-        build_world,
         check_train_dir,
         default_record_every,
         prepare_run_dir,
@@ -387,6 +386,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         run_name,
         train_config,
         train_run,
+        train_world,
     )
 
     if args.resume and not args.out:
@@ -401,7 +401,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.resume and args.record and Path(args.record).exists() and not args.force:
         raise UsageError(f"--record: {args.record} exists (the interrupted part's recording?); "
                          "give the resumed part a new file name, or add --force")
-    world = build_world(config)
+    world = _experiment_call(lambda: train_world(config, out, args.resume))
     every = args.record_every or default_record_every(args.episodes)
     # The run directory exists and is writable before any work; a failure before anything
     # is written into it removes it again.

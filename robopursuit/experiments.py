@@ -53,13 +53,14 @@ from robopursuit.learning import (
     BehaviorController,
     LearnerTeam,
     LearningController,
+    LearningDiverged,
     WeightsError,
     write_json_atomic,
 )
 from robopursuit.navigation import NavigationGrid
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci, welch_test
-from robopursuit.world import Role, World, WorldError, load_world
+from robopursuit.world import Role, World, WorldError, load_world, world_from_params
 
 if TYPE_CHECKING:  # rerun is imported only by a caller that records
     from robopursuit.recording import Recorder
@@ -521,27 +522,38 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
 
     out = Path(out_dir)
     config = dict(config)
-    world = build_world(config)
-    snapshot = {**config, "world_name": world.name, "world_source": world.source,
-                "world_params": _jsonable(world.params)}
+    check_train_dir(config, out, resume, force)
+    world = train_world(config, out, resume)
+    if resume:  # the saved world, whatever its file says now; only the length may grow
+        snapshot = {**read_run_json(out / "config.json", "run configuration"),
+                    "episodes": int(config["episodes"])}
+    else:
+        snapshot = {**config, "world_name": world.name, "world_source": world.source,
+                    "world_params": _jsonable(world.params)}
     checkpoint_path = out / "checkpoint.json"
     metrics_path = out / "metrics.csv"
     roles = learning_roles(config)
-    check_train_dir(config, out, resume, force)
     teams = {r: LearnerTeam(world, r) for r in roles}
     done = 0
     if resume:
         if checkpoint_path.exists():
             ck = read_run_json(checkpoint_path, "checkpoint", ("episodes_done", "teams"))
             try:
-                done = int(ck["episodes_done"])
+                done = ck["episodes_done"]
+                if isinstance(done, bool) or not isinstance(done, int) or done < 0:
+                    raise ExperimentError(f"{checkpoint_path}: not a checkpoint of this run: "
+                                          f"episodes_done = {done!r} is not a number of "
+                                          "episodes (a whole number >= 0)")
                 for role, team in teams.items():
                     team.load_dict(ck["teams"][role], str(checkpoint_path))
             except WeightsError as exc:
                 raise ExperimentError(str(exc)) from None
             except (TypeError, ValueError, KeyError) as exc:
+                if isinstance(exc, ExperimentError):
+                    raise
                 raise ExperimentError(f"{checkpoint_path}: not a checkpoint of this run "
                                       f"({type(exc).__name__}: {exc})") from None
+        _check_progress(done, int(config["episodes"]), metrics_path, checkpoint_path)
         _truncate_csv(metrics_path, done)
     else:
         prepare_run_dir(out, clear=force)
@@ -570,13 +582,17 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
         for k in range(done, episodes):
             hyper = _hyper(teams)
             seed = _train_seed(config["seed"], k)
-            if recorder is not None and is_recorded(k, episodes, every):
-                note = "training, " + ", ".join(f"{r} ε = {e:.3g}" for r, (e, _) in
-                                                 hyper.items())
-                result = _play(sim, seed, recorder, k, note)
-                recorded += 1
-            else:
-                result = sim.run_episode(seed)
+            try:
+                if recorder is not None and is_recorded(k, episodes, every):
+                    note = "training, " + ", ".join(f"{r} ε = {e:.3g}" for r, (e, _) in
+                                                     hyper.items())
+                    result = _play(sim, seed, recorder, k, note)
+                    recorded += 1
+                else:
+                    result = sim.run_episode(seed)
+            except LearningDiverged:
+                raise ExperimentError(_diverged(world, k, checkpoint_path)) from None
+            _check_finite(teams, world, k, checkpoint_path)
             row = episode_row(k, result, sim, teams, hyper)
             with metrics_path.open("a", encoding="utf-8", newline="") as f:
                 writer = csv.DictWriter(f, fieldnames=fields or list(row), lineterminator="\n")
@@ -597,12 +613,100 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
         bar.close()
     if done >= episodes:
         checkpoint(done)
+    if not scores:  # nothing left to play: the run's own last episodes
+        scores = _metric_scores(metrics_path)
     summary: dict[str, Any] = {"episodes": episodes, "out": str(out),
                                "mean_score_last": float(np.mean(scores[-20:])) if scores
                                else None}
     if recorder is not None:
         summary["recorded_episodes"] = recorded
     return summary
+
+
+def train_world(config: Mapping[str, Any], out_dir: str | Path, resume: bool) -> World:
+    """The world a ``train`` run plays: the config's for a fresh run; for a resumed one the
+    world saved in its config.json (a since-edited or relative world file does not
+    matter)."""
+    if not resume:
+        return build_world(config)
+    path = Path(out_dir) / "config.json"
+    return saved_world(read_run_json(path, "run configuration", RUN_CONFIG_KEYS), path)
+
+
+def saved_world(saved: Mapping[str, Any], path: Path) -> World:
+    """The resolved world a run directory's config.json holds (``world_params``).
+
+    Runs saved before the world was stored whole (no map in ``world_params``) are loaded
+    from their world file, as they were then.
+
+    Raises:
+        ExperimentError: naming the file, when the world cannot be rebuilt.
+    """
+    params = saved.get("world_params")
+    try:
+        if isinstance(params, Mapping) and "map" in (params.get("arena") or {}):
+            return world_from_params(params, f"{path} (world_params)")
+        return build_world(saved)
+    except WorldError as exc:
+        older = "" if isinstance(params, Mapping) and "map" in (params.get("arena") or {}) \
+            else (" (this run predates run directories that keep their world, so its world "
+                  "file must be loadable from here)")
+        raise ExperimentError(f"{path}: cannot rebuild the run's world{older}: {exc}") from None
+
+
+def _check_progress(done: int, episodes: int, metrics_path: Path, checkpoint_path: Path
+                    ) -> None:
+    """Refuse a resume whose metrics.csv and checkpoint.json disagree, or too short a one.
+
+    Raises:
+        ExperimentError: `episodes` below `done`, or fewer metrics rows than the
+            checkpoint's episodes (or rows out of order): the resumed metrics would not be
+            the uninterrupted run's.
+    """
+    if episodes < done:
+        raise ExperimentError(f"--episodes {episodes} is below the {done} episodes this run "
+                              f"has done; give --episodes {done} or more to continue it")
+    rows: list[dict[str, str]] = []
+    if metrics_path.exists():
+        with metrics_path.open(encoding="utf-8", newline="") as f:
+            rows = list(csv.DictReader(f))
+    numbers = [r.get("episode") for r in rows[:done]]
+    expected = [str(k) for k in range(done)]
+    if numbers != expected:
+        gap = next((k for k, (a, b) in enumerate(zip(numbers, expected, strict=False))
+                    if a != b), len(numbers))
+        raise ExperimentError(f"{metrics_path}: has {len(rows)} episode rows, episode {gap} "
+                              f"missing or out of place, but {checkpoint_path.name} says "
+                              f"{done} episodes are done; the run cannot resume as it was "
+                              "(--force starts it afresh)")
+
+
+def _metric_scores(metrics_path: Path) -> list[float]:
+    """The scores in a metrics.csv, in episode order."""
+    if not metrics_path.exists():
+        return []
+    with metrics_path.open(encoding="utf-8", newline="") as f:
+        return [float(r["score"]) for r in csv.DictReader(f)]
+
+
+def _check_finite(teams: Mapping[Role, LearnerTeam], world: World, episode: int,
+                  checkpoint_path: Path) -> None:
+    """Stop before a non-finite θ reaches a metrics row or the checkpoint."""
+    for team in teams.values():
+        if not all(np.isfinite(q.theta).all() for q in team.learners):
+            raise ExperimentError(_diverged(world, episode, checkpoint_path))
+
+
+def _diverged(world: World, episode: int, checkpoint_path: Path) -> str:
+    """The message of a training run whose learning went non-finite."""
+    p = world.params["learning"]
+    kept = (f"{checkpoint_path} still holds the last good state" if checkpoint_path.exists()
+            else "no checkpoint had been written yet")
+    return (f"learning diverged in episode {episode}: the Q-values overflowed to non-finite "
+            f"numbers with learning.alpha = {p['alpha']:g}, learning.reward_scale = "
+            f"{p['reward_scale']:g}, learning.normalized_step = "
+            f"{str(p['normalized_step']).lower()}; lower alpha or reward_scale, or set "
+            f"normalized_step = true. {kept}")
 
 
 def _truncate_csv(path: Path, rows: int) -> None:
@@ -623,7 +727,7 @@ def _jsonable(params: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
         if isinstance(v, list):
             return [fix(x) for x in v]
         return v
-    return {t: {k: fix(v) for k, v in table.items() if k != "map"} for t, table in params.items()}
+    return {t: {k: fix(v) for k, v in table.items()} for t, table in params.items()}
 
 
 @dataclass(frozen=True)
@@ -647,7 +751,7 @@ def load_run(run_dir: str | Path) -> TrainedRun:
     if not cfg_path.exists():
         raise ExperimentError(f"{run}: not a training run directory (no config.json)")
     config = read_run_json(cfg_path, "run configuration", RUN_CONFIG_KEYS)
-    world = build_world(config)
+    world = saved_world(config, cfg_path)
     teams: dict[Role, LearnerTeam] = {}
     for role in learning_roles(config):
         path = run / f"weights_{role}.json"

@@ -51,6 +51,10 @@ WEIGHTS_FORMAT = "robopursuit-weights"
 WEIGHTS_VERSION = 1
 
 
+class LearningDiverged(ArithmeticError):
+    """Learning went non-finite: θ or a TD error overflowed (extreme α or reward scale)."""
+
+
 class WeightsError(ValueError):
     """A weights file that cannot be used with this world (what differs, and how)."""
 
@@ -165,9 +169,13 @@ class LinearQ:
     def update(self, phi: np.ndarray, behavior: int, target: float) -> float:
         """θ_b ← θ_b + α·δ·φ (÷ φ·φ when normalized); returns δ = target − Q(s, b)."""
         delta = target - float(self.theta[behavior] @ phi)
+        if not math.isfinite(delta):  # θ overflowed: stop before NaN reaches any decision
+            raise LearningDiverged(f"the TD error of behavior {behavior} is {delta}")
         step = self.alpha * delta
         if self.params.normalized_step:
             step /= max(float(phi @ phi), 1e-12)
+        if not math.isfinite(step):
+            raise LearningDiverged(f"the step of behavior {behavior} is {step}")
         self.theta[behavior] += step * phi
         self.updates += 1
         return delta
@@ -191,8 +199,19 @@ class LinearQ:
                 "updates": self.updates}
 
     def load_state(self, state: Mapping[str, Any]) -> None:
-        """Restore what `state` returned."""
-        theta = np.array(state["theta"], dtype=np.float64)
+        """Restore what `state` returned.
+
+        Raises:
+            WeightsError: θ of another shape, or not all finite numbers.
+        """
+        try:
+            theta = np.array(state["theta"], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise WeightsError("theta is not a table of numbers (a null or a text in it?)"
+                               ) from None
+        if not np.isfinite(theta).all():
+            raise WeightsError("theta holds NaN, infinite or null values (written by a "
+                               "learning run that diverged?); weights must be finite numbers")
         if theta.shape != self.theta.shape:
             raise WeightsError(f"theta has shape {theta.shape}, expected {self.theta.shape}")
         self.theta = theta
@@ -582,6 +601,7 @@ __all__ = [
     "BehaviorController",
     "LearnerTeam",
     "LearningController",
+    "LearningDiverged",
     "LearningParams",
     "LinearQ",
     "WeightsError",

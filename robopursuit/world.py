@@ -550,6 +550,31 @@ def parse_world(text: str, source: str = "<string>", default_name: str = "world"
     return _build(data, source, text)
 
 
+def world_from_params(params: Mapping[str, Mapping[str, Any]], source: str) -> World:
+    """Rebuild a world from its `World.params` as stored in JSON (a run's config.json).
+
+    The tables are validated like a world file's; floats that JSON cannot hold, stored as
+    the strings ``"inf"``, ``"-inf"`` or ``"nan"``, are read back as floats.
+
+    Args:
+        params: ``{table: {key: value}}``, keyed like `World.params` (``"arena"``,
+            ``"controllers.directional"``, ...), the map included.
+        source: where the tables come from, named by every error.
+
+    Raises:
+        WorldError: naming `source`, the table and key.
+    """
+    tables: dict[str, dict[str, Any]] = {}
+    for table, values in params.items():
+        if not isinstance(values, Mapping):
+            raise WorldError(source, table, "expected a table of keys and values")
+        schema = SCHEMA.get(table, {})
+        tables[table] = {key: float(v) if (key in schema and schema[key].kind == "float"
+                                           and v in ("inf", "-inf", "nan")) else v
+                         for key, v in values.items()}
+    return _build(_unflatten(tables), source, text="")
+
+
 def _line_of(text: str, table: str, key: str) -> int | None:
     """Best-effort line number of `key` inside `[table]` of the TOML text."""
     if not text:
@@ -1071,5 +1096,6 @@ __all__ = [
     "load_world",
     "parse_world",
     "resolve_world_path",
+    "world_from_params",
     "worlds_dir",
 ]
