@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 from robopursuit import __version__
 from robopursuit.simulation import EpisodeResult, Simulation
-from robopursuit.stats import mean_ci
+from robopursuit.stats import mean_ci, strict_json
 from robopursuit.world import (
     ESTIMATORS,
     EVADER_CONTROLLERS,
@@ -43,17 +43,22 @@ class UsageError(Exception):
     """Bad input from the user: reported in one line, exit status 2."""
 
 
-def _world_with_options(args: argparse.Namespace) -> World:
-    """Load WORLD and apply the controller options shared by several commands."""
+def _world_with_options(args: argparse.Namespace, controllers: bool = True) -> World:
+    """Load WORLD and apply ``--set`` and (with `controllers`) the controller and
+    estimator options shared by several commands."""
     world = load_world(args.world)
     overrides = _parse_overrides(getattr(args, "overrides", None) or [])
-    if getattr(args, "pursuers", None):
+    if controllers and getattr(args, "pursuers", None):
         overrides.setdefault("pursuers", {})["controller"] = args.pursuers
-    if getattr(args, "evader", None):
+    if controllers and getattr(args, "evader", None):
         overrides.setdefault("evader", {})["controller"] = args.evader
-    if getattr(args, "estimator", None):
+    if controllers and getattr(args, "estimator", None):
         overrides.setdefault("estimation", {})["method"] = args.estimator
-    return world.with_overrides(**overrides) if overrides else world
+    return world.with_overrides(source=SET_SOURCE, **overrides) if overrides else world
+
+
+#: How errors name a value given with ``--set`` (or --pursuers, --evader, --estimator).
+SET_SOURCE = "--set"
 
 
 def _add_world_argument(p: argparse.ArgumentParser) -> None:
@@ -225,6 +230,11 @@ def _cmd_view(args: argparse.Namespace) -> int:
                   f"`robopursuit view --web {args.file}` serves the web viewer instead",
                   file=sys.stderr)
         return code
+    try:
+        recording.check_ports_free(args.bind, {"--web-port": args.web_port,
+                                               "--grpc-port": args.grpc_port})
+    except recording.RecordingError as exc:
+        raise UsageError(str(exc)) from None
     if not args.web:
         print("robopursuit view: no display (DISPLAY and WAYLAND_DISPLAY are unset): serving "
               "the web viewer instead", file=sys.stderr)
@@ -302,12 +312,21 @@ def _parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
         if not sep or not dot or not table or not name:
             raise UsageError(f"--set {item!r}: expected TABLE.KEY=VALUE, e.g. "
                              "learning.gamma=0.995")
-        try:
-            value: object = json.loads(text)
-        except ValueError:
-            value = text
+        value: object
+        if text.strip().lower() in _NON_FINITE:  # the schema writes `inf`; JSON cannot
+            value = _NON_FINITE[text.strip().lower()]
+        else:
+            try:
+                value = json.loads(text)
+            except ValueError:
+                value = text
         out.setdefault(table, {})[name] = value
     return out
+
+
+#: `--set` values read as the floats JSON has no literal for.
+_NON_FINITE = {"inf": float("inf"), "+inf": float("inf"), "infinity": float("inf"),
+               "-inf": float("-inf"), "-infinity": float("-inf"), "nan": float("nan")}
 
 
 def _experiment_call(fn: Callable[[], object]) -> object:
@@ -401,7 +420,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.resume and args.record and Path(args.record).exists() and not args.force:
         raise UsageError(f"--record: {args.record} exists (the interrupted part's recording?); "
                          "give the resumed part a new file name, or add --force")
-    world = _experiment_call(lambda: train_world(config, out, args.resume))
+    world = _experiment_call(lambda: train_world(config, out, args.resume, SET_SOURCE))
     every = args.record_every or default_record_every(args.episodes)
     # The run directory exists and is writable before any work; a failure before anything
     # is written into it removes it again.
@@ -417,7 +436,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     finally:
         if created:
             remove_if_empty(out)
-    print(json.dumps(result))
+    print(json.dumps(strict_json(result), allow_nan=False))
     return 0
 
 
@@ -458,7 +477,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         summary = _experiment_call(lambda: evaluate_run(
             args.run, args.episodes, progress=not args.no_progress, recorder=recorder,
             record_every=every))
-    print(json.dumps(summary))
+    print(json.dumps(strict_json(summary), allow_nan=False))
     return 0
 
 
@@ -553,12 +572,13 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=_natural_int, default=None,
                    help="seed of the first episode (default: the world's)")
     p.add_argument("--json", action="store_true", help="one JSON object, nothing else")
+    _add_set(p)
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from robopursuit.estimation.calibration import calibrate_report
 
-    print(calibrate_report(load_world(args.world), args.episodes, args.seed, args.json))
+    print(calibrate_report(_world_with_options(args), args.episodes, args.seed, args.json))
     return 0
 
 
@@ -566,7 +586,7 @@ def _add_estimate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("estimate", help="score estimators against the truth (RMSE, NEES, NIS)",
                        description="Play baseline episodes once and replay every chosen "
                        "estimator on the same measurements; report position RMSE, mean "
-                       "NEES and NIS with their 95 %% chi-square bounds.")
+                       "NEES and NIS with their 95 % chi-square bounds.")
     _add_world_argument(p)
     p.add_argument("--estimator", action="append", choices=[*SCORED_ESTIMATORS, "all"],
                    help="estimator to score; repeat for several, or 'all' (default: all)")
@@ -574,6 +594,7 @@ def _add_estimate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=_natural_int, default=None,
                    help="seed of the first episode (default: the world's)")
     p.add_argument("--json", action="store_true", help="one JSON object per estimator")
+    _add_set(p)
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
@@ -581,7 +602,8 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
     chosen = args.estimator or ["all"]
     names = list(SCORED_ESTIMATORS) if "all" in chosen else list(dict.fromkeys(chosen))
-    print(estimate_report(load_world(args.world), names, args.episodes, args.seed, args.json))
+    world = _world_with_options(args, controllers=False)  # --estimator picks what to score
+    print(estimate_report(world, names, args.episodes, args.seed, args.json))
     return 0
 
 
@@ -592,24 +614,29 @@ SCORED_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "truth")
 # -- plumbing ----------------------------------------------------------------------------
 
 
+def _whole_number(text: str, low: int, what: str) -> int:
+    """`text` as a whole number >= `low`, else an argparse error in prose."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or value < low:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    return value
+
+
 def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text}")
-    return value
-
-
-def _port(text: str) -> int:
-    value = int(text)
-    if not 0 < value < 65536:
-        raise argparse.ArgumentTypeError(f"expected a port number in 1..65535, got {text}")
-    return value
+    return _whole_number(text, 1, "a whole number >= 1")
 
 
 def _natural_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
+    return _whole_number(text, 0, "a whole number >= 0")
+
+
+def _port(text: str) -> int:
+    value = _whole_number(text, 1, "a port number in 1..65535")
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number in 1..65535, got {text!r}")
     return value
 
 

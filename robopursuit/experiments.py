@@ -60,7 +60,15 @@ from robopursuit.learning import (
 from robopursuit.navigation import NavigationGrid
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci, welch_test
-from robopursuit.world import Role, World, WorldError, load_world, world_from_params
+from robopursuit.world import (
+    Role,
+    World,
+    WorldError,
+    load_world,
+    params_from_json,
+    params_to_json,
+    world_from_params,
+)
 
 if TYPE_CHECKING:  # rerun is imported only by a caller that records
     from robopursuit.recording import Recorder
@@ -123,13 +131,19 @@ def job_config(name: str, world: str, *, pursuers: str = "directional", evader: 
             "out": out}
 
 
-def build_world(config: Mapping[str, Any]) -> World:
-    """The config's world with its overrides (and estimator) applied."""
+def build_world(config: Mapping[str, Any], source: str | None = None) -> World:
+    """The config's world with its overrides (and estimator) applied.
+
+    Args:
+        config: a config with ``world``, ``overrides`` (non-finite floats may be stored
+            as ``"inf"``-like strings, `params_to_json`) and ``estimator``.
+        source: where the overrides came from (e.g. ``"--set"``), named by their errors.
+    """
     world = load_world(config["world"])
-    overrides = {t: dict(v) for t, v in (config.get("overrides") or {}).items()}
+    overrides = params_from_json(config.get("overrides") or {})
     if config.get("estimator"):
         overrides.setdefault("estimation", {})["method"] = config["estimator"]
-    return world.with_overrides(**overrides) if overrides else world
+    return world.with_overrides(source=source, **overrides) if overrides else world
 
 
 def learning_roles(config: Mapping[str, Any]) -> tuple[Role, ...]:
@@ -372,7 +386,7 @@ def train_config(world: str, learners: str, episodes: int, seed: int,
     roles = LEARNERS[learners]
     return {"kind": "train", "world": world, "learners": learners, "episodes": int(episodes),
             "seed": int(seed), "estimator": estimator,
-            "overrides": {t: dict(v) for t, v in (overrides or {}).items()},
+            "overrides": params_to_json(overrides or {}),
             "pursuers": "learning" if "pursuer" in roles else pursuers,
             "evader": "learning" if "evader" in roles else evader,
             "package_version": __version__}
@@ -529,7 +543,7 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
                     "episodes": int(config["episodes"])}
     else:
         snapshot = {**config, "world_name": world.name, "world_source": world.source,
-                    "world_params": _jsonable(world.params)}
+                    "world_params": params_to_json(world.params)}
     checkpoint_path = out / "checkpoint.json"
     metrics_path = out / "metrics.csv"
     roles = learning_roles(config)
@@ -623,12 +637,13 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
     return summary
 
 
-def train_world(config: Mapping[str, Any], out_dir: str | Path, resume: bool) -> World:
-    """The world a ``train`` run plays: the config's for a fresh run; for a resumed one the
-    world saved in its config.json (a since-edited or relative world file does not
-    matter)."""
+def train_world(config: Mapping[str, Any], out_dir: str | Path, resume: bool,
+                source: str | None = None) -> World:
+    """The world a ``train`` run plays: the config's for a fresh run (`source` labels its
+    overrides, as in `build_world`); for a resumed one the world saved in its config.json
+    (a since-edited or relative world file does not matter)."""
     if not resume:
-        return build_world(config)
+        return build_world(config, source)
     path = Path(out_dir) / "config.json"
     return saved_world(read_run_json(path, "run configuration", RUN_CONFIG_KEYS), path)
 
@@ -718,16 +733,6 @@ def _truncate_csv(path: Path, rows: int) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text("".join(keep), encoding="utf-8")
     os.replace(tmp, path)
-
-
-def _jsonable(params: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    def fix(v: Any) -> Any:
-        if isinstance(v, float) and not math.isfinite(v):
-            return str(v)
-        if isinstance(v, list):
-            return [fix(x) for x in v]
-        return v
-    return {t: {k: fix(v) for k, v in table.items()} for t, table in params.items()}
 
 
 @dataclass(frozen=True)

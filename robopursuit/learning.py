@@ -45,6 +45,7 @@ from robopursuit.behaviors import BehaviorSet
 from robopursuit.controllers import Command, ControllerContext, Observation
 from robopursuit.features import FEATURE_NAMES, FeatureMap
 from robopursuit.navigation import NavigationGrid
+from robopursuit.stats import strict_json
 from robopursuit.world import Role, World
 
 WEIGHTS_FORMAT = "robopursuit-weights"
@@ -550,7 +551,7 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(_strict_json(data), indent=1, allow_nan=False) + "\n"
+    text = json.dumps(strict_json(data), indent=1, allow_nan=False) + "\n"
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
@@ -560,17 +561,6 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-
-
-def _strict_json(data: Any) -> Any:
-    """`data` with every non-finite float replaced by None (JSON's null)."""
-    if isinstance(data, float):
-        return data if math.isfinite(data) else None
-    if isinstance(data, Mapping):
-        return {k: _strict_json(v) for k, v in data.items()}
-    if isinstance(data, (list, tuple)):
-        return [_strict_json(v) for v in data]
-    return data
 
 
 # ----------------------------------------------------------------------------------------

@@ -916,6 +916,34 @@ def _stop_group(child: subprocess.Popen[bytes]) -> None:
         child.wait()
 
 
+def check_ports_free(bind: str, ports: dict[str, int]) -> None:
+    """Refuse ports another program listens on, before a server is started on them.
+
+    Without this, a web viewer already serving another recording on the port would answer
+    our readiness check, and the address printed would show that recording.
+
+    Args:
+        bind: the address the server will bind.
+        ports: the ports by the option that sets each (e.g. ``{"--web-port": 9090}``).
+
+    Raises:
+        RecordingError: naming the first port that is taken and its option.
+    """
+    import socket
+
+    for option, port in ports.items():
+        with socket.socket(socket.AF_INET6 if ":" in bind else socket.AF_INET,
+                           socket.SOCK_STREAM) as s:
+            # SO_REUSEADDR: a port left in TIME_WAIT is free; one with a listener is not.
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((bind, port))
+            except OSError as exc:
+                raise RecordingError(f"port {port} ({option}) on {bind} is taken "
+                                     f"({exc.strerror}): another viewer or server uses it; "
+                                     f"choose another with {option}") from None
+
+
 def _free_port() -> int:
     import socket
 
@@ -930,6 +958,7 @@ __all__ = [
     "Recorder",
     "RecordingError",
     "ServedViewer",
+    "check_ports_free",
     "check_recording",
     "default_blueprint",
     "has_display",

@@ -475,19 +475,26 @@ class World:
         return max(1, math.ceil(travel / (SUBSTEP_TRAVEL_RADII
                                           * min(r.radius_m for r in self.robots)) - 1e-9))
 
-    def with_overrides(self, **tables: Mapping[str, Any]) -> World:
+    def with_overrides(self, *, source: str | None = None, **tables: Mapping[str, Any]
+                       ) -> World:
         """A copy with some fields replaced, validated like the file itself.
 
         Example: ``world.with_overrides(sensor={"dropout_prob": 0.2},
         pursuers={"controller": "random"})``.
+
+        Args:
+            source: where the new values come from (``"--set"``, an env keyword, a sweep
+                file and key): errors about them name it instead of the world file.
+            **tables: ``{key: value}`` per table to replace.
         """
         merged = {t: dict(v) for t, v in self.params.items()}
         for table, values in tables.items():
             if table not in SCHEMA:
-                raise WorldError(self.source, table, f"no such table; tables are "
+                raise WorldError(source or self.source, table, f"no such table; tables are "
                                  f"{', '.join(SCHEMA)}")
             merged.setdefault(table, {}).update(values)
-        return _build(_unflatten(merged), self.source, text="")
+        labels = {(t, k): source for t, v in tables.items() for k in v} if source else {}
+        return _build(_unflatten(merged), self.source, text="", labels=labels)
 
 
 # --------------------------------------------------------------------------------------
@@ -536,6 +543,9 @@ def load_world(world: str | Path) -> World:
 
 def parse_world(text: str, source: str = "<string>", default_name: str = "world") -> World:
     """Validate and build a world from TOML text (see `load_world`)."""
+    if text.startswith("\ufeff"):
+        raise WorldError(source, "", "the file starts with a UTF-8 byte-order mark (BOM), "
+                         "which TOML does not allow; save it as UTF-8 without a BOM", 1, 1)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -564,15 +574,37 @@ def world_from_params(params: Mapping[str, Mapping[str, Any]], source: str) -> W
     Raises:
         WorldError: naming `source`, the table and key.
     """
-    tables: dict[str, dict[str, Any]] = {}
     for table, values in params.items():
         if not isinstance(values, Mapping):
             raise WorldError(source, table, "expected a table of keys and values")
-        schema = SCHEMA.get(table, {})
-        tables[table] = {key: float(v) if (key in schema and schema[key].kind == "float"
-                                           and v in ("inf", "-inf", "nan")) else v
-                         for key, v in values.items()}
-    return _build(_unflatten(tables), source, text="")
+    return _build(_unflatten(params_from_json(params)), source, text="")
+
+
+#: How the floats JSON has no literal for are stored in run directories.
+_NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+
+
+def params_to_json(tables: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """World tables (or overrides) with non-finite floats as ``"inf"``, ``"-inf"``,
+    ``"nan"`` strings, so they survive strict JSON; `params_from_json` reads them back."""
+    def fix(v: Any) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            return str(v)
+        if isinstance(v, list):
+            return [fix(x) for x in v]
+        return v
+    return {t: {k: fix(v) for k, v in table.items()} for t, table in tables.items()}
+
+
+def params_from_json(tables: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Undo `params_to_json`: ``"inf"``-like strings of float keys become floats again."""
+    def back(table: str, key: str, v: Any) -> Any:
+        param = SCHEMA.get(table, {}).get(key)
+        if param is not None and param.kind == "float" and isinstance(v, str):
+            return _NON_FINITE.get(v, v)
+        return v
+    return {t: {k: back(t, k, v) for k, v in table.items()} if isinstance(table, Mapping)
+            else table for t, table in tables.items()}
 
 
 def _line_of(text: str, table: str, key: str) -> int | None:
@@ -611,12 +643,19 @@ class _Invalid(Exception):
 class _Checker:
     """Validates raw TOML data against SCHEMA, collecting the filled-in tables."""
 
-    def __init__(self, data: dict[str, Any], source: str, text: str) -> None:
+    def __init__(self, data: dict[str, Any], source: str, text: str,
+                 labels: Mapping[tuple[str, str], str] | None = None) -> None:
         self.data, self.source, self.text = data, source, text
+        self.labels = labels or {}
 
     def fail(self, table: str, key: str, message: str) -> WorldError:
-        return WorldError(self.source, f"{table}.{key}" if key else table, message,
-                          _line_of(self.text, table, key))
+        """The error about ``[table] key``, naming where its value came from: the key's
+        label (an override's source) when it has one, else the file and line."""
+        where = f"{table}.{key}" if key else table
+        label = self.labels.get((table, key))
+        if label is not None:
+            return WorldError(label, where, message)
+        return WorldError(self.source, where, message, _line_of(self.text, table, key))
 
     def tables(self) -> dict[str, dict[str, Any]]:
         flat: dict[str, Any] = {}
@@ -769,8 +808,9 @@ def _size(n_bytes: float) -> str:
     return f"{n_bytes / 2**30:.1f} GiB" if n_bytes >= 2**30 else f"{n_bytes / 2**20:.0f} MiB"
 
 
-def _build(data: dict[str, Any], source: str, text: str) -> World:
-    check = _Checker(data, source, text)
+def _build(data: dict[str, Any], source: str, text: str,
+           labels: Mapping[tuple[str, str], str] | None = None) -> World:
+    check = _Checker(data, source, text, labels)
     t = check.tables()
     a = t["arena"]
     cell = a["cell_m"]
@@ -1094,6 +1134,8 @@ __all__ = [
     "WorldWarning",
     "bundled_worlds",
     "load_world",
+    "params_from_json",
+    "params_to_json",
     "parse_world",
     "resolve_world_path",
     "world_from_params",

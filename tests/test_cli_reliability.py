@@ -5,7 +5,9 @@ not matter, so each test pays no interpreter start-up."""
 
 from __future__ import annotations
 
+import json
 import os
+import socket
 import stat
 from pathlib import Path
 
@@ -110,3 +112,109 @@ def test_run_directory_files_share_one_group_readable_mode(tmp_path: Path) -> No
     assert set(modes) >= {"config.json", "metrics.csv", "checkpoint.json",
                           "weights_pursuer.json", "evaluation.json", "evaluation.csv"}
     assert set(modes.values()) == {0o644}, modes  # mkstemp's 0600 was mixed in before
+
+
+def no_nan(text: str) -> list[dict]:
+    """Every line of `text` as strict JSON (NaN and Infinity are not JSON)."""
+    def reject(constant: str) -> None:
+        raise AssertionError(f"{constant} in JSON output")
+    return [json.loads(line, parse_constant=reject) for line in text.splitlines()]
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ("sensor.range_sigma_m=-1", "--set: [sensor] range_sigma_m: expected a number in [0, 100]"),
+    ("sensor.bogus=1", "--set: [sensor] bogus: unknown key"),
+    ("nosuch.key=1", "--set: [nosuch]: no such table"),
+    ("sensor.max_range_m=-inf", "--set: [sensor] max_range_m: expected a number in (0, inf]"),
+])
+def test_set_errors_name_the_override_not_the_world_file(
+        capsys: pytest.CaptureFixture, override: str, message: str) -> None:
+    assert main(["run", "small", "--episodes", "1", "--set", override]) == 2
+    err = capsys.readouterr().err
+    assert err == f"robopursuit run: error: {message}" + err.split(message, 1)[1]
+    assert "small.toml" not in err
+
+
+def test_set_reads_inf_as_the_schema_writes_it(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture) -> None:
+    assert main(["run", "small", "--episodes", "1", "--json", "--set",
+                 "sensor.max_range_m=inf"]) == 0
+    no_nan(capsys.readouterr().out)
+    out = tmp_path / "run"
+    train = ["train", "small", "--episodes", "1", "--no-progress", "--out", str(out),
+             "--set", "sensor.max_range_m=inf"]
+    assert main(train) == 0
+    config = no_nan((out / "config.json").read_text(encoding="utf-8").replace("\n", " "))[0]
+    assert config["overrides"] == {"sensor": {"max_range_m": "inf"}}
+    assert main([*train[:3], "2", *train[4:], "--resume"]) == 0  # the same override
+
+
+def test_a_byte_order_mark_is_named(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    world = tmp_path / "bom.toml"
+    world.write_bytes(b"\xef\xbb\xbf" + PEN.encode())
+    assert main(["run", str(world), "--episodes", "1"]) == 2
+    assert f"{world}:1:1: the file starts with a UTF-8 byte-order mark (BOM)" in (
+        capsys.readouterr().err)
+
+
+def test_argument_errors_and_help_read_as_prose(capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--episodes", "many"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --episodes: expected a whole number >= 1, got 'many'" in err
+    assert "_positive_int" not in err
+    with pytest.raises(SystemExit):
+        main(["view", "x.rrd", "--web-port", "http"])
+    assert "expected a port number in 1..65535, got 'http'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["estimate", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "95 % chi" in help_text and "%%" not in help_text
+    assert "--set TABLE.KEY=VALUE" in help_text
+
+
+def test_calibrate_and_estimate_take_set_and_print_strict_json(
+        capsys: pytest.CaptureFixture) -> None:
+    assert main(["calibrate", "small", "--episodes", "1", "--set",
+                 "sensor.dropout_prob=2"]) == 2
+    assert "--set: [sensor] dropout_prob" in capsys.readouterr().err
+    assert main(["estimate", "small", "--episodes", "1", "--json", "--estimator", "raw",
+                 "--set", "sensor.dropout_prob=1"]) == 0  # nothing is ever measured
+    (report,) = no_nan(capsys.readouterr().out)
+    assert report["estimator"] == "raw" and report["rmse_seen_m"] is None
+
+
+def test_evaluate_of_one_episode_prints_strict_json(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "run"
+    assert main(["train", "small", "--episodes", "1", "--no-progress", "--out", str(out)]) == 0
+    assert main(["evaluate", str(out), "--episodes", "1", "--no-progress"]) == 0
+    summaries = no_nan(capsys.readouterr().out)
+    assert summaries[-1]["score_ci95"] is None  # no interval from one episode: null
+    no_nan((out / "evaluation.json").read_text(encoding="utf-8").replace("\n", " "))
+
+
+def test_an_env_keyword_error_names_the_keyword() -> None:
+    import gymnasium as gym
+
+    from robopursuit.world import WorldError
+
+    with pytest.raises(WorldError, match=r"^keyword estimator: \[estimation\] method: "):
+        gym.make("robopursuit/PursuerMotion-v0", world="small", estimator="bogus")
+    with pytest.raises(WorldError, match=r"^keyword sensor_noise: expected a finite number"):
+        gym.make("robopursuit/PursuerMotion-v0", world="small", sensor_noise=-1.0)
+
+
+def test_view_names_the_port_that_is_taken(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture) -> None:
+    rrd = tmp_path / "a.rrd"
+    assert main(["run", "small", "--episodes", "1", "--record", str(rrd)]) == 0
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert main(["view", str(rrd), "--web", "--web-port", str(port)]) == 2
+    err = capsys.readouterr().err
+    assert f"port {port} (--web-port) on 127.0.0.1 is taken" in err
+    assert "Rerun web viewer for" not in err

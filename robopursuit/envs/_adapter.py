@@ -71,22 +71,22 @@ def configure_world(world: str | Path | World, estimator: str | None = None,
     w = world if isinstance(world, World) else load_world(world)
     if (isinstance(sensor_noise, bool) or not isinstance(sensor_noise, (int, float))
             or not math.isfinite(sensor_noise) or sensor_noise < 0):
-        raise WorldError(w.source, "sensor_noise", f"expected a finite number >= 0 (a factor "
-                         f"on the world's sensor noise σ), got {sensor_noise!r}")
+        raise WorldError("keyword sensor_noise", "", f"expected a finite number >= 0 (a "
+                         f"factor on the world's sensor noise σ), got {sensor_noise!r}")
     overrides: dict[str, dict[str, object]] = {}
     if estimator is not None:
         overrides["estimation"] = {"method": estimator}
     if not overrides and sensor_noise == 1.0:
         return w
-    w = w.with_overrides(**overrides) if overrides else w
+    w = w.with_overrides(source="keyword estimator", **overrides) if overrides else w
     if sensor_noise != 1.0:
         sensor = w.params["sensor"]
         scaled = {k: float(sensor[k]) * float(sensor_noise) for k in NOISE_FIELDS}
         try:
-            w = w.with_overrides(sensor=scaled)
+            w = w.with_overrides(source="keyword sensor_noise", sensor=scaled)
         except WorldError as exc:
             raise WorldError(exc.path, exc.key, f"sensor_noise={sensor_noise:g} scales it "
-                             f"out of range ({exc.args[0].rsplit(': ', 1)[-1]})") from None
+                             f"out of range ({exc.message})") from None
     return w
 
 

@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from robopursuit.estimation.evaluation import EpisodeTrace, record_episodes
+from robopursuit.stats import strict_json
 from robopursuit.world import World
 
 
@@ -168,7 +169,7 @@ def calibrate_report(world: World, episodes: int, seed: int | None = None,
     if as_json:
         import json
 
-        return json.dumps({"type": "calibration", **cal.as_dict()})
+        return json.dumps(strict_json({"type": "calibration", **cal.as_dict()}), allow_nan=False)
     tau = ("inf" if math.isinf(cal.ukf_velocity_tau_s)
            else f"{cal.ukf_velocity_tau_s:.3f} s")
     return "\n".join([

@@ -38,6 +38,7 @@ from scipy import stats
 from robopursuit.estimation import make_estimator
 from robopursuit.estimation.base import ReportsInnovations
 from robopursuit.sensors import Measurements, OwnState
+from robopursuit.stats import strict_json
 from robopursuit.world import World
 
 #: Probability content of the consistency intervals.
@@ -215,12 +216,15 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
         def frac_in(v: np.ndarray) -> float:
             return float(np.mean((v >= lo) & (v <= hi))) if v.size else float("nan")
 
+        def mean(v: np.ndarray) -> float:  # NaN (n/a, null in JSON) for no samples, quietly
+            return float(v.mean()) if v.size else float("nan")
+
         reports.append(EstimatorReport(
             estimator=name, world=world.name, episodes=len(traces), samples=int(sq.size),
-            rmse_m=float(np.sqrt(sq.mean())), rmse_seen_m=float(np.sqrt(sq_seen.mean())),
-            nees_mean=float(q.mean()), nees_bound=(lo, hi), nees_in_bound=frac_in(q),
+            rmse_m=float(np.sqrt(mean(sq))), rmse_seen_m=float(np.sqrt(mean(sq_seen))),
+            nees_mean=mean(q), nees_bound=(lo, hi), nees_in_bound=frac_in(q),
             step_nees_in_bound=float(ok.mean()) if ok.size else float("nan"),
-            nis_samples=int(s.size), nis_mean=float(s.mean()) if s.size else float("nan"),
+            nis_samples=int(s.size), nis_mean=mean(s),
             nis_bound=(lo, hi), nis_in_bound=frac_in(s)))
     return reports
 
@@ -278,7 +282,8 @@ def estimate_report(world: World, estimators: Sequence[str], episodes: int,
     if as_json:
         import json
 
-        return "\n".join(json.dumps({"type": "estimator", **r.as_dict()}) for r in reports)
+        return "\n".join(json.dumps(strict_json({"type": "estimator", **r.as_dict()}),
+                                    allow_nan=False) for r in reports)
     steps = sum(t.steps for t in traces)
     return (f"{world.name}: {episodes} baseline episodes ({steps} steps), driven by "
             f"{world.params['estimation']['method']!r} beliefs; samples = (step, observer, "
