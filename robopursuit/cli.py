@@ -296,7 +296,8 @@ def _add_set(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="TABLE.KEY=VALUE",
                    help="override a world parameter, e.g. --set learning.gamma=0.995 "
-                        "(VALUE is read as JSON, else as a string); repeatable")
+                        "(VALUE is read as JSON, inf, -inf and nan as numbers, else as a "
+                        "string); repeatable")
 
 
 def _add_overrides(p: argparse.ArgumentParser) -> None:

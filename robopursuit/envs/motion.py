@@ -54,7 +54,8 @@ class MotionEnv(SingleRobotEnv):
 
     With ``action_type="continuous"``, `Box(-1, 1, (2,), float32)`: the desired velocity
     (vx, vy) in units of the robot's current top speed (a vector longer than 1 is
-    shortened to length 1).
+    shortened to length 1). An action outside the space (NaN, a component outside
+    [-1, 1], a float for the discrete space) raises ValueError naming the robot.
 
     ## Observation Space
 
