@@ -58,12 +58,23 @@ def check_command(world: World, index: object, command: object) -> int | np.ndar
             speed is limited to it by the motors, as a controller's would be).
 
     Returns:
-        The move as an int, or the velocity as a (2,) float64 array.
+        The move as an int, or the velocity as a (2,) float array (the caller's own when
+        it is one already).
 
     Raises:
         CommandError: naming the robot and the value.
     """
     n = world.n_robots
+    # Fast paths first (an env's command every step): a plain index with a float array or
+    # a plain int move; everything else goes through the general checks below.
+    if type(index) is int and 0 <= index < n:
+        if (type(command) is np.ndarray and command.shape == (2,)
+                and command.dtype.kind == "f"):
+            x, y = command.tolist()
+            if math.isfinite(x) and math.isfinite(y):
+                return command
+        elif type(command) is int and 0 <= command < len(Move):
+            return command
     if isinstance(index, bool) or not isinstance(index, Integral) or not 0 <= index < n:
         names = ", ".join(f"{i} ({r.name})" for i, r in enumerate(world.robots))
         raise CommandError(f"no robot {index!r}: commands are keyed by robot index, one of "
