@@ -137,7 +137,7 @@ def _robot_table(role: Role, controller: str, choices: tuple[str, ...]) -> dict[
         "starts" if many else "start": Param(
             [] if many else None,
             "start positions in metres (default: the map's `G` cells; error: more than 64 "
-            "without `count`, or none that can reach the evader; warning: some that cannot)"
+            "without `count`; warning: one walled off from the evader)"
             if many else "start position in metres (default: the map's `P` cell)",
             "points" if many else "point"),
         "radius_m": Param(0.35, "disk radius (error: as wide as a maze's one-cell passages)",
@@ -171,7 +171,7 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "pellets": Param([], "pellet positions (added to the map's `.` cells; error: one the "
                          "evader cannot reach)", "points"),
         "power_pellets": Param([], "power pellet positions (added to the map's `o` cells; "
-                               "error: one the evader cannot reach)", "points"),
+                               "warning: one the evader cannot reach)", "points"),
     },
     "pursuers": _robot_table("pursuer", "directional", PURSUER_CONTROLLERS),
     "evader": _robot_table("evader", "greedy", EVADER_CONTROLLERS),
@@ -961,10 +961,10 @@ def _check_playable(check: _Checker, robots: list[RobotSpec], blocked: np.ndarra
     On the navigation grid (4-connected free cells, which is where robots go):
 
     * a robot wider than the maze's one-cell passages: error (it would stick in them);
-    * a pellet or power pellet the evader cannot reach: error (the board can never be
-      cleared, or a power pellet never eaten);
-    * no pursuer can reach the evader: error (nobody can ever capture it); some
-      pursuers cannot: `WorldWarning` (a guard in its pen may be meant).
+    * a pellet the evader cannot reach: error (the board can never be cleared);
+    * a power pellet the evader cannot reach, or pursuers that cannot reach the evader
+      (even all of them: then nobody can ever capture it): `WorldWarning`, since a
+      world built to test one rule alone may mean it.
     """
     if pure_maze:
         # The grid of a pure maze is its map, whatever the robots' size: a cell with walls
@@ -996,24 +996,23 @@ def _check_playable(check: _Checker, robots: list[RobotSpec], blocked: np.ndarra
     home = int(region(np.array([evader.start_m]))[0])
     why = (f"walled off from the evader's start on the {cell:g} m navigation grid (a passage "
            "narrower than the robots counts as a wall)")
-    for key, pts in (("pellets", pellets), ("power_pellets", power)):
-        away = np.flatnonzero(region(pts) != home)
-        if away.size:
-            k = int(away[0])
-            raise check.fail("arena", key, f"{'power ' if key == 'power_pellets' else ''}"
-                             f"pellet at ({pts[k, 0]:g}, {pts[k, 1]:g}) cannot be reached: "
-                             f"{why}" + (f"; so are {away.size - 1} more" if away.size > 1
-                                         else ""))
+    away = np.flatnonzero(region(pellets) != home)
+    if away.size:
+        k = int(away[0])
+        raise check.fail("arena", "pellets", f"pellet at ({pellets[k, 0]:g}, {pellets[k, 1]:g})"
+                         f" cannot be reached: {why}, so the board can never be cleared"
+                         + (f"; so are {away.size - 1} more" if away.size > 1 else ""))
+    cut_off = [f"power pellet at ({x:g}, {y:g})" for (x, y), g in
+               zip(power.tolist(), region(power), strict=True) if int(g) != home]
     pursuers = [r for r in robots if r.role == "pursuer"]
-    cut_off = [r for r, g in zip(pursuers, region(np.array([r.start_m for r in pursuers])),
-                                 strict=True) if int(g) != home]
-    if len(cut_off) == len(pursuers):
-        raise check.fail("pursuers", "starts", f"no pursuer can reach the evader: every start "
-                         f"is {why}")
+    starts = region(np.array([r.start_m for r in pursuers]))
+    cut_off += [r.name for r, g in zip(pursuers, starts, strict=True) if int(g) != home]
     if cut_off:
-        names = ", ".join(r.name for r in cut_off)
-        warnings.warn(str(check.fail("pursuers", "starts", f"{names} can never reach the "
-                                     f"evader: {why}")), WorldWarning, stacklevel=2)
+        table, key = (("arena", "power_pellets") if cut_off[0].startswith("power")
+                      else ("pursuers", "starts"))
+        warnings.warn(str(check.fail(table, key, f"{', '.join(cut_off)} can never reach or "
+                                     f"be reached by the evader: {why}")), WorldWarning,
+                      stacklevel=2)
 
 
 def clearance_m(arena: Arena, points_m: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ def test_a_world_warning_is_one_line_naming_the_command(tmp_path: Path,
     assert main(["run", str(world), "--episodes", "1", "--json"]) == 0
     err = capsys.readouterr().err
     assert err.startswith(f"robopursuit run: warning: {world}: [pursuers] starts: pursuer_1 "
-                          "can never reach the evader")
+                          "can never reach or be reached by the evader")
     assert "warnings.warn" not in err and len(err.strip().splitlines()) == 1
 
 

@@ -9,7 +9,10 @@ from robopursuit import Simulation
 from robopursuit.game import Game
 from robopursuit.world import parse_world
 
-# Two rooms: pellets at x = 2.5 and 3.5; a power pellet at 5.5 and a pursuer at 7.5.
+# Two rooms: pellets at x = 2.5 and 3.5; a power pellet at 5.5 and a pursuer at 7.5. The
+# rooms are walled off from each other on purpose (the tests place the robots), which the
+# world validation warns about.
+pytestmark = pytest.mark.filterwarnings("ignore::robopursuit.world.WorldWarning")
 WORLD = '''
 [arena]
 map = """

@@ -75,7 +75,8 @@ map = """
 def test_pellets_the_evader_cannot_reach_are_an_error() -> None:
     """A region walled off with pellets in it: the board could never be cleared."""
     with pytest.raises(WorldError, match=r"\[arena\] pellets: pellet at \(6.5, 1.5\) cannot "
-                                         r"be reached: walled off.*so are 1 more"):
+                                         r"be reached: walled off.*never be cleared; so are "
+                                         r"1 more"):
         parse_world(WALLED_OFF, "walled.toml")
 
 
@@ -89,13 +90,13 @@ def test_an_open_arena_split_by_a_wall_with_a_gap_narrower_than_the_robots() -> 
     assert parse_world(wide, "wide.toml").arena.pellets_m.tolist() == [[2.0, 8.0]]
 
 
-def test_a_pursuer_walled_off_from_the_evader_is_a_warning_and_all_of_them_an_error() -> None:
-    pen = WALLED_OFF.replace("%P..G%..%", "%P..G% G%")
-    with pytest.warns(UserWarning, match=r"\[pursuers\] starts: pursuer_1 can never reach"):
+def test_pursuers_or_power_pellets_walled_off_from_the_evader_are_a_warning() -> None:
+    """Playable (the board can be cleared), but maybe not meant: one warning naming them."""
+    pen = WALLED_OFF.replace("%P..G%..%", "%P..G%oG%")
+    with pytest.warns(UserWarning, match=r"pen.toml:.*\[arena\] power_pellets: power pellet "
+                                         r"at \(6.5, 1.5\), pursuer_1 can never reach"):
         world = parse_world(pen, "pen.toml")
     assert len(world.pursuer_indices) == 2
-    with pytest.raises(WorldError, match="no pursuer can reach the evader"):
-        parse_world(WALLED_OFF.replace("%P..G%..%", "%P...% G%"), "pen.toml")
 
 
 def test_a_robot_as_wide_as_the_mazes_passages_is_an_error() -> None:
