@@ -13,11 +13,13 @@ import json
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 from robopursuit import __version__
+from robopursuit.jobs import JobError, deferred_interrupts
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci
 from robopursuit.world import (
@@ -101,17 +103,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
     world = _world_with_options(args)
     base = world.seed if args.seed is None else args.seed
     sim = Simulation(world, seed=base)
-    results = []
-    with recorder_from_args(args, world) as recorder:
-        for k in range(args.episodes):
-            r = play_episode(sim, base + k, recorder)
-            results.append(r)
-            if args.json:
-                print(json.dumps(_episode_dict(r)), flush=True)
-            else:
-                print(f"episode {k + 1:3d}  seed {r.seed:<6d} {r.outcome:<9s} score "
-                      f"{r.score:8.1f}  steps {r.steps:5d}  pellets "
-                      f"{r.pellets_eaten}/{r.pellets_total}", flush=True)
+    results: list[EpisodeResult] = []
+    interrupted = False
+    try:
+        with recorder_from_args(args, world) as recorder:
+            for k in range(args.episodes):
+                r = play_episode(sim, base + k, recorder)
+                results.append(r)
+                if args.json:
+                    print(json.dumps(_episode_dict(r)), flush=True)
+                else:
+                    print(f"episode {k + 1:3d}  seed {r.seed:<6d} {r.outcome:<9s} score "
+                          f"{r.score:8.1f}  steps {r.steps:5d}  pellets "
+                          f"{r.pellets_eaten}/{r.pellets_total}", flush=True)
+    except KeyboardInterrupt:
+        if not results:
+            raise
+        interrupted = True  # the summary of the episodes played, then exit 130
     s = summarize(results)
     if args.json:
         print(json.dumps(s))
@@ -122,6 +130,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"{world.name}: {len(results)} episodes, score {s['score_mean']:.1f}{ci}, "
               f"capture rate {s['capture_rate']:.2f}, "
               f"mean time to capture " + (f"{ttc:.1f} s" if ttc is not None else "n/a"))
+    if interrupted:
+        raise KeyboardInterrupt
     return 0
 
 
@@ -170,7 +180,8 @@ def recorder_from_args(args: argparse.Namespace, world: World) -> Iterator[Recor
     try:
         yield recorder
     finally:
-        recorder.close()
+        with deferred_interrupts():  # a second Ctrl-C does not cut the file short
+            recorder.close()
         if path is not None:
             print(f"robopursuit {args.command}: recorded {recorder.steps_logged} steps of "
                   f"{recorder.episodes} episode(s) to {path}", file=sys.stderr)
@@ -299,12 +310,14 @@ def _parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
 
 
 def _experiment_call(fn: Callable[[], object]) -> object:
+    """`fn()`, with the experiments' and the job runner's input errors as `UsageError`."""
     from robopursuit.experiments import ExperimentError
+    from robopursuit.jobs import BackendError, OutputError
     from robopursuit.learning import WeightsError
 
     try:
         return fn()
-    except (ExperimentError, WeightsError) as exc:
+    except (ExperimentError, WeightsError, OutputError, BackendError) as exc:
         raise UsageError(str(exc)) from None
 
 
@@ -430,8 +443,9 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("experiment", help="the paper's experiments (phase1|phase2|phase3) and "
                        "the estimator ablation", description="Train and evaluate every "
-                       "controller pairing of an experiment for K seeds in a process pool; "
-                       "writes summary.json, results.md and learning-curve PNGs in --out.")
+                       "controller pairing of an experiment for K seeds, in a local process "
+                       "pool or on Ray; writes summary.json, results.md and learning-curve "
+                       "PNGs in --out, and each job's files under --out/jobs as it finishes.")
     p.add_argument("kind", choices=EXPERIMENTS)
     _add_world_argument(p)
     p.add_argument("--seeds", type=_positive_int, default=5, help="seeds (default 5)")
@@ -440,24 +454,74 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--eval-episodes", type=_positive_int, default=20,
                    help="evaluation episodes per seed and controller (default 20)")
     p.add_argument("--first-seed", type=_natural_int, default=0, help="first job seed")
-    p.add_argument("--workers", type=_positive_int, default=2,
-                   help="worker processes (default 2)")
     p.add_argument("--out", help="output directory (default runs/{world}__{kind}__{seed}__"
                    "{time})")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_runner_options(p)
     _add_overrides(p)
+
+
+def _add_runner_options(p: argparse.ArgumentParser) -> None:
+    """Where and how the jobs of `experiment` and `sweep` run (see robopursuit.jobs)."""
+    from robopursuit.jobs import RAY_CONNECT_TIMEOUT_S
+
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine (default); ray: Ray tasks")
+    p.add_argument("--address", default=None, metavar="HOST:PORT",
+                   help="Ray cluster to run on (default: start a local Ray instance); an "
+                        f"address that does not answer in {RAY_CONNECT_TIMEOUT_S:g} s is "
+                        "an error")
+    p.add_argument("--workers", type=_positive_int, default=2,
+                   help="processes of the local backend (default 2)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the interrupted run in --out (finished jobs are not redone)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite the results of an earlier run in --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _check_runner_options(args: argparse.Namespace) -> None:
+    if args.address and args.backend != "ray":
+        raise UsageError("--address goes with --backend ray")
+    if args.resume and args.force:
+        raise UsageError("--resume continues the run in --out, --force replaces it: choose one")
+    if args.resume and not args.out:
+        raise UsageError("--resume needs the --out directory of the run to continue")
+
+
+#: Options that say where or how a run goes, not what it computes: left out of the
+#: command a results.md shows, so every backend (and a resumed run) shows the same one.
+RUNNER_FLAGS = ("--resume", "--force")
+RUNNER_OPTIONS = ("--backend", "--address")
+
+
+def recorded_command(argv: Sequence[str]) -> str:
+    """``robopursuit ARGS`` of this run without the runner's options (`RUNNER_FLAGS`,
+    `RUNNER_OPTIONS`): the command that reproduces its results."""
+    kept: list[str] = []
+    skip = False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg in RUNNER_FLAGS or (arg.split("=", 1)[0] in RUNNER_OPTIONS and "=" in arg):
+            pass
+        elif arg in RUNNER_OPTIONS:
+            skip = True
+        else:
+            kept.append(arg)
+    return "robopursuit " + " ".join(kept) if kept else ""
 
 
 def _cmd_experiment(args: argparse.Namespace) -> int:
     from robopursuit.experiments import run_experiment, run_name
 
+    _check_runner_options(args)
     out = args.out or f"runs/{run_name(args.world, args.kind, args.first_seed)}"
-    command = "robopursuit " + " ".join(sys.argv[1:]) if sys.argv[1:] else ""
     summary = _experiment_call(lambda: run_experiment(
         args.kind, args.world, args.seeds, args.episodes, out, workers=args.workers,
         eval_episodes=args.eval_episodes, first_seed=args.first_seed,
         overrides=_parse_overrides(args.overrides), estimator=args.estimator,
-        progress=not args.no_progress, command=command))
+        progress=not args.no_progress, command=recorded_command(sys.argv[1:]),
+        backend=args.backend, address=args.address, resume=args.resume, force=args.force))
     print(f"{out}/results.md")
     rows = {k: {"score_mean": v["score_mean"], "ci95_seeds": v["score_ci95_seeds"],
                 "capture_rate": v["capture_rate"]}
@@ -476,12 +540,7 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     p.add_argument("spec", help="sweep file (TOML with [sweep] and [grid]; see sweeps/)")
     p.add_argument("--out", default=None,
                    help="output directory (default runs/sweep__<name>__<time>)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local: a process pool on this machine (default); ray: Ray tasks")
-    p.add_argument("--address", default=None,
-                   help="Ray cluster address (default: start a local Ray instance)")
-    p.add_argument("--workers", type=_positive_int, default=2,
-                   help="processes of the local backend (default 2)")
+    _add_runner_options(p)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -489,17 +548,19 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     from robopursuit.sweep import SweepError, load_sweep, run_sweep, sweep_markdown
 
-    if args.address and args.backend != "ray":
-        raise UsageError("--address goes with --backend ray")
+    _check_runner_options(args)
     try:
         sweep = load_sweep(args.spec)
-        out = args.out or f"runs/sweep__{sweep.name}__{time.strftime('%Y%m%d-%H%M%S')}"
-        summary = run_sweep(sweep, args.backend, args.address, args.workers, out)
     except SweepError as exc:
         raise UsageError(str(exc)) from None
-    print(sweep_markdown(summary), end="")
-    print(f"{summary['jobs']} jobs on {summary['backend']} in {summary['wall_s']:.1f} s; "
-          f"results in {out}/ (summary.json, results.md, sweep.png)")
+    out = args.out or f"runs/sweep__{sweep.name}__{time.strftime('%Y%m%d-%H%M%S')}"
+    summary = _experiment_call(lambda: run_sweep(
+        sweep, args.backend, args.address, args.workers, out, progress=not args.no_progress,
+        resume=args.resume, force=args.force))
+    print(sweep_markdown(summary), end="")  # type: ignore[arg-type]
+    print(f"{summary['jobs']} jobs on {summary['backend']} in "  # type: ignore[index]
+          f"{summary['wall_s']:.1f} s; results in {out}/ "  # type: ignore[index]
+          "(summary.json, results.md, sweep.png)")
     return 0
 
 
@@ -604,17 +665,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `robopursuit` console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.command is None:
-        args = parser.parse_args(["run", *(argv or [])])
+    command = "robopursuit"
     try:
+        if threading.current_thread() is threading.main_thread():
+            # From here on Ctrl-C is a KeyboardInterrupt (see robopursuit/__init__.py).
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if args.command is None:
+            args = parser.parse_args(["run", *(argv or [])])
+        command = f"robopursuit {args.command}"
         return COMMANDS[args.command][1](args)
     except (WorldError, UsageError) as exc:
-        print(f"robopursuit {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{command}: error: {exc}", file=sys.stderr)
         return 2
+    except JobError as exc:
+        print(f"{command}: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
-        print(f"robopursuit {args.command}: interrupted", file=sys.stderr)
+        if threading.current_thread() is threading.main_thread():
+            # Everything is stopped and saved: a second Ctrl-C has nothing left to cut short.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        print(f"{command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         # The reader went away (`robopursuit worlds | head`): stop quietly, as Unix tools

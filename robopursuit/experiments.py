@@ -12,9 +12,11 @@ API (stable; issue 7 runs `run_job` on Ray):
 * ``evaluate_run(run_dir, episodes)``: the ``evaluate`` command.
 * Both take an optional `Recorder` (``--record``): the episodes `is_recorded` picks are
   played through it, the others as usual; what is learned and measured is the same.
-* ``run_experiment(kind, world, seeds, episodes, out_dir, workers)``: ``phase1``,
-  ``phase2``, ``phase3`` and the estimator ``ablation``: jobs in a local process pool,
-  then ``summary.json``, ``results.md``, learning-curve PNGs and Welch tests.
+* ``run_experiment(kind, world, seeds, episodes, out_dir, workers, backend=...)``:
+  ``phase1``, ``phase2``, ``phase3`` and the estimator ``ablation``: jobs through
+  `robopursuit.jobs` (a local process pool or Ray, each job's result saved as it
+  finishes, ``resume=True`` to continue), then ``summary.json``, ``results.md``,
+  learning-curve PNGs and Welch tests.
 
 Seeds. Job seed s trains on episode seeds ``s·SEED_STRIDE + k`` and evaluates on
 ``s·SEED_STRIDE + EVAL_SEED_OFFSET + k``: evaluation seeds are never trained on, and every
@@ -35,12 +37,10 @@ import csv
 import io
 import json
 import math
-import multiprocessing
 import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -48,6 +48,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from robopursuit.controllers import Controller, ControllerContext
+from robopursuit.jobs import Job, results_folder, run_jobs
 from robopursuit.learning import (
     BehaviorController,
     LearnerTeam,
@@ -57,8 +58,8 @@ from robopursuit.learning import (
 )
 from robopursuit.navigation import NavigationGrid
 from robopursuit.simulation import EpisodeResult, Simulation
-from robopursuit.stats import mean_ci, welch_test
-from robopursuit.world import Role, World, WorldError, load_world
+from robopursuit.stats import mean_ci, strict_json, welch_test
+from robopursuit.world import Role, World, WorldError, load_world, parse_world, resolve_world_path
 
 if TYPE_CHECKING:  # rerun is imported only by a caller that records
     from robopursuit.recording import Recorder
@@ -122,12 +123,36 @@ def job_config(name: str, world: str, *, pursuers: str = "directional", evader: 
 
 
 def build_world(config: Mapping[str, Any]) -> World:
-    """The config's world with its overrides (and estimator) applied."""
-    world = load_world(config["world"])
+    """The config's world with its overrides (and estimator) applied.
+
+    The world is read from ``config["world_text"]`` when the config carries it (see
+    `portable_config`), else from ``config["world"]`` (a bundled name or a path).
+    """
+    if config.get("world_text") is not None:
+        world = parse_world(config["world_text"], config["world_source"],
+                            default_name=config["world_name"])
+    else:
+        world = load_world(config["world"])
     overrides = {t: dict(v) for t, v in (config.get("overrides") or {}).items()}
     if config.get("estimator"):
         overrides.setdefault("estimation", {})["method"] = config["estimator"]
     return world.with_overrides(**overrides) if overrides else world
+
+
+def portable_config(config: Mapping[str, Any]) -> dict[str, Any]:
+    """`config` with its world file's content in it (``world_text``, with the file's name
+    as ``world_source`` and ``world_name``): a job that runs on another machine (a Ray
+    node) needs no file of this one, and builds the very same world.
+
+    Raises:
+        WorldError: the world file cannot be read.
+    """
+    path = resolve_world_path(config["world"])
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise WorldError(str(path), "", f"cannot read the file ({exc})") from None
+    return {**config, "world_text": text, "world_source": str(path), "world_name": path.stem}
 
 
 def learning_roles(config: Mapping[str, Any]) -> tuple[Role, ...]:
@@ -290,7 +315,7 @@ def run_job(config: dict, seed: int) -> dict:
            "eval": results, "weights": {r: t.to_dict() for r, t in teams.items()},
            "wall_s": time.perf_counter() - start}
     if config.get("out"):
-        _write_job(Path(config["out"]), config, out)
+        write_job_files(Path(config["out"]), config, out)
     return out
 
 
@@ -308,7 +333,9 @@ def _probe(world: World, teams: Mapping[Role, LearnerTeam], episode: int, episod
     return rows
 
 
-def _write_job(path: Path, config: Mapping[str, Any], result: Mapping[str, Any]) -> None:
+def write_job_files(path: Path, config: Mapping[str, Any], result: Mapping[str, Any]) -> None:
+    """A job's files in `path`: config.json, metrics.csv, weights_<role>.json and
+    evaluation.csv (those it has)."""
     path.mkdir(parents=True, exist_ok=True)
     write_json_atomic(path / "config.json", dict(config))
     if result["train"]:
@@ -749,86 +776,71 @@ def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: st
                    workers: int = 2, eval_episodes: int = 20, first_seed: int = 0,
                    overrides: Mapping[str, Mapping[str, Any]] | None = None,
                    estimator: str | None = None, progress: bool = True,
-                   command: str = "") -> dict[str, Any]:
-    """Run an experiment's jobs (configs × seeds) in a process pool and write the results.
+                   command: str = "", backend: str = "local", address: str | None = None,
+                   resume: bool = False, force: bool = False) -> dict[str, Any]:
+    """Run an experiment's jobs (configs × seeds) and write the results.
 
-    Writes in `out_dir`: ``jobs/<config>__<seed>/`` (each job's files), ``summary.json``,
-    ``results.md``, ``learning_curve*.png``.
+    Writes in `out_dir`: ``experiment.json`` (the request, first), ``jobs/<config>__<seed>/``
+    (each job's files and ``result.json``, as the job finishes), then ``summary.json``,
+    ``results.md``, ``learning_curve*.png``. The results are the same on every backend.
+
+    Args:
+        backend, workers, address: where the jobs run (see `jobs.run_jobs`).
+        resume: continue the interrupted experiment in `out_dir` (finished jobs are not
+            run again); force: overwrite the results of an earlier one.
 
     Returns:
         The summary (also in ``summary.json``).
-    """
-    from tqdm import tqdm
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    Raises:
+        OutputError: `out_dir` cannot be used; BackendError; JobError: a job failed.
+    """
     configs = experiment_configs(kind, world, episodes, eval_episodes, overrides, estimator)
-    jobs = []
-    for cfg in configs:
-        for s in range(first_seed, first_seed + seeds):
-            c = dict(cfg)
-            c["out"] = str(out / "jobs" / f"{_slug(cfg['name'])}__{s}")
-            jobs.append((c, s))
+    jobs = [Job(f"{slug(cfg['name'])}__{s}", portable_config(cfg), s)
+            for cfg in configs for s in range(first_seed, first_seed + seeds)]
     # Long (training) jobs first, so the pool does not end waiting on one of them.
-    jobs.sort(key=lambda j: -j[0]["train_episodes"])
-    write_json_atomic(out / "experiment.json", {
-        "kind": kind, "world": world, "seeds": seeds, "first_seed": first_seed,
-        "episodes": episodes, "eval_episodes": eval_episodes, "workers": workers,
-        "overrides": overrides or {}, "estimator": estimator, "command": command,
-        "configs": configs})
-    results: list[dict[str, Any]] = []
-    start = time.perf_counter()
-    bar = tqdm(total=len(jobs), file=sys.stderr, disable=not progress,
-               desc=f"{kind} {Path(world).stem}", unit="job", dynamic_ncols=True)
-    try:
-        if workers <= 1:
-            for cfg, s in jobs:
-                results.append(run_job(cfg, s))
-                bar.update(1)
-        else:
-            ctx = multiprocessing.get_context("spawn")  # no fork of a numba-threaded parent
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                futures = {pool.submit(_job_in_worker, cfg, s): (cfg["name"], s)
-                           for cfg, s in jobs}
-                for fut in as_completed(futures):
-                    status, value = fut.result()
-                    if status != "ok":
-                        for other in futures:
-                            other.cancel()
-                        name, s = futures[fut]
-                        raise ExperimentError(f"job {name!r} seed {s} failed: {value}")
-                    results.append(value)
-                    bar.update(1)
-    finally:
-        bar.close()
-    wall = time.perf_counter() - start
-    summary = summarize_experiment(kind, world, results, configs, wall, workers, command)
-    write_json_atomic(out / "summary.json", summary)
-    (out / "results.md").write_text(results_markdown(summary), encoding="utf-8")
-    plot_learning_curves(summary, results, out)
+    jobs.sort(key=lambda j: -j.config["train_episodes"])
+    request = {"kind": kind, "world": world, "seeds": seeds, "first_seed": first_seed,
+               "episodes": episodes, "eval_episodes": eval_episodes, "workers": workers,
+               "backend": backend, "address": address, "overrides": overrides or {},
+               "estimator": estimator, "command": command, "configs": configs}
+    out = Path(out_dir)
+    with results_folder(out, request, request_file="experiment.json", resume=resume,
+                        force=force, same=EXPERIMENT_IDENTITY) as store:
+        start = time.perf_counter()
+        results = run_jobs(jobs, run_job, backend=backend, workers=workers, address=address,
+                           store=store, progress=progress,
+                           on_result=lambda job, r: write_job_files(
+                               store.root / job.key, job_file_config(job.config), r),
+                           desc=f"{kind} {Path(world).stem}")
+        wall = time.perf_counter() - start
+        summary = summarize_experiment(kind, world, results, configs, wall,
+                                       workers if backend == "local" else None, command)
+        write_json_atomic(out / "summary.json", summary)
+        (out / "results.md").write_text(results_markdown(summary), encoding="utf-8")
+        plot_learning_curves(summary, results, out)
     return summary
 
 
-def _job_in_worker(config: dict, seed: int) -> tuple[str, Any]:
-    """`run_job` for a pool worker: errors come back as text (not every exception type
-    survives pickling back to the parent, and a broken pool hides the cause)."""
-    try:
-        return "ok", run_job(config, seed)
-    except (WorldError, WeightsError, ExperimentError, ValueError) as exc:
-        return "error", f"{type(exc).__name__}: {exc}"
-    except Exception:  # a bug: keep the whole traceback for the report
-        import traceback
-
-        return "error", traceback.format_exc()
+#: Keys of experiment.json that a resumed experiment must share with the interrupted one.
+EXPERIMENT_IDENTITY = ("kind", "world", "seeds", "first_seed", "episodes", "eval_episodes",
+                       "overrides", "estimator", "configs")
 
 
-def _slug(name: str) -> str:
+def job_file_config(config: Mapping[str, Any]) -> dict[str, Any]:
+    """A job's config as its ``config.json`` shows it (without the world file's text)."""
+    return {k: v for k, v in config.items()
+            if k not in ("world_text", "world_source", "world_name", "out")}
+
+
+def slug(name: str) -> str:
+    """`name` as a file name: letters, digits and ``-_.`` kept, anything else ``-``."""
     return "".join(c if c.isalnum() or c in "-_." else "-" for c in name).strip("-")
 
 
 def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, Any]],
-                         configs: Sequence[Mapping[str, Any]], wall_s: float, workers: int,
-                         command: str = "") -> dict[str, Any]:
+                         configs: Sequence[Mapping[str, Any]], wall_s: float,
+                         workers: int | None, command: str = "") -> dict[str, Any]:
     """Per evaluated pairing: score mean ± 95 % CI over seeds (each seed's mean over its
     evaluation episodes is one sample) and over all episodes, capture rate, time to
     capture; Welch's t of the learned pairing against each other one."""
@@ -869,10 +881,12 @@ def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, A
                 "p_episodes": _welch(a["scores"], b["scores"]),
                 "p_seeds": _welch(a["seed_means"], b["seed_means"]),
                 "ci_apart": _ci_apart(a, b)}
-    return {"kind": kind, "world": world, "command": command, "wall_s": wall_s,
-            "workers": workers, "training_wall_s": {k: v for k, v in train_wall.items()},
-            "rows": rows, "welch": tests,
-            "configs": [{k: v for k, v in c.items() if k != "out"} for c in configs]}
+    # strict JSON: a CI of one seed is null, not NaN
+    return strict_json({"kind": kind, "world": world, "command": command, "wall_s": wall_s,
+                        "workers": workers, "training_wall_s": dict(train_wall),
+                        "rows": rows, "welch": tests,
+                        "configs": [{k: v for k, v in c.items() if k != "out"}
+                                    for c in configs]})
 
 
 def _welch(a: Sequence[float], b: Sequence[float]) -> float | None:
@@ -913,9 +927,9 @@ def _ablation_markdown(summary: Mapping[str, Any]) -> list[str]:
             if est == "truth":
                 learned, base = rows.get("truth ×1"), rows.get("directional truth ×1")
             cells.append("–" if learned is None else
-                         f"{learned['score_mean']:.1f} ± {_fmt(learned['score_ci95_seeds'])}")
+                         _pm(learned["score_mean"], learned["score_ci95_seeds"]))
             cells.append("–" if base is None else
-                         f"{base['score_mean']:.1f} ± {_fmt(base['score_ci95_seeds'])}")
+                         _pm(base["score_mean"], base["score_ci95_seeds"]))
             if learned is None or truth is None or truth["score_mean"] == 0:
                 cells.append("–")
             else:
@@ -945,8 +959,10 @@ def results_markdown(summary: Mapping[str, Any]) -> str:
               "|---|---|---|---|---|"]
     for label, r in sorted(rows.items(), key=lambda kv: kv[1]["score_mean"]):
         ttc = "–" if r["time_to_capture_s"] is None else f"{r['time_to_capture_s']:.1f}"
-        lines.append(f"| {label} | {r['score_mean']:.1f} ± {_fmt(r['score_ci95_seeds'])} | "
-                     f"± {_fmt(r['score_ci95_episodes'])} | {r['capture_rate']:.2f} | {ttc} |")
+        ci_eps = _fmt(r["score_ci95_episodes"])
+        lines.append(f"| {label} | {_pm(r['score_mean'], r['score_ci95_seeds'])} | "
+                     f"{'–' if ci_eps is None else '± ' + ci_eps} | {r['capture_rate']:.2f} | "
+                     f"{ttc} |")
     if summary["kind"] == "ablation":
         lines += _ablation_markdown(summary)
     for lab, tests in summary["welch"].items():
@@ -960,13 +976,21 @@ def results_markdown(summary: Mapping[str, Any]) -> str:
         lines += ["", "Training wall time per job (s): " + ", ".join(
             f"{k}: {np.mean(v):.0f} (max {max(v):.0f})"
             for k, v in summary["training_wall_s"].items())]
-    lines += ["", f"Whole experiment: {summary['wall_s']:.0f} s with {summary['workers']} "
-              "worker(s)."]
+    where = ("on Ray" if summary["workers"] is None else
+             f"with {summary['workers']} worker(s)")
+    lines += ["", f"Whole experiment: {summary['wall_s']:.0f} s {where}."]
     return "\n".join(lines) + "\n"
 
 
-def _fmt(x: float | None) -> str:
-    return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
+def _fmt(x: float | None) -> str | None:
+    """`x` to one decimal; None when there is no value (a CI of one sample)."""
+    return None if x is None or not math.isfinite(x) else f"{x:.1f}"
+
+
+def _pm(mean: float, half: float | None) -> str:
+    """``mean ± half``, or the mean alone when there is no interval (one seed)."""
+    text = _fmt(half)
+    return f"{mean:.1f}" if text is None else f"{mean:.1f} ± {text}"
 
 
 def _fmtp(p: float | None) -> str:
@@ -1032,7 +1056,7 @@ def plot_learning_curves(summary: Mapping[str, Any], results: Sequence[Mapping[s
                      f"{len(runs)} seeds, block mean of {block}")
         ax.legend(fontsize=7, loc="best")
         fig.tight_layout()
-        path = out / f"learning_curve_{_slug(name)}.png"
+        path = out / f"learning_curve_{slug(name)}.png"
         fig.savefig(path, dpi=120)
         plt.close(fig)
         written.append(path)
@@ -1056,7 +1080,7 @@ def plot_learning_curves(summary: Mapping[str, Any], results: Sequence[Mapping[s
                          f"{len(probe_runs)} seeds")
             ax.legend(fontsize=7)
             fig.tight_layout()
-            path = out / f"probes_{_slug(name)}.png"
+            path = out / f"probes_{slug(name)}.png"
             fig.savefig(path, dpi=120)
             plt.close(fig)
             written.append(path)
@@ -1108,11 +1132,15 @@ __all__ = [
     "experiment_configs",
     "is_recorded",
     "job_config",
+    "job_file_config",
     "load_run",
+    "portable_config",
     "run_experiment",
     "run_job",
     "run_name",
+    "slug",
     "summarize_experiment",
     "train_config",
     "train_run",
+    "write_job_files",
 ]

@@ -3,8 +3,10 @@ tests of difference (scipy does the distributions)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -49,3 +51,15 @@ def welch_test(a: Sequence[float], b: Sequence[float]) -> float:
     """Two-sided p-value of Welch's t-test that the means of `a` and `b` differ."""
     result = stats.ttest_ind(np.asarray(a, float), np.asarray(b, float), equal_var=False)
     return float(result.pvalue)
+
+
+def strict_json(value: Any) -> Any:
+    """`value` with every non-finite float (a CI of one sample, a mean of nothing) replaced
+    by None: ``null`` in JSON, which has no NaN. Dicts, lists and tuples are walked."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [strict_json(v) for v in value]
+    return value

@@ -26,22 +26,27 @@ give identical results for the same seeds. Ray is an optional extra
 from __future__ import annotations
 
 import itertools
-import json
-import multiprocessing
-import sys
 import time
 import tomllib
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robopursuit.experiments import build_world, job_config, run_job
-from robopursuit.stats import mean_ci
-from robopursuit.world import SCHEMA, WorldError
-
-BACKENDS = ("local", "ray")
+from robopursuit.controllers import EVADER_FACTORIES, PURSUER_FACTORIES
+from robopursuit.experiments import (
+    build_world,
+    job_config,
+    job_file_config,
+    portable_config,
+    run_job,
+    slug,
+    write_job_files,
+)
+from robopursuit.jobs import Job, results_folder, run_jobs
+from robopursuit.learning import write_json_atomic
+from robopursuit.stats import mean_ci, strict_json
+from robopursuit.world import SCHEMA, WorldError, load_world
 
 #: The `[sweep]` table: key → (default, kind, meaning). `None` default: required.
 SWEEP_KEYS: dict[str, tuple[Any, type, str]] = {
@@ -52,7 +57,7 @@ SWEEP_KEYS: dict[str, tuple[Any, type, str]] = {
     "pursuers": ("directional", str, "pursuer controller spec (learning: trained first)"),
     "evader": ("greedy", str, "evader controller spec"),
     "train_episodes": (0, int, "training episodes per job (when a role is `learning`)"),
-    "eval_episodes": (10, int, "evaluation episodes per job"),
+    "eval_episodes": (10, int, "evaluation episodes per job (>= 1)"),
 }
 
 
@@ -131,11 +136,24 @@ def load_sweep(path: str | Path) -> Sweep:
             raise SweepError(f"{path}: [sweep] {key}: expected "
                              f"{'a whole number >= 0' if kind is int else 'a string'}, got {v!r}")
         values[key] = v
-    if values["seeds"] < 1:
-        raise SweepError(f"{path}: [sweep] seeds: expected a whole number >= 1")
+    for key in ("seeds", "eval_episodes"):  # no seed or no episode: nothing to summarize
+        if values[key] < 1:
+            raise SweepError(f"{path}: [sweep] {key}: expected a whole number >= 1, got "
+                             f"{values[key]}")
     world = values["world"]
     if world.endswith(".toml") and not Path(world).is_absolute():
         world = str((path.parent / world).resolve())
+    try:
+        base = load_world(world)
+    except WorldError as exc:
+        raise SweepError(f"{path}: [sweep] world: {exc}") from None
+    for key, role in (("pursuers", "pursuer"), ("evader", "evader")):
+        registry = PURSUER_FACTORIES if role == "pursuer" else EVADER_FACTORIES
+        known = [*registry, *(f"behavior:{b}"
+                              for b in [*base.params["behaviors"][role], "uniform"])]
+        if values[key] not in known:
+            raise SweepError(f"{path}: [sweep] {key}: unknown controller {values[key]!r}; "
+                             f"known: {', '.join(known)}")
     grid: dict[str, tuple[Any, ...]] = {}
     for dotted, options in data.get("grid", {}).items():
         table_name, _, key = dotted.rpartition(".")
@@ -157,90 +175,62 @@ def load_sweep(path: str | Path) -> Sweep:
     return sweep
 
 
-# -- backends -----------------------------------------------------------------------------
-
-Progress = Callable[[int], None]
-
-
-def run_local(jobs: Sequence[tuple[dict, int]], workers: int, progress: Progress
-              ) -> list[dict]:
-    """The jobs in a local process pool (in this process when `workers` is 1)."""
-    if workers <= 1:
-        results = []
-        for config, seed in jobs:
-            results.append(run_job(config, seed))
-            progress(1)
-        return results
-    ctx = multiprocessing.get_context("spawn")  # no fork of a parent that has threads
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(run_job, config, seed) for config, seed in jobs]
-        results = []
-        for fut in futures:
-            results.append(fut.result())
-            progress(1)
-        return results
+def sweep_jobs(sweep: Sweep) -> list[Job]:
+    """The sweep's jobs for the runner: key ``<grid point>__<seed>``, world content in."""
+    return [Job(f"{slug(config['name'])}__{seed}", portable_config(config), seed)
+            for config, seed in sweep.jobs()]
 
 
-def run_ray(jobs: Sequence[tuple[dict, int]], address: str | None, progress: Progress
-            ) -> list[dict]:
-    """The same jobs as Ray tasks: on the cluster at `address`, or a local Ray instance."""
-    try:
-        import ray
-    except ImportError:
-        raise SweepError('the ray backend needs Ray: pip install "robopursuit[ray]"') from None
-    started_here = not ray.is_initialized()
-    if started_here:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                 ignore_reinit_error=True)
-    try:
-        task = ray.remote(run_job)
-        pending = [task.remote(config, seed) for config, seed in jobs]
-        order = {ref: k for k, ref in enumerate(pending)}
-        results: list[dict | None] = [None] * len(pending)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            for ref in done:
-                results[order[ref]] = ray.get(ref)
-                progress(1)
-        return [r for r in results if r is not None]
-    finally:
-        if started_here:
-            ray.shutdown()
+#: Keys of sweep.json that a resumed sweep must share with the interrupted one.
+SWEEP_IDENTITY = ("world", "seeds", "pursuers", "evader", "train_episodes", "eval_episodes",
+                  "grid")
 
 
 def run_sweep(sweep: Sweep, backend: str = "local", address: str | None = None,
-              workers: int = 2, out_dir: str | Path | None = None, progress: bool = True
-              ) -> dict[str, Any]:
+              workers: int = 2, out_dir: str | Path | None = None, progress: bool = True,
+              resume: bool = False, force: bool = False) -> dict[str, Any]:
     """Run every job of the sweep and summarize the grid.
 
-    Returns:
-        The summary (also written to ``out_dir/summary.json`` with ``results.md`` and a
-        plot ``sweep.png`` when `out_dir` is given).
-    """
-    from tqdm import tqdm
+    With `out_dir`, the folder is prepared before any work (`jobs.results_folder`: a
+    fresh run needs a new or empty folder, or `force`; `resume` continues an interrupted
+    sweep), each job's result is saved in ``jobs/`` as it finishes, and the summary goes
+    to ``summary.json``, ``results.md`` and the plot ``sweep.png``.
 
-    if backend not in BACKENDS:
-        raise SweepError(f"unknown backend {backend!r}; backends are {', '.join(BACKENDS)}")
-    jobs = sweep.jobs()
-    bar = tqdm(total=len(jobs), file=sys.stderr, disable=not progress, unit="job",
-               desc=f"sweep {sweep.name}", dynamic_ncols=True)
-    start = time.perf_counter()
-    try:
-        if backend == "ray":
-            results = run_ray(jobs, address, bar.update)
-        else:
-            results = run_local(jobs, workers, bar.update)
-    finally:
-        bar.close()
-    summary = summarize_sweep(sweep, results)
-    summary.update(backend=backend, wall_s=time.perf_counter() - start, jobs=len(jobs))
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
+    Returns:
+        The summary.
+
+    Raises:
+        OutputError, BackendError, JobError (see `jobs.run_jobs`).
+    """
+    jobs = sweep_jobs(sweep)
+    desc = f"sweep {sweep.name}"
+    if out_dir is None:
+        start = time.perf_counter()
+        results = run_jobs(jobs, run_job, backend=backend, workers=workers, address=address,
+                           progress=progress, desc=desc)
+        return _summary(sweep, results, backend, time.perf_counter() - start)
+    out = Path(out_dir)
+    request = {**sweep_request(sweep), "backend": backend, "address": address,
+               "workers": workers}
+    with results_folder(out, request, request_file="sweep.json", resume=resume, force=force,
+                        same=SWEEP_IDENTITY) as store:
+        start = time.perf_counter()
+        results = run_jobs(jobs, run_job, backend=backend, workers=workers, address=address,
+                           store=store, progress=progress, desc=desc,
+                           on_result=lambda job, r: write_job_files(
+                               store.root / job.key, job_file_config(job.config), r))
+        summary = _summary(sweep, results, backend, time.perf_counter() - start)
+        write_json_atomic(out / "summary.json", summary)
         (out / "results.md").write_text(sweep_markdown(summary), encoding="utf-8")
         plot_sweep(summary, out / "sweep.png")
     return summary
+
+
+def _summary(sweep: Sweep, results: Sequence[Mapping[str, Any]], backend: str, wall_s: float
+             ) -> dict[str, Any]:
+    summary = summarize_sweep(sweep, results)
+    summary.update(backend=backend, wall_s=wall_s, jobs=len(results))
+    return strict_json(summary)  # a CI of one episode is null, not NaN
 
 
 def _episodes(result: Mapping[str, Any]) -> Iterator[Mapping[str, Any]]:
@@ -265,10 +255,15 @@ def summarize_sweep(sweep: Sweep, results: Sequence[Mapping[str, Any]]) -> dict[
                      "time_to_capture_s": sum(captured) / len(captured) if captured else None,
                      "seed_means": [mean_ci([e["score"] for e in _episodes(r)]).mean
                                     for r in mine]})
+    return {**sweep_request(sweep), "rows": rows}
+
+
+def sweep_request(sweep: Sweep) -> dict[str, Any]:
+    """What the sweep runs: its file, world, seeds, controllers, budgets and grid."""
     return {"name": sweep.name, "source": sweep.source, "world": sweep.world,
             "seeds": list(sweep.seeds), "pursuers": sweep.pursuers, "evader": sweep.evader,
             "train_episodes": sweep.train_episodes, "eval_episodes": sweep.eval_episodes,
-            "grid": {k: list(v) for k, v in sweep.grid.items()}, "rows": rows}
+            "grid": {k: list(v) for k, v in sweep.grid.items()}}
 
 
 def sweep_markdown(summary: Mapping[str, Any]) -> str:
