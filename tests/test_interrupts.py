@@ -1,0 +1,189 @@
+"""Ctrl-C, as a terminal sends it (SIGINT to the whole process group), at several moments
+of the commands: a prompt exit 130 without a traceback, no process left running (pool
+workers, Ray's processes), and a state that ``--resume`` completes without redoing
+finished jobs."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import psutil
+import pytest
+
+CLI = [sys.executable, "-m", "robopursuit"]
+#: A generous bound on how long an interrupted command takes to exit (tests never time
+#: anything more closely: the machine is shared).
+EXIT_TIMEOUT_S = 30.0
+
+
+@dataclass
+class Interrupted:
+    returncode: int
+    stdout: str
+    stderr: str
+    left_running: list[str]
+
+
+def interrupt(args: list[str], cwd: Path, when: Callable[[subprocess.Popen], bool],
+              presses: int = 1, cli: list[str] = CLI) -> Interrupted:
+    """Start ``robopursuit ARGS`` in `cwd` (its stdout goes to ``cwd/stdout.txt``), wait
+    for `when`, press Ctrl-C `presses` times (0.3 s apart), and report how it ended and
+    which of its processes outlived it."""
+    stdout = cwd / "stdout.txt"
+    with stdout.open("w") as sink:
+        proc = subprocess.Popen([*cli, *args], cwd=cwd, stdout=sink, stderr=subprocess.PIPE,
+                                text=True, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while not when(proc):
+        assert proc.poll() is None, f"ended before the moment: {proc.communicate()}"
+        assert time.monotonic() < deadline, "the moment never came"
+        time.sleep(0.05)
+    kids = psutil.Process(proc.pid).children(recursive=True)
+    for k in range(presses):
+        if k:
+            time.sleep(0.3)
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+        except ProcessLookupError:
+            break
+    try:
+        _, err = proc.communicate(timeout=EXIT_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        _, err = proc.communicate()
+        pytest.fail(f"no exit within {EXIT_TIMEOUT_S} s of Ctrl-C: {err}")
+    left = []
+    time.sleep(0.5)  # what was signalled to end has had time to end
+    for kid in kids:
+        try:
+            if kid.status() != psutil.STATUS_ZOMBIE:
+                left.append(" ".join(kid.cmdline()) or kid.name())
+                kid.kill()
+        except psutil.NoSuchProcess:
+            pass
+    return Interrupted(proc.returncode, stdout.read_text(), err, left)
+
+
+def importing(proc: subprocess.Popen) -> bool:
+    """The package is importing (numpy is loaded: robopursuit's imports have begun)."""
+    try:
+        return "numpy" in Path(f"/proc/{proc.pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+def results_in(folder: Path, n: int = 1) -> Callable[[subprocess.Popen], bool]:
+    """At least `n` jobs have saved their result."""
+    return lambda proc: len(list(folder.glob("jobs/*/result.json"))) >= n
+
+
+def workers_started(n: int) -> Callable[[subprocess.Popen], bool]:
+    def check(proc: subprocess.Popen) -> bool:
+        try:
+            kids = psutil.Process(proc.pid).children()
+        except psutil.NoSuchProcess:
+            return False
+        return sum("resource_tracker" not in " ".join(k.cmdline()) for k in kids) >= n
+    return check
+
+
+def assert_clean(result: Interrupted) -> None:
+    assert result.returncode == 130, result.stderr
+    assert "Traceback" not in result.stderr and "interrupted" in result.stderr
+    assert result.left_running == []
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("launcher", ["python -m", "console script"])
+def test_ctrl_c_while_importing_exits_130_quietly(tmp_path: Path, launcher: str) -> None:
+    cli = CLI
+    if launcher == "console script":
+        script = shutil.which("robopursuit")
+        if script is None:
+            pytest.skip("the console script is not installed")
+        cli = [script]
+    assert_clean(interrupt(["run", "small", "--episodes", "1000"], tmp_path, importing,
+                           cli=cli))
+
+
+def test_an_interrupted_run_prints_the_summary_of_its_episodes(tmp_path: Path) -> None:
+    result = interrupt(["run", "small", "--episodes", "1000", "--seed", "3"], tmp_path,
+                       lambda proc: "episode" in (tmp_path / "stdout.txt").read_text())
+    assert_clean(result)
+    lines = result.stdout.splitlines()
+    played = [line for line in lines if line.startswith("episode")]
+    assert f"{len(played)} episodes, score" in lines[-1]
+
+
+EXPERIMENT = ["experiment", "phase2", "small", "--seeds", "3", "--episodes", "3",
+              "--eval-episodes", "3", "--workers", "2", "--no-progress"]
+
+
+def test_experiment_ctrl_c_at_several_moments_then_resume(tmp_path: Path) -> None:
+    out = tmp_path / "exp"
+    args = [*EXPERIMENT, "--out", str(out)]
+    assert_clean(interrupt(args, tmp_path, importing))
+    assert not out.exists()  # stopped before any job finished: no empty folder
+    assert_clean(interrupt(args, tmp_path, workers_started(2), presses=2))
+    assert_clean(interrupt([*args, "--force"], tmp_path, results_in(out)))
+    finished = {p: p.stat().st_mtime_ns for p in out.glob("jobs/*/result.json")}
+    assert finished and not (out / "summary.json").exists()
+    refused = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2 and "--resume" in refused.stderr
+    resumed = subprocess.run([*CLI, *args, "--resume"], capture_output=True, text=True,
+                             timeout=600)
+    assert resumed.returncode == 0, resumed.stderr
+    assert {p: p.stat().st_mtime_ns for p in finished} == finished  # not run again
+    summary = json.loads((out / "summary.json").read_text())
+    assert all(r["seeds"] == 3 for r in summary["rows"].values())
+    assert "--resume" not in (out / "results.md").read_text()
+
+
+SWEEP = '''
+[sweep]
+name = "slow"
+world = "small"
+seeds = 2
+pursuers = "learning"
+train_episodes = 3
+eval_episodes = 2
+
+[grid]
+"sensor.range_sigma_m" = [0.1, 0.4, 0.8]
+'''
+
+
+def test_sweep_ctrl_c_at_several_moments_then_resume(tmp_path: Path) -> None:
+    spec = tmp_path / "slow.toml"
+    spec.write_text(SWEEP)
+    out = tmp_path / "sweep"
+    args = ["sweep", str(spec), "--out", str(out), "--no-progress"]
+    assert_clean(interrupt(args, tmp_path, workers_started(2), presses=2))
+    assert_clean(interrupt([*args, "--force"], tmp_path, results_in(out)))
+    done = len(list(out.glob("jobs/*/result.json")))
+    assert 1 <= done < 6
+    resumed = subprocess.run([*CLI, *args, "--resume"], capture_output=True, text=True,
+                             timeout=600)
+    assert resumed.returncode == 0, resumed.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["jobs"] == 6 and all(r["episodes"] == 4 for r in summary["rows"])
+
+
+def test_ray_ctrl_c_cancels_the_tasks_and_stops_ray(tmp_path: Path) -> None:
+    pytest.importorskip("ray", reason='Ray is an optional extra: pip install "robopursuit[ray]"')
+    spec = tmp_path / "slow.toml"
+    spec.write_text(SWEEP)
+    out = tmp_path / "sweep"
+    result = interrupt(["sweep", str(spec), "--out", str(out), "--no-progress", "--backend",
+                        "ray"], tmp_path, results_in(out))
+    assert_clean(result)
+    assert list(out.glob("jobs/*/result.json"))
