@@ -137,3 +137,67 @@ def test_tiny_experiment_through_the_cli(tmp_path) -> None:
                           "--out", str(tmp_path / "bad"), "--no-progress"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "gamma" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "bad").exists()
+
+
+def _reject(constant: str) -> None:
+    raise AssertionError(f"{constant} in JSON output")
+
+
+def test_experiment_out_is_checked_first_and_its_outputs_are_valid(tmp_path) -> None:
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    tiny = ["experiment", "phase2", "small", "--seeds", "1", "--episodes", "1",
+            "--eval-episodes", "1", "--workers", "1", "--no-progress"]
+    for out in (a_file, a_file / "sub"):
+        bad = subprocess.run([*CLI, *tiny, "--out", str(out)], capture_output=True, text=True,
+                             timeout=120)
+        assert bad.returncode == 2 and "--out" in bad.stderr, bad.stderr
+        assert "Traceback" not in bad.stderr
+    out = tmp_path / "one-seed"
+    done = subprocess.run([*CLI, *tiny, "--out", str(out)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text(), parse_constant=_reject)
+    assert all(r["score_ci95_seeds"] is None for r in summary["rows"].values())
+    assert "nan" not in (out / "results.md").read_text()
+    again = subprocess.run([*CLI, *tiny, "--out", str(out)], capture_output=True, text=True,
+                           timeout=120)
+    assert again.returncode == 2 and "--force" in again.stderr
+    forced = subprocess.run([*CLI, *tiny, "--out", str(out), "--force"], capture_output=True,
+                            text=True, timeout=300)
+    assert forced.returncode == 0, forced.stderr
+
+
+def _files(root) -> dict[str, bytes]:
+    """Every file under `root` but the request, with wall times taken out."""
+    files = {}
+    for path in sorted(root.rglob("*")):
+        name = str(path.relative_to(root))
+        if path.is_dir() or name == "experiment.json":
+            continue
+        data = path.read_bytes()
+        if path.suffix == ".json":
+            obj = json.loads(data)
+            for key in ("wall_s", "training_wall_s", "workers"):
+                obj.pop(key, None)
+            data = json.dumps(obj).encode()
+        elif path.suffix == ".md":
+            data = b"\n".join(line for line in data.splitlines()
+                              if b"wall time" not in line and b"Whole experiment" not in line)
+        files[name] = data
+    return files
+
+
+def test_ray_backend_writes_the_files_of_the_local_pool(tmp_path) -> None:
+    pytest.importorskip("ray", reason='Ray is an optional extra: pip install "robopursuit[ray]"')
+    args = ["experiment", "phase2", "small", "--seeds", "2", "--episodes", "2",
+            "--eval-episodes", "1", "--out", "exp", "--no-progress"]
+    for where, extra in (("local", []), ("ray", ["--backend", "ray"])):
+        (tmp_path / where).mkdir()
+        done = subprocess.run([*CLI, *args, *extra], capture_output=True, text=True,
+                              timeout=600, cwd=tmp_path / where)
+        assert done.returncode == 0, done.stderr
+    local, ray = _files(tmp_path / "local" / "exp"), _files(tmp_path / "ray" / "exp")
+    assert "learning_curve_learned.png" in local and "jobs/learned__1/metrics.csv" in local
+    assert local == ray

@@ -50,6 +50,11 @@ def test_grid_points_and_jobs(tmp_path: Path) -> None:
     (SPEC.replace("name =", "nam ="), r"\[sweep\] nam: unknown key"),
     (SPEC + "[extra]\n", r"unknown table \[extra\]"),
     ("[sweep\n", r"not valid TOML"),
+    (SPEC.replace("eval_episodes = 2", "eval_episodes = 0"), r"\[sweep\] eval_episodes"),
+    (SPEC.replace('world = "small"', 'world = "nowhere"'), r"\[sweep\] world: .*nowhere"),
+    (SPEC + '[sweep.x]\n', r"\[sweep\] x: unknown key"),
+    (SPEC.replace('name = "tiny"', 'name = "tiny"\npursuers = "clever"'),
+     r"\[sweep\] pursuers: unknown controller 'clever'"),
 ])
 def test_bad_sweep_files_are_named_errors(tmp_path: Path, text: str, pattern: str) -> None:
     with pytest.raises(SweepError, match=pattern):
