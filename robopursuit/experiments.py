@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 import sys
@@ -54,6 +53,7 @@ from robopursuit.learning import (
     LearnerTeam,
     LearningController,
     WeightsError,
+    read_json_object,
     write_json_atomic,
 )
 from robopursuit.navigation import NavigationGrid
@@ -416,11 +416,9 @@ def read_run_json(path: Path, what: str, keys: Sequence[str] = ()) -> dict[str, 
             object, or a missing key (a file edited by hand, or from another program).
     """
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ExperimentError(f"{path}: cannot read this {what} ({exc})") from None
-    if not isinstance(data, dict):
-        raise ExperimentError(f"{path}: not a {what} (expected a JSON object)")
+        data = read_json_object(path, what)
+    except ValueError as exc:
+        raise ExperimentError(str(exc)) from None
     missing = [k for k in keys if k not in data]
     if missing:
         raise ExperimentError(f"{path}: not a {what}: no {', '.join(map(repr, missing))}")

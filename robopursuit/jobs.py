@@ -39,7 +39,7 @@ from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
-from robopursuit.learning import write_json_atomic
+from robopursuit.learning import read_json_object, write_json_atomic
 
 BACKENDS = ("local", "ray")
 #: Seconds to wait for a Ray cluster's address to accept a connection before giving up
@@ -166,12 +166,9 @@ def _saved_request(path: Path) -> dict[str, Any]:
     if not path.exists():
         raise OutputError(f"--out {path.parent}: nothing to resume (no {path.name})")
     try:
-        saved = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise OutputError(f"{path}: cannot read it ({exc}); start afresh with --force") from None
-    if not isinstance(saved, dict):
-        raise OutputError(f"{path}: not a run request (expected a JSON object)")
-    return saved
+        return read_json_object(path, "run request")
+    except ValueError as exc:
+        raise OutputError(f"{exc}; start afresh with --force") from None
 
 
 def _first_missing(path: Path) -> Path | None:

@@ -522,6 +522,23 @@ class LearnerTeam:
         return team
 
 
+def read_json_object(path: str | Path, what: str) -> dict[str, Any]:
+    """The JSON object in `path`, a `what` (named in errors).
+
+    Raises:
+        ValueError: naming the file, for an unreadable file, malformed JSON or not an
+            object (a file edited by hand, or from another program).
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: cannot read this {what} ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: not a {what} (expected a JSON object)")
+    return data
+
+
 def write_json_atomic(path: str | Path, data: Any) -> None:
     """Write JSON to `path` so that readers see the old file or the new one, never half."""
     path = Path(path)
@@ -570,5 +587,6 @@ __all__ = [
     "WeightsError",
     "make_learning_controller",
     "schedule",
+    "read_json_object",
     "write_json_atomic",
 ]
