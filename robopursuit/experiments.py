@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from robopursuit.controllers import Controller, ControllerContext
-from robopursuit.jobs import Job, results_folder, run_jobs
+from robopursuit.jobs import Job, deferred_interrupts, results_folder, run_jobs
 from robopursuit.learning import (
     BehaviorController,
     LearnerTeam,
@@ -814,9 +814,10 @@ def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: st
         wall = time.perf_counter() - start
         summary = summarize_experiment(kind, world, results, configs, wall,
                                        workers if backend == "local" else None, command)
-        write_json_atomic(out / "summary.json", summary)
-        (out / "results.md").write_text(results_markdown(summary), encoding="utf-8")
-        plot_learning_curves(summary, results, out)
+        with deferred_interrupts():  # Ctrl-C now waits for whole files
+            write_json_atomic(out / "summary.json", summary)
+            (out / "results.md").write_text(results_markdown(summary), encoding="utf-8")
+            plot_learning_curves(summary, results, out)
     return summary
 
 

@@ -231,10 +231,11 @@ def run_jobs(jobs: Sequence[Job], fn: JobFn, *, backend: str = "local", workers:
 
     def deliver(job: Job, result: dict[str, Any]) -> None:
         result = normalized(result)
-        if on_result is not None:
-            on_result(job, result)
-        if store is not None:
-            store.save(job.key, result)
+        with deferred_interrupts():  # a job's files are whole, or it is not done
+            if on_result is not None:
+                on_result(job, result)
+            if store is not None:
+                store.save(job.key, result)
         results[job.key] = result
         bar.update(1)
 
@@ -454,15 +455,23 @@ def _run_ray(jobs: Sequence[Job], fn: JobFn, address: str | None,
     try:
         if started_here:
             with deferred_interrupts():  # Ray's processes start with SIGINT blocked
-                ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                         runtime_env=ray_runtime_env(address))
+                try:
+                    ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                             runtime_env=ray_runtime_env(address))
+                except (ConnectionError, RuntimeError) as exc:
+                    where = f"--address {address}" if address else "a local Ray instance"
+                    raise BackendError(f"{where}: Ray did not start ({exc})") from None
         task = ray.remote(_call)
         pending = {task.remote(fn, job.config, job.seed): job for job in jobs}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_S)
             for ref in done:
                 job = pending.pop(ref)
-                deliver(job, _checked(job, *ray.get(ref)))
+                try:
+                    status, value = ray.get(ref)
+                except ray.exceptions.RayError as exc:  # the task's worker or node died
+                    status, value = "error", f"{type(exc).__name__}: {exc}"
+                deliver(job, _checked(job, status, value))
     finally:
         with deferred_interrupts():
             for ref in pending:

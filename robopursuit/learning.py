@@ -586,7 +586,7 @@ __all__ = [
     "LinearQ",
     "WeightsError",
     "make_learning_controller",
-    "schedule",
     "read_json_object",
+    "schedule",
     "write_json_atomic",
 ]

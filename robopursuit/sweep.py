@@ -43,7 +43,7 @@ from robopursuit.experiments import (
     slug,
     write_job_files,
 )
-from robopursuit.jobs import Job, results_folder, run_jobs
+from robopursuit.jobs import Job, deferred_interrupts, results_folder, run_jobs
 from robopursuit.learning import write_json_atomic
 from robopursuit.stats import mean_ci, strict_json
 from robopursuit.world import SCHEMA, WorldError, load_world
@@ -220,9 +220,10 @@ def run_sweep(sweep: Sweep, backend: str = "local", address: str | None = None,
                            on_result=lambda job, r: write_job_files(
                                store.root / job.key, job_file_config(job.config), r))
         summary = _summary(sweep, results, backend, time.perf_counter() - start)
-        write_json_atomic(out / "summary.json", summary)
-        (out / "results.md").write_text(sweep_markdown(summary), encoding="utf-8")
-        plot_sweep(summary, out / "sweep.png")
+        with deferred_interrupts():  # Ctrl-C now waits for whole files
+            write_json_atomic(out / "summary.json", summary)
+            (out / "results.md").write_text(sweep_markdown(summary), encoding="utf-8")
+            plot_sweep(summary, out / "sweep.png")
     return summary
 
 
