@@ -58,7 +58,7 @@ from robopursuit.learning import (
 )
 from robopursuit.navigation import NavigationGrid
 from robopursuit.simulation import EpisodeResult, Simulation
-from robopursuit.stats import mean_ci, strict_json, welch_test
+from robopursuit.stats import format_mean_ci, mean_ci, strict_json, welch_test
 from robopursuit.world import Role, World, WorldError, load_world, parse_world, resolve_world_path
 
 if TYPE_CHECKING:  # rerun is imported only by a caller that records
@@ -926,9 +926,9 @@ def _ablation_markdown(summary: Mapping[str, Any]) -> list[str]:
             if est == "truth":
                 learned, base = rows.get("truth ×1"), rows.get("directional truth ×1")
             cells.append("–" if learned is None else
-                         _pm(learned["score_mean"], learned["score_ci95_seeds"]))
+                         format_mean_ci(learned["score_mean"], learned["score_ci95_seeds"]))
             cells.append("–" if base is None else
-                         _pm(base["score_mean"], base["score_ci95_seeds"]))
+                         format_mean_ci(base["score_mean"], base["score_ci95_seeds"]))
             if learned is None or truth is None or truth["score_mean"] == 0:
                 cells.append("–")
             else:
@@ -959,7 +959,7 @@ def results_markdown(summary: Mapping[str, Any]) -> str:
     for label, r in sorted(rows.items(), key=lambda kv: kv[1]["score_mean"]):
         ttc = "–" if r["time_to_capture_s"] is None else f"{r['time_to_capture_s']:.1f}"
         ci_eps = _fmt(r["score_ci95_episodes"])
-        lines.append(f"| {label} | {_pm(r['score_mean'], r['score_ci95_seeds'])} | "
+        lines.append(f"| {label} | {format_mean_ci(r['score_mean'], r['score_ci95_seeds'])} | "
                      f"{'–' if ci_eps is None else '± ' + ci_eps} | {r['capture_rate']:.2f} | "
                      f"{ttc} |")
     if summary["kind"] == "ablation":
@@ -986,10 +986,6 @@ def _fmt(x: float | None) -> str | None:
     return None if x is None or not math.isfinite(x) else f"{x:.1f}"
 
 
-def _pm(mean: float, half: float | None) -> str:
-    """``mean ± half``, or the mean alone when there is no interval (one seed)."""
-    text = _fmt(half)
-    return f"{mean:.1f}" if text is None else f"{mean:.1f} ± {text}"
 
 
 def _fmtp(p: float | None) -> str:

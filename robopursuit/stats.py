@@ -63,3 +63,11 @@ def strict_json(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [strict_json(v) for v in value]
     return value
+
+
+def format_mean_ci(mean: float, half_width: float | None) -> str:
+    """``mean ± half_width`` to one decimal, or the mean alone when there is no interval
+    (None or NaN: one sample), never ``± nan``."""
+    if half_width is None or not math.isfinite(half_width):
+        return f"{mean:.1f}"
+    return f"{mean:.1f} ± {half_width:.1f}"

@@ -45,7 +45,7 @@ from robopursuit.experiments import (
 )
 from robopursuit.jobs import Job, deferred_interrupts, results_folder, run_jobs
 from robopursuit.learning import write_json_atomic
-from robopursuit.stats import mean_ci, strict_json
+from robopursuit.stats import format_mean_ci, mean_ci, strict_json
 from robopursuit.world import SCHEMA, WorldError, load_world
 
 #: The `[sweep]` table: key → (default, kind, meaning). `None` default: required.
@@ -279,7 +279,7 @@ def sweep_markdown(summary: Mapping[str, Any]) -> str:
     for row in summary["rows"]:
         ttc = row["time_to_capture_s"]
         cells = [str(row["point"][k]) for k in keys] + [
-            f"{row['score_mean']:.1f} ± {row['score_ci95']:.1f}",
+            format_mean_ci(row["score_mean"], row["score_ci95"]),
             f"{row['capture_rate']:.2f}", f"{ttc:.1f}" if ttc is not None else "–"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -296,7 +296,7 @@ def plot_sweep(summary: Mapping[str, Any], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6, 4))
     if not keys:
         row = summary["rows"][0]
-        ax.bar(["base"], [row["score_mean"]], yerr=[row["score_ci95"]])
+        ax.bar(["base"], [row["score_mean"]], yerr=[row["score_ci95"] or 0.0])
     else:
         x_key, others = keys[0], keys[1:]
         groups: dict[str, list[Mapping[str, Any]]] = {}
@@ -305,7 +305,7 @@ def plot_sweep(summary: Mapping[str, Any], path: Path) -> None:
         xs_all = [str(v) for v in summary["grid"][x_key]]
         for label, rows in groups.items():
             ys = [r["score_mean"] for r in rows]
-            err = [r["score_ci95"] for r in rows]
+            err = [r["score_ci95"] or 0.0 for r in rows]  # None: one episode, no CI
             ax.errorbar(range(len(rows)), ys, yerr=err, marker="o", capsize=3,
                         label=label or None)
         ax.set_xticks(range(len(xs_all)), xs_all)

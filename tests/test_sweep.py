@@ -95,3 +95,18 @@ def test_sweep_cli(tmp_path: Path) -> None:
                           str(tmp_path / "missing.toml")], capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2 and "file not found" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_one_episode_per_point_gives_strict_json_and_no_nan(tmp_path: Path) -> None:
+    sweep = load_sweep(write(tmp_path, SPEC.replace("seeds = 2", "seeds = 1").replace(
+        "eval_episodes = 2", "eval_episodes = 1")))
+    run_sweep(sweep, workers=1, out_dir=tmp_path / "out", progress=False)
+
+    def reject(constant: str) -> None:
+        raise AssertionError(f"{constant} in JSON output")
+
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text(),
+                         parse_constant=reject)
+    assert all(r["score_ci95"] is None for r in summary["rows"])
+    assert "nan" not in (tmp_path / "out" / "results.md").read_text()
+    assert len(list((tmp_path / "out" / "jobs").glob("*/result.json"))) == 4
