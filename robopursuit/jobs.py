@@ -240,15 +240,13 @@ def run_jobs(jobs: Sequence[Job], fn: JobFn, *, backend: str = "local", workers:
         bar.update(1)
 
     try:
-        if not pending:
-            pass
-        elif backend == "ray":
+        if pending and backend == "ray":
             _run_ray(pending, fn, address, deliver)
-        elif workers <= 1 or len(pending) == 1:
+        elif pending and workers > 1 and len(pending) > 1:
+            _run_pool(pending, fn, workers, deliver)
+        else:  # here, one job after the other
             for job in pending:
                 deliver(job, _checked(job, *_call(fn, job.config, job.seed)))
-        else:
-            _run_pool(pending, fn, workers, deliver)
     finally:
         bar.close()
     return [results[key] for key in keys]

@@ -17,8 +17,10 @@ world keys with the values to try::
     "estimation.method" = ["raw", "ukf"]
 
 Every grid point × seed is one `experiments.run_job(config, seed)`: a plain, picklable
-function of its arguments, so the local process pool and Ray run the very same jobs and
-give identical results for the same seeds. Ray is an optional extra
+function of its arguments, run by `robopursuit.jobs` like `experiment`'s jobs, so the
+local process pool and Ray run the very same jobs and give identical results for the
+same seeds; each job's result is saved under ``--out/jobs/`` as it finishes (``--resume``
+continues an interrupted sweep). Ray is an optional extra
 (``pip install "robopursuit[ray]"``): ``--backend ray`` connects to the cluster at
 ``--address`` or starts a local Ray instance.
 """
@@ -167,11 +169,17 @@ def load_sweep(path: str | Path) -> Sweep:
                   tuple(range(values["first_seed"], values["first_seed"] + values["seeds"])),
                   values["pursuers"], values["evader"], values["train_episodes"],
                   values["eval_episodes"], grid)
+    names: dict[str, str] = {}
     for point in sweep.points():
+        label = point_label(point)
         try:
             build_world(sweep.config(point))
         except WorldError as exc:
-            raise SweepError(f"{path}: [grid] {point_label(point)}: {exc}") from None
+            raise SweepError(f"{path}: [grid] {label}: {exc}") from None
+        other = names.setdefault(slug(label), label)
+        if other != label:  # the jobs' folders are named after their grid points
+            raise SweepError(f"{path}: [grid] {label!r} and {other!r} differ only in "
+                             "characters a folder name cannot hold; give distinct values")
     return sweep
 
 
