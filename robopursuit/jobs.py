@@ -24,6 +24,7 @@ from __future__ import annotations
 import ctypes
 import json
 import multiprocessing
+import os
 import shutil
 import signal
 import socket
@@ -319,10 +320,13 @@ def _die_with_parent() -> None:
             pass
 
 
-def _worker_main(conn: Connection, fn: JobFn) -> None:
-    """A pool worker: run the jobs the parent sends until it sends None (or goes away)."""
+def _worker_main(conn: Connection, fn: JobFn, parent: int) -> None:
+    """A pool worker of process `parent`: run the jobs it sends until it sends None (or
+    goes away)."""
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    if os.getppid() != parent:  # it died while this one started: no one to work for
+        return
     while True:
         try:
             message = conn.recv()
@@ -344,7 +348,8 @@ def _run_pool(jobs: Sequence[Job], fn: JobFn, workers: int,
         with deferred_interrupts():
             for _ in range(min(workers, len(jobs))):
                 parent, child = ctx.Pipe()
-                process = ctx.Process(target=_worker_main, args=(child, fn), daemon=True)
+                process = ctx.Process(target=_worker_main, args=(child, fn, os.getpid()),
+                                      daemon=True)
                 process.start()
                 child.close()
                 pool.append(_Worker(process, parent))

@@ -148,6 +148,30 @@ def test_experiment_ctrl_c_at_several_moments_then_resume(tmp_path: Path) -> Non
     assert "--resume" not in (out / "results.md").read_text()
 
 
+def test_pool_workers_die_with_a_killed_command(tmp_path: Path) -> None:
+    """kill -9 leaves no worker behind (nor one still starting): nothing to clean up."""
+    proc = subprocess.Popen([*CLI, *EXPERIMENT, "--out", str(tmp_path / "exp")], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not workers_started(2)(proc):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    kids = psutil.Process(proc.pid).children(recursive=True)
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + EXIT_TIMEOUT_S
+    while any(_running(k) for k in kids) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(_running(k) for k in kids)
+
+
+def _running(process: psutil.Process) -> bool:
+    try:
+        return process.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
 SWEEP = '''
 [sweep]
 name = "slow"
