@@ -44,6 +44,17 @@ class Physics:
         self.dt_s = world.physics.control_dt_s
         self.substeps = world.substeps
         self._sub_dt = self.dt_s / self.substeps
+        tau = world.physics.motor_time_constant_s
+        # Force per m/s of velocity error, and the motors' limit, (N,) each.
+        self._gain = np.array([r.mass_kg / tau for r in world.robots])
+        self._max_force = np.array([r.max_force_n for r in world.robots])
+        self._position = np.zeros((world.n_robots, 2))
+        self._velocity = np.zeros((world.n_robots, 2))
+        self.reset()
+
+    def _build(self) -> None:
+        """A new pymunk space with the walls, and every robot at its start, at rest."""
+        world = self.world
         space = pymunk.Space()
         space.gravity = (0.0, 0.0)
         space.damping = world.physics.damping
@@ -67,14 +78,8 @@ class Physics:
             shape.friction = world.physics.wall_friction
             space.add(body, shape)
             self.bodies.append(body)
-        tau = world.physics.motor_time_constant_s
-        # Force per m/s of velocity error, and the motors' limit, (N,) each.
-        self._gain = np.array([r.mass_kg / tau for r in world.robots])
-        self._max_force = np.array([r.max_force_n for r in world.robots])
         self._force_buffer = batch.Buffer()
         self._state_buffer = batch.Buffer()
-        self._position = np.zeros((world.n_robots, 2))
-        self._velocity = np.zeros((world.n_robots, 2))
         # Batch calls address every body of the space (the static one too) in the space's
         # own order, which is fixed once the bodies are added: find our robots' rows.
         ids = batch.Buffer()
@@ -82,7 +87,9 @@ class Physics:
         row_of = {int(i): k for k, i in enumerate(np.frombuffer(ids.int_buf(), dtype=np.int64))}
         self._rows = np.array([row_of[b.id] for b in self.bodies])
         self._forces = np.zeros((len(row_of), 2))
-        self.reset()
+        for index, robot in enumerate(world.robots):
+            self._place(index, np.asarray(robot.start_m))
+        self._read()
 
     def _add_walls(self) -> None:
         arena = self.world.arena
@@ -108,13 +115,24 @@ class Physics:
         self.space.add(*shapes)
 
     def reset(self) -> None:
-        """Every robot back at its start, at rest."""
-        for body, robot in zip(self.bodies, self.world.robots, strict=True):
-            self.place(self.bodies.index(body), np.asarray(robot.start_m))
-        self._read()
+        """Every robot back at its start, at rest, in a new pymunk space.
+
+        A new space, not the last episode's with the robots moved back: Chipmunk keeps
+        state between steps that it does not expose (cached contacts, and each body's
+        bias velocity from the last contact correction, applied on its next step), so
+        an episode would depend on how the one before ended.
+        """
+        self._build()
+        #: What happened since the reset, to replay in a copy (see `__getstate__`).
+        self._history: list[tuple[str, tuple[object, ...]]] = []
 
     def place(self, index: int, position_m: np.ndarray) -> None:
         """Teleport one robot (e.g. a scared pursuer eaten and respawned) and stop it."""
+        position_m = np.array(position_m, dtype=np.float64)
+        self._history.append(("place", (index, position_m)))
+        self._place(index, position_m)
+
+    def _place(self, index: int, position_m: np.ndarray) -> None:
         body = self.bodies[index]
         body.position = (float(position_m[0]), float(position_m[1]))
         body.velocity = (0.0, 0.0)
@@ -123,6 +141,25 @@ class Physics:
         self._position[index] = position_m
         self._velocity[index] = 0.0
 
+    def __getstate__(self) -> dict[str, object]:
+        """The world and what happened since the reset; a copy replays it.
+
+        pymunk's own copy of a space (pickling it) restores positions, velocities and
+        cached contacts but not each body's bias velocity (Chipmunk's contact correction,
+        applied on the body's next step and not readable through pymunk), so a copied
+        space touching a wall drifts on its first step (by up to 4 mm in a test). The
+        `pymunk.batch.Buffer`s do not pickle at all. Replaying the episode's commands in
+        a new space gives the same state bit for bit: Chipmunk is deterministic and
+        every episode starts from a new space.
+        """
+        return {"world": self.world, "history": self._history}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__init__(state["world"])  # type: ignore[misc]
+        replay = {"step": self.step, "place": self.place}
+        for what, args in state["history"]:  # type: ignore[attr-defined]
+            replay[what](*args)
+
     def step(self, desired_velocity_mps: np.ndarray, max_speed_mps: np.ndarray) -> None:
         """Advance one control step.
 
@@ -130,8 +167,10 @@ class Physics:
             desired_velocity_mps: (N, 2) what each robot's controller asks for.
             max_speed_mps: (N,) each robot's top speed now (scared pursuers are slower).
         """
-        limit = np.asarray(max_speed_mps, dtype=np.float64)
-        _motor_forces(np.asarray(desired_velocity_mps, dtype=np.float64), self._velocity,
+        desired = np.array(desired_velocity_mps, dtype=np.float64)
+        limit = np.array(max_speed_mps, dtype=np.float64)
+        self._history.append(("step", (desired, limit)))
+        _motor_forces(desired, self._velocity,
                       limit, self._gain, self._max_force, self._rows, self._forces)
         # The motor command is held for the whole control step (a zero-order hold, as a
         # controller running at the control rate gives). Chipmunk clears forces after every

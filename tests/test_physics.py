@@ -96,3 +96,56 @@ def test_compiled_motor_forces_equal_the_array_formulation() -> None:
         assert not out[np.setdiff1d(np.arange(n + 1), rows)].any()
         over = np.flatnonzero(np.hypot(velocity[:, 0], velocity[:, 1]) > limit)
         assert np.array_equal(_over_limit(velocity, limit), over)
+
+
+def _pushing_into_walls(world, seed: int, steps: int) -> list[np.ndarray]:
+    """Desired velocities well over the top speed, random: robots keep hitting walls."""
+    rng = np.random.default_rng(seed)
+    return [rng.uniform(-3.0, 3.0, (world.n_robots, 2)) for _ in range(steps)]
+
+
+@pytest.mark.parametrize("name", ["open", "corridors"])
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copy_continues_bit_for_bit_also_against_a_wall(worlds, name: str, how: str) -> None:
+    """pymunk's own copy of a space loses each body's bias velocity (the last contact
+    correction, applied on its next step): copies made in contact used to drift on their
+    first step. Copied every few steps, with robots pressed into walls, and a respawn."""
+    import copy
+    import pickle
+
+    world = worlds[name]
+    limit = np.array([r.max_speed_mps for r in world.robots])
+    for seed in range(3):
+        desired = _pushing_into_walls(world, seed, 120)
+        physics = Physics(world)
+        copies: list[Physics] = []
+        for k, d in enumerate(desired):
+            if k % 9 == 0:
+                copies.append(copy.deepcopy(physics) if how == "deepcopy"
+                              else pickle.loads(pickle.dumps(physics)))
+            if k == 50:
+                physics.place(0, np.asarray(world.robots[0].start_m))
+                for c in copies:
+                    c.place(0, np.asarray(world.robots[0].start_m))
+            physics.step(d, limit)
+            for c in copies:
+                c.step(d, limit)
+                np.testing.assert_array_equal(c.positions_m, physics.positions_m)
+                np.testing.assert_array_equal(c.velocities_mps, physics.velocities_mps)
+
+
+def test_an_episode_does_not_depend_on_how_the_last_one_ended(worlds) -> None:
+    """Each reset starts a new space: an episode ending against a wall leaves no cached
+    contact or bias velocity behind for the next (this one ends with a robot pressed
+    into a wall; the next episode used to start 1.8 mm off)."""
+    world = worlds["open"]
+    limit = np.array([r.max_speed_mps for r in world.robots])
+    desired = _pushing_into_walls(world, 1, 60)
+    used, fresh = Physics(world), Physics(world)
+    for d in _pushing_into_walls(world, 0, 56):
+        used.step(d, limit)
+    used.reset()
+    for d in desired:
+        used.step(d, limit)
+        fresh.step(d, limit)
+        np.testing.assert_array_equal(used.positions_m, fresh.positions_m)
