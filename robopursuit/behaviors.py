@@ -30,7 +30,8 @@ pursuers in expectation over the beliefs, re-chosen every step), ``hide`` (to th
 cell out of every pursuer's likely line of sight), ``power`` (nearest power pellet),
 ``hunt`` (chase the nearest scared pursuer it can reach in time). Without something to
 act on (no power pellet left, nobody scared, no active pursuer within
-``threat_radius_m``) a behavior falls back to ``collect-safe``.
+``threat_radius_m``) a behavior falls back to ``collect-safe``; `BehaviorSet.acting` says
+which behaviors have something to act on now (the envs' action mask).
 """
 
 from __future__ import annotations
@@ -117,6 +118,10 @@ class Behavior(Protocol):
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
         """Cost of moving to each option cell from cell `here` (lower is better)."""
 
+    def acts_on_something(self, obs: Observation, here: int) -> bool:
+        """Whether the behavior has something to act on now from cell `here` (False: it
+        would fall back to another behavior; what an env's action mask reports)."""
+
 
 class _Base:
     """Helpers shared by the behaviors."""
@@ -133,6 +138,11 @@ class _Base:
 
     def reset(self) -> None:
         """Nothing to forget by default."""
+
+    def acts_on_something(self, obs: Observation, here: int) -> bool:
+        """A behavior without a fallback always has something to act on."""
+        del obs, here
+        return True
 
     def believed_cell(self, obs: Observation, target: int) -> int:
         """Cell where this robot believes `target` is (`Beliefs.point_m`)."""
@@ -444,6 +454,10 @@ class Flee(_FallsBackToCollectSafe):
         best = cand[margin[cand] >= margin[cand].max() - 1e-6]
         return int(best[np.argmin(mine[best])])
 
+    def acts_on_something(self, obs: Observation, here: int) -> bool:
+        """A pursuer to flee from (or hide from) is credibly near."""
+        return self.threatened(self.active_weights(obs), here)
+
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
         w = self.active_weights(obs)
         if not self.threatened(w, here):
@@ -490,6 +504,11 @@ class Power(_FallsBackToCollectSafe):
 
     name = "power"
 
+    def acts_on_something(self, obs: Observation, here: int) -> bool:
+        """A power pellet is left."""
+        del here
+        return bool(obs.power_left.any())
+
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
         left = self.t.power_cells[obs.power_left]
         if left.size == 0:
@@ -504,7 +523,9 @@ class Hunt(_FallsBackToCollectSafe):
 
     name = "hunt"
 
-    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+    def prey_cell(self, obs: Observation, here: int) -> int:
+        """Believed cell of the nearest scared pursuer reachable while it is scared; -1
+        for none."""
         row = self.t.rows[here]
         speed = max(obs.max_speed_mps, 1e-6)
         best, best_d = -1, math.inf
@@ -515,6 +536,14 @@ class Hunt(_FallsBackToCollectSafe):
             c = self.believed_cell(obs, j)
             if row[c] / speed < left_s and row[c] < best_d:
                 best, best_d = c, row[c]
+        return best
+
+    def acts_on_something(self, obs: Observation, here: int) -> bool:
+        """A scared pursuer is within reach while it stays scared."""
+        return self.prey_cell(obs, here) >= 0
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        best = self.prey_cell(obs, here)
         if best < 0:
             return self.fallback.costs(obs, here, options)
         return self.toward(options, best)
@@ -587,6 +616,15 @@ class BehaviorSet:
             self._cell, self._held, self._last = cell, 0, behavior_index
             self._move = self._choose(behavior, obs, cell)
         return self._move
+
+    def acting(self, obs: Observation) -> np.ndarray:
+        """(n,) bool: which behaviors have something to act on now (the others would fall
+        back to collect-safe). All True when none has: every choice then moves the same
+        way, and a mask with no valid action is no use to a learner."""
+        x, y = obs.position_m.tolist()
+        cell = self.nav.cell_at(x, y)
+        mask = np.array([b.acts_on_something(obs, cell) for b in self.behaviors])
+        return mask if mask.any() else np.ones(len(mask), dtype=bool)
 
     def _choose(self, behavior: Behavior, obs: Observation, cell: int) -> int:
         nb = self.nav.neighbours_of(cell)

@@ -14,6 +14,7 @@ northern edge. Grid arrays are indexed ``[iy, ix]`` with ``iy = 0`` the southern
 from __future__ import annotations
 
 import functools
+import json
 import math
 import re
 import tomllib
@@ -464,6 +465,12 @@ class World:
             merged.setdefault(table, {}).update(values)
         return _build(_unflatten(merged), self.source, text="")
 
+    def tables(self) -> dict[str, Any]:
+        """Every table as plain nested dicts and lists, defaults filled in: JSON-ready,
+        and `world_from_tables` rebuilds the same world from it (e.g. a gymnasium
+        ``env.spec`` made with a `World` object)."""
+        return json.loads(json.dumps(_unflatten(self.params)))
+
 
 # --------------------------------------------------------------------------------------
 # Loading
@@ -507,6 +514,16 @@ def load_world(world: str | Path) -> World:
     except (OSError, UnicodeDecodeError) as exc:
         raise WorldError(str(path), "", f"cannot read the file ({exc})") from None
     return parse_world(text, str(path), default_name=path.stem)
+
+
+def world_from_tables(tables: Mapping[str, Any], source: str = "<tables>") -> World:
+    """A world from its tables as nested mappings (`World.tables`, or parsed TOML),
+    validated like a file.
+
+    Raises:
+        WorldError: for an unknown table or key, or a value out of range.
+    """
+    return _build(json.loads(json.dumps(tables)), source, text="")
 
 
 def parse_world(text: str, source: str = "<string>", default_name: str = "world") -> World:
@@ -923,5 +940,6 @@ __all__ = [
     "load_world",
     "parse_world",
     "resolve_world_path",
+    "world_from_tables",
     "worlds_dir",
 ]

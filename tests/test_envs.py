@@ -493,3 +493,55 @@ def test_info_seed_replays_the_episode_with_the_world_controllers(small) -> None
     assert info["seed"] == env.sim.seed
     result = robopursuit.Simulation(small).run_episode(info["seed"])
     assert result.seed == info["seed"]
+
+
+def test_spec_to_json_works_with_a_world_object_and_rebuilds_the_env(small) -> None:
+    env = gym.make("robopursuit/Evader-v0", world=small, hold_steps=2)
+    text = env.spec.to_json()
+    again = gym.make(gym.envs.registration.EnvSpec.from_json(text))
+    assert again.unwrapped.world.name == "small"
+    assert_same(rollout(env, seed=3, steps=30), rollout(again, seed=3, steps=30))
+
+
+@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+def test_reset_options_are_an_error_not_ignored(env_id: str) -> None:
+    env = gym.make(env_id, world="small")
+    env.reset(seed=0, options={})  # none given: fine
+    with pytest.raises(ValueError, match="takes no options"):
+        env.reset(seed=0, options={"sim_seed": 1})
+
+
+@pytest.mark.parametrize("hold_steps", [1, 3, 5])
+def test_render_fps_is_real_time_at_any_hold_steps(hold_steps: int) -> None:
+    """One frame per `step` stands for `hold_steps` control steps: a video of them at
+    `render_fps` (RecordVideo) plays in real time."""
+    env = gym.make("robopursuit/Pursuer-v0", world="small", hold_steps=hold_steps)
+    dt_s = env.unwrapped.world.physics.control_dt_s
+    assert env.metadata["render_fps"] * hold_steps * dt_s == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("env_id", BEHAVIOR_IDS)
+def test_the_action_mask_marks_behaviors_that_act_on_something(env_id: str) -> None:
+    """``info["action_mask"]``: 1 where a behavior has something to act on. Masked
+    evader behaviors (flee with nobody near, power with none left) move like their
+    fallback, collect-safe."""
+    env = gym.make(env_id, world="small", hold_steps=5)
+    names = env.unwrapped.behavior_names
+    _, info = env.reset(seed=0)
+    masks = [info["action_mask"]]
+    done = False
+    while not done:
+        action = env.action_space.sample(mask=info["action_mask"])
+        _, _, terminated, truncated, info = env.step(action)
+        masks.append(info["action_mask"])
+        done = terminated or truncated
+    masks = np.array(masks)
+    assert masks.dtype == np.int8 and masks.shape[1] == len(names)
+    assert masks.any(axis=1).all()
+    if env_id == "robopursuit/Pursuer-v0":
+        assert masks.all()
+    else:
+        always = [names.index(n) for n in ("collect", "collect-safe") if n in names]
+        assert masks[:, always].all()
+        sometimes = [names.index(n) for n in ("flee", "hunt") if n in names]
+        assert not masks[:, sometimes].all(), "flee and hunt need a pursuer near / scared"

@@ -2,22 +2,46 @@
 
 from __future__ import annotations
 
+import contextlib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from robopursuit.envs import BehaviorParallelEnv, MotionParallelEnv
+from robopursuit.envs import (
+    BehaviorParallelEnv,
+    MotionParallelEnv,
+    pursuit_motion_v0,
+    pursuit_v0,
+)
+from robopursuit.envs._adapter import IgnoredResetOptionsWarning
 
 with warnings.catch_warnings():
     # `import pettingzoo.test` imports connect_four, which warns about its deprecation.
     warnings.simplefilter("ignore", DeprecationWarning)
-    from pettingzoo.test import api_test, parallel_api_test
+    from pettingzoo.test import (
+        api_test,
+        max_cycles_test,
+        parallel_api_test,
+        parallel_seed_test,
+        render_test,
+    )
 
 CONSTRUCTORS: dict[str, Callable[..., object]] = {"behavior": BehaviorParallelEnv,
                                                   "motion": MotionParallelEnv}
+MODULES = {"behavior": pursuit_v0, "motion": pursuit_motion_v0}
+
+
+@contextlib.contextmanager
+def strict_warnings() -> Iterator[None]:
+    """Warnings as errors, but PettingZoo's API test resets with an arbitrary option
+    (``{"options": 1}``), which the envs warn they ignore."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warnings.simplefilter("ignore", IgnoredResetOptionsWarning)
+        yield
 
 
 def rollout(env, seed: int, steps: int) -> list[tuple]:
@@ -70,20 +94,16 @@ def test_both_levels_construct_with_no_arguments(level: str) -> None:
 ])
 def test_parallel_api_test_passes(level: str, world: str | None, kwargs: dict) -> None:
     env = CONSTRUCTORS[level]() if world is None else CONSTRUCTORS[level](world, **kwargs)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
+    with strict_warnings():
         parallel_api_test(env, num_cycles=1000)
 
 
 @pytest.mark.parametrize("level", sorted(CONSTRUCTORS))
 def test_the_aec_conversion_passes_api_test(level: str) -> None:
     env = parallel_to_aec(CONSTRUCTORS[level]("small"))
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        # Two recommendations that do not fit a game of two roles: the world names its
-        # robots pursuer_0, ..., evader (the evader is one of a kind, no `_<number>`),
-        # and a pursuer's features differ from the evader's (so do their sizes).
-        warnings.filterwarnings("ignore", message="We recommend agents to be named")
+    with strict_warnings():
+        # A recommendation that does not fit a game of two roles: a pursuer's features
+        # differ from the evader's, and so do their sizes (`shared_spaces` pads them).
         warnings.filterwarnings("ignore", message="Agents have different observation space")
         warnings.filterwarnings("ignore", message="Observations are different shapes")
         api_test(env, num_cycles=1000)
@@ -96,13 +116,15 @@ def test_same_seed_same_rollout_over_many_steps(level: str) -> None:
     assert_same(a, b)
     assert sum(len(x) == 2 for x in a) >= 2, "the rollout should cross an episode end"
     c = rollout(CONSTRUCTORS[level]("small"), seed=5, steps=40)
-    assert any(not np.array_equal(x[0]["evader"], y[0]["evader"])
+    assert any(not np.array_equal(x[0]["evader_0"], y[0]["evader_0"])
                for x, y in zip(a[1:41], c[1:41], strict=True))
 
 
 def test_agents_are_the_world_robots_and_spaces_are_cached() -> None:
     env = MotionParallelEnv("corridors")
-    assert env.possible_agents == ["pursuer_0", "pursuer_1", "pursuer_2", "evader"]
+    assert env.possible_agents == ["pursuer_0", "pursuer_1", "pursuer_2", "evader_0"]
+    assert env.robot_names == {"pursuer_0": "pursuer_0", "pursuer_1": "pursuer_1",
+                               "pursuer_2": "pursuer_2", "evader_0": "evader"}
     for agent in env.possible_agents:
         assert env.observation_space(agent) is env.observation_space(agent)
         assert env.action_space(agent) is env.action_space(agent)
@@ -117,11 +139,11 @@ def test_every_agent_leaves_when_the_episode_ends_and_rewards_are_zero_sum() -> 
         actions = {a: env.action_space(a).sample() for a in env.agents}
         _, rewards, terminations, truncations, infos = env.step(actions)
         steps += 1
-        assert rewards["evader"] == pytest.approx(-rewards["pursuer_0"])
+        assert rewards["evader_0"] == pytest.approx(-rewards["pursuer_0"])
         assert rewards["pursuer_0"] == rewards["pursuer_1"]
     assert all(terminations.values()) or all(truncations.values())
-    assert infos["evader"]["outcome"] in ("captured", "cleared", "timeout")
-    assert steps == infos["evader"]["step"]
+    assert infos["evader_0"]["outcome"] in ("captured", "cleared", "timeout")
+    assert steps == infos["evader_0"]["step"]
 
 
 @pytest.mark.parametrize("level", sorted(CONSTRUCTORS))
@@ -152,7 +174,7 @@ def test_step_needs_an_action_for_every_live_agent() -> None:
     env = MotionParallelEnv("small")
     env.reset(seed=0)
     with pytest.raises(ValueError, match="missing"):
-        env.step({"evader": 0})
+        env.step({"evader_0": 0})
 
 
 def test_rgb_array_render() -> None:
@@ -166,15 +188,104 @@ def test_rgb_array_render() -> None:
 
 def test_behavior_agents_choose_from_their_role_list(worlds) -> None:
     env = BehaviorParallelEnv(worlds["small"], behaviors={"evader": ["flee", "collect"]})
-    assert env.behavior_names["evader"] == ("flee", "collect")
+    assert env.behavior_names["evader_0"] == ("flee", "collect")
     pursuer_list = tuple(worlds["small"].params["behaviors"]["pursuer"])
     assert env.behavior_names["pursuer_0"] == pursuer_list
-    assert env.action_space("evader").n == 2
+    assert env.action_space("evader_0").n == 2
     env.reset(seed=0)
-    assert env.observation_names["evader"][-1] == "bias"
-    _, _, _, _, infos = env.step({"pursuer_0": 0, "pursuer_1": 1, "evader": 1})
+    assert env.observation_names["evader_0"][-1] == "bias"
+    _, _, _, _, infos = env.step({"pursuer_0": 0, "pursuer_1": 1, "evader_0": 1})
     assert [infos[a]["behavior"] for a in env.possible_agents] == ["chase", "intercept",
                                                                     "collect"]
     assert env.sim.record.decisions[2] == {"behavior": "collect"}
     with pytest.raises(ValueError, match="roles"):
         BehaviorParallelEnv("small", behaviors={"ghost": ["chase"]})
+
+
+@pytest.mark.parametrize("level", sorted(MODULES))
+def test_the_module_style_envs_pass_every_pettingzoo_test(level: str) -> None:
+    """`pursuit_v0` / `pursuit_motion_v0`: PettingZoo's API (parallel and AEC), seed,
+    max-cycles and render tests, warnings as errors; shared spaces need no filters."""
+    mod = MODULES[level]
+    assert mod.raw_env is CONSTRUCTORS[level]
+    with strict_warnings():
+        parallel_api_test(mod.parallel_env(world="small"), num_cycles=300)
+        api_test(mod.env(world="small"), num_cycles=300)
+        parallel_seed_test(lambda: mod.parallel_env(world="small"))
+        max_cycles_test(mod)
+        render_test(lambda render_mode=None: mod.env(world="small", render_mode=render_mode))
+
+
+@pytest.mark.parametrize("level", sorted(MODULES))
+def test_max_cycles_truncates_every_agent(level: str) -> None:
+    env = MODULES[level].parallel_env(world="small", max_cycles=7)
+    env.reset(seed=0)
+    steps = 0
+    while env.agents:
+        _, _, terminations, truncations, infos = env.step(
+            {a: env.action_space(a).sample() for a in env.agents})
+        steps += 1
+    assert not any(terminations.values()), "captured within 7 steps: pick another seed"
+    assert all(truncations.values()) and steps == 7
+    assert infos["evader_0"]["step"] == 7 * env.hold_steps
+    with pytest.raises(ValueError, match="max_cycles"):
+        MODULES[level].parallel_env(world="small", max_cycles=0)
+
+
+@pytest.mark.parametrize("level", sorted(MODULES))
+def test_shared_spaces_give_every_agent_one_space_with_a_role_entry(level: str) -> None:
+    own = CONSTRUCTORS[level]("small")
+    env = MODULES[level].parallel_env(world="small")
+    assert env.shared_spaces and not own.shared_spaces
+    first = env.possible_agents[0]
+    for agent in env.possible_agents:  # one object each, as SuperSuit asks
+        assert env.observation_space(agent) is env.observation_space(first)
+        assert env.action_space(agent) is env.action_space(first)
+    observations, _ = env.reset(seed=3)
+    own_observations, _ = own.reset(seed=3)
+    for agent, vector in observations.items():
+        assert env.observation_names[agent][0] == "role"
+        assert vector[0] == (1.0 if agent.startswith("evader") else 0.0)
+        size = own.observation_space(agent).shape[0]
+        np.testing.assert_array_equal(vector[1:1 + size], own_observations[agent])
+        assert not vector[1 + size:].any()
+        assert len(env.observation_names[agent]) == vector.shape[0]
+
+
+def test_a_padded_behavior_action_carries_out_the_first_behavior_and_is_masked() -> None:
+    env = pursuit_v0.parallel_env(world="small", behaviors={"evader": ["flee", "collect"]})
+    n = env.action_space("evader_0").n
+    assert n == len(env.behavior_names["pursuer_0"]) > 2
+    _, infos = env.reset(seed=0)
+    assert infos["evader_0"]["action_mask"].dtype == np.int8
+    assert not infos["evader_0"]["action_mask"][2:].any()
+    _, _, _, _, infos = env.step({"pursuer_0": 0, "pursuer_1": 0, "evader_0": n - 1})
+    assert infos["evader_0"]["behavior"] == "flee"
+    with pytest.raises(ValueError, match="evader_0"):
+        env.step({"pursuer_0": 0, "pursuer_1": 0, "evader_0": n})
+
+
+def test_hold_steps_carry_the_behaviors_out_and_sum_the_rewards() -> None:
+    held = BehaviorParallelEnv("small", hold_steps=4)
+    single = BehaviorParallelEnv("small")
+    held.reset(seed=2)
+    single.reset(seed=2)
+    actions = {"pursuer_0": 0, "pursuer_1": 1, "evader_0": 0}
+    _, held_rewards, _, _, held_infos = held.step(actions)
+    total = dict.fromkeys(actions, 0.0)
+    for _ in range(4):
+        _, rewards, _, _, infos = single.step(actions)
+        total = {a: total[a] + rewards[a] for a in actions}
+    assert held_infos["evader_0"]["step"] == 4
+    assert held_rewards == pytest.approx(total)
+    np.testing.assert_array_equal(held_infos["evader_0"]["positions_m"],
+                                  infos["evader_0"]["positions_m"])
+    assert held.metadata["render_fps"] == pytest.approx(single.metadata["render_fps"] / 4)
+    with pytest.raises(ValueError, match="hold_steps"):
+        BehaviorParallelEnv("small", hold_steps=0)
+
+
+def test_reset_options_are_not_silently_ignored() -> None:
+    env = MotionParallelEnv("small")
+    with pytest.warns(IgnoredResetOptionsWarning, match="sim_seed"):
+        env.reset(seed=0, options={"sim_seed": 3})

@@ -10,7 +10,9 @@ this module (which ``import robopursuit`` does) registers the gymnasium ids:
 
 gymnasium 1.x loads no plugin entry points; ``gym.make("robopursuit:robopursuit/...")``
 imports the package first. The PettingZoo envs, `BehaviorParallelEnv` and
-`MotionParallelEnv` (every robot an agent), import pettingzoo only when first used.
+`MotionParallelEnv` (every robot an agent), import pettingzoo only when first used; so do
+their PettingZoo-style modules ``robopursuit.envs.pursuit_v0`` and
+``robopursuit.envs.pursuit_motion_v0`` (``env()``, ``parallel_env()``, ``raw_env``).
 """
 
 from __future__ import annotations

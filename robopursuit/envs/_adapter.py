@@ -9,6 +9,7 @@ estimates or learns; the encodings only rescale what the estimator already belie
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -25,7 +26,7 @@ from robopursuit.controllers import (
 )
 from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.simulation import Simulation, StepRecord
-from robopursuit.world import World, WorldError, load_world
+from robopursuit.world import World, WorldError, load_world, world_from_tables
 
 if TYPE_CHECKING:
     from robopursuit.rendering import HumanRenderer
@@ -54,12 +55,17 @@ NOISE_FIELDS = ("range_sigma_m", "range_sigma_per_m", "bearing_sigma_rad",
                 "own_position_sigma_m", "own_velocity_sigma_mps")
 
 
-def configure_world(world: str | Path | World, estimator: str | None = None,
+#: What the envs' `world` argument takes: a bundled world's name, a TOML path, a `World`,
+#: or a world's tables as nested mappings (`World.tables`, what a gymnasium spec stores).
+WorldArg = str | Path | World | Mapping[str, object]
+
+
+def configure_world(world: WorldArg, estimator: str | None = None,
                     sensor_noise: float = 1.0) -> World:
     """The world an env runs: loaded, with the env's estimator and sensor-noise options.
 
     Args:
-        world: a bundled world's name, a TOML path or a `World`.
+        world: a bundled world's name, a TOML path, a `World` or its tables.
         estimator: estimator name overriding the world's ``[estimation] method``.
         sensor_noise: factor on every noise σ of the world's ``[sensor]`` table
             (`NOISE_FIELDS`); 1 keeps the world's sensor, 0 makes it noiseless.
@@ -68,7 +74,12 @@ def configure_world(world: str | Path | World, estimator: str | None = None,
         WorldError: for a missing or invalid world file, an unknown estimator or a
             sensor-noise factor that is negative or makes a σ leave its range.
     """
-    w = world if isinstance(world, World) else load_world(world)
+    if isinstance(world, World):
+        w = world
+    elif isinstance(world, Mapping):
+        w = world_from_tables(world)
+    else:
+        w = load_world(world)
     if (isinstance(sensor_noise, bool) or not isinstance(sensor_noise, (int, float))
             or not math.isfinite(sensor_noise) or sensor_noise < 0):
         raise WorldError(w.source, "sensor_noise", f"expected a finite number >= 0 (a factor "
@@ -88,6 +99,59 @@ def configure_world(world: str | Path | World, estimator: str | None = None,
             raise WorldError(exc.path, exc.key, f"sensor_noise={sensor_noise:g} scales it "
                              f"out of range ({exc.args[0].rsplit(': ', 1)[-1]})") from None
     return w
+
+
+def json_world(world: WorldArg) -> WorldArg:
+    """`world` as a gymnasium spec can store it (``spec.to_json()``): a `World` object
+    becomes its tables, anything else stays as given."""
+    return world.tables() if isinstance(world, World) else world
+
+
+def agent_names(world: World) -> list[str]:
+    """PettingZoo agent names of the world's robots, in world order: ``<role>_<k>``,
+    k counting within the role (``pursuer_0``, ..., ``evader_0``), the form SuperSuit's
+    ``agent_indicator_v0(type_only=True)`` reads a role from."""
+    counts: dict[str, int] = {}
+    names = []
+    for r in world.robots:
+        names.append(f"{r.role}_{counts.get(r.role, 0)}")
+        counts[r.role] = counts.get(r.role, 0) + 1
+    return names
+
+
+def check_hold_steps(hold_steps: object) -> int:
+    """`hold_steps` validated: an integer >= 1."""
+    if isinstance(hold_steps, bool) or not isinstance(hold_steps, int) or hold_steps < 1:
+        raise ValueError(f"hold_steps must be an integer >= 1; got {hold_steps!r}")
+    return hold_steps
+
+
+def check_reset_options(options: Mapping[str, object] | None) -> None:
+    """Reject `reset` options in the gymnasium envs: they take none (every setting is an
+    argument of the constructor or lives in the world file), and an option silently
+    ignored would be worse than an error.
+
+    Raises:
+        ValueError: for a non-empty `options`.
+    """
+    if options:
+        raise ValueError(f"reset() takes no options (got {sorted(options)}); set the episode "
+                         "with reset(seed=...) and everything else when making the env "
+                         "(world, estimator, sensor_noise, opponents, ...)")
+
+
+class IgnoredResetOptionsWarning(UserWarning):
+    """A PettingZoo env was reset with options, which it does not use."""
+
+
+def warn_reset_options(options: Mapping[str, object] | None) -> None:
+    """Warn about `reset` options in the PettingZoo envs, which take none. A warning, not
+    the gymnasium envs' error: PettingZoo's own `parallel_api_test` resets with an
+    arbitrary option and expects the env to accept it."""
+    if options:
+        warnings.warn(f"reset() takes no options; ignored {sorted(options)} (set the "
+                      "episode with reset(seed=...) and everything else when making the "
+                      "env)", IgnoredResetOptionsWarning, stacklevel=3)
 
 
 def robot_index(world: World, robot: str | None, role: str) -> int:
@@ -431,9 +495,11 @@ def episode_flags(rec: StepRecord) -> tuple[bool, bool]:
     return bool(rec.game.terminated), bool(rec.game.truncated)
 
 
-def render_fps(world: World) -> int:
-    """Frames per simulated second: one frame per control step."""
-    return max(1, round(1.0 / world.physics.control_dt_s))
+def render_fps(world: World, hold_steps: int = 1) -> float:
+    """Frames per simulated second when one frame is drawn per `step` of `hold_steps`
+    control steps (what ``metadata["render_fps"]`` says, so that a video of the frames,
+    e.g. gymnasium's `RecordVideo`, plays in real time)."""
+    return 1.0 / (world.physics.control_dt_s * hold_steps)
 
 
 def draw_scene(world: World, record: StepRecord, mode: str, window: HumanRenderer | None, *,

@@ -1,9 +1,11 @@
 """The machinery the single-robot gymnasium envs share: reset, step, info, render.
 
-Rendering: ``rgb_array`` returns frames from `rendering.render_frame`; ``human`` shows
-the same frames in a pygame window (`rendering.HumanRenderer`, opened on the first
-reset), one per control step at ``metadata["render_fps"]`` (real time); without a display
-it warns `rendering.NoDisplayWarning` and shows nothing.
+Rendering: ``rgb_array`` returns frames from `rendering.render_frame`, one a `step`, and
+``metadata["render_fps"]`` is the frames per simulated second that makes (1 / (control
+step × `hold_steps`)), so a video of them (gymnasium's `RecordVideo`) plays in real time;
+``human`` shows every control step in a pygame window (`rendering.HumanRenderer`, opened on
+the first reset) at the control rate (real time); without a display it warns
+`rendering.NoDisplayWarning` and shows nothing.
 
 A subclass says how an action becomes a `Command` (`_command`) and how an `Observation`
 becomes the observation vector (`_encode`); everything else, in particular the one step
@@ -12,26 +14,29 @@ loop (`Simulation.step`), is here and identical for every env.
 
 from __future__ import annotations
 
-from pathlib import Path
+import dataclasses
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 
 from robopursuit.controllers import Command, Observation
 from robopursuit.envs._adapter import (
     FRAME_SIZE_PX,
     SEED_BOUND,
     Opponents,
+    WorldArg,
     build_simulation,
+    check_reset_options,
     configure_world,
     draw_scene,
     episode_flags,
+    json_world,
     render_fps,
     robot_index,
     step_info,
 )
-from robopursuit.world import World
 
 if TYPE_CHECKING:
     from robopursuit.rendering import HumanRenderer
@@ -51,7 +56,7 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
     #: Control steps one `step` carries an action out for (see `BehaviorEnv`).
     hold_steps = 1
 
-    def __init__(self, role: str, world: str | Path | World = "classic",
+    def __init__(self, role: str, world: WorldArg = "classic",
                  robot: str | None = None, estimator: str | None = None,
                  sensor_noise: float = 1.0, opponents: Opponents = None,
                  render_mode: str | None = None) -> None:
@@ -67,8 +72,25 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         self.robot = self.world.robots[self.index].name
         self.sim = build_simulation(self.world, [self.index], opponents)
         self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "render_fps": render_fps(self.world)}
+        self.metadata = {**type(self).metadata,
+                         "render_fps": render_fps(self.world, self.hold_steps)}
         self._window: HumanRenderer | None = None  # human mode, opened on first render
+
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:  # type: ignore[override]
+        """The gymnasium spec `gym.make` made this env from; a `World` object passed as
+        `world` is stored as its tables, so ``spec.to_json()`` works and
+        ``gym.make(spec)`` rebuilds the same env."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: EnvSpec | None) -> None:
+        if spec is not None and "world" in spec.kwargs:
+            spec = dataclasses.replace(spec, kwargs={**spec.kwargs,
+                                                     "world": json_world(spec.kwargs["world"])})
+        self._spec = spec
 
     # -- what subclasses define ------------------------------------------------------------
 
@@ -91,9 +113,13 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, object]]:
-        """Start an episode; its simulation seed is drawn from `self.np_random`."""
+        """Start an episode; its simulation seed is drawn from `self.np_random`.
+
+        Raises:
+            ValueError: for any `options` (the envs take none; see `check_reset_options`).
+        """
+        check_reset_options(options)
         super().reset(seed=seed)
-        del options  # no reset options: the world file holds every setting
         sim_seed, part_seed = self.np_random.integers(0, SEED_BOUND, size=2)
         self.sim.reset(int(sim_seed))
         self._reset_parts(np.random.default_rng(int(part_seed)))

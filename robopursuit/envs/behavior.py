@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -11,10 +10,9 @@ from gymnasium import spaces
 
 from robopursuit.behaviors import BehaviorSet
 from robopursuit.controllers import Command, Observation
-from robopursuit.envs._adapter import Opponents
+from robopursuit.envs._adapter import Opponents, WorldArg, check_hold_steps
 from robopursuit.envs.base import SingleRobotEnv
 from robopursuit.features import FeatureMap
-from robopursuit.world import World
 
 
 class BehaviorEnv(SingleRobotEnv):
@@ -91,25 +89,31 @@ class BehaviorEnv(SingleRobotEnv):
     * `hold_steps`: control steps each chosen behavior drives the robot for; one `step`
       then returns the sum of their rewards (an SMDP step). 1 by default; the project's
       `LinearQ` learners hold a behavior for ``[learning] persistence_steps`` (5).
+      ``metadata["render_fps"]`` is 1 / (control step × `hold_steps`): one `rgb_array`
+      frame a `step`, played back in real time.
     * `estimator`, `sensor_noise`, `opponents`, `render_mode`: as for `MotionEnv`.
 
     ## Info
 
-    As `MotionEnv`, plus ``behavior``: the name of the behavior carried out.
+    As `MotionEnv`, plus ``behavior``: the name of the behavior carried out, and
+    ``action_mask``: (n,) int8, 1 for each behavior that has something to act on now
+    (`BehaviorSet.acting`). An evader's ``flee`` and ``hide`` need a pursuer credibly
+    within ``threat_radius_m``, ``power`` a power pellet left, ``hunt`` a scared pursuer
+    in reach; without it they fall back to ``collect-safe``, so masked actions move like
+    that one. Pursuer behaviors always act (all 1). When none would act, all are 1. Use
+    it as gymnasium does: ``env.action_space.sample(mask=info["action_mask"])``.
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version; ``action_mask`` in `info`; ``render_fps`` counts `hold_steps`.
     """
 
-    def __init__(self, role: str = "pursuer", world: str | Path | World = "classic",
+    def __init__(self, role: str = "pursuer", world: WorldArg = "classic",
                  robot: str | None = None, behaviors: Sequence[str] | None = None,
                  hold_steps: int = 1, estimator: str | None = None,
                  sensor_noise: float = 1.0, opponents: Opponents = None,
                  render_mode: str | None = None) -> None:
-        if isinstance(hold_steps, bool) or not isinstance(hold_steps, int) or hold_steps < 1:
-            raise ValueError(f"hold_steps must be an integer >= 1; got {hold_steps!r}")
-        self.hold_steps = hold_steps
+        self.hold_steps = check_hold_steps(hold_steps)
         super().__init__(role, world, robot, estimator, sensor_noise, opponents, render_mode)
         self.behaviors = BehaviorSet(self.world, self.sim.navigation, self.index,
                                      None if behaviors is None else tuple(behaviors))
@@ -140,4 +144,5 @@ class BehaviorEnv(SingleRobotEnv):
         return self.behaviors.command(b, obs)
 
     def _extra_info(self) -> dict[str, object]:
-        return {"behavior": self._behavior}
+        mask = self.behaviors.acting(self.sim.observation(self.index))
+        return {"behavior": self._behavior, "action_mask": mask.astype(np.int8)}

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -12,11 +11,11 @@ from robopursuit.envs._adapter import (
     ActionType,
     MotionObservation,
     Opponents,
+    WorldArg,
     motion_action_space,
     motion_command,
 )
 from robopursuit.envs.base import SingleRobotEnv
-from robopursuit.world import World
 
 
 class MotionEnv(SingleRobotEnv):
@@ -137,7 +136,7 @@ class MotionEnv(SingleRobotEnv):
     * v0: initial version.
     """
 
-    def __init__(self, role: str = "pursuer", world: str | Path | World = "classic",
+    def __init__(self, role: str = "pursuer", world: WorldArg = "classic",
                  robot: str | None = None, action_type: ActionType = "discrete",
                  estimator: str | None = None, sensor_noise: float = 1.0,
                  opponents: Opponents = None, render_mode: str | None = None) -> None:

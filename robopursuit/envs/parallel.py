@@ -2,7 +2,9 @@
 
 Two levels, as in the gymnasium envs: `MotionParallelEnv` (moves or velocities, beliefs
 as observations) and `BehaviorParallelEnv` (behaviors, features as observations). Both
-translate one `step(actions)` into one `Simulation.step(commands=...)` for all robots.
+translate one `step(actions)` into `Simulation.step(commands=...)` for all robots (one
+control step, or `hold_steps` of them for behaviors). PettingZoo's module-style entries
+are `robopursuit.envs.pursuit_v0` (behaviors) and `robopursuit.envs.pursuit_motion_v0`.
 
 ```python
 from robopursuit.envs import BehaviorParallelEnv
@@ -17,7 +19,6 @@ while env.agents:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -32,41 +33,69 @@ from robopursuit.envs._adapter import (
     ActionType,
     GlobalState,
     MotionObservation,
+    WorldArg,
+    agent_names,
     build_simulation,
+    check_hold_steps,
     configure_world,
     draw_scene,
     motion_action_space,
     motion_command,
     render_fps,
     step_info,
+    warn_reset_options,
 )
 from robopursuit.features import FeatureMap
-from robopursuit.world import World
+
+#: The ``role`` entry that `shared_spaces` puts first in every observation.
+ROLE_ENTRY: dict[str, float] = {"pursuer": 0.0, "evader": 1.0}
 
 
 class RobotsParallelEnv(ParallelEnv):
     """What both parallel envs share; subclasses define the spaces and the translation.
 
-    Agents are the world's robots by name (``pursuer_0``, ..., ``evader``). The episode
-    ends for every agent at once (capture, board cleared, time limit), and all agents are
-    then removed from `agents`.
+    Agents are the world's robots, named ``<role>_<k>`` (``pursuer_0``, ...,
+    ``evader_0``; `robot_names` maps an agent to the world's name of its robot, e.g.
+    ``evader_0`` → ``evader``). The episode ends for every agent at once (capture, board
+    cleared, time limit, `max_cycles`), and all agents are then removed from `agents`.
+
+    Subclasses build their per-agent spaces in `_own_spaces`; with `shared_spaces` the
+    base turns them into one observation and one action space for every agent (what
+    SuperSuit's ``pettingzoo_env_to_vec_env_v1`` needs): a ``role`` entry first
+    (`ROLE_ENTRY`: 0 for a pursuer, 1 for the evader), then the agent's own observation,
+    zero-padded to the longest; ``Discrete`` actions padded to the largest, an action
+    past an agent's own carrying out its action 0 (as SuperSuit's
+    ``pad_action_space_v0`` does) and masked out in ``info["action_mask"]``.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"name": "robopursuit_v0",
+    metadata: ClassVar[dict[str, Any]] = {"name": "pursuit_v0",
                                           "render_modes": ["human", "rgb_array"],
                                           "render_fps": 10, "is_parallelizable": True}
+    #: Control steps one `step` carries the actions out for.
+    hold_steps = 1
 
-    def __init__(self, world: str | Path | World = "classic", estimator: str | None = None,
-                 sensor_noise: float = 1.0, render_mode: str | None = None) -> None:
+    def __init__(self, world: WorldArg = "classic", estimator: str | None = None,
+                 sensor_noise: float = 1.0, render_mode: str | None = None,
+                 max_cycles: int | None = None, shared_spaces: bool = False) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}; got {render_mode!r}")
+        if max_cycles is not None and (isinstance(max_cycles, bool)
+                                       or not isinstance(max_cycles, int) or max_cycles < 1):
+            raise ValueError(f"max_cycles must be None (the world's time limit) or an "
+                             f"integer >= 1; got {max_cycles!r}")
         self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise)
         self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "render_fps": render_fps(self.world)}
+        #: `step`s after which every agent is truncated (None: the world's time limit).
+        self.max_cycles = max_cycles
+        self.shared_spaces = bool(shared_spaces)
+        self.metadata = {**type(self).metadata,
+                         "render_fps": render_fps(self.world, self.hold_steps)}
         self._window: Any = None  # human mode: a rendering.HumanRenderer, opened on first use
-        self.possible_agents = [r.name for r in self.world.robots]
+        self.possible_agents = agent_names(self.world)
         self.agent_index = {name: i for i, name in enumerate(self.possible_agents)}
+        #: The world's name of each agent's robot (``evader_0`` → ``evader``).
+        self.robot_names = {a: self.world.robots[i].name for a, i in self.agent_index.items()}
         self.agents: list[str] = []
         self.sim = build_simulation(self.world, range(self.world.n_robots))
         self._state = GlobalState(self.world)
@@ -74,10 +103,40 @@ class RobotsParallelEnv(ParallelEnv):
         self.state_space = self._state.space
         self.state_names = self._state.names
         self._np_random: np.random.Generator | None = None
-        # Spaces are built once and returned as the same objects (PettingZoo's API test
-        # checks `action_space(a) is action_space(a)`, and seeding a space relies on it).
-        self._observation_spaces: dict[str, spaces.Space] = {}
-        self._action_spaces: dict[str, spaces.Space] = {}
+        self._cycles = 0
+
+    def _set_spaces(self, observation_spaces: list[spaces.Box], names: list[tuple[str, ...]],
+                    action_spaces: list[spaces.Space]) -> None:
+        """Cache each agent's spaces (PettingZoo's API test checks `action_space(a) is
+        action_space(a)`, and seeding a space relies on it), shared if asked."""
+        self._own_actions = [s.n if isinstance(s, spaces.Discrete) else 0 for s in action_spaces]
+        self._padding = [0] * len(observation_spaces)
+        if self.shared_spaces:
+            size = max(s.shape[0] for s in observation_spaces)
+            self._padding = [size - s.shape[0] for s in observation_spaces]
+            low = np.zeros(size + 1, dtype=np.float32)
+            high = np.ones(size + 1, dtype=np.float32)
+            for s in observation_spaces:  # the widest bounds of each entry
+                low[1:1 + s.shape[0]] = np.minimum(low[1:1 + s.shape[0]], s.low)
+                high[1:1 + s.shape[0]] = np.maximum(high[1:1 + s.shape[0]], s.high)
+            shared_obs = spaces.Box(low, high, dtype=np.float32)
+            observation_spaces = [shared_obs] * len(observation_spaces)
+            names = [("role", *n, *(f"padding_{k}" for k in range(p)))
+                     for n, p in zip(names, self._padding, strict=True)]
+            if all(isinstance(s, spaces.Discrete) for s in action_spaces):
+                shared_act: spaces.Space = spaces.Discrete(max(self._own_actions))
+            elif all(s == action_spaces[0] for s in action_spaces):
+                shared_act = action_spaces[0]
+            else:
+                raise ValueError("shared_spaces needs Discrete actions or equal action spaces")
+            action_spaces = [shared_act] * len(action_spaces)
+        self._observation_spaces = dict(zip(self.possible_agents, observation_spaces,
+                                            strict=True))
+        self._action_spaces = dict(zip(self.possible_agents, action_spaces, strict=True))
+        #: Name of each entry of each agent's observation.
+        self.observation_names = dict(zip(self.possible_agents, names, strict=True))
+        self._roles = np.array([ROLE_ENTRY[r.role] for r in self.world.robots],
+                               dtype=np.float32)
 
     # -- what subclasses define ------------------------------------------------------------
 
@@ -89,6 +148,10 @@ class RobotsParallelEnv(ParallelEnv):
 
     def _reset_parts(self, rngs: list[np.random.Generator]) -> None:
         del rngs
+
+    def _agent_info(self, index: int) -> dict[str, object]:
+        del index
+        return {}
 
     # -- PettingZoo API ----------------------------------------------------------------------
 
@@ -110,61 +173,93 @@ class RobotsParallelEnv(ParallelEnv):
         """Start an episode; its simulation seed is drawn from the env's generator.
 
         `seed` re-seeds that generator (as gymnasium's ``reset(seed=...)``); without it,
-        each reset continues the generator's stream, so episodes differ.
+        each reset continues the generator's stream, so episodes differ. A copy of the
+        env (pickle, `copy.deepcopy`, SuperSuit's vector envs) continues the same
+        stream: seed the copies apart, e.g. ``concat_vec_envs_v1(...).reset(seed=0)``
+        (copy i gets seed i).
+
+        `options` are not used: the env warns `IgnoredResetOptionsWarning` for any.
         """
-        del options  # no reset options: the world file holds every setting
+        warn_reset_options(options)
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
         seeds = self._np_random.integers(0, SEED_BOUND, size=1 + self.world.n_robots)
         self.sim.reset(int(seeds[0]))
         self._reset_parts([np.random.default_rng(int(s)) for s in seeds[1:]])
         self.agents = self.possible_agents[:]
+        self._cycles = 0
         if self.render_mode == "human":
             self.render()
         return self._observations(), {a: self._info(a) for a in self.agents}
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        """One control step with an action for every live agent."""
+        """Carry out an action for every live agent for `hold_steps` control steps (fewer
+        when the episode ends); rewards are summed over them."""
         missing = [a for a in self.agents if a not in actions]
         unknown = [a for a in actions if a not in self.agents]
         if missing or unknown:
             raise ValueError(f"step() needs one action for each live agent {self.agents}"
                              + (f"; missing {missing}" if missing else "")
                              + (f"; not live: {unknown}" if unknown else ""))
-        commands = {}
-        for agent, action in actions.items():
-            i = self.agent_index[agent]
-            commands[i] = self._command(i, action, self.sim.observation(i))
-        rec = self.sim.step(commands=commands)
+        chosen = [(self.agent_index[a], action) for a, action in actions.items()]
+        summed = np.zeros(self.world.n_robots)
+        for _ in range(self.hold_steps):
+            commands = {i: self._command(i, action, self.sim.observation(i))
+                        for i, action in chosen}
+            rec = self.sim.step(commands=commands)
+            summed += rec.rewards
+            if self.render_mode == "human":
+                self.render()  # every control step: the window plays in real time
+            if rec.done:
+                break
         assert rec.game is not None
-        if self.render_mode == "human":
-            self.render()
+        self._cycles += 1
+        truncated = bool(rec.game.truncated) or (self.max_cycles is not None
+                                                 and self._cycles >= self.max_cycles)
         observations = self._observations()
-        rewards = {a: float(rec.rewards[self.agent_index[a]]) for a in self.agents}
+        rewards = {a: float(summed[self.agent_index[a]]) for a in self.agents}
         terminations = dict.fromkeys(self.agents, bool(rec.game.terminated))
-        truncations = dict.fromkeys(self.agents, bool(rec.game.truncated))
+        truncations = dict.fromkeys(self.agents, truncated and not rec.game.terminated)
         infos = {a: self._info(a) for a in self.agents}
-        if rec.done:
+        if rec.done or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
 
     def _observations(self) -> dict[str, np.ndarray]:
-        return {a: self._encode(self.agent_index[a], self.sim.observation(self.agent_index[a]))
-                for a in self.agents}
+        out = {}
+        for a in self.agents:
+            i = self.agent_index[a]
+            vector = self._encode(i, self.sim.observation(i))
+            if self.shared_spaces:
+                vector = np.concatenate([self._roles[i:i + 1], vector,
+                                         np.zeros(self._padding[i], dtype=np.float32)])
+            out[a] = vector
+        return out
 
     def _info(self, agent: str) -> dict[str, object]:
-        return step_info(self.sim, self.agent_index[agent])
+        i = self.agent_index[agent]
+        return {**step_info(self.sim, i), **self._agent_info(i)}
+
+    def _own_action(self, index: int, action: Any) -> Any:
+        """`action` in the agent's own action space: with `shared_spaces`, a padded
+        Discrete action past its own carries out its action 0."""
+        if self.shared_spaces and self._own_actions[index]:
+            a = int(action)
+            return 0 if self._own_actions[index] <= a < self._action_spaces[
+                self.possible_agents[index]].n else a
+        return action
 
     def render(self) -> np.ndarray | None:
-        """The arena and the true state: an (H, W, 3) uint8 frame (``rgb_array``), or
-        drawn into a pygame window (``human``: `reset` and `step` do it by themselves, at
-        ``metadata["render_fps"]``; without a display it warns `NoDisplayWarning` and
-        shows nothing); None otherwise."""
+        """The arena and the true state: an (H, W, 3) uint8 frame (``rgb_array``; one a
+        `step`, ``metadata["render_fps"]`` of them per simulated second), or drawn into a
+        pygame window (``human``: `reset` and `step` do it by themselves, every control
+        step, in real time; without a display it warns `NoDisplayWarning` and shows
+        nothing); None otherwise."""
         if self.render_mode is None:
             return None
         assert self.sim.record is not None
         frame, self._window = draw_scene(self.world, self.sim.record, self.render_mode,
-                                         self._window, fps=self.metadata["render_fps"],
+                                         self._window, fps=render_fps(self.world),
                                          title=f"robopursuit {self.world.name}")
         return frame
 
@@ -176,7 +271,7 @@ class RobotsParallelEnv(ParallelEnv):
 
 
 class MotionParallelEnv(RobotsParallelEnv):
-    """Every robot an agent, under primitive control.
+    """Every robot an agent, under primitive control (``pursuit_motion_v0``).
 
     ## Description
 
@@ -184,17 +279,25 @@ class MotionParallelEnv(RobotsParallelEnv):
     velocity) each per control step, in one `Simulation` (the CLI's). Each agent
     observes its own odometry and its estimator's beliefs of the others.
 
+    ## Agents
+
+    ``pursuer_0``, ..., ``evader_0``: the world's robots in world order (`robot_names`
+    maps each to its robot's name in the world, e.g. ``evader``).
+
     ## Action Space
 
     Per agent, as `MotionEnv`: `Discrete(5)` (`Move`: STAY, NORTH, SOUTH, EAST, WEST),
     or with ``action_type="continuous"`` a `Box(-1, 1, (2,), float32)` velocity in
-    units of the agent's current top speed.
+    units of the agent's current top speed. The same space for every agent.
 
     ## Observation Space
 
     Per agent, the `MotionEnv` vector of that robot (own state, beliefs of the others:
     means, velocities, σx, σy, ρ; scared times, elapsed time, pellets), float32, with
-    the bounds in its `Box`. `observation_names[agent]` names every entry.
+    the bounds in its `Box`; every agent's has the same size and bounds.
+    With ``shared_spaces=True`` a ``role`` entry comes first (0 pursuer, 1 evader), so
+    one policy shared by all agents knows which robot it drives.
+    `observation_names[agent]` names every entry.
 
     ## Rewards
 
@@ -203,33 +306,37 @@ class MotionParallelEnv(RobotsParallelEnv):
     ## Episode End
 
     For every agent at once: terminated on capture or a cleared board, truncated at the
-    world's ``[game] time_limit_s``. All agents are then removed from `agents`.
+    world's ``[game] time_limit_s`` or after `max_cycles` steps. All agents are then
+    removed from `agents`.
 
     ## Arguments
 
     ``MotionParallelEnv(world="classic", action_type="discrete", estimator=None,
-    sensor_noise=1.0, render_mode=None)``; the arguments mean what they mean for
-    `MotionEnv`.
+    sensor_noise=1.0, render_mode=None, max_cycles=None, shared_spaces=False)``;
+    `max_cycles`: steps after which the episode is truncated (None: the world's time
+    limit); `shared_spaces`: the ``role`` entry (see `RobotsParallelEnv`); the rest mean
+    what they mean for `MotionEnv`.
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version; agents renamed ``<role>_<k>`` (``evader`` → ``evader_0``),
+      `max_cycles`, `shared_spaces`, ``reset(options=...)`` rejected.
     """
 
     metadata: ClassVar[dict[str, Any]] = {**RobotsParallelEnv.metadata,
-                                          "name": "robopursuit_motion_v0"}
+                                          "name": "pursuit_motion_v0"}
 
-    def __init__(self, world: str | Path | World = "classic",
+    def __init__(self, world: WorldArg = "classic",
                  action_type: ActionType = "discrete", estimator: str | None = None,
-                 sensor_noise: float = 1.0, render_mode: str | None = None) -> None:
-        super().__init__(world, estimator, sensor_noise, render_mode)
+                 sensor_noise: float = 1.0, render_mode: str | None = None,
+                 max_cycles: int | None = None, shared_spaces: bool = False) -> None:
+        super().__init__(world, estimator, sensor_noise, render_mode, max_cycles,
+                         shared_spaces)
         self.action_type = action_type
         self._encoders = [MotionObservation(self.world, i) for i in range(self.world.n_robots)]
-        self.observation_names = {a: self._encoders[i].names
-                                  for a, i in self.agent_index.items()}
-        for agent, i in self.agent_index.items():
-            self._observation_spaces[agent] = self._encoders[i].space
-            self._action_spaces[agent] = motion_action_space(action_type)
+        action_space = motion_action_space(action_type)
+        self._set_spaces([e.space for e in self._encoders], [e.names for e in self._encoders],
+                         [action_space] * self.world.n_robots)
 
     def _encode(self, index: int, obs: Observation) -> np.ndarray:
         return self._encoders[index](obs)
@@ -239,57 +346,80 @@ class MotionParallelEnv(RobotsParallelEnv):
 
 
 class BehaviorParallelEnv(RobotsParallelEnv):
-    """Every robot an agent, choosing behaviors (the paper's multiagent setting).
+    """Every robot an agent, choosing behaviors (the paper's multiagent setting;
+    ``pursuit_v0``).
 
     ## Description
 
-    The robopursuit Pac-Man game with every robot choosing a behavior each control step
-    (`BehaviorEnv`'s action, for all robots at once), in one `Simulation` (the CLI's).
-    Each agent observes its own feature vector φ(s), computed from its beliefs.
+    The robopursuit Pac-Man game with every robot choosing a behavior every `hold_steps`
+    control steps (`BehaviorEnv`'s action, for all robots at once), in one `Simulation`
+    (the CLI's). Each agent observes its own feature vector φ(s), computed from its
+    beliefs.
+
+    ## Agents
+
+    ``pursuer_0``, ..., ``evader_0``: the world's robots in world order (`robot_names`
+    maps each to its robot's name in the world, e.g. ``evader``).
 
     ## Action Space
 
     Per agent, `Discrete(n_role)`: an index into `behavior_names[agent]`, the world's
-    ``[behaviors]`` list of the agent's role (or `behaviors[role]`).
+    ``[behaviors]`` list of the agent's role (or `behaviors[role]`). With
+    ``shared_spaces=True``, `Discrete(max n_role)` for every agent: an index past the
+    agent's list carries out its first behavior, and is 0 in ``info["action_mask"]``.
 
     ## Observation Space
 
     Per agent, `Box(0, 1, (F_role,), float32)`: the features of its role, named in
-    `observation_names[agent]` (see `features.py`; the last is ``bias``).
+    `observation_names[agent]` (see `features.py`; the last is ``bias``). With
+    ``shared_spaces=True``, `Box(0, 1, (1 + max F_role,))` for every agent: a ``role``
+    entry first (0 pursuer, 1 evader), then the features, zero-padded.
 
     ## Rewards
 
-    The evader gets the game's score change; every pursuer its negative (a team reward).
+    The evader gets the game's score change; every pursuer its negative (a team reward),
+    summed over the `hold_steps` control steps of a step.
 
     ## Episode End
 
     For every agent at once: terminated on capture or a cleared board, truncated at the
-    world's ``[game] time_limit_s``. All agents are then removed from `agents`.
+    world's ``[game] time_limit_s`` or after `max_cycles` steps. All agents are then
+    removed from `agents`.
 
     ## Arguments
 
-    ``BehaviorParallelEnv(world="classic", behaviors=None, estimator=None,
-    sensor_noise=1.0, render_mode=None)``; `behaviors` maps a role ("pursuer",
-    "evader") to the names its agents choose from; the rest mean what they mean for
-    `MotionEnv`.
+    ``BehaviorParallelEnv(world="classic", behaviors=None, hold_steps=1, estimator=None,
+    sensor_noise=1.0, render_mode=None, max_cycles=None, shared_spaces=False)``;
+    `behaviors` maps a role ("pursuer", "evader") to the names its agents choose from;
+    `hold_steps`: control steps each step's behaviors are carried out for (the project's
+    learners use ``[learning] persistence_steps``, 5); ``metadata["render_fps"]`` is
+    1 / (control step × `hold_steps`), one ``rgb_array`` frame a step in real time;
+    `max_cycles` and `shared_spaces` as for `MotionParallelEnv`; the rest mean what they
+    mean for `MotionEnv`.
 
     ## Info
 
-    Per agent, as `MotionEnv`, plus ``behavior``: the behavior it carried out.
+    Per agent, as `MotionEnv`, plus ``behavior``: the behavior it carried out, and
+    ``action_mask``: int8 over its action space, 1 for each behavior with something to
+    act on now (see `BehaviorEnv`).
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version; agents renamed ``<role>_<k>`` (``evader`` → ``evader_0``),
+      `hold_steps`, `max_cycles`, `shared_spaces`, ``action_mask``,
+      ``reset(options=...)`` rejected.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {**RobotsParallelEnv.metadata,
-                                          "name": "robopursuit_behavior_v0"}
+    metadata: ClassVar[dict[str, Any]] = {**RobotsParallelEnv.metadata, "name": "pursuit_v0"}
 
-    def __init__(self, world: str | Path | World = "classic",
-                 behaviors: Mapping[str, Sequence[str]] | None = None,
+    def __init__(self, world: WorldArg = "classic",
+                 behaviors: Mapping[str, Sequence[str]] | None = None, hold_steps: int = 1,
                  estimator: str | None = None, sensor_noise: float = 1.0,
-                 render_mode: str | None = None) -> None:
-        super().__init__(world, estimator, sensor_noise, render_mode)
+                 render_mode: str | None = None, max_cycles: int | None = None,
+                 shared_spaces: bool = False) -> None:
+        self.hold_steps = check_hold_steps(hold_steps)
+        super().__init__(world, estimator, sensor_noise, render_mode, max_cycles,
+                         shared_spaces)
         chosen = dict(behaviors or {})
         unknown = set(chosen) - {"pursuer", "evader"}
         if unknown:
@@ -303,14 +433,13 @@ class BehaviorParallelEnv(RobotsParallelEnv):
             self._behaviors.append(BehaviorSet(self.world, nav, i,
                                                None if names is None else tuple(names)))
             self._features.append(FeatureMap(self.world, nav, i))
+        #: Behavior of each action of each agent.
         self.behavior_names = {a: tuple(self._behaviors[i].names)
                                for a, i in self.agent_index.items()}
-        self.observation_names = {a: tuple(self._features[i].names)
-                                  for a, i in self.agent_index.items()}
-        for agent in self.possible_agents:
-            self._observation_spaces[agent] = spaces.Box(
-                0.0, 1.0, (len(self.observation_names[agent]),), np.float32)
-            self._action_spaces[agent] = spaces.Discrete(len(self.behavior_names[agent]))
+        self._set_spaces(
+            [spaces.Box(0.0, 1.0, (len(f.names),), np.float32) for f in self._features],
+            [tuple(f.names) for f in self._features],
+            [spaces.Discrete(len(b.names)) for b in self._behaviors])
         self._chosen = [""] * self.world.n_robots
 
     def _reset_parts(self, rngs: list[np.random.Generator]) -> None:
@@ -323,7 +452,7 @@ class BehaviorParallelEnv(RobotsParallelEnv):
 
     def _command(self, index: int, action: Any, obs: Observation) -> Command:
         names = self._behaviors[index].names
-        b = int(action)
+        b = int(self._own_action(index, action))
         if not 0 <= b < len(names):
             raise ValueError(f"{self.possible_agents[index]}: a behavior action is an index in "
                              f"0..{len(names) - 1} ({', '.join(names)}); got {action!r}")
@@ -331,5 +460,9 @@ class BehaviorParallelEnv(RobotsParallelEnv):
         self.sim.controllers[index].last_decision = {"behavior": names[b]}
         return self._behaviors[index].command(b, obs)
 
-    def _info(self, agent: str) -> dict[str, object]:
-        return {**super()._info(agent), "behavior": self._chosen[self.agent_index[agent]]}
+    def _agent_info(self, index: int) -> dict[str, object]:
+        agent = self.possible_agents[index]
+        mask = np.zeros(self._action_spaces[agent].n, dtype=np.int8)
+        mask[:self._own_actions[index]] = self._behaviors[index].acting(
+            self.sim.observation(index))
+        return {"behavior": self._chosen[index], "action_mask": mask}
