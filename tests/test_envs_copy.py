@@ -1,7 +1,8 @@
 """Every env pickles and deep-copies, and the copy continues bit for bit (STYLE rule 18).
 
-SuperSuit's `concat_vec_envs_v1` deep-copies the env it is given and gymnasium's async
-vector envs pickle theirs; either way the copy must play the same game as the original.
+SuperSuit's `concat_vec_envs_v1` pickles the env it is given once per copy; a copy must
+play the episode in progress exactly as the original, and replay the original's seeded
+episodes; its unseeded resets start a stream of its own, so that vector copies differ.
 """
 
 from __future__ import annotations
@@ -54,11 +55,11 @@ def test_a_copied_gymnasium_env_continues_bit_for_bit(env_id: str, how: str,
                 env.reset()
         twin = COPIES[how](env)
         assert twin is not env
-        for action in actions[after:]:
+        for k, action in enumerate(actions[after:]):
             out, twin_out = env.step(action), twin.step(action)
             assert_same_values(out, twin_out)
             if out[2] or out[3]:
-                assert_same_values(env.reset(), twin.reset())
+                assert_same_values(env.reset(seed=k), twin.reset(seed=k))
 
 
 def random_actions(env, rng: np.random.Generator) -> dict[str, int]:
@@ -81,9 +82,21 @@ def test_a_copied_parallel_env_continues_bit_for_bit(constructor, how: str, afte
                 env.reset()
         twin = COPIES[how](env)
         assert twin.agents == env.agents
-        for _ in range(STEPS):
+        for k in range(STEPS):
             step = random_actions(env, rng)
             assert_same_values(env.step(step), twin.step(step))
             np.testing.assert_array_equal(env.state(), twin.state())
             if not env.agents:
-                assert_same_values(env.reset(), twin.reset())
+                assert_same_values(env.reset(seed=k), twin.reset(seed=k))
+
+
+@pytest.mark.parametrize("how", sorted(COPIES))
+def test_copies_reset_without_a_seed_play_episodes_of_their_own(how: str) -> None:
+    """The copies a vector wrapper makes of one env must not all play the same game."""
+    for env in (gym.make("robopursuit/Evader-v0", world="small").unwrapped,
+                MotionParallelEnv("small")):
+        env.reset(seed=0)
+        copies = [COPIES[how](env) for _ in range(3)]
+        firsts = [c.reset()[1] for c in (env, *copies)]
+        firsts = [f.get("evader_0", f) for f in firsts]
+        assert len({f["seed"] for f in firsts}) == 4

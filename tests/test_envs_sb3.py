@@ -37,3 +37,20 @@ def test_train_sb3_rejects_a_bad_world() -> None:
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 2
     assert "bundled worlds are" in out.stderr
+
+
+PETTINGZOO_SCRIPT = SCRIPT.parent / "train_pettingzoo_sb3.py"
+
+
+def test_the_pettingzoo_supersuit_ppo_path_trains_and_evaluates() -> None:
+    pytest.importorskip("supersuit")
+    out = subprocess.run(
+        [sys.executable, str(PETTINGZOO_SCRIPT), "--world", "small", "--timesteps", "300",
+         "--copies", "2", "--eval-episodes", "2", "--json"],
+        capture_output=True, text=True, timeout=300, check=True)
+    result = json.loads(out.stdout)
+    assert len(result["results"]) == 6
+    for name, row in result["results"].items():
+        assert len(row["scores"]) == 2 and 0.0 <= row["capture_rate"] <= 1.0, name
+        side = "evader" if name.startswith("evader") else "pursuer"
+        assert any(b.startswith(side) for b in row["behaviors"]), name

@@ -92,6 +92,19 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
                                                      "world": json_world(spec.kwargs["world"])})
         self._spec = spec
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling and `copy.deepcopy`: everything but a ``human`` window (a copy opens
+        its own)."""
+        return {**self.__dict__, "_window": None}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """A copy continues the episode in progress bit for bit, and ``reset(seed=s)``
+        gives it the original's episodes; its resets *without* a seed start a stream of
+        its own (fresh entropy, as a new env's do), so the copies a vector wrapper makes
+        of one env play different episodes."""
+        self.__dict__.update(state)
+        self._np_random = None
+
     # -- what subclasses define ------------------------------------------------------------
 
     def _encode(self, obs: Observation) -> np.ndarray:

@@ -138,6 +138,18 @@ class RobotsParallelEnv(ParallelEnv):
         self._roles = np.array([ROLE_ENTRY[r.role] for r in self.world.robots],
                                dtype=np.float32)
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling and `copy.deepcopy`: everything but a ``human`` window."""
+        return {**self.__dict__, "_window": None}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """A copy continues the episode in progress bit for bit, and ``reset(seed=s)``
+        gives it the original's episodes; its resets *without* a seed start a stream of
+        its own (fresh entropy), so the copies SuperSuit's ``concat_vec_envs_v1`` makes
+        (it pickles the env once per copy) play different episodes, seeded or not."""
+        self.__dict__.update(state)
+        self._np_random = None
+
     # -- what subclasses define ------------------------------------------------------------
 
     def _encode(self, index: int, obs: Observation) -> np.ndarray:
@@ -173,10 +185,8 @@ class RobotsParallelEnv(ParallelEnv):
         """Start an episode; its simulation seed is drawn from the env's generator.
 
         `seed` re-seeds that generator (as gymnasium's ``reset(seed=...)``); without it,
-        each reset continues the generator's stream, so episodes differ. A copy of the
-        env (pickle, `copy.deepcopy`, SuperSuit's vector envs) continues the same
-        stream: seed the copies apart, e.g. ``concat_vec_envs_v1(...).reset(seed=0)``
-        (copy i gets seed i).
+        each reset continues the generator's stream, so episodes differ (a copy's
+        start a stream of their own: see `__setstate__`).
 
         `options` are not used: the env warns `IgnoredResetOptionsWarning` for any.
         """
