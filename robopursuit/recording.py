@@ -26,7 +26,9 @@ What a recording holds (entity paths; ``<name>`` is a robot name such as ``pursu
                                       `trail_s` seconds
 ``world/robots/<name>/behavior``      ring around the robot: colour and label = chosen behavior
 ``world/beliefs/<obs>/<tgt>``         what robot obs believes of robot tgt: mean (point) and
-                                      2σ covariance ellipse (closed line strip)
+                                      2σ covariance ellipse (closed line strip), and the
+                                      covariance as numbers: ``sigma_x_m``, ``sigma_y_m``
+                                      (standard deviations, m) and ``rho`` (correlation)
 ``world/beliefs/<obs>/<tgt>/grid``    the grid filter's belief as a heat map (grid estimator)
 ``world/rays/<obs>/seen``             observer → measured position of every target it saw
 ``world/rays/<obs>/missed``           observer → true position of every target it missed;
@@ -617,9 +619,14 @@ class Recorder:
         mean, cov = b.view("mean"), b.view("cov")  # (T, P, 2), (T, P, 2, 2)
         outlines = ellipse_points(mean, cov, n=_ELLIPSE_SEGMENTS)  # (T, P, K, 2)
         everything = index()  # type: ignore[operator]
+        sigma = np.sqrt(np.maximum(np.stack([cov[..., 0, 0], cov[..., 1, 1]], axis=-1), 0.0))
+        denom = sigma[..., 0] * sigma[..., 1]
+        rho = np.divide(cov[..., 0, 1], denom, out=np.zeros_like(denom), where=denom > 0)
         for k, (i, j) in enumerate(zip(obs_idx, tgt_idx, strict=True)):
             columns = [*rr.Points2D.columns(positions=mean[:, k]),
-                       *rr.LineStrips2D.columns(strips=_strips(outlines[:, k]))]
+                       *rr.LineStrips2D.columns(strips=_strips(outlines[:, k])),
+                       *rr.AnyValues.columns(sigma_x_m=sigma[:, k, 0], sigma_y_m=sigma[:, k, 1],
+                                             rho=rho[:, k])]
             rec.send_columns(f"world/beliefs/{self.names[i]}/{self.names[j]}", everything,
                              columns)
         if not b.cell_mass:

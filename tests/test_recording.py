@@ -154,6 +154,13 @@ def test_positions_beliefs_and_scores_match_the_simulation(recorded, short: Worl
         d = outline - mean
         mahalanobis2 = np.einsum("ki,ij,kj->k", d, np.linalg.inv(cov), d)
         np.testing.assert_allclose(mahalanobis2, 4.0, rtol=2e-3)  # the 2σ ellipse
+    # beside the ellipse, the covariance as numbers
+    cov = np.array([r.beliefs.cov_m2[obs, tgt] for r in records])
+    sx, sy = np.sqrt(cov[:, 0, 0]), np.sqrt(cov[:, 1, 1])
+    np.testing.assert_allclose(np.ravel(store.column(path, "sigma_x_m")), sx, rtol=1e-6)
+    np.testing.assert_allclose(np.ravel(store.column(path, "sigma_y_m")), sy, rtol=1e-6)
+    np.testing.assert_allclose(np.ravel(store.column(path, "rho")), cov[:, 0, 1] / (sx * sy),
+                               rtol=1e-5, atol=1e-6)
 
 
 def test_rays_follow_the_measurements(recorded, short: World) -> None:
@@ -443,3 +450,58 @@ def test_web_viewer_dies_with_a_killed_view_command(recorded) -> None:
             break
         time.sleep(0.2)
     assert not left, f"web viewer still running: {left}"
+
+
+def test_an_env_records_every_control_step_and_the_chosen_behavior(tmp_path: Path) -> None:
+    """``record=`` on a gymnasium env: what ``run --record`` writes, for the episodes
+    played through the env (every control step, also those a held behavior runs), with
+    the behavior the caller chose on the driven robot."""
+    import gymnasium as gym
+
+    path = tmp_path / "env.rrd"
+    env = gym.make("robopursuit/Pursuer-v0", world="small", hold_steps=3, record=str(path))
+    env.action_space.seed(0)
+    played = []  # (control step of the file, positions, behavior) after each env step
+    offset = 0
+    for seed in (0, 1):
+        _, info = env.reset(seed=seed)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+            played.append((offset + info["step"], info["positions_m"], info["behavior"]))
+            done = terminated or truncated
+        offset += info["step"] + 1
+    env.close()
+    store = Store(path)
+    steps = store.column("/world/robots/pursuer_0", "step")
+    assert steps == list(range(offset))  # every control step of both episodes, step 0 too
+    positions = np.array(store.column("/world/robots/pursuer_0", "Points2D:positions"))[:, 0]
+    by_step = dict(zip(store.column("/world/robots/pursuer_0/behavior", "step"),
+                       store.column("/world/robots/pursuer_0/behavior", "Ellipses2D:labels"),
+                       strict=True))
+    for step, truth, behavior in played:
+        np.testing.assert_allclose(positions[step], truth[0], atol=1e-5)
+        assert by_step[step] == [behavior]
+    cli_path = tmp_path / "cli.rrd"
+    assert cli.main(["run", "small", "--episodes", "1", "--record", str(cli_path)]) == 0
+    assert Store(cli_path).paths - {"/world/robots/pursuer_0/behavior"} <= store.paths
+
+
+def test_a_parallel_env_records_and_a_copy_does_not(tmp_path: Path) -> None:
+    import copy
+
+    from robopursuit.envs import pursuit_v0
+
+    path = tmp_path / "pz.rrd"
+    env = pursuit_v0.parallel_env(world="small", hold_steps=2, record=str(path), max_cycles=20)
+    env.reset(seed=0)
+    twin = copy.deepcopy(env)
+    while env.agents:
+        env.step({a: 0 for a in env.agents})
+        twin.step({a: 0 for a in twin.agents})
+    env.close()
+    twin.close()
+    store = Store(path)
+    assert store.column("/world/robots/evader/behavior", "step") == list(range(1, 41))
+    assert {label for [label] in store.column("/world/robots/evader/behavior",
+                                              "Ellipses2D:labels")} == {"collect"}

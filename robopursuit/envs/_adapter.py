@@ -29,6 +29,7 @@ from robopursuit.simulation import Simulation, StepRecord
 from robopursuit.world import World, WorldError, load_world, world_from_tables
 
 if TYPE_CHECKING:
+    from robopursuit.recording import Recorder
     from robopursuit.rendering import HumanRenderer
 
 #: Edge in pixels of the longer side of a rendered frame.
@@ -487,6 +488,24 @@ def step_info(sim: Simulation, index: int | None) -> dict[str, object]:
         err = rec.beliefs.mean_m[index] - rec.positions_m
         info["belief_error_m"] = np.hypot(err[:, 0], err[:, 1])
     return info
+
+
+def open_recording(world: World, path: str | Path | None) -> Recorder | None:
+    """The `record` option of every env: a `recording.Recorder` writing to `path` (rerun
+    is imported only then), or None.
+
+    The env starts an episode in it at each reset and logs the record of every control
+    step, as ``robopursuit run --record`` does; the behavior a caller chooses is in the
+    records' decisions, so the recording shows it. ``close()`` finishes the file.
+
+    Raises:
+        RecordingError: for a path that is not a writable ``.rrd`` file.
+    """
+    if path is None:
+        return None
+    from robopursuit.recording import Recorder
+
+    return Recorder.open(world, path)
 
 
 def episode_flags(rec: StepRecord) -> tuple[bool, bool]:

@@ -15,6 +15,7 @@ loop (`Simulation.step`), is here and identical for every env.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
@@ -33,6 +34,7 @@ from robopursuit.envs._adapter import (
     draw_scene,
     episode_flags,
     json_world,
+    open_recording,
     render_fps,
     robot_index,
     step_info,
@@ -59,7 +61,7 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
     def __init__(self, role: str, world: WorldArg = "classic",
                  robot: str | None = None, estimator: str | None = None,
                  sensor_noise: float = 1.0, opponents: Opponents = None,
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None, record: str | Path | None = None) -> None:
         if role not in ("pursuer", "evader"):
             raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -75,6 +77,7 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         self.metadata = {**type(self).metadata,
                          "render_fps": render_fps(self.world, self.hold_steps)}
         self._window: HumanRenderer | None = None  # human mode, opened on first render
+        self._recorder = open_recording(self.world, record)
 
     _spec: EnvSpec | None = None
 
@@ -94,8 +97,8 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickling and `copy.deepcopy`: everything but a ``human`` window (a copy opens
-        its own)."""
-        return {**self.__dict__, "_window": None}
+        its own) and a recording (a copy does not record)."""
+        return {**self.__dict__, "_window": None, "_recorder": None}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         """A copy continues the episode in progress bit for bit, and ``reset(seed=s)``
@@ -136,6 +139,9 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         sim_seed, part_seed = self.np_random.integers(0, SEED_BOUND, size=2)
         self.sim.reset(int(sim_seed))
         self._reset_parts(np.random.default_rng(int(part_seed)))
+        if self._recorder is not None:
+            self._recorder.start_episode(self.sim.seed)
+            self._recorder.log_step(self.sim.record)
         if self.render_mode == "human":
             self.render()
         obs = self.sim.observation(self.index)
@@ -150,6 +156,8 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
             command = self._command(action, self.sim.observation(self.index))
             rec = self.sim.step(commands={self.index: command})
             reward += float(rec.rewards[self.index])
+            if self._recorder is not None:
+                self._recorder.log_step(rec)
             if self.render_mode == "human":
                 self.render()  # every control step: the window plays in real time
             terminated, truncated = episode_flags(rec)
@@ -177,8 +185,11 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         return frame
 
     def close(self) -> None:
-        """Close the ``human`` window, if one is open (idempotent)."""
+        """Close the ``human`` window and finish the recording, if any (idempotent)."""
         if self._window is not None:
             self._window.close()
             self._window = None
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
         super().close()

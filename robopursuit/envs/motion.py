@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -105,7 +106,7 @@ class MotionEnv(SingleRobotEnv):
     import robopursuit
     env = gym.make("robopursuit/PursuerMotion-v0", world="classic", robot=None,
                    action_type="discrete", estimator=None, sensor_noise=1.0,
-                   opponents=None, render_mode=None)
+                   opponents=None, render_mode=None, record=None)
     ```
 
     * `world`: a bundled world's name (``classic``, ``small``, ``corridors``, ``open``)
@@ -123,6 +124,10 @@ class MotionEnv(SingleRobotEnv):
       (2σ ellipses), or ``"human"``: `reset` and `step` show that frame in a pygame
       window, one per control step at ``metadata["render_fps"]`` (real time; without a
       display it warns `NoDisplayWarning` and shows nothing). `close()` closes it.
+    * `record`: a ``.rrd`` path: every control step of the episodes played is written
+      to a Rerun recording, the one ``robopursuit run --record`` writes (for a behavior
+      env with the caller's chosen behaviors); `close()` finishes the file. A copy of
+      the env (pickle, deepcopy) does not record.
 
     ## Info
 
@@ -139,10 +144,12 @@ class MotionEnv(SingleRobotEnv):
     def __init__(self, role: str = "pursuer", world: WorldArg = "classic",
                  robot: str | None = None, action_type: ActionType = "discrete",
                  estimator: str | None = None, sensor_noise: float = 1.0,
-                 opponents: Opponents = None, render_mode: str | None = None) -> None:
+                 opponents: Opponents = None, render_mode: str | None = None,
+                 record: str | Path | None = None) -> None:
         self.action_type = action_type
         self.action_space = motion_action_space(action_type)
-        super().__init__(role, world, robot, estimator, sensor_noise, opponents, render_mode)
+        super().__init__(role, world, robot, estimator, sensor_noise, opponents, render_mode,
+                         record)
         self._encoder = MotionObservation(self.world, self.index)
         self.observation_space = self._encoder.space
         #: Name of each observation entry.

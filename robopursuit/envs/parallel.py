@@ -19,6 +19,7 @@ while env.agents:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -41,6 +42,7 @@ from robopursuit.envs._adapter import (
     draw_scene,
     motion_action_space,
     motion_command,
+    open_recording,
     render_fps,
     step_info,
     warn_reset_options,
@@ -76,7 +78,8 @@ class RobotsParallelEnv(ParallelEnv):
 
     def __init__(self, world: WorldArg = "classic", estimator: str | None = None,
                  sensor_noise: float = 1.0, render_mode: str | None = None,
-                 max_cycles: int | None = None, shared_spaces: bool = False) -> None:
+                 max_cycles: int | None = None, shared_spaces: bool = False,
+                 record: str | Path | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}; got {render_mode!r}")
@@ -104,6 +107,7 @@ class RobotsParallelEnv(ParallelEnv):
         self.state_names = self._state.names
         self._np_random: np.random.Generator | None = None
         self._cycles = 0
+        self._recorder = open_recording(self.world, record)
 
     def _set_spaces(self, observation_spaces: list[spaces.Box], names: list[tuple[str, ...]],
                     action_spaces: list[spaces.Space]) -> None:
@@ -139,8 +143,9 @@ class RobotsParallelEnv(ParallelEnv):
                                dtype=np.float32)
 
     def __getstate__(self) -> dict[str, Any]:
-        """Pickling and `copy.deepcopy`: everything but a ``human`` window."""
-        return {**self.__dict__, "_window": None}
+        """Pickling and `copy.deepcopy`: everything but a ``human`` window and a
+        recording (a copy does not record)."""
+        return {**self.__dict__, "_window": None, "_recorder": None}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         """A copy continues the episode in progress bit for bit, and ``reset(seed=s)``
@@ -198,6 +203,9 @@ class RobotsParallelEnv(ParallelEnv):
         self._reset_parts([np.random.default_rng(int(s)) for s in seeds[1:]])
         self.agents = self.possible_agents[:]
         self._cycles = 0
+        if self._recorder is not None:
+            self._recorder.start_episode(self.sim.seed)
+            self._recorder.log_step(self.sim.record)
         if self.render_mode == "human":
             self.render()
         return self._observations(), {a: self._info(a) for a in self.agents}
@@ -218,6 +226,8 @@ class RobotsParallelEnv(ParallelEnv):
                         for i, action in chosen}
             rec = self.sim.step(commands=commands)
             summed += rec.rewards
+            if self._recorder is not None:
+                self._recorder.log_step(rec)
             if self.render_mode == "human":
                 self.render()  # every control step: the window plays in real time
             if rec.done:
@@ -274,10 +284,13 @@ class RobotsParallelEnv(ParallelEnv):
         return frame
 
     def close(self) -> None:
-        """Close the ``human`` window, if one is open (idempotent)."""
+        """Close the ``human`` window and finish the recording, if any (idempotent)."""
         if self._window is not None:
             self._window.close()
             self._window = None
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
 
 
 class MotionParallelEnv(RobotsParallelEnv):
@@ -322,10 +335,11 @@ class MotionParallelEnv(RobotsParallelEnv):
     ## Arguments
 
     ``MotionParallelEnv(world="classic", action_type="discrete", estimator=None,
-    sensor_noise=1.0, render_mode=None, max_cycles=None, shared_spaces=False)``;
-    `max_cycles`: steps after which the episode is truncated (None: the world's time
-    limit); `shared_spaces`: the ``role`` entry (see `RobotsParallelEnv`); the rest mean
-    what they mean for `MotionEnv`.
+    sensor_noise=1.0, render_mode=None, max_cycles=None, shared_spaces=False,
+    record=None)``; `max_cycles`: steps after which the episode is truncated (None: the
+    world's time limit); `shared_spaces`: the ``role`` entry (see `RobotsParallelEnv`);
+    the rest mean what they mean for `MotionEnv` (`record`: a ``.rrd`` file that gets
+    every control step of the episodes played, as ``robopursuit run --record`` writes).
 
     ## Version History
 
@@ -339,9 +353,10 @@ class MotionParallelEnv(RobotsParallelEnv):
     def __init__(self, world: WorldArg = "classic",
                  action_type: ActionType = "discrete", estimator: str | None = None,
                  sensor_noise: float = 1.0, render_mode: str | None = None,
-                 max_cycles: int | None = None, shared_spaces: bool = False) -> None:
+                 max_cycles: int | None = None, shared_spaces: bool = False,
+                 record: str | Path | None = None) -> None:
         super().__init__(world, estimator, sensor_noise, render_mode, max_cycles,
-                         shared_spaces)
+                         shared_spaces, record)
         self.action_type = action_type
         self._encoders = [MotionObservation(self.world, i) for i in range(self.world.n_robots)]
         action_space = motion_action_space(action_type)
@@ -399,13 +414,13 @@ class BehaviorParallelEnv(RobotsParallelEnv):
     ## Arguments
 
     ``BehaviorParallelEnv(world="classic", behaviors=None, hold_steps=1, estimator=None,
-    sensor_noise=1.0, render_mode=None, max_cycles=None, shared_spaces=False)``;
-    `behaviors` maps a role ("pursuer", "evader") to the names its agents choose from;
-    `hold_steps`: control steps each step's behaviors are carried out for (the project's
-    learners use ``[learning] persistence_steps``, 5); ``metadata["render_fps"]`` is
-    1 / (control step × `hold_steps`), one ``rgb_array`` frame a step in real time;
-    `max_cycles` and `shared_spaces` as for `MotionParallelEnv`; the rest mean what they
-    mean for `MotionEnv`.
+    sensor_noise=1.0, render_mode=None, max_cycles=None, shared_spaces=False,
+    record=None)``. `behaviors` maps a role ("pursuer", "evader") to the names its agents
+    choose from. `hold_steps`: control steps each step's behaviors are carried out for
+    (the project's learners use ``[learning] persistence_steps``, 5);
+    ``metadata["render_fps"]`` is 1 / (control step × `hold_steps`), one ``rgb_array``
+    frame a step in real time. `max_cycles`, `shared_spaces` and `record` as for
+    `MotionParallelEnv`; the rest mean what they mean for `MotionEnv`.
 
     ## Info
 
@@ -426,10 +441,10 @@ class BehaviorParallelEnv(RobotsParallelEnv):
                  behaviors: Mapping[str, Sequence[str]] | None = None, hold_steps: int = 1,
                  estimator: str | None = None, sensor_noise: float = 1.0,
                  render_mode: str | None = None, max_cycles: int | None = None,
-                 shared_spaces: bool = False) -> None:
+                 shared_spaces: bool = False, record: str | Path | None = None) -> None:
         self.hold_steps = check_hold_steps(hold_steps)
         super().__init__(world, estimator, sensor_noise, render_mode, max_cycles,
-                         shared_spaces)
+                         shared_spaces, record)
         chosen = dict(behaviors or {})
         unknown = set(chosen) - {"pursuer", "evader"}
         if unknown:
