@@ -545,3 +545,22 @@ def test_the_action_mask_marks_behaviors_that_act_on_something(env_id: str) -> N
         assert masks[:, always].all()
         sometimes = [names.index(n) for n in ("flee", "hunt") if n in names]
         assert not masks[:, sometimes].all(), "flee and hunt need a pursuer near / scared"
+
+
+def test_the_lone_pursuer_decides_the_game() -> None:
+    """LonePursuer-v0: one pursuer against the evader, so what it does changes the
+    outcome (on Pursuer-v0 its three directional teammates mostly decide it)."""
+    outcomes = {}
+    for behavior in ("chase", "retreat"):
+        env = gym.make("robopursuit/LonePursuer-v0", world="small", hold_steps=5)
+        assert env.unwrapped.world.pursuer_indices == (0,)
+        action = env.unwrapped.behavior_names.index(behavior)
+        env.reset(seed=1)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        outcomes[behavior] = info["outcome"]
+    assert outcomes["chase"] == "captured" and outcomes["retreat"] != "captured"
+    with pytest.raises(WorldError, match="count"):
+        gym.make("robopursuit/Pursuer-v0", world="small", n_pursuers=9)

@@ -4,7 +4,8 @@ gymnasium and pettingzoo are imported here and nowhere else in the package. Impo
 this module (which ``import robopursuit`` does) registers the gymnasium ids:
 
 * ``robopursuit/Pursuer-v0``, ``robopursuit/Evader-v0``: choose one robot's behavior,
-  observe its features (`BehaviorEnv`);
+  observe its features (`BehaviorEnv`); ``robopursuit/LonePursuer-v0``: the same for the
+  only pursuer (``n_pursuers=1``), against the evader;
 * ``robopursuit/PursuerMotion-v0``, ``robopursuit/EvaderMotion-v0``: move one robot,
   observe its beliefs (`MotionEnv`).
 
@@ -21,21 +22,24 @@ from typing import Any
 
 import gymnasium as gym
 
-#: The registered gymnasium ids, and the role each one drives.
-ENV_IDS: dict[str, tuple[str, str]] = {
-    "robopursuit/Pursuer-v0": ("robopursuit.envs.behavior:BehaviorEnv", "pursuer"),
-    "robopursuit/Evader-v0": ("robopursuit.envs.behavior:BehaviorEnv", "evader"),
-    "robopursuit/PursuerMotion-v0": ("robopursuit.envs.motion:MotionEnv", "pursuer"),
-    "robopursuit/EvaderMotion-v0": ("robopursuit.envs.motion:MotionEnv", "evader"),
+#: The registered gymnasium ids: entry point and the arguments each one fixes (the role
+#: it drives; LonePursuer-v0: one pursuer only, so the driven one decides the game).
+ENV_IDS: dict[str, tuple[str, dict[str, object]]] = {
+    "robopursuit/Pursuer-v0": ("robopursuit.envs.behavior:BehaviorEnv", {"role": "pursuer"}),
+    "robopursuit/Evader-v0": ("robopursuit.envs.behavior:BehaviorEnv", {"role": "evader"}),
+    "robopursuit/LonePursuer-v0": ("robopursuit.envs.behavior:BehaviorEnv",
+                                   {"role": "pursuer", "n_pursuers": 1}),
+    "robopursuit/PursuerMotion-v0": ("robopursuit.envs.motion:MotionEnv", {"role": "pursuer"}),
+    "robopursuit/EvaderMotion-v0": ("robopursuit.envs.motion:MotionEnv", {"role": "evader"}),
 }
 
 
 def register_envs() -> None:
     """Register the gymnasium ids (idempotent: ids already registered are kept)."""
-    for env_id, (entry_point, role) in ENV_IDS.items():
+    for env_id, (entry_point, kwargs) in ENV_IDS.items():
         if env_id not in gym.registry:
             # No max_episode_steps: the game truncates at its own time limit.
-            gym.register(id=env_id, entry_point=entry_point, kwargs={"role": role})
+            gym.register(id=env_id, entry_point=entry_point, kwargs=dict(kwargs))
 
 
 register_envs()

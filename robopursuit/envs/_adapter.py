@@ -62,7 +62,7 @@ WorldArg = str | Path | World | Mapping[str, object]
 
 
 def configure_world(world: WorldArg, estimator: str | None = None,
-                    sensor_noise: float = 1.0) -> World:
+                    sensor_noise: float = 1.0, n_pursuers: int | None = None) -> World:
     """The world an env runs: loaded, with the env's estimator and sensor-noise options.
 
     Args:
@@ -70,10 +70,13 @@ def configure_world(world: WorldArg, estimator: str | None = None,
         estimator: estimator name overriding the world's ``[estimation] method``.
         sensor_noise: factor on every noise σ of the world's ``[sensor]`` table
             (`NOISE_FIELDS`); 1 keeps the world's sensor, 0 makes it noiseless.
+        n_pursuers: how many pursuers play (the first of the world's starts; None: all),
+            the world's ``[pursuers] count``.
 
     Raises:
-        WorldError: for a missing or invalid world file, an unknown estimator or a
-            sensor-noise factor that is negative or makes a σ leave its range.
+        WorldError: for a missing or invalid world file, an unknown estimator, a
+            sensor-noise factor that is negative or makes a σ leave its range, or more
+            pursuers than the world has starts.
     """
     if isinstance(world, World):
         w = world
@@ -88,6 +91,8 @@ def configure_world(world: WorldArg, estimator: str | None = None,
     overrides: dict[str, dict[str, object]] = {}
     if estimator is not None:
         overrides["estimation"] = {"method": estimator}
+    if n_pursuers is not None:
+        overrides["pursuers"] = {"count": n_pursuers}
     if not overrides and sensor_noise == 1.0:
         return w
     w = w.with_overrides(**overrides) if overrides else w

@@ -61,13 +61,15 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
     def __init__(self, role: str, world: WorldArg = "classic",
                  robot: str | None = None, estimator: str | None = None,
                  sensor_noise: float = 1.0, opponents: Opponents = None,
-                 render_mode: str | None = None, record: str | Path | None = None) -> None:
+                 render_mode: str | None = None, record: str | Path | None = None,
+                 n_pursuers: int | None = None) -> None:
         if role not in ("pursuer", "evader"):
             raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}; got {render_mode!r}")
-        self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise)
+        self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise,
+                                     n_pursuers=n_pursuers)
         self.role = role
         #: Index in `world.robots` of the robot the caller drives.
         self.index = robot_index(self.world, robot, role)

@@ -18,7 +18,8 @@ from robopursuit.features import FeatureMap
 
 class BehaviorEnv(SingleRobotEnv):
     """One pursuer (``robopursuit/Pursuer-v0``) or the evader (``robopursuit/Evader-v0``)
-    choosing behaviors, as the paper's learners do.
+    choosing behaviors, as the paper's learners do; ``robopursuit/LonePursuer-v0``: the
+    only pursuer (``n_pursuers=1``) against the evader.
 
     ## Description
 
@@ -80,7 +81,7 @@ class BehaviorEnv(SingleRobotEnv):
     import robopursuit
     env = gym.make("robopursuit/Pursuer-v0", world="classic", robot=None, behaviors=None,
                    hold_steps=1, estimator=None, sensor_noise=1.0, opponents=None,
-                   render_mode=None, record=None)
+                   render_mode=None, record=None, n_pursuers=None)
     ```
 
     * `world`: a bundled world's name or a TOML path or a `World`; errors raise
@@ -92,8 +93,8 @@ class BehaviorEnv(SingleRobotEnv):
       `LinearQ` learners hold a behavior for ``[learning] persistence_steps`` (5).
       ``metadata["render_fps"]`` is 1 / (control step × `hold_steps`): one `rgb_array`
       frame a `step`, played back in real time.
-    * `estimator`, `sensor_noise`, `opponents`, `render_mode`, `record`: as for
-      `MotionEnv`.
+    * `estimator`, `sensor_noise`, `opponents`, `render_mode`, `record`, `n_pursuers`: as
+      for `MotionEnv`.
 
     ## Info
 
@@ -114,10 +115,11 @@ class BehaviorEnv(SingleRobotEnv):
                  robot: str | None = None, behaviors: Sequence[str] | None = None,
                  hold_steps: int = 1, estimator: str | None = None,
                  sensor_noise: float = 1.0, opponents: Opponents = None,
-                 render_mode: str | None = None, record: str | Path | None = None) -> None:
+                 render_mode: str | None = None, record: str | Path | None = None,
+                 n_pursuers: int | None = None) -> None:
         self.hold_steps = check_hold_steps(hold_steps)
         super().__init__(role, world, robot, estimator, sensor_noise, opponents, render_mode,
-                         record)
+                         record, n_pursuers)
         self.behaviors = BehaviorSet(self.world, self.sim.navigation, self.index,
                                      None if behaviors is None else tuple(behaviors))
         self.features = FeatureMap(self.world, self.sim.navigation, self.index)

@@ -106,7 +106,7 @@ class MotionEnv(SingleRobotEnv):
     import robopursuit
     env = gym.make("robopursuit/PursuerMotion-v0", world="classic", robot=None,
                    action_type="discrete", estimator=None, sensor_noise=1.0,
-                   opponents=None, render_mode=None, record=None)
+                   opponents=None, render_mode=None, record=None, n_pursuers=None)
     ```
 
     * `world`: a bundled world's name (``classic``, ``small``, ``corridors``, ``open``)
@@ -124,6 +124,9 @@ class MotionEnv(SingleRobotEnv):
       (2σ ellipses), or ``"human"``: `reset` and `step` show that frame in a pygame
       window, one per control step at ``metadata["render_fps"]`` (real time; without a
       display it warns `NoDisplayWarning` and shows nothing). `close()` closes it.
+    * `n_pursuers`: how many of the world's pursuers play (the first ones; default
+      all). ``robopursuit/LonePursuer-v0`` is `BehaviorEnv` with ``n_pursuers=1``: one
+      pursuer against the evader, where the driven robot decides the game.
     * `record`: a ``.rrd`` path: every control step of the episodes played is written
       to a Rerun recording, the one ``robopursuit run --record`` writes (for a behavior
       env with the caller's chosen behaviors); `close()` finishes the file. A copy of
@@ -145,11 +148,11 @@ class MotionEnv(SingleRobotEnv):
                  robot: str | None = None, action_type: ActionType = "discrete",
                  estimator: str | None = None, sensor_noise: float = 1.0,
                  opponents: Opponents = None, render_mode: str | None = None,
-                 record: str | Path | None = None) -> None:
+                 record: str | Path | None = None, n_pursuers: int | None = None) -> None:
         self.action_type = action_type
         self.action_space = motion_action_space(action_type)
         super().__init__(role, world, robot, estimator, sensor_noise, opponents, render_mode,
-                         record)
+                         record, n_pursuers)
         self._encoder = MotionObservation(self.world, self.index)
         self.observation_space = self._encoder.space
         #: Name of each observation entry.
