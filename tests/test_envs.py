@@ -564,3 +564,21 @@ def test_the_lone_pursuer_decides_the_game() -> None:
     assert outcomes["chase"] == "captured" and outcomes["retreat"] != "captured"
     with pytest.raises(WorldError, match="count"):
         gym.make("robopursuit/Pursuer-v0", world="small", n_pursuers=9)
+
+
+@pytest.mark.parametrize(("world", "estimator"), [("small", "ukf"), ("corridors", "grid"),
+                                                  ("open", "raw")])
+def test_the_compiled_motion_encoding_equals_the_array_formulation(world: str,
+                                                                  estimator: str) -> None:
+    from robopursuit.envs import MotionParallelEnv
+
+    env = MotionParallelEnv(world, estimator=estimator)
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        for i, encoder in enumerate(env._encoders):
+            obs = env.sim.observation(i)
+            assert encoder(obs).tobytes() == encoder.reference(obs).tobytes()  # same bits
+        env.step({a: int(rng.integers(5)) for a in env.agents})
+        if not env.agents:
+            env.reset()

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
 from robopursuit.controllers import (
     Command,
@@ -405,7 +406,20 @@ class MotionObservation:
         self.space = spaces.Box(self.low, self.high, dtype=np.float32)
 
     def __call__(self, obs: Observation) -> np.ndarray:
-        """The (len(names),) float32 vector of one observation (a new array each call)."""
+        """The (len(names),) float32 vector of one observation (a new array each call).
+
+        One compiled call (`_motion_vector`): the same operations as `reference`, in the
+        same order, so the same bits, at a fraction of the cost of the NumPy calls.
+        """
+        b, board = obs.beliefs, self._board
+        return _motion_vector(
+            obs.position_m, obs.velocity_mps, b.mean_m[self.index], b.velocity_mps[self.index],
+            b.cov_m2[self.index], self.index, self.others, self.size_m, self.speed_mps,
+            obs.scared_s, board.pursuers, board.scared_time_s, float(obs.time_s),
+            board.time_limit_s, obs.pellets_left, obs.power_left, self.low, self.high)
+
+    def reference(self, obs: Observation) -> np.ndarray:
+        """`__call__` in NumPy array operations (the reference the tests compare with)."""
         b = obs.beliefs
         i, others = self.index, self.others
         own = np.concatenate([obs.position_m / self.size_m, obs.velocity_mps / self.speed_mps[i]])
@@ -420,6 +434,54 @@ class MotionObservation:
         board = self._board(obs.scared_s, obs.time_s, obs.pellets_left, obs.power_left)
         vector = np.concatenate([own, tracks.ravel(), board])
         return np.clip(vector, self.low, self.high).astype(np.float32)
+
+
+@njit(cache=True)
+def _motion_vector(position_m: np.ndarray, velocity_mps: np.ndarray, mean_m: np.ndarray,
+                   belief_velocity_mps: np.ndarray, cov_m2: np.ndarray, index: int,
+                   others: np.ndarray, size_m: np.ndarray, speed_mps: np.ndarray,
+                   scared_s: np.ndarray, pursuers: np.ndarray, scared_time_s: float,
+                   time_s: float, time_limit_s: float, pellets_left: np.ndarray,
+                   power_left: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """`MotionObservation.reference` as one loop: robot `index`'s own state, its beliefs
+    (rows of `mean_m`, `belief_velocity_mps` (N, 2), `cov_m2` (N, 2, 2)) of `others`, the
+    board; clipped to [low, high] and rounded to float32."""
+    n = low.shape[0]
+    out = np.empty(n)
+    out[0] = position_m[0] / size_m[0]
+    out[1] = position_m[1] / size_m[1]
+    out[2] = velocity_mps[0] / speed_mps[index]
+    out[3] = velocity_mps[1] / speed_mps[index]
+    k = 4
+    for j in others:
+        out[k] = mean_m[j, 0] / size_m[0]
+        out[k + 1] = mean_m[j, 1] / size_m[1]
+        out[k + 2] = belief_velocity_mps[j, 0] / speed_mps[j]
+        out[k + 3] = belief_velocity_mps[j, 1] / speed_mps[j]
+        sx = np.sqrt(max(cov_m2[j, 0, 0], 0.0))
+        sy = np.sqrt(max(cov_m2[j, 1, 1], 0.0))
+        out[k + 4] = sx / size_m[0]
+        out[k + 5] = sy / size_m[1]
+        denom = sx * sy
+        out[k + 6] = cov_m2[j, 0, 1] / denom if denom > 0 else 0.0
+        k += 7
+    for p in pursuers:
+        out[k] = scared_s[p] / scared_time_s if scared_time_s > 0 else 0.0
+        k += 1
+    out[k] = time_s / time_limit_s
+    k += 1
+    for left in pellets_left:
+        out[k] = 1.0 if left else 0.0
+        k += 1
+    for left in power_left:
+        out[k] = 1.0 if left else 0.0
+        k += 1
+    vector = np.empty(n, dtype=np.float32)
+    for t in range(n):
+        v = out[t]
+        lo, hi = np.float64(low[t]), np.float64(high[t])
+        vector[t] = lo if v < lo else (hi if v > hi else v)
+    return vector
 
 
 class GlobalState:
@@ -477,22 +539,33 @@ def step_info(sim: Simulation, index: int | None) -> dict[str, object]:
     ``pellets_left`` (count), and for a robot `index`, ``belief_error_m`` (N,) the distance
     between its believed and the true position of every robot.
     """
+    return agents_info(sim, [index])[0]
+
+
+def agents_info(sim: Simulation, indices: Sequence[int | None]) -> list[dict[str, object]]:
+    """`step_info` of each robot in `indices`, the shared entries computed once (every
+    dict gets arrays of its own)."""
     rec = sim.record
     assert rec is not None
-    info: dict[str, object] = {
-        "score": float(rec.game.score) if rec.game is not None else 0.0,
-        "outcome": (rec.game.outcome or "") if rec.game is not None else "",
+    game = rec.game
+    shared: dict[str, object] = {
+        "score": float(game.score) if game is not None else 0.0,
+        "outcome": (game.outcome or "") if game is not None else "",
         "seed": int(sim.seed),
         "step": rec.step,
         "time_s": float(rec.time_s),
-        "positions_m": rec.positions_m.copy(),
-        "velocities_mps": rec.velocities_mps.copy(),
         "pellets_left": int(rec.pellets_left.sum()),
     }
-    if index is not None:
-        err = rec.beliefs.mean_m[index] - rec.positions_m
-        info["belief_error_m"] = np.hypot(err[:, 0], err[:, 1])
-    return info
+    err = rec.beliefs.mean_m - rec.positions_m  # (N observers, N targets, 2)
+    errors = np.hypot(err[..., 0], err[..., 1])
+    infos = []
+    for index in indices:
+        info = {**shared, "positions_m": rec.positions_m.copy(),
+                "velocities_mps": rec.velocities_mps.copy()}
+        if index is not None:
+            info["belief_error_m"] = errors[index]
+        infos.append(info)
+    return infos
 
 
 def open_recording(world: World, path: str | Path | None) -> Recorder | None:

@@ -36,6 +36,7 @@ from robopursuit.envs._adapter import (
     MotionObservation,
     WorldArg,
     agent_names,
+    agents_info,
     build_simulation,
     check_hold_steps,
     configure_world,
@@ -44,7 +45,6 @@ from robopursuit.envs._adapter import (
     motion_command,
     open_recording,
     render_fps,
-    step_info,
     warn_reset_options,
 )
 from robopursuit.features import FeatureMap
@@ -208,7 +208,7 @@ class RobotsParallelEnv(ParallelEnv):
             self._recorder.log_step(self.sim.record)
         if self.render_mode == "human":
             self.render()
-        return self._observations(), {a: self._info(a) for a in self.agents}
+        return self._observations(), self._infos()
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Carry out an action for every live agent for `hold_steps` control steps (fewer
@@ -240,7 +240,7 @@ class RobotsParallelEnv(ParallelEnv):
         rewards = {a: float(summed[self.agent_index[a]]) for a in self.agents}
         terminations = dict.fromkeys(self.agents, bool(rec.game.terminated))
         truncations = dict.fromkeys(self.agents, truncated and not rec.game.terminated)
-        infos = {a: self._info(a) for a in self.agents}
+        infos = self._infos()
         if rec.done or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
@@ -256,9 +256,10 @@ class RobotsParallelEnv(ParallelEnv):
             out[a] = vector
         return out
 
-    def _info(self, agent: str) -> dict[str, object]:
-        i = self.agent_index[agent]
-        return {**step_info(self.sim, i), **self._agent_info(i)}
+    def _infos(self) -> dict[str, dict[str, object]]:
+        indices = [self.agent_index[a] for a in self.agents]
+        return {a: {**info, **self._agent_info(i)} for a, i, info in
+                zip(self.agents, indices, agents_info(self.sim, indices), strict=True)}
 
     def _own_action(self, index: int, action: Any) -> Any:
         """`action` in the agent's own action space: with `shared_spaces`, a padded
