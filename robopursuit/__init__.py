@@ -5,6 +5,9 @@ noisy sensors, track each other with Bayesian estimators, and choose behaviors w
 linear Q-learning. See README.md for the commands and DESIGN.md for the stages.
 """
 
+# Before anything compiles: say so on stderr when numba compiles the kernels (first run).
+import robopursuit.compiling
+
 # `robopursuit.envs` registers the gymnasium ids robopursuit/...-v0 on import (gymnasium
 # 1.x loads no plugin entry points).
 import robopursuit.envs  # noqa: F401

@@ -6,10 +6,17 @@ Rows: control steps per second on `classic` with baseline robots (no estimation,
 `grid`) and with learning pursuers (features, behavior selection and TD updates included);
 the same world with 8, 16 and 32 pursuers (and 19 + 1 = 20 robots) to show how the cost
 grows with the number of (observer, target) pairs; the batched UKF against filterpy's
-per-track loop; MPE2's `simple_tag_v3` (PettingZoo parallel API, random actions, 4
-adversaries + 1 good agent) as the nearest peer, when `mpe2` is importable here or in the
-interpreter given by `--mpe2-python` (it pins pygame-ce, which replaces pygame's files, so
-keep it in a separate virtual environment); and training episodes per second.
+per-track loop; MPE2's `simple_tag` (whichever version the installed MPE2 ships, v4 or
+v3; PettingZoo parallel API, random actions, 4 adversaries + 1 good agent) as the nearest
+peer, when `mpe2` is importable here or in the interpreter given by `--mpe2-python` (it
+pins pygame-ce, which replaces pygame's files, so keep it in a separate virtual
+environment); and training episodes per second.
+
+Env rows (random actions, same run): the core loop with `pursuer_0` given random moves
+(`Simulation.step(commands=...)`, the other robots the world's baselines), the same
+through `robopursuit/PursuerMotion-v0` (what the env adds: encoding, info), the motion
+ParallelEnv with every robot an agent, and `gym.make_vec` of PursuerMotion-v0 with 2
+async workers against 1 sync env (env steps per second summed over the sub-envs).
 
 Each figure is the median over `--repeats` runs of at least `--seconds` of stepping. The
 machine may be shared: read the ratios, which come from the same run.
@@ -36,11 +43,18 @@ from robopursuit.navigation import NavigationGrid
 from robopursuit.world import World
 
 MPE2_SNIPPET = r"""
-import json, sys, time
+import importlib, json, sys, time
 import numpy as np
-from mpe2 import simple_tag_v3
-env = simple_tag_v3.parallel_env(num_good=1, num_adversaries=4, num_obstacles=2,
-                                 max_cycles=10**9, continuous_actions=False)
+for name in ("simple_tag_v4", "simple_tag_v3"):  # MPE2 1.2 ships v4 only; older, v3
+    try:
+        simple_tag = importlib.import_module("mpe2." + name)
+        break
+    except ImportError:
+        continue
+else:
+    raise SystemExit("mpe2 has no simple_tag_v4 or simple_tag_v3")
+env = simple_tag.parallel_env(num_good=1, num_adversaries=4, num_obstacles=2,
+                              max_cycles=10**9, continuous_actions=False)
 seconds, repeats = float(sys.argv[1]), int(sys.argv[2])
 rates = []
 for r in range(repeats):
@@ -52,7 +66,7 @@ for r in range(repeats):
         env.step(actions)
         n += 1
     rates.append(n / (time.perf_counter() - start))
-print(json.dumps(sorted(rates)[len(rates) // 2]))
+print(json.dumps({"version": name, "steps_per_s": sorted(rates)[len(rates) // 2]}))
 """
 
 
@@ -96,14 +110,82 @@ def episodes_per_second(make: Callable[[], Simulation], seconds: float, repeats:
     return statistics.median(rates)
 
 
-def mpe2_steps_per_second(python: str | None, seconds: float, repeats: int) -> float | None:
-    """MPE2 simple_tag_v3 steps/s, or None when mpe2 is not available."""
+def mpe2_steps_per_second(python: str | None, seconds: float, repeats: int
+                          ) -> tuple[str, float] | None:
+    """(simple_tag version, its steps/s) of the installed MPE2, or None without mpe2."""
     interpreter = python or sys.executable
     proc = subprocess.run([interpreter, "-c", MPE2_SNIPPET, str(seconds), str(repeats)],
                           capture_output=True, text=True)
     if proc.returncode != 0:
         return None
-    return float(proc.stdout.strip().splitlines()[-1])
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    return str(out["version"]), float(out["steps_per_s"])
+
+
+def timed(step: Callable[[], int], seconds: float, repeats: int) -> float:
+    """Median rate of `step()` calls (each returns how many steps it made) per second."""
+    rates = []
+    for _ in range(repeats):
+        n, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            n += step()
+        rates.append(n / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
+def env_rates(world: World, seconds: float, repeats: int) -> dict[str, float]:
+    """Steps/s of the env rows (random actions): core loop, gymnasium env, ParallelEnv,
+    and make_vec sync (1 env) and async (2 workers)."""
+    import gymnasium as gym
+
+    from robopursuit.envs import MotionParallelEnv
+
+    rng = np.random.default_rng(0)
+    env = gym.make("robopursuit/PursuerMotion-v0", world=world)
+    sim = env.unwrapped.sim  # pursuer_0 driven by the caller, the others the world's
+    sim.reset(0)
+
+    def core() -> int:
+        if sim.step(commands={0: int(rng.integers(5))}).done:
+            sim.reset()
+        return 1
+
+    env.reset(seed=0)
+
+    def single() -> int:
+        *_, terminated, truncated, _ = env.step(int(rng.integers(5)))
+        if terminated or truncated:
+            env.reset()
+        return 1
+
+    par = MotionParallelEnv(world)
+    par.reset(seed=0)
+
+    def parallel() -> int:
+        par.step({a: int(rng.integers(5)) for a in par.agents})
+        if not par.agents:
+            par.reset()
+        return 1
+
+    for f in (core, single, parallel):  # warm up
+        for _ in range(50):
+            f()
+    rates = {"core": timed(core, seconds, repeats), "env": timed(single, seconds, repeats),
+             "parallel": timed(parallel, seconds, repeats)}
+    for mode, n in (("sync", 1), ("async", 2)):
+        venv = gym.make_vec("robopursuit/PursuerMotion-v0", num_envs=n,
+                            vectorization_mode=mode, world=world)
+        venv.reset(seed=0)
+
+        def vector(venv=venv, n=n) -> int:
+            venv.step(rng.integers(5, size=n))
+            return n
+
+        for _ in range(20):
+            vector()
+        rates[f"vec_{mode}"] = timed(vector, seconds, repeats)
+        venv.close()
+    return rates
 
 
 def main() -> None:
@@ -139,7 +221,9 @@ def main() -> None:
     for k in (8, 16, 19, 32):
         w = crowd(base, k)
         add(f"{base.name}, {k} pursuers + 1 evader, baselines", w, "ukf", loop(w, "ukf"))
-    mpe2 = mpe2_steps_per_second(args.mpe2_python, secs, reps)
+    mpe2_result = mpe2_steps_per_second(args.mpe2_python, secs, reps)
+    mpe2_name, mpe2 = mpe2_result if mpe2_result is not None else ("simple_tag", None)
+    envs = env_rates(base, secs, reps)
     train = episodes_per_second(lambda: Simulation(learning, estimator="ukf"), secs, reps)
     ukf_rows = bench_estimation.ukf_rows(reps) if not args.skip_ukf else []
 
@@ -156,10 +240,20 @@ def main() -> None:
               f"| {rate:,.0f} | {1e6 / rate:,.0f} | {1e6 / rate / pairs:.1f} "
               f"| {rate / reference:.2f}× |")
     if mpe2 is not None:
-        print(f"| MPE2 simple_tag_v3, random actions (no estimation at all) | – | 5 | – "
+        print(f"| MPE2 {mpe2_name}, random actions (no estimation at all) | – | 5 | – "
               f"| {mpe2:,.0f} | {1e6 / mpe2:,.0f} | – | {mpe2 / reference:.2f}× |")
     else:
-        print("| MPE2 simple_tag_v3 | not installed here: pass --mpe2-python | | | | | | |")
+        print("| MPE2 simple_tag | not installed here: pass --mpe2-python | | | | | | |")
+    print("\n| through the envs (random actions, ukf) | steps/s | ratio |")
+    print("|---|---|---|")
+    print(f"| core loop, pursuer_0 given random moves | {envs['core']:,.0f} | 1.00× |")
+    print(f"| robopursuit/PursuerMotion-v0 `env.step` | {envs['env']:,.0f} | "
+          f"core step / env step: {envs['core'] / envs['env']:.2f}× the time |")
+    vs_mpe2 = f"{envs['parallel'] / mpe2:.2f}× MPE2 {mpe2_name}" if mpe2 else "–"
+    print(f"| MotionParallelEnv, every robot an agent | {envs['parallel']:,.0f} | {vs_mpe2} |")
+    print(f"| make_vec PursuerMotion-v0, 1 env, sync | {envs['vec_sync']:,.0f} | 1.00× |")
+    print(f"| make_vec PursuerMotion-v0, 2 envs, async | {envs['vec_async']:,.0f} | "
+          f"{envs['vec_async'] / envs['vec_sync']:.2f}× sync |")
     print(f"\ntraining on {base.name} (learning pursuers, ukf): {train:.2f} episodes/s")
     full = next(float(r["steps_per_s"]) for r in rows  # type: ignore[arg-type]
                 if str(r["configuration"]).startswith(f"{base.name}, learning"))
@@ -176,8 +270,8 @@ def main() -> None:
             print(f"| {n_tracks} | {t_ref:.1f} | " + " | ".join(
                 f"{fast[b]:.2f} | {t_ref / fast[b]:.0f}×" for b in impls) + " |")
     if args.json:
-        print(json.dumps({"rows": rows, "mpe2": mpe2, "train_episodes_per_s": train,
-                          "ukf": ukf_rows}))
+        print(json.dumps({"rows": rows, "mpe2": mpe2, "mpe2_version": mpe2_name,
+                          "envs": envs, "train_episodes_per_s": train, "ukf": ukf_rows}))
 
 
 if __name__ == "__main__":
