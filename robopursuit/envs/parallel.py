@@ -18,14 +18,15 @@ while env.agents:
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
-from pettingzoo import ParallelEnv
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
 
 from robopursuit.behaviors import BehaviorSet
 from robopursuit.controllers import Command, Observation
@@ -492,3 +493,20 @@ class BehaviorParallelEnv(RobotsParallelEnv):
         mask[:self._own_actions[index]] = self._behaviors[index].acting(
             self.sim.observation(index))
         return {"behavior": self._chosen[index], "action_mask": mask}
+
+
+def module_entries(cls: type[RobotsParallelEnv]
+                   ) -> tuple[Callable[..., RobotsParallelEnv], Callable[..., AECEnv]]:
+    """PettingZoo's module-style ``parallel_env`` and ``env`` of a parallel env class:
+    its arguments, with ``shared_spaces=True`` unless told otherwise (what SuperSuit's
+    vector envs and a policy shared by all agents need)."""
+
+    def parallel_env(**kwargs: Any) -> RobotsParallelEnv:
+        """The ParallelEnv (``shared_spaces=True`` by default)."""
+        return cls(**{"shared_spaces": True, **kwargs})
+
+    def env(**kwargs: Any) -> AECEnv:
+        """The AEC form of ``parallel_env(**kwargs)`` (PettingZoo's `parallel_to_aec`)."""
+        return parallel_to_aec(parallel_env(**kwargs))
+
+    return parallel_env, env

@@ -1,37 +1,12 @@
-"""PettingZoo's module-style entry of the motion-level game (`MotionParallelEnv`).
-
-```python
-from robopursuit.envs import pursuit_motion_v0
-env = pursuit_motion_v0.parallel_env(max_cycles=200)    # a ParallelEnv; every robot an agent
-aec = pursuit_motion_v0.env()                           # the same game as an AECEnv
-```
-
-`parallel_env(**kwargs)` and `env(**kwargs)` take `MotionParallelEnv`'s arguments,
-with ``shared_spaces=True`` unless told otherwise: every agent gets the same observation
-and action space (a ``role`` entry first), as SuperSuit's vector envs and a policy
-shared by all agents need. `raw_env` is the class itself, with its own defaults.
+"""PettingZoo's module-style entry of the motion-level game (`MotionParallelEnv`): moves or
+velocities, beliefs as observations. The same entries and defaults as `pursuit_v0`:
+``parallel_env(**kwargs)``, ``env(**kwargs)`` (AEC) with ``shared_spaces=True`` unless told
+otherwise, and ``raw_env``, the class.
 """
 
-from __future__ import annotations
-
-from typing import Any
-
-from pettingzoo import AECEnv
-from pettingzoo.utils.conversions import parallel_to_aec
-
-from robopursuit.envs.parallel import MotionParallelEnv
+from robopursuit.envs.parallel import MotionParallelEnv, module_entries
 
 raw_env = MotionParallelEnv
-
-
-def parallel_env(**kwargs: Any) -> MotionParallelEnv:
-    """The ParallelEnv (``shared_spaces=True`` by default; see the module docstring)."""
-    return MotionParallelEnv(**{"shared_spaces": True, **kwargs})
-
-
-def env(**kwargs: Any) -> AECEnv:
-    """The AEC form of `parallel_env(**kwargs)` (PettingZoo's `parallel_to_aec`)."""
-    return parallel_to_aec(parallel_env(**kwargs))
-
+parallel_env, env = module_entries(MotionParallelEnv)
 
 __all__ = ["env", "parallel_env", "raw_env"]
