@@ -188,6 +188,21 @@ def env_rates(world: World, seconds: float, repeats: int) -> dict[str, float]:
     return rates
 
 
+def print_env_rows(envs: dict[str, float], mpe2: tuple[str, float] | None) -> None:
+    """The env rows' table (`env_rates`), the ParallelEnv against MPE2 when measured."""
+    print("\n| through the envs (random actions, ukf) | steps/s | ratio |")
+    print("|---|---|---|")
+    print(f"| core loop, pursuer_0 given random moves | {envs['core']:,.0f} | 1.00× |")
+    print(f"| robopursuit/PursuerMotion-v0 `env.step` | {envs['env']:,.0f} | "
+          f"an env step takes {envs['core'] / envs['env']:.2f}× a core step |")
+    name, rate = mpe2 if mpe2 is not None else ("", 0.0)
+    vs_mpe2 = f"{envs['parallel'] / rate:.2f}× MPE2 {name}" if mpe2 else "–"
+    print(f"| MotionParallelEnv, every robot an agent | {envs['parallel']:,.0f} | {vs_mpe2} |")
+    print(f"| make_vec PursuerMotion-v0, 1 env, sync | {envs['vec_sync']:,.0f} | 1.00× |")
+    print(f"| make_vec PursuerMotion-v0, 2 envs, async | {envs['vec_async']:,.0f} | "
+          f"{envs['vec_async'] / envs['vec_sync']:.2f}× sync |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default="classic")
@@ -198,7 +213,14 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="also print the rows as JSON")
     parser.add_argument("--skip-ukf", action="store_true",
                         help="leave out the filterpy comparison (it takes about a minute)")
+    parser.add_argument("--envs-only", action="store_true",
+                        help="only the env rows and MPE2 (skip the loop and UKF rows)")
     args = parser.parse_args()
+    if args.envs_only:
+        world = load_world(args.world)
+        result = mpe2_steps_per_second(args.mpe2_python, args.seconds, args.repeats)
+        print_env_rows(env_rates(world, args.seconds, args.repeats), result)
+        return
     base = load_world(args.world)
     learning = base.with_overrides(pursuers={"controller": "learning"})
     secs, reps = args.seconds, args.repeats
@@ -244,16 +266,7 @@ def main() -> None:
               f"| {mpe2:,.0f} | {1e6 / mpe2:,.0f} | – | {mpe2 / reference:.2f}× |")
     else:
         print("| MPE2 simple_tag | not installed here: pass --mpe2-python | | | | | | |")
-    print("\n| through the envs (random actions, ukf) | steps/s | ratio |")
-    print("|---|---|---|")
-    print(f"| core loop, pursuer_0 given random moves | {envs['core']:,.0f} | 1.00× |")
-    print(f"| robopursuit/PursuerMotion-v0 `env.step` | {envs['env']:,.0f} | "
-          f"core step / env step: {envs['core'] / envs['env']:.2f}× the time |")
-    vs_mpe2 = f"{envs['parallel'] / mpe2:.2f}× MPE2 {mpe2_name}" if mpe2 else "–"
-    print(f"| MotionParallelEnv, every robot an agent | {envs['parallel']:,.0f} | {vs_mpe2} |")
-    print(f"| make_vec PursuerMotion-v0, 1 env, sync | {envs['vec_sync']:,.0f} | 1.00× |")
-    print(f"| make_vec PursuerMotion-v0, 2 envs, async | {envs['vec_async']:,.0f} | "
-          f"{envs['vec_async'] / envs['vec_sync']:.2f}× sync |")
+    print_env_rows(envs, mpe2_result)
     print(f"\ntraining on {base.name} (learning pursuers, ukf): {train:.2f} episodes/s")
     full = next(float(r["steps_per_s"]) for r in rows  # type: ignore[arg-type]
                 if str(r["configuration"]).startswith(f"{base.name}, learning"))
