@@ -8,6 +8,9 @@ linear Q-learning. See README.md for the commands and DESIGN.md for the stages.
 # First: a Ctrl-C while the command line is still importing exits 130 without a traceback.
 import robopursuit._startup
 
+# Before anything compiles: say so on stderr when numba compiles the kernels (first run).
+import robopursuit.compiling
+
 # `robopursuit.envs` registers the gymnasium ids robopursuit/...-v0 on import (gymnasium
 # 1.x loads no plugin entry points).
 import robopursuit.envs  # noqa: F401

@@ -9,12 +9,14 @@ estimates or learns; the encodings only rescale what the estimator already belie
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+import warnings
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
 from robopursuit.controllers import (
     Command,
@@ -25,9 +27,16 @@ from robopursuit.controllers import (
 )
 from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.simulation import Simulation, StepRecord
-from robopursuit.world import World, WorldError, load_world
+from robopursuit.world import (
+    World,
+    WorldError,
+    load_world,
+    params_to_json,
+    world_from_params,
+)
 
 if TYPE_CHECKING:
+    from robopursuit.recording import Recorder
     from robopursuit.rendering import HumanRenderer
 
 #: Edge in pixels of the longer side of a rendered frame.
@@ -54,21 +63,35 @@ NOISE_FIELDS = ("range_sigma_m", "range_sigma_per_m", "bearing_sigma_rad",
                 "own_position_sigma_m", "own_velocity_sigma_mps")
 
 
-def configure_world(world: str | Path | World, estimator: str | None = None,
-                    sensor_noise: float = 1.0) -> World:
+#: What the envs' `world` argument takes: a bundled world's name, a TOML path, a `World`,
+#: or a world's tables (`World.params` as `world.params_to_json` writes them: what a
+#: gymnasium spec stores).
+WorldArg = str | Path | World | Mapping[str, object]
+
+
+def configure_world(world: WorldArg, estimator: str | None = None,
+                    sensor_noise: float = 1.0, n_pursuers: int | None = None) -> World:
     """The world an env runs: loaded, with the env's estimator and sensor-noise options.
 
     Args:
-        world: a bundled world's name, a TOML path or a `World`.
+        world: a bundled world's name, a TOML path, a `World` or its tables.
         estimator: estimator name overriding the world's ``[estimation] method``.
         sensor_noise: factor on every noise σ of the world's ``[sensor]`` table
             (`NOISE_FIELDS`); 1 keeps the world's sensor, 0 makes it noiseless.
+        n_pursuers: how many pursuers play (the first of the world's starts; None: all),
+            the world's ``[pursuers] count``.
 
     Raises:
-        WorldError: for a missing or invalid world file, an unknown estimator or a
-            sensor-noise factor that is negative or makes a σ leave its range.
+        WorldError: for a missing or invalid world file, an unknown estimator, a
+            sensor-noise factor that is negative or makes a σ leave its range, or more
+            pursuers than the world has starts.
     """
-    w = world if isinstance(world, World) else load_world(world)
+    if isinstance(world, World):
+        w = world
+    elif isinstance(world, Mapping):
+        w = world_from_params(world, "keyword world")
+    else:
+        w = load_world(world)
     if (isinstance(sensor_noise, bool) or not isinstance(sensor_noise, (int, float))
             or not math.isfinite(sensor_noise) or sensor_noise < 0):
         raise WorldError("keyword sensor_noise", "", f"expected a finite number >= 0 (a "
@@ -76,6 +99,8 @@ def configure_world(world: str | Path | World, estimator: str | None = None,
     overrides: dict[str, dict[str, object]] = {}
     if estimator is not None:
         overrides["estimation"] = {"method": estimator}
+    if n_pursuers is not None:
+        overrides["pursuers"] = {"count": n_pursuers}
     if not overrides and sensor_noise == 1.0:
         return w
     w = w.with_overrides(source="keyword estimator", **overrides) if overrides else w
@@ -88,6 +113,60 @@ def configure_world(world: str | Path | World, estimator: str | None = None,
             raise WorldError(exc.path, exc.key, f"sensor_noise={sensor_noise:g} scales it "
                              f"out of range ({exc.message})") from None
     return w
+
+
+def json_world(world: WorldArg) -> WorldArg:
+    """`world` as a gymnasium spec can store it (``spec.to_json()``): a `World` object
+    becomes its tables (`World.params` in strict JSON, `world.params_to_json`), anything
+    else stays as given."""
+    return params_to_json(world.params) if isinstance(world, World) else world
+
+
+def agent_names(world: World) -> list[str]:
+    """PettingZoo agent names of the world's robots, in world order: ``<role>_<k>``,
+    k counting within the role (``pursuer_0``, ..., ``evader_0``), the form SuperSuit's
+    ``agent_indicator_v0(type_only=True)`` reads a role from."""
+    counts: dict[str, int] = {}
+    names = []
+    for r in world.robots:
+        names.append(f"{r.role}_{counts.get(r.role, 0)}")
+        counts[r.role] = counts.get(r.role, 0) + 1
+    return names
+
+
+def check_hold_steps(hold_steps: object) -> int:
+    """`hold_steps` validated: an integer >= 1."""
+    if isinstance(hold_steps, bool) or not isinstance(hold_steps, int) or hold_steps < 1:
+        raise ValueError(f"hold_steps must be an integer >= 1; got {hold_steps!r}")
+    return hold_steps
+
+
+def check_reset_options(options: Mapping[str, object] | None) -> None:
+    """Reject `reset` options in the gymnasium envs: they take none (every setting is an
+    argument of the constructor or lives in the world file), and an option silently
+    ignored would be worse than an error.
+
+    Raises:
+        ValueError: for a non-empty `options`.
+    """
+    if options:
+        raise ValueError(f"reset() takes no options (got {sorted(options)}); set the episode "
+                         "with reset(seed=...) and everything else when making the env "
+                         "(world, estimator, sensor_noise, opponents, ...)")
+
+
+class IgnoredResetOptionsWarning(UserWarning):
+    """A PettingZoo env was reset with options, which it does not use."""
+
+
+def warn_reset_options(options: Mapping[str, object] | None) -> None:
+    """Warn about `reset` options in the PettingZoo envs, which take none. A warning, not
+    the gymnasium envs' error: PettingZoo's own `parallel_api_test` resets with an
+    arbitrary option and expects the env to accept it."""
+    if options:
+        warnings.warn(f"reset() takes no options; ignored {sorted(options)} (set the "
+                      "episode with reset(seed=...) and everything else when making the "
+                      "env)", IgnoredResetOptionsWarning, stacklevel=3)
 
 
 def robot_index(world: World, robot: str | None, role: str) -> int:
@@ -369,7 +448,20 @@ class MotionObservation:
         self.space = spaces.Box(self.low, self.high, dtype=np.float32)
 
     def __call__(self, obs: Observation) -> np.ndarray:
-        """The (len(names),) float32 vector of one observation (a new array each call)."""
+        """The (len(names),) float32 vector of one observation (a new array each call).
+
+        One compiled call (`_motion_vector`): the same operations as `reference`, in the
+        same order, so the same bits, at a fraction of the cost of the NumPy calls.
+        """
+        b, board = obs.beliefs, self._board
+        return _motion_vector(
+            obs.position_m, obs.velocity_mps, b.mean_m[self.index], b.velocity_mps[self.index],
+            b.cov_m2[self.index], self.index, self.others, self.size_m, self.speed_mps,
+            obs.scared_s, board.pursuers, board.scared_time_s, float(obs.time_s),
+            board.time_limit_s, obs.pellets_left, obs.power_left, self.low, self.high)
+
+    def reference(self, obs: Observation) -> np.ndarray:
+        """`__call__` in NumPy array operations (the reference the tests compare with)."""
         b = obs.beliefs
         i, others = self.index, self.others
         own = np.concatenate([obs.position_m / self.size_m, obs.velocity_mps / self.speed_mps[i]])
@@ -384,6 +476,54 @@ class MotionObservation:
         board = self._board(obs.scared_s, obs.time_s, obs.pellets_left, obs.power_left)
         vector = np.concatenate([own, tracks.ravel(), board])
         return np.clip(vector, self.low, self.high).astype(np.float32)
+
+
+@njit(cache=True)
+def _motion_vector(position_m: np.ndarray, velocity_mps: np.ndarray, mean_m: np.ndarray,
+                   belief_velocity_mps: np.ndarray, cov_m2: np.ndarray, index: int,
+                   others: np.ndarray, size_m: np.ndarray, speed_mps: np.ndarray,
+                   scared_s: np.ndarray, pursuers: np.ndarray, scared_time_s: float,
+                   time_s: float, time_limit_s: float, pellets_left: np.ndarray,
+                   power_left: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """`MotionObservation.reference` as one loop: robot `index`'s own state, its beliefs
+    (rows of `mean_m`, `belief_velocity_mps` (N, 2), `cov_m2` (N, 2, 2)) of `others`, the
+    board; clipped to [low, high] and rounded to float32."""
+    n = low.shape[0]
+    out = np.empty(n)
+    out[0] = position_m[0] / size_m[0]
+    out[1] = position_m[1] / size_m[1]
+    out[2] = velocity_mps[0] / speed_mps[index]
+    out[3] = velocity_mps[1] / speed_mps[index]
+    k = 4
+    for j in others:
+        out[k] = mean_m[j, 0] / size_m[0]
+        out[k + 1] = mean_m[j, 1] / size_m[1]
+        out[k + 2] = belief_velocity_mps[j, 0] / speed_mps[j]
+        out[k + 3] = belief_velocity_mps[j, 1] / speed_mps[j]
+        sx = np.sqrt(max(cov_m2[j, 0, 0], 0.0))
+        sy = np.sqrt(max(cov_m2[j, 1, 1], 0.0))
+        out[k + 4] = sx / size_m[0]
+        out[k + 5] = sy / size_m[1]
+        denom = sx * sy
+        out[k + 6] = cov_m2[j, 0, 1] / denom if denom > 0 else 0.0
+        k += 7
+    for p in pursuers:
+        out[k] = scared_s[p] / scared_time_s if scared_time_s > 0 else 0.0
+        k += 1
+    out[k] = time_s / time_limit_s
+    k += 1
+    for left in pellets_left:
+        out[k] = 1.0 if left else 0.0
+        k += 1
+    for left in power_left:
+        out[k] = 1.0 if left else 0.0
+        k += 1
+    vector = np.empty(n, dtype=np.float32)
+    for t in range(n):
+        v = out[t]
+        lo, hi = np.float64(low[t]), np.float64(high[t])
+        vector[t] = lo if v < lo else (hi if v > hi else v)
+    return vector
 
 
 class GlobalState:
@@ -441,22 +581,51 @@ def step_info(sim: Simulation, index: int | None) -> dict[str, object]:
     ``pellets_left`` (count), and for a robot `index`, ``belief_error_m`` (N,) the distance
     between its believed and the true position of every robot.
     """
+    return agents_info(sim, [index])[0]
+
+
+def agents_info(sim: Simulation, indices: Sequence[int | None]) -> list[dict[str, object]]:
+    """`step_info` of each robot in `indices`, the shared entries computed once (every
+    dict gets arrays of its own)."""
     rec = sim.record
     assert rec is not None
-    info: dict[str, object] = {
-        "score": float(rec.game.score) if rec.game is not None else 0.0,
-        "outcome": (rec.game.outcome or "") if rec.game is not None else "",
+    game = rec.game
+    shared: dict[str, object] = {
+        "score": float(game.score) if game is not None else 0.0,
+        "outcome": (game.outcome or "") if game is not None else "",
         "seed": int(sim.seed),
         "step": rec.step,
         "time_s": float(rec.time_s),
-        "positions_m": rec.positions_m.copy(),
-        "velocities_mps": rec.velocities_mps.copy(),
         "pellets_left": int(rec.pellets_left.sum()),
     }
-    if index is not None:
-        err = rec.beliefs.mean_m[index] - rec.positions_m
-        info["belief_error_m"] = np.hypot(err[:, 0], err[:, 1])
-    return info
+    err = rec.beliefs.mean_m - rec.positions_m  # (N observers, N targets, 2)
+    errors = np.hypot(err[..., 0], err[..., 1])
+    infos = []
+    for index in indices:
+        info = {**shared, "positions_m": rec.positions_m.copy(),
+                "velocities_mps": rec.velocities_mps.copy()}
+        if index is not None:
+            info["belief_error_m"] = errors[index]
+        infos.append(info)
+    return infos
+
+
+def open_recording(world: World, path: str | Path | None) -> Recorder | None:
+    """The `record` option of every env: a `recording.Recorder` writing to `path` (rerun
+    is imported only then), or None.
+
+    The env starts an episode in it at each reset and logs the record of every control
+    step, as ``robopursuit run --record`` does; the behavior a caller chooses is in the
+    records' decisions, so the recording shows it. ``close()`` finishes the file.
+
+    Raises:
+        RecordingError: for a path that is not a writable ``.rrd`` file.
+    """
+    if path is None:
+        return None
+    from robopursuit.recording import Recorder
+
+    return Recorder.open(world, path)
 
 
 def episode_flags(rec: StepRecord) -> tuple[bool, bool]:
@@ -465,9 +634,11 @@ def episode_flags(rec: StepRecord) -> tuple[bool, bool]:
     return bool(rec.game.terminated), bool(rec.game.truncated)
 
 
-def render_fps(world: World) -> int:
-    """Frames per simulated second: one frame per control step."""
-    return max(1, round(1.0 / world.physics.control_dt_s))
+def render_fps(world: World, hold_steps: int = 1) -> float:
+    """Frames per simulated second when one frame is drawn per `step` of `hold_steps`
+    control steps (what ``metadata["render_fps"]`` says, so that a video of the frames,
+    e.g. gymnasium's `RecordVideo`, plays in real time)."""
+    return 1.0 / (world.physics.control_dt_s * hold_steps)
 
 
 def draw_scene(world: World, record: StepRecord, mode: str, window: HumanRenderer | None, *,

@@ -1,9 +1,11 @@
 """The machinery the single-robot gymnasium envs share: reset, step, info, render.
 
-Rendering: ``rgb_array`` returns frames from `rendering.render_frame`; ``human`` shows
-the same frames in a pygame window (`rendering.HumanRenderer`, opened on the first
-reset), one per control step at ``metadata["render_fps"]`` (real time); without a display
-it warns `rendering.NoDisplayWarning` and shows nothing.
+Rendering: ``rgb_array`` returns frames from `rendering.render_frame`, one a `step`, and
+``metadata["render_fps"]`` is the frames per simulated second that makes (1 / (control
+step × `hold_steps`)), so a video of them (gymnasium's `RecordVideo`) plays in real time;
+``human`` shows every control step in a pygame window (`rendering.HumanRenderer`, opened on
+the first reset) at the control rate (real time); without a display it warns
+`rendering.NoDisplayWarning` and shows nothing.
 
 A subclass says how an action becomes a `Command` (`_command`) and how an `Observation`
 becomes the observation vector (`_encode`); everything else, in particular the one step
@@ -12,26 +14,31 @@ loop (`Simulation.step`), is here and identical for every env.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 
 from robopursuit.controllers import Command, Observation
 from robopursuit.envs._adapter import (
     FRAME_SIZE_PX,
     SEED_BOUND,
     Opponents,
+    WorldArg,
     build_simulation,
+    check_reset_options,
     configure_world,
     draw_scene,
     episode_flags,
+    json_world,
+    open_recording,
     render_fps,
     robot_index,
     step_info,
 )
-from robopursuit.world import World
 
 if TYPE_CHECKING:
     from robopursuit.rendering import HumanRenderer
@@ -51,24 +58,57 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
     #: Control steps one `step` carries an action out for (see `BehaviorEnv`).
     hold_steps = 1
 
-    def __init__(self, role: str, world: str | Path | World = "classic",
+    def __init__(self, role: str, world: WorldArg = "classic",
                  robot: str | None = None, estimator: str | None = None,
                  sensor_noise: float = 1.0, opponents: Opponents = None,
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None, record: str | Path | None = None,
+                 n_pursuers: int | None = None) -> None:
         if role not in ("pursuer", "evader"):
             raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}; got {render_mode!r}")
-        self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise)
+        self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise,
+                                     n_pursuers=n_pursuers)
         self.role = role
         #: Index in `world.robots` of the robot the caller drives.
         self.index = robot_index(self.world, robot, role)
         self.robot = self.world.robots[self.index].name
         self.sim = build_simulation(self.world, [self.index], opponents)
         self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "render_fps": render_fps(self.world)}
+        self.metadata = {**type(self).metadata,
+                         "render_fps": render_fps(self.world, self.hold_steps)}
         self._window: HumanRenderer | None = None  # human mode, opened on first render
+        self._recorder = open_recording(self.world, record)
+
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:  # type: ignore[override]
+        """The gymnasium spec `gym.make` made this env from; a `World` object passed as
+        `world` is stored as its tables, so ``spec.to_json()`` works and
+        ``gym.make(spec)`` rebuilds the same env."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec: EnvSpec | None) -> None:
+        if spec is not None and "world" in spec.kwargs:
+            spec = dataclasses.replace(spec, kwargs={**spec.kwargs,
+                                                     "world": json_world(spec.kwargs["world"])})
+        self._spec = spec
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling and `copy.deepcopy`: everything but a ``human`` window (a copy opens
+        its own) and a recording (a copy does not record)."""
+        return {**self.__dict__, "_window": None, "_recorder": None}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """A copy continues the episode in progress bit for bit, and ``reset(seed=s)``
+        gives it the original's episodes; its resets *without* a seed start a stream of
+        its own (fresh entropy, as a new env's do), so the copies a vector wrapper makes
+        of one env play different episodes."""
+        self.__dict__.update(state)
+        self._np_random = None
 
     # -- what subclasses define ------------------------------------------------------------
 
@@ -91,12 +131,19 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, object]]:
-        """Start an episode; its simulation seed is drawn from `self.np_random`."""
+        """Start an episode; its simulation seed is drawn from `self.np_random`.
+
+        Raises:
+            ValueError: for any `options` (the envs take none; see `check_reset_options`).
+        """
+        check_reset_options(options)
         super().reset(seed=seed)
-        del options  # no reset options: the world file holds every setting
         sim_seed, part_seed = self.np_random.integers(0, SEED_BOUND, size=2)
         self.sim.reset(int(sim_seed))
         self._reset_parts(np.random.default_rng(int(part_seed)))
+        if self._recorder is not None:
+            self._recorder.start_episode(self.sim.seed)
+            self._recorder.log_step(self.sim.record)
         if self.render_mode == "human":
             self.render()
         obs = self.sim.observation(self.index)
@@ -111,6 +158,8 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
             command = self._command(action, self.sim.observation(self.index))
             rec = self.sim.step(commands={self.index: command})
             reward += float(rec.rewards[self.index])
+            if self._recorder is not None:
+                self._recorder.log_step(rec)
             if self.render_mode == "human":
                 self.render()  # every control step: the window plays in real time
             terminated, truncated = episode_flags(rec)
@@ -138,8 +187,11 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         return frame
 
     def close(self) -> None:
-        """Close the ``human`` window, if one is open (idempotent)."""
+        """Close the ``human`` window and finish the recording, if any (idempotent)."""
         if self._window is not None:
             self._window.close()
             self._window = None
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
         super().close()
