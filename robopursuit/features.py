@@ -65,7 +65,9 @@ product, about 6 µs on `classic`. Every cell weight is then a multiple of 1/S a
 predicate 0 or 1, so all the probabilities are exact sums and the compiled path gives,
 bit for bit, what the NumPy formulation (`FeatureMap.reference`, kept for tests) gives;
 the one inexact entry, an expected distance, comes from the same NumPy product in both.
-Grid beliefs, whose cell masses are arbitrary floats, take the NumPy path.
+Grid beliefs, whose cell masses are arbitrary floats, take the NumPy path; particle
+beliefs take the compiled one (their cell weights are weighted particle counts, and the
+two paths agree to rounding).
 """
 
 from __future__ import annotations
@@ -197,6 +199,11 @@ class MapTables:
         Returns:
             (T, F) float64, rows summing to 1.
         """
+        if beliefs.particles_m is not None and beliefs.particle_weights is not None:
+            return _particle_weights(beliefs.particles_m[observer],
+                                     beliefs.particle_weights[observer],
+                                     np.asarray(targets, dtype=np.int64), self.inv_cell,
+                                     self.nearest_flat, self.ny, self.nx, self.n_cells)
         if not self.uses_cell_mass(beliefs):
             return self._gaussian(beliefs, observer, targets, samples)
         w = beliefs.cell_mass[observer, targets][:, self.free_iy, self.free_ix].astype(  # type: ignore[index]
@@ -274,6 +281,26 @@ def _gaussian_weights(mean_m: np.ndarray, cov_m2: np.ndarray, targets: np.ndarra
             y = (my + l21 * z[k, 0]) + l22 * z[k, 1]
             w[a, _cell_at(x, y, inv_cell, nearest_flat, ny, nx)] += 1.0
     w *= 1.0 / n_s
+    return w
+
+
+@njit(cache=True)
+def _particle_weights(particles_m: np.ndarray, weights: np.ndarray, targets: np.ndarray,
+                      inv_cell: float, nearest_flat: np.ndarray, ny: int, nx: int,
+                      n_cells: int) -> np.ndarray:
+    """(T, F) particle weight of each target's belief in each free cell.
+
+    particles_m (N, P, 2), weights (N, P): one observer's particle beliefs. A particle
+    in a blocked grid cell counts for the nearest free one, as positions do everywhere.
+    """
+    n_t, n_p = targets.shape[0], weights.shape[1]
+    w = np.zeros((n_t, n_cells))
+    for a in range(n_t):
+        j = targets[a]
+        for k in range(n_p):
+            c = _cell_at(particles_m[j, k, 0], particles_m[j, k, 1], inv_cell, nearest_flat,
+                         ny, nx)
+            w[a, c] += weights[j, k]
     return w
 
 

@@ -35,7 +35,7 @@ EVADER_CONTROLLERS = ("random", "greedy", "learning")
 #: Behavior names a world may list in `[behaviors]`; `behaviors.BEHAVIORS` is tested to match.
 PURSUER_BEHAVIORS = ("chase", "intercept", "flank", "cut-off", "patrol", "retreat")
 EVADER_BEHAVIORS = ("collect", "collect-safe", "flee", "hide", "power", "hunt")
-ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid")
+ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid", "particle")
 
 #: Automatic substeps keep each substep's travel at top speed within this many radii.
 SUBSTEP_TRAVEL_RADII = 0.25
@@ -221,6 +221,27 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                 "(fit: `robopursuit calibrate`)", "float", 0.0, 1e4, True),
         "grid_uniform_mix": Param(1e-6, "grid: probability mixed in uniformly each step "
                                   "(respawns; recovery of a lost target)", "float", 0.0, 0.5),
+        "particle_count": Param(128, "particle: particles per (observer, target) pair", "int",
+                                8, 65536),
+        "particle_prior": Param("starts", "particle: belief before the first sighting — "
+                                "'starts': on the start positions of the target's role; "
+                                "'free': spread over every free cell", "choice",
+                                choices=("starts", "free")),
+        "particle_speed_tau_s": Param(0.213, "particle: time constant with which a "
+                                      "particle's speed returns to the target's top speed "
+                                      "(fit: `robopursuit calibrate`)", "float", 0.0, 1e4),
+        "particle_speed_sigma_mps2": Param(5.29, "particle: σ of the speed's noise per "
+                                           "second (fit: `robopursuit calibrate`)", "float",
+                                           0.0, 1e4),
+        "particle_turn_weight": Param(0.744, "particle: choice weight of turning on entering "
+                                      "a cell, relative to going straight on (fit: "
+                                      "`robopursuit calibrate`)", "float", 0.0, 1e6),
+        "particle_reverse_weight": Param(0.764, "particle: choice weight of turning back on "
+                                         "entering a cell, relative to going straight on "
+                                         "(fit: `robopursuit calibrate`)", "float", 0.0, 1e6),
+        "particle_gate_nis": Param(18.42, "particle: restart from the measurement when no "
+                                   "particle is within this NIS of it (18.42 = χ²₂ at "
+                                   "1 − 10⁻⁴; inf: never)", "float", 0.0, math.inf, True),
     },
     "controllers.directional": {
         "greed": Param(0.8, "chance of the best move (the Berkeley DirectionalGhost's 0.8)",

@@ -120,7 +120,8 @@ def test_calibrate_command_prints_a_snippet_that_loads(capsys, small) -> None:
     snippet = out[out.index("[estimation]"):]
     table = tomllib.loads(snippet)["estimation"]
     assert set(table) == {"ukf_accel_sigma_mps2", "ukf_velocity_tau_s", "polar_sigma_mps",
-                          "grid_sigma_mps"}
+                          "grid_sigma_mps", "particle_speed_tau_s", "particle_speed_sigma_mps2",
+                          "particle_turn_weight", "particle_reverse_weight"}
     world = small.with_overrides(estimation=table)
     assert world.params["estimation"]["polar_sigma_mps"] == table["polar_sigma_mps"]
 

@@ -12,6 +12,8 @@ Estimators by name (`make_estimator`, chosen by ``[estimation] method`` or ``--e
 * ``polar``: the paper's Gaussian program over distance and direction, `polar`;
 * ``ukf`` (default): unscented Kalman filter, constant velocity, `ukf`;
 * ``grid``: histogram filter over the free cells with negative information, `grid`;
+* ``particle``: particle filter on the maze's lanes (persistent moves, negative
+  information, a prior before the first sighting), `particle`;
 * ``truth``: the true state (the omniscient bound), handled by the simulation.
 
 `evaluation` (RMSE, NEES, NIS against the truth) and `calibration` (maximum-likelihood
@@ -33,6 +35,7 @@ from robopursuit.estimation.base import (
 )
 from robopursuit.estimation.belief import Belief, Beliefs
 from robopursuit.estimation.grid import GridEstimator
+from robopursuit.estimation.particle import ParticleEstimator
 from robopursuit.estimation.polar import PolarEstimator
 from robopursuit.estimation.ukf import UKFEstimator
 from robopursuit.world import World
@@ -44,6 +47,7 @@ ESTIMATOR_FACTORIES: dict[str, EstimatorFactory] = {
     "ukf": lambda world, rng: UKFEstimator(
         world, backend=world.params["estimation"]["ukf_backend"]),
     "grid": lambda world, rng: GridEstimator(world),
+    "particle": lambda world, rng: ParticleEstimator(world, rng),
 }
 
 
@@ -65,6 +69,7 @@ __all__ = [
     "Beliefs",
     "Estimator",
     "GridEstimator",
+    "ParticleEstimator",
     "PolarEstimator",
     "RawEstimator",
     "ReportsInnovations",

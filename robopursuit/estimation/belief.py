@@ -12,16 +12,18 @@ The batched forms on `Beliefs` answer for every target of one observer in one ca
 is how features use them each step. Gaussian beliefs (``raw``, ``polar``, ``ukf``) answer
 with deterministic numerical integration (`probability`: smooth in the inputs, absolute
 error below 1e-9 for P(d < r)); grid beliefs (``grid``) answer by summing cell masses, each
-cell split into 3×3 sub-cells for the disk and half-plane predicates. Nothing here draws
-episode randomness unless a generator is passed to ``samples``.
+cell split into 3×3 sub-cells for the disk and half-plane predicates; particle beliefs
+(``particle``) answer by weighted sums over their particles, exactly for the particle set.
+Nothing here draws episode randomness unless a generator is passed to ``samples``.
 """
 
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from robopursuit.estimation.probability import (
     gaussian_cell_masses,
@@ -38,6 +40,13 @@ _HALF = np.random.default_rng(20240613).standard_normal((_N_SAMPLES // 2, 2))
 STANDARD_SAMPLES = np.concatenate([_HALF, -_HALF])
 #: Fixed offsets (in cells, in [-0.5, 0.5)) that spread grid samples over their cell.
 _CELL_JITTER = np.random.default_rng(20240614).random((_N_SAMPLES, 2)) - 0.5
+#: Smallest kernel σ (m) of a particle belief's density (`particle_kernel_variance`).
+#: Resampling collapses a cloud the sensor keeps in sight onto few distinct particles on
+#: the lane's centre line, while the robots stray from it (the lane model leaves their
+#: lateral error out). Measured on `classic` (3 episodes, README "Estimation"): with
+#: 0.05 m the truth falls in the belief's 90 % region in 76 % of the samples, with
+#: 0.15 m in 95 %, with 0.1 m in 91 %.
+PARTICLE_KERNEL_FLOOR_M = 0.1
 #: Sub-cell points, in cells from the centre, for the grid's disk and half-plane sums.
 _SUB = (np.arange(3) + 0.5) / 3 - 0.5
 _SUB_DX, _SUB_DY = (a.ravel() for a in np.meshgrid(_SUB, _SUB, indexing="xy"))
@@ -51,10 +60,15 @@ class Beliefs:
         mean_m: (N, N, 2) believed position of target j by observer i.
         velocity_mps: (N, N, 2) believed velocity (zeros for estimators without one).
         cov_m2: (N, N, 2, 2) position covariance (symmetric positive-definite); for grid
-            beliefs the covariance of the cell mass (plus the spread within a cell).
+            beliefs the covariance of the cell mass (plus the spread within a cell), for
+            particle beliefs that of the particles plus their kernel
+            (`particle_kernel_variance`).
         cell_mass: (N, N, ny, nx) grid belief (sums to 1 over [i, j]), or None for Gaussian
             estimators.
-        cell_m: cell edge of `cell_mass` (grid origin at (0, 0)).
+        cell_m: cell edge of `cell_mass` and of the arena grid (origin at (0, 0)).
+        particles_m: (N, N, P, 2) particle positions of a particle belief, or None; a
+            robot's particles of itself all sit at its own position.
+        particle_weights: (N, N, P) their weights (each [i, j] row sums to 1), or None.
     """
 
     mean_m: np.ndarray
@@ -62,6 +76,8 @@ class Beliefs:
     cov_m2: np.ndarray
     cell_mass: np.ndarray | None = None
     cell_m: float = 1.0
+    particles_m: np.ndarray | None = None
+    particle_weights: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -77,8 +93,18 @@ class Beliefs:
         its most probable cell: a grid belief can have several modes, and the mean of
         two modes lies where the target is not (on `classic`, learned pursuers steering
         by the grid mean scored −175 over 3 seeds, by its mode −310, as well as with the
-        true state). A robot's belief of itself is its own position either way.
+        true state). For a particle belief, likewise, the most probable arena cell (the
+        largest particle weight) and in it the weighted mean of its particles. A robot's
+        belief of itself is its own position either way.
         """
+        if self.particles_m is not None and self.particle_weights is not None:
+            n, m, p, _ = self.particles_m.shape
+            modes = particle_modes(self.particles_m.reshape(n * m, p, 2),
+                                   self.particle_weights.reshape(n * m, p), self.cell_m)
+            point = modes.reshape(n, m, 2)
+            own = np.arange(min(n, m))
+            point[own, own] = self.mean_m[own, own]
+            return point
         if self.cell_mass is None:
             return self.mean_m
         n, m, _, nx = self.cell_mass.shape
@@ -95,13 +121,28 @@ class Beliefs:
         mean[idx, idx] = own.position_m
         vel[idx, idx] = own.velocity_mps
         cov[idx, idx] = np.eye(2) * 1e-12
-        return Beliefs(mean, vel, cov, self.cell_mass, self.cell_m)
+        parts, weights = self.particles_m, self.particle_weights
+        if parts is not None and weights is not None:
+            parts, weights = parts.copy(), weights.copy()
+            parts[idx, idx] = own.position_m[:, None, :]
+            weights[idx, idx] = 1.0 / weights.shape[-1]
+        return replace(self, mean_m=mean, velocity_mps=vel, cov_m2=cov, particles_m=parts,
+                       particle_weights=weights)
 
     def of(self, observer: int, target: int) -> Belief:
         """One observer's belief about one target."""
         mass = None if self.cell_mass is None else self.cell_mass[observer, target]
+        parts = None if self.particles_m is None else self.particles_m[observer, target]
+        weights = (None if self.particle_weights is None
+                   else self.particle_weights[observer, target])
         return Belief(self.mean_m[observer, target], self.velocity_mps[observer, target],
-                      self.cov_m2[observer, target], mass, self.cell_m)
+                      self.cov_m2[observer, target], mass, self.cell_m, parts, weights)
+
+    def _particles_of(self, observer: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(N, P, 2) particles and (N, P) weights of one observer, or None."""
+        if self.particles_m is None or self.particle_weights is None:
+            return None
+        return self.particles_m[observer], self.particle_weights[observer]
 
     # -- batched queries: one observer, every target -----------------------------------
 
@@ -117,6 +158,11 @@ class Beliefs:
         Returns:
             (N,) probabilities (the observer's own entry is about itself).
         """
+        if (pw := self._particles_of(observer)) is not None:
+            k = pw[0].shape[0]
+            d = pw[0] - np.broadcast_to(np.asarray(point_m, float), (k, 2))[:, None, :]
+            r = np.broadcast_to(np.asarray(radius_m, float), (k,))[:, None]
+            return (pw[1] * ((d * d).sum(-1) < r * r)).sum(axis=-1)
         if self.cell_mass is not None:
             return _grid_prob_within(self.cell_mass[observer], self.cell_m,
                                      np.asarray(point_m, float), radius_m)
@@ -133,6 +179,12 @@ class Beliefs:
         Returns:
             (N,) probabilities.
         """
+        if (pw := self._particles_of(observer)) is not None:
+            k = pw[0].shape[0]
+            a = np.broadcast_to(np.asarray(a_m, float), (k, 2))[:, None, :]
+            b = np.broadcast_to(np.asarray(b_m, float), (k, 2))[:, None, :]
+            da, db = pw[0] - a, pw[0] - b
+            return (pw[1] * ((da * da).sum(-1) < (db * db).sum(-1))).sum(axis=-1)
         if self.cell_mass is not None:
             return _grid_prob_nearer(self.cell_mass[observer], self.cell_m,
                                      np.asarray(a_m, float), np.asarray(b_m, float))
@@ -150,6 +202,12 @@ class Beliefs:
             (N,) probabilities.
         """
         mask = np.asarray(cells, dtype=bool)
+        if (pw := self._particles_of(observer)) is not None:
+            ny, nx = mask.shape
+            inv = 1.0 / self.cell_m
+            ix = np.clip((pw[0][..., 0] * inv).astype(np.int64), 0, nx - 1)
+            iy = np.clip((pw[0][..., 1] * inv).astype(np.int64), 0, ny - 1)
+            return (pw[1] * mask[iy, ix]).sum(axis=-1)
         if self.cell_mass is not None:
             return (self.cell_mass[observer] * mask).sum(axis=(-2, -1))
         return _gaussian_prob_in_cells(self.mean_m[observer], self.cov_m2[observer], mask,
@@ -161,8 +219,19 @@ class Beliefs:
 
         Deterministic (fixed draws) unless `rng` is given. Gaussian beliefs use the fixed
         antithetic standard-normal set; grid beliefs stratified inverse-CDF draws over the
-        cells, spread uniformly within each cell.
+        cells, spread uniformly within each cell; particle beliefs are resampled
+        systematically (offset ½, or one uniform per target from `rng`).
         """
+        if (pw := self._particles_of(observer)) is not None:
+            k = pw[0].shape[0]
+            offset = np.full(k, 0.5) if rng is None else rng.random(k)
+            cdf = np.cumsum(pw[1], axis=-1)
+            out = np.empty((k, n_samples, 2))
+            for j in range(k):
+                u = (offset[j] + np.arange(n_samples)) / n_samples * cdf[j, -1]
+                idx = np.minimum(np.searchsorted(cdf[j], u, side="right"), cdf.shape[1] - 1)
+                out[j] = pw[0][j, idx]
+            return out
         if self.cell_mass is not None:
             return np.stack([_grid_samples(m, self.cell_m, n_samples, rng)
                              for m in self.cell_mass[observer]])
@@ -180,11 +249,15 @@ class Belief:
     cov_m2: np.ndarray
     cell_mass: np.ndarray | None = None
     cell_m: float = 1.0
+    particles_m: np.ndarray | None = None
+    particle_weights: np.ndarray | None = None
 
     def _batch(self) -> Beliefs:
         mass = None if self.cell_mass is None else self.cell_mass[None, None]
+        parts = None if self.particles_m is None else self.particles_m[None, None]
+        weights = None if self.particle_weights is None else self.particle_weights[None, None]
         return Beliefs(self.mean_m[None, None], self.velocity_mps[None, None],
-                       self.cov_m2[None, None], mass, self.cell_m)
+                       self.cov_m2[None, None], mass, self.cell_m, parts, weights)
 
     def samples(self, n_samples: int = _N_SAMPLES,
                 rng: np.random.Generator | None = None) -> np.ndarray:
@@ -288,4 +361,87 @@ def _grid_samples(mass: np.ndarray, cell_m: float, n_samples: int,
     return np.stack([(ix + 0.5 + jitter[:, 0]) * cell_m, (iy + 0.5 + jitter[:, 1]) * cell_m], 1)
 
 
-__all__ = ["STANDARD_SAMPLES", "Belief", "Beliefs"]
+def particle_kernel_variance(particles_m: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The kernel variance h² (m², per axis) of particle beliefs' densities.
+
+    A particle belief is the density Σ_k w_k N(x_k, h² I); its covariance is the particles'
+    weighted covariance plus h² I. h² is Silverman's (equivalently Scott's) rule in two
+    dimensions, n_eff^(−1/3)·tr(Σ̂)/2 with n_eff = 1/Σw², floored at
+    `PARTICLE_KERNEL_FLOOR_M`².
+
+    Args:
+        particles_m: (..., P, 2); weights: (..., P), each row summing to 1.
+
+    Returns:
+        (...) h².
+    """
+    mean = (weights[..., None] * particles_m).sum(axis=-2, keepdims=True)
+    dev = particles_m - mean
+    spread = (weights * (dev * dev).sum(axis=-1)).sum(axis=-1) / 2
+    n_eff = 1.0 / (weights * weights).sum(axis=-1)
+    return np.maximum(n_eff ** (-1.0 / 3.0) * spread, PARTICLE_KERNEL_FLOOR_M ** 2)
+
+
+def particle_modes(particles_m: np.ndarray, weights: np.ndarray, cell_m: float) -> np.ndarray:
+    """The most probable place of each of K particle beliefs.
+
+    Args:
+        particles_m: (K, P, 2) positions (inside the arena: coordinates ≥ 0).
+        weights: (K, P) weights.
+        cell_m: edge of the cells over which the weight is summed.
+
+    Returns:
+        (K, 2): in the cell of edge `cell_m` holding the largest weight (the first such
+        cell in particle order on a tie), the weighted mean of its particles.
+    """
+    out = np.empty((particles_m.shape[0], 2))
+    _modes_kernel(np.ascontiguousarray(particles_m, dtype=np.float64),
+                  np.ascontiguousarray(weights, dtype=np.float64), 1.0 / cell_m, out)
+    return out
+
+
+@njit(cache=True)
+def _modes_kernel(parts, weights, inv_cell, out):  # pragma: no cover - compiled
+    """`particle_modes`: per belief, sum the weight per cell, keep the best cell."""
+    k_n, p_n = weights.shape
+    width = 1
+    height = 1
+    for k in range(k_n):
+        for p in range(p_n):
+            width = max(width, int(parts[k, p, 0] * inv_cell) + 1)
+            height = max(height, int(parts[k, p, 1] * inv_cell) + 1)
+    mass = np.zeros(width * height)
+    sx = np.zeros(width * height)
+    sy = np.zeros(width * height)
+    keys = np.empty(p_n, dtype=np.int64)
+    for k in range(k_n):
+        for p in range(p_n):
+            c = (max(int(parts[k, p, 1] * inv_cell), 0) * width
+                 + max(int(parts[k, p, 0] * inv_cell), 0))
+            keys[p] = c
+            mass[c] += weights[k, p]
+            sx[c] += weights[k, p] * parts[k, p, 0]
+            sy[c] += weights[k, p] * parts[k, p, 1]
+        best = -1.0
+        best_key = keys[0]
+        for p in range(p_n):
+            if mass[keys[p]] > best:
+                best = mass[keys[p]]
+                best_key = keys[p]
+        if best > 0.0:
+            out[k, 0] = sx[best_key] / best
+            out[k, 1] = sy[best_key] / best
+        else:  # no weight at all: the plain mean
+            out[k, 0] = 0.0
+            out[k, 1] = 0.0
+            for p in range(p_n):
+                out[k, 0] += parts[k, p, 0] / p_n
+                out[k, 1] += parts[k, p, 1] / p_n
+        for p in range(p_n):
+            mass[keys[p]] = 0.0
+            sx[keys[p]] = 0.0
+            sy[keys[p]] = 0.0
+
+
+__all__ = ["PARTICLE_KERNEL_FLOOR_M", "STANDARD_SAMPLES", "Belief", "Beliefs",
+           "particle_kernel_variance", "particle_modes"]

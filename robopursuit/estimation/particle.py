@@ -1,0 +1,880 @@
+"""The ``particle`` estimator: a particle filter on the maze's lanes, for every pair at once.
+
+Each (observer, target) pair holds P weighted particles (``particle_count``); a particle is
+a target as the grid movers are (`controllers.GridMover`): a position, the move it is
+making and the cell in which it chose that move.
+
+*Prior* (``particle_prior``): ``"starts"`` puts the particles on the start positions of
+the target's role (every pursuer start for a pursuer, the evader's start for the evader),
+``"free"`` spreads them over the centres of all free cells. Either way "never seen" is a
+belief, and features and behaviors read it like any other.
+
+*Motion* (`predict`): the targets of this game re-decide their move when they enter a new
+cell and keep it until the next (or re-decide every step while standing). A particle does
+the same: on entering a cell it picks a legal move with probability proportional to a
+weight for its relation to the current move — 1 for going straight on, ``w_turn`` for a
+turn, ``w_reverse`` for turning back (a choice model in Luce's sense, renormalized over the
+legal moves, so a corridor is followed, a corner is turned and a junction branches). It
+then moves at the target's top speed by the robots' own lane-keeping law
+(`navigation.NavigationGrid.move_velocity_xy`), plus a Gaussian step of
+``particle_sigma_mps``·dt per axis (speed changes, the motor's lag, pushes), and a step
+that would enter a blocked cell keeps the blocked axis. ``w_turn``, ``w_reverse`` and σ
+are fitted by ``robopursuit calibrate`` (`calibration.fit_lane_model`).
+
+*Update with a measurement*: the sensor model of `sensors` at each particle — range
+N(z_d; d, σ_d(d)²) with σ_d(d) = range_sigma_m + range_sigma_per_m·d, wrapped bearing
+N(z_θ − θ; 0, σ_θ²) — times P(seen | particle) = (1 − p_dropout)·vis·[d ≤ max_range],
+floored at `SEEN_FLOOR` because `vis` is the cell-to-cell line of sight of the grid
+filter (`grid.GridModel.visibility`, from the observer's cell centre), not the exact one.
+When no particle lies within ``particle_gate_nis`` of the measurement (a respawned or
+lost target) the pair restarts from the measurement: particles drawn from its
+range/bearing Gaussian, each on its nearest free cell, with a random legal move.
+
+*Update without one* (negative information): each particle's weight is multiplied by
+P(not seen | particle) = 1 − (1 − p_dropout)·vis·[d ≤ max_range], as in the grid filter.
+When that leaves no weight (the target is nowhere the belief said), the pair restarts
+from a uniform spread over all free cells and weighs it again; if even that leaves no
+weight every particle gets the same weight. Weights are never NaN.
+
+*Resampling*: systematic, with one uniform per pair, when the effective sample size
+1/Σw² falls below `RESAMPLE_ESS` of P.
+
+Randomness comes only from the estimator's generator, in draws of fixed shape per step
+(the restarts draw extra only for the pairs that restart). `ParticleEstimator` runs all
+pairs through compiled kernels; `predict_pair_reference` / `weigh_pair_reference` /
+`resample_pair_reference` are the plain per-pair versions that tests hold the kernels to
+with the same draws.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from robopursuit.estimation.belief import PARTICLE_KERNEL_FLOOR_M, Beliefs
+from robopursuit.estimation.grid import grid_model
+from robopursuit.navigation import _LANE_GAIN, MOVE_DIRECTIONS, Move
+from robopursuit.sensors import Measurements, OwnState
+from robopursuit.world import Arena, World
+
+#: Resample when the effective sample size falls below this fraction of the particles.
+RESAMPLE_ESS = 0.5
+#: Smallest P(seen | particle) used with a measurement: the cell-level line of sight may
+#: call a particle hidden that the exact one would not.
+SEEN_FLOOR = 1e-3
+#: The move that turns back, indexed by `Move` (STAY stays).
+REVERSE = np.array([Move.STAY, Move.SOUTH, Move.NORTH, Move.WEST, Move.EAST], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class LaneModel:
+    """The particles' motion model (see the module docstring).
+
+    Attributes:
+        speed_tau_s: time constant with which a particle's speed returns to top speed.
+        speed_sigma_mps2: σ of the speed's noise per second.
+        turn_weight: choice weight of a turn, relative to going straight on (1).
+        reverse_weight: choice weight of turning back.
+    """
+
+    speed_tau_s: float
+    speed_sigma_mps2: float
+    turn_weight: float
+    reverse_weight: float
+
+    def speed_decay(self, dt_s: float) -> float:
+        """φ = exp(−dt/τ): the share of the speed deficit kept over one step."""
+        return math.exp(-dt_s / self.speed_tau_s) if self.speed_tau_s > 0 else 0.0
+
+
+class ParticleMap:
+    """What the particle filter looks up per arena, as flat arrays for the kernels.
+
+    Attributes:
+        cell_m, nx, ny: the arena grid.
+        free_flat: (ny·nx,) free-cell index of each grid cell, -1 where blocked.
+        nearest_flat: (ny·nx,) the nearest free cell of each grid cell.
+        neighbours: (F, 5) free cell reached by each `Move`, -1 where blocked.
+        centres_m: (F, 2) free-cell centres.
+        visibility: (F, F) cell-to-cell line of sight (`grid.GridModel.visibility`).
+    """
+
+    def __init__(self, arena: Arena) -> None:
+        model = grid_model(arena)
+        nav = model.nav
+        self.cell_m = float(arena.cell_m)
+        self.ny, self.nx = nav.shape
+        self.free_flat = np.ascontiguousarray(nav.free_index.ravel(), dtype=np.int64)
+        self.nearest_flat = np.ascontiguousarray(nav._nearest_free.ravel(), dtype=np.int64)
+        self.neighbours = np.ascontiguousarray(nav.neighbours, dtype=np.int64)
+        self.centres_m = np.ascontiguousarray(nav.free_centres_m, dtype=np.float64)
+        self.visibility = np.ascontiguousarray(model.visibility, dtype=np.float64)
+
+        self._log_seen: dict[float, np.ndarray] = {}
+
+    @property
+    def n_free(self) -> int:
+        """Number of free cells F."""
+        return self.centres_m.shape[0]
+
+    def log_seen(self, dropout_prob: float) -> np.ndarray:
+        """(F, F) log P(seen | target in cell j, observer in cell i) within range:
+        log max((1 − p_dropout)·vis, `SEEN_FLOOR`) (cached per dropout probability)."""
+        table = self._log_seen.get(dropout_prob)
+        if table is None:
+            table = np.log(np.maximum((1.0 - dropout_prob) * self.visibility, SEEN_FLOOR))
+            self._log_seen[dropout_prob] = table
+        return table
+
+    def cell_of(self, position_m: np.ndarray) -> np.ndarray:
+        """Free-cell index of (..., 2) positions (the nearest free one in a blocked cell)."""
+        inv_cell = 1.0 / self.cell_m  # multiplied, as in the kernels
+        ix = np.clip((position_m[..., 0] * inv_cell).astype(np.int64), 0, self.nx - 1)
+        iy = np.clip((position_m[..., 1] * inv_cell).astype(np.int64), 0, self.ny - 1)
+        return self.nearest_flat[iy * self.nx + ix]
+
+
+@functools.lru_cache(maxsize=8)
+def particle_map(arena: Arena) -> ParticleMap:
+    """The (cached) `ParticleMap` of an arena: built once per world."""
+    return ParticleMap(arena)
+
+
+# -- the compiled kernels (all pairs) ---------------------------------------------------
+
+
+@njit(cache=True)
+def _cell_at(x: float, y: float, table: np.ndarray, inv_cell: float, nx: int,
+             ny: int) -> int:
+    """`table` (a flat per-cell lookup) at the grid cell of (x, y), clipped to the grid."""
+    ix = min(max(int(x * inv_cell), 0), nx - 1)
+    iy = min(max(int(y * inv_cell), 0), ny - 1)
+    return table[iy * nx + ix]
+
+
+@njit(cache=True)
+def _is_free(x: float, y: float, free_flat: np.ndarray, inv_cell: float, nx: int,
+             ny: int) -> bool:
+    """True when (x, y) is inside the grid and in a free cell."""
+    if x < 0.0 or y < 0.0:
+        return False
+    ix = int(x * inv_cell)
+    iy = int(y * inv_cell)
+    if ix >= nx or iy >= ny:
+        return False
+    return free_flat[iy * nx + ix] >= 0
+
+
+@njit(cache=True)
+def _choose_move(row: np.ndarray, current: int, u: float, turn_w: float, reverse_w: float,
+                 reverse: np.ndarray) -> int:
+    """A legal move from a cell's neighbour row, drawn with the choice weights by `u`
+    (uniformly when every legal move has weight 0: a dead end still has a way out)."""
+    total = 0.0
+    for m in range(1, 5):
+        if row[m] >= 0:
+            total += _choice_weight(m, current, turn_w, reverse_w, reverse)
+    if total <= 0.0:
+        current = 0  # every legal move alike
+        for m in range(1, 5):
+            if row[m] >= 0:
+                total += 1.0
+        if total <= 0.0:
+            return 0
+    target = u * total
+    acc = 0.0
+    last = 0
+    for m in range(1, 5):
+        if row[m] >= 0:
+            acc += _choice_weight(m, current, turn_w, reverse_w, reverse)
+            last = m
+            if target < acc:
+                return m
+    return last
+
+
+@njit(cache=True)
+def _choice_weight(m: int, current: int, turn_w: float, reverse_w: float,
+                   reverse: np.ndarray) -> float:
+    if current == 0 or m == current:
+        return 1.0
+    if m == reverse[current]:
+        return reverse_w
+    return turn_w
+
+
+@njit(cache=True)
+def _lane_velocity(move: int, x: float, y: float, speed: float, cell_m: float,
+                   inv_cell: float, lane_gain: float, directions: np.ndarray
+                   ) -> tuple[float, float]:
+    """`NavigationGrid.move_velocity_xy` compiled (the robots' own lane keeping)."""
+    if move == 0:
+        return 0.0, 0.0
+    dx = directions[move, 0]
+    dy = directions[move, 1]
+    lateral = x if dx == 0.0 else y
+    centre = (math.floor(lateral * inv_cell) + 0.5) * cell_m
+    correction = min(max(lane_gain * (centre - lateral) * inv_cell, -1.5), 1.5)
+    if dx == 0.0:
+        vx, vy = correction, dy
+    else:
+        vx, vy = dx, correction
+    scale = speed / math.sqrt(vx * vx + vy * vy)
+    return vx * scale, vy * scale
+
+
+@njit(cache=True)
+def _unit(bits: int) -> float:
+    """A 16-bit field as a uniform in (0, 1), centred in its bin."""
+    return (float(bits) + 0.5) * (1.0 / 65536.0)
+
+
+@njit(cache=True)
+def _draws(word: np.uint64) -> tuple[float, float]:
+    """(uniform for the choice, unit-variance noise for the speed) from one raw word."""
+    u = _unit(word & np.uint64(0xFFFF))
+    a = _unit((word >> np.uint64(16)) & np.uint64(0xFFFF))
+    b = _unit((word >> np.uint64(32)) & np.uint64(0xFFFF))
+    c = _unit(word >> np.uint64(48))
+    return u, 2.0 * (a + b + c - 1.5)
+
+
+@njit(cache=True)
+def _predict_kernel(px, py, move, cell, speed, top_speed, dt, decay, speed_step, turn_w,
+                    reverse_w, raw, free_flat, nearest_flat, neighbours, cell_m, nx, ny,
+                    lane_gain, directions, reverse):  # pragma: no cover - compiled
+    """Move every particle of every pair one step (see `predict_pair_reference`)."""
+    inv_cell = 1.0 / cell_m
+    t_n, p_n = px.shape
+    for t in range(t_n):
+        top = top_speed[t]
+        for k in range(p_n):
+            u, z = _draws(raw[t, k])
+            x = px[t, k]
+            y = py[t, k]
+            c = _cell_at(x, y, nearest_flat, inv_cell, nx, ny)
+            m = move[t, k]
+            if c != cell[t, k] or m == 0:
+                m = _choose_move(neighbours[c], m, u, turn_w, reverse_w, reverse)
+                move[t, k] = m
+                cell[t, k] = c
+            v = min(max(top - decay * (top - speed[t, k]) + speed_step * z, 0.0), top)
+            speed[t, k] = v
+            vx, vy = _lane_velocity(m, x, y, v, cell_m, inv_cell, lane_gain, directions)
+            x1 = x + vx * dt
+            y1 = y + vy * dt
+            if not _is_free(x1, y1, free_flat, inv_cell, nx, ny):
+                if _is_free(x1, y, free_flat, inv_cell, nx, ny):
+                    y1 = y
+                elif _is_free(x, y1, free_flat, inv_cell, nx, ny):
+                    x1 = x
+                else:
+                    x1 = x
+                    y1 = y
+            px[t, k] = x1
+            py[t, k] = y1
+
+
+@njit(cache=True)
+def _wrap(angle: float) -> float:
+    """An angle in (−2π, 2π) wrapped to (−π, π]."""
+    if angle > math.pi:
+        return angle - 2.0 * math.pi
+    if angle <= -math.pi:
+        return angle + 2.0 * math.pi
+    return angle
+
+
+@njit(cache=True)
+def _weigh_kernel(pairs, px, py, w, obs_xy, obs_cell, seen, z_d, z_b, own_var, sigma0,
+                  sigma_per_m, sigma_b, dropout, max_range, visibility, log_seen, nearest_flat,
+                  cell_m, nx, ny, log_floor, min_nis, total):  # pragma: no cover - compiled
+    """Bayes' rule on the listed pairs (see `weigh_pair_reference`); weights normalized
+    where any is left, `min_nis` and `total` (the weight before normalizing) per pair."""
+    inv_cell = 1.0 / cell_m
+    p_n = px.shape[1]
+    ll = np.empty(p_n)
+    for q in range(pairs.shape[0]):
+        t = pairs[q]
+        ox = obs_xy[t, 0]
+        oy = obs_xy[t, 1]
+        oc = obs_cell[t]
+        s = 0.0
+        if seen[t]:
+            best = -np.inf
+            lowest = np.inf
+            for k in range(p_n):
+                if w[t, k] <= 0.0:
+                    continue
+                dx = px[t, k] - ox
+                dy = py[t, k] - oy
+                d = math.sqrt(dx * dx + dy * dy)
+                sd = sigma0 + sigma_per_m * d
+                var_d = sd * sd + own_var + 1e-12
+                var_b = sigma_b * sigma_b + (own_var + 1e-12) / max(d * d, 1e-12)
+                e_d = z_d[t] - d
+                e_b = _wrap(z_b[t] - math.atan2(dy, dx))
+                nis = e_d * e_d / var_d + e_b * e_b / var_b
+                lowest = min(lowest, nis)
+                if d <= max_range:
+                    c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
+                    seen_term = log_seen[oc, c]
+                else:
+                    seen_term = log_floor
+                ll[k] = -0.5 * nis - 0.5 * math.log(var_d * var_b) + seen_term
+                if ll[k] > best:
+                    best = ll[k]
+            min_nis[t] = lowest
+            for k in range(p_n):
+                if w[t, k] > 0.0:
+                    w[t, k] *= math.exp(ll[k] - best)
+                    s += w[t, k]
+        else:
+            min_nis[t] = np.nan
+            keep = 1.0 - dropout
+            for k in range(p_n):
+                dx = px[t, k] - ox
+                dy = py[t, k] - oy
+                if dx * dx + dy * dy <= max_range * max_range:
+                    c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
+                    w[t, k] *= 1.0 - keep * visibility[oc, c]
+                s += w[t, k]
+        total[t] = s
+        if s > 0.0:
+            inv = 1.0 / s
+            for k in range(p_n):
+                w[t, k] *= inv
+
+
+@njit(cache=True)
+def _resample_kernel(px, py, move, cell, speed, w, u,
+                     threshold):  # pragma: no cover - compiled
+    """Systematic resampling of the pairs whose effective sample size is below
+    `threshold`·P (see `resample_pair_reference`)."""
+    t_n, p_n = px.shape
+    idx = np.empty(p_n, dtype=np.int64)
+    bx = np.empty(p_n)
+    by = np.empty(p_n)
+    bm = np.empty(p_n, dtype=move.dtype)
+    bc = np.empty(p_n, dtype=cell.dtype)
+    bs = np.empty(p_n)
+    for t in range(t_n):
+        sq = 0.0
+        for k in range(p_n):
+            sq += w[t, k] * w[t, k]
+        if sq * threshold * p_n <= 1.0:
+            continue
+        acc = w[t, 0]
+        j = 0
+        for k in range(p_n):
+            pos = (u[t] + k) / p_n
+            while pos >= acc and j < p_n - 1:
+                j += 1
+                acc += w[t, j]
+            idx[k] = j
+        for k in range(p_n):
+            bx[k] = px[t, idx[k]]
+            by[k] = py[t, idx[k]]
+            bm[k] = move[t, idx[k]]
+            bc[k] = cell[t, idx[k]]
+            bs[k] = speed[t, idx[k]]
+        for k in range(p_n):
+            px[t, k] = bx[k]
+            py[t, k] = by[k]
+            move[t, k] = bm[k]
+            cell[t, k] = bc[k]
+            speed[t, k] = bs[k]
+            w[t, k] = 1.0 / p_n
+
+
+@njit(cache=True)
+def _beliefs_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor, own_xy, own_v,
+                    mean, vel, cov, parts, weights):  # pragma: no cover - compiled
+    """Fill the (N, N, ...) belief arrays: per pair the particles, their weighted mean,
+    covariance plus the kernel (`belief.particle_kernel_variance`) and velocity (each
+    particle's speed along its move); a robot's belief of itself is its own state
+    (`Beliefs.with_self`)."""
+    t_n, p_n = px.shape
+    for t in range(t_n):
+        i = obs[t]
+        j = tgt[t]
+        mx = 0.0
+        my = 0.0
+        vx = 0.0
+        vy = 0.0
+        for k in range(p_n):
+            mx += w[t, k] * px[t, k]
+            my += w[t, k] * py[t, k]
+            vx += w[t, k] * speed[t, k] * directions[move[t, k], 0]
+            vy += w[t, k] * speed[t, k] * directions[move[t, k], 1]
+            parts[i, j, k, 0] = px[t, k]
+            parts[i, j, k, 1] = py[t, k]
+            weights[i, j, k] = w[t, k]
+        sxx = 0.0
+        sxy = 0.0
+        syy = 0.0
+        sw2 = 0.0
+        for k in range(p_n):
+            ex = px[t, k] - mx
+            ey = py[t, k] - my
+            sxx += w[t, k] * ex * ex
+            sxy += w[t, k] * ex * ey
+            syy += w[t, k] * ey * ey
+            sw2 += w[t, k] * w[t, k]
+        h2 = max((1.0 / sw2) ** (-1.0 / 3.0) * (sxx + syy) / 2.0, kernel_floor)
+        mean[i, j, 0] = mx
+        mean[i, j, 1] = my
+        cov[i, j, 0, 0] = sxx + h2
+        cov[i, j, 0, 1] = sxy
+        cov[i, j, 1, 0] = sxy
+        cov[i, j, 1, 1] = syy + h2
+        vel[i, j, 0] = vx
+        vel[i, j, 1] = vy
+    for i in range(own_xy.shape[0]):
+        mean[i, i, 0] = own_xy[i, 0]
+        mean[i, i, 1] = own_xy[i, 1]
+        vel[i, i, 0] = own_v[i, 0]
+        vel[i, i, 1] = own_v[i, 1]
+        cov[i, i, 0, 0] = 1e-12
+        cov[i, i, 0, 1] = 0.0
+        cov[i, i, 1, 0] = 0.0
+        cov[i, i, 1, 1] = 1e-12
+        for k in range(p_n):
+            parts[i, i, k, 0] = own_xy[i, 0]
+            parts[i, i, k, 1] = own_xy[i, 1]
+            weights[i, i, k] = 1.0 / p_n
+
+
+#: How a pair restarts (`_restart_kernel`).
+FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS = 0, 1, 2
+
+
+@njit(cache=True)
+def _unit48(word: np.uint64) -> float:
+    """Bits 16–63 of a raw word as a uniform in (0, 1)."""
+    return (float(word >> np.uint64(16)) + 0.5) * (1.0 / 281474976710656.0)
+
+
+@njit(cache=True)
+def _restart_kernel(pairs, modes, raw, obs_xy, z_d, z_b, sigma0, sigma_per_m, sigma_b, starts,
+                    n_starts, centres, nearest_flat, neighbours, cell_m, nx, ny, top_speed, px,
+                    py, move, cell, speed, w):  # pragma: no cover - compiled
+    """Draw the particles of the listed pairs afresh (see `restart_pair_reference`)."""
+    inv_cell = 1.0 / cell_m
+    half = 0.5 * cell_m - 1e-6
+    p_n = px.shape[1]
+    n_free = centres.shape[0]
+    for q in range(pairs.shape[0]):
+        t = pairs[q]
+        for k in range(p_n):
+            u_move, z0 = _draws(raw[q, k, 0])
+            u_speed, z1 = _draws(raw[q, k, 1])
+            u_pick = _unit48(raw[q, k, 2])
+            v = u_speed * top_speed[t]
+            if modes[q] == 0:
+                r = max(z_d[t] + (sigma0 + sigma_per_m * abs(z_d[t])) * z0, 0.0)
+                th = z_b[t] + sigma_b * z1
+                x = obs_xy[t, 0] + r * math.cos(th)
+                y = obs_xy[t, 1] + r * math.sin(th)
+            elif modes[q] == 1:
+                f = min(int(u_pick * n_free), n_free - 1)
+                x = centres[f, 0]
+                y = centres[f, 1]
+            else:
+                s = min(int(u_pick * n_starts[t]), n_starts[t] - 1)
+                x = starts[t, s, 0]
+                y = starts[t, s, 1]
+                v = 0.0  # robots start at rest
+            c = _cell_at(x, y, nearest_flat, inv_cell, nx, ny)
+            x = min(max(x, centres[c, 0] - half), centres[c, 0] + half)
+            y = min(max(y, centres[c, 1] - half), centres[c, 1] + half)
+            count = 0
+            for m in range(1, 5):
+                if neighbours[c, m] >= 0:
+                    count += 1
+            pick = min(int(u_move * count), count - 1)
+            chosen = 0
+            for m in range(1, 5):
+                if neighbours[c, m] >= 0:
+                    if pick == 0:
+                        chosen = m
+                        break
+                    pick -= 1
+            px[t, k] = x
+            py[t, k] = y
+            move[t, k] = chosen
+            cell[t, k] = c
+            speed[t, k] = v
+            w[t, k] = 1.0 / p_n
+
+
+# -- the per-pair references ------------------------------------------------------------
+
+
+def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y: np.ndarray,
+                           move: np.ndarray, cell: np.ndarray, speed: np.ndarray,
+                           top_speed_mps: float, dt_s: float, raw: np.ndarray) -> None:
+    """One pair's particles, one at a time, moved in place (the reference for `predict`).
+
+    Args:
+        pmap, model: the arena's tables and the motion model.
+        x, y: (P,) positions; move: (P,) `Move`; cell: (P,) cell of the last choice;
+            speed: (P,) speeds (m/s).
+        top_speed_mps: the target's top speed; dt_s: the step.
+        raw: (P,) uint64 raw words of the generator, one per particle (`draws_reference`).
+    """
+    decay = model.speed_decay(dt_s)
+    inv_cell = 1.0 / pmap.cell_m  # multiplied, as the robots' own law does
+
+    def free(px: float, py: float) -> bool:
+        ix, iy = int(px * inv_cell), int(py * inv_cell)
+        return (px >= 0 and py >= 0 and ix < pmap.nx and iy < pmap.ny
+                and pmap.free_flat[iy * pmap.nx + ix] >= 0)
+
+    for k in range(len(x)):
+        u, z = draws_reference(int(raw[k]))
+        here = int(pmap.cell_of(np.array([x[k], y[k]])))
+        m = int(move[k])
+        if here != cell[k] or m == Move.STAY:
+            legal = [mv for mv in (1, 2, 3, 4) if pmap.neighbours[here, mv] >= 0]
+            weights = [_reference_weight(mv, m, model) for mv in legal]
+            if sum(weights) <= 0:  # a dead end for these weights: any legal move
+                weights = [1.0] * len(legal)
+            total = sum(weights)
+            if total <= 0:
+                m = int(Move.STAY)
+            else:
+                acc, m = 0.0, legal[-1]
+                for mv, wt in zip(legal, weights, strict=True):
+                    acc += wt
+                    if u * total < acc:
+                        m = mv
+                        break
+            move[k], cell[k] = m, here
+        top = top_speed_mps
+        v = min(max(top - decay * (top - speed[k]) + model.speed_sigma_mps2 * dt_s * z, 0.0),
+                top)
+        speed[k] = v
+        if m == Move.STAY:
+            vx = vy = 0.0
+        else:
+            dx, dy = MOVE_DIRECTIONS[m]
+            lateral = x[k] if dx == 0 else y[k]
+            centre = (math.floor(lateral * inv_cell) + 0.5) * pmap.cell_m
+            corr = min(max(_LANE_GAIN * (centre - lateral) * inv_cell, -1.5), 1.5)
+            vx, vy = (corr, dy) if dx == 0 else (dx, corr)
+            scale = v / math.sqrt(vx * vx + vy * vy)
+            vx, vy = vx * scale, vy * scale
+        x1, y1 = x[k] + vx * dt_s, y[k] + vy * dt_s
+        if not free(x1, y1):
+            if free(x1, y[k]):
+                y1 = y[k]
+            elif free(x[k], y1):
+                x1 = x[k]
+            else:
+                x1, y1 = x[k], y[k]
+        x[k], y[k] = x1, y1
+
+
+def draws_reference(word: int) -> tuple[float, float]:
+    """What a particle draws from one raw 64-bit word of the generator: a uniform in (0, 1)
+    for its choice (bits 0–15) and a unit-variance noise for its speed, the centred sum of
+    three 16-bit uniforms (bits 16–63; Irwin–Hall, bounded by ±3: a near-Gaussian that
+    costs no transcendental function)."""
+    def unit(bits: int) -> float:
+        return (float(bits) + 0.5) * (1.0 / 65536.0)
+
+    a, b, c = (unit((word >> s) & 0xFFFF) for s in (16, 32, 48))
+    return unit(word & 0xFFFF), 2.0 * (a + b + c - 1.5)
+
+
+def _reference_weight(m: int, current: int, model: LaneModel) -> float:
+    if current == Move.STAY or m == current:
+        return 1.0
+    return model.reverse_weight if m == REVERSE[current] else model.turn_weight
+
+
+def weigh_pair_reference(pmap: ParticleMap, world: World, x: np.ndarray, y: np.ndarray,
+                         w: np.ndarray, observer_m: np.ndarray, seen: bool, z_d: float,
+                         z_b: float) -> tuple[float, float]:
+    """Bayes' rule for one pair in NumPy (the reference for the update's weighing).
+
+    Args:
+        x, y, w: (P,) particles and weights; `w` is updated (normalized when any is left).
+        observer_m: (2,) the observer's own position.
+        seen, z_d, z_b: the measurement (range and bearing are ignored when not seen).
+
+    Returns:
+        (smallest NIS over the particles with weight (NaN when not seen), weight left
+        before normalizing).
+    """
+    spec = world.sensor
+    own_var = spec.own_position_sigma_m ** 2
+    dx, dy = x - observer_m[0], y - observer_m[1]
+    d2 = dx * dx + dy * dy
+    cells = pmap.cell_of(np.stack([x, y], axis=-1))
+    observer_cell = int(pmap.cell_of(observer_m))
+    alive = w > 0
+    if seen:
+        d = np.sqrt(d2)
+        sd = spec.range_sigma_m + spec.range_sigma_per_m * d
+        var_d = sd * sd + own_var + 1e-12
+        var_b = spec.bearing_sigma_rad ** 2 + (own_var + 1e-12) / np.maximum(d * d, 1e-12)
+        e_d = z_d - d
+        e_b = z_b - np.arctan2(dy, dx)
+        e_b = np.where(e_b > np.pi, e_b - 2 * np.pi, np.where(e_b <= -np.pi, e_b + 2 * np.pi,
+                                                              e_b))
+        nis = e_d * e_d / var_d + e_b * e_b / var_b
+        log_seen = np.where(d <= spec.max_range_m,
+                            pmap.log_seen(spec.dropout_prob)[observer_cell, cells],
+                            math.log(SEEN_FLOOR))
+        ll = -0.5 * nis - 0.5 * np.log(var_d * var_b) + log_seen
+        best = ll[alive].max() if alive.any() else 0.0
+        w[alive] *= np.exp(ll[alive] - best)
+        low = float(nis[alive].min()) if alive.any() else math.inf
+    else:
+        in_range = d2 <= spec.max_range_m * spec.max_range_m
+        vis = pmap.visibility[observer_cell, cells]
+        w *= np.where(in_range, 1.0 - (1.0 - spec.dropout_prob) * vis, 1.0)
+        low = math.nan
+    total = 0.0
+    for v in w:  # in particle order, as the kernel sums
+        total += float(v)
+    if total > 0:
+        w *= 1.0 / total
+    return low, total
+
+
+def resample_pair_reference(x: np.ndarray, y: np.ndarray, move: np.ndarray, cell: np.ndarray,
+                            speed: np.ndarray, w: np.ndarray, u: float) -> None:
+    """Systematic resampling of one pair in place when its effective sample size is below
+    `RESAMPLE_ESS`·P (the reference for the kernel)."""
+    p = len(w)
+    if (w * w).sum() * RESAMPLE_ESS * p <= 1.0:
+        return
+    cdf = np.cumsum(w)
+    positions = (u + np.arange(p)) / p
+    idx = np.minimum(np.searchsorted(cdf, positions, side="right"), p - 1)
+    for a in (x, y, move, cell, speed):
+        a[:] = a[idx]
+    w[:] = 1.0 / p
+
+
+def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.ndarray,
+                           observer_m: np.ndarray, z_d: float, z_b: float,
+                           starts_m: np.ndarray, top_speed_mps: float
+                           ) -> tuple[np.ndarray, ...]:
+    """One pair's particles drawn afresh, one at a time (the reference for the restarts).
+
+    Args:
+        mode: `FROM_MEASUREMENT` (around the measurement z_d, z_b seen from `observer_m`),
+            `FROM_FREE_CELLS` (a free-cell centre) or `FROM_STARTS` (one of `starts_m`,
+            at rest).
+        raw: (P, 3) uint64 raw words: move and first noise, speed and second noise, pick.
+
+    Returns:
+        (x, y, move, cell, speed, w), each (P,). Each particle is moved inside the square
+        of its nearest free cell and makes a uniformly drawn legal move.
+    """
+    spec = world.sensor
+    p = raw.shape[0]
+    out = [np.empty(p), np.empty(p), np.zeros(p, np.int64), np.zeros(p, np.int64),
+           np.empty(p), np.full(p, 1.0 / p)]
+    half = 0.5 * pmap.cell_m - 1e-6
+    for k in range(p):
+        u_move, z0 = draws_reference(int(raw[k, 0]))
+        u_speed, z1 = draws_reference(int(raw[k, 1]))
+        u_pick = (float(int(raw[k, 2]) >> 16) + 0.5) * (1.0 / 2.0 ** 48)
+        v = u_speed * top_speed_mps
+        if mode == FROM_MEASUREMENT:
+            r = max(z_d + (spec.range_sigma_m + spec.range_sigma_per_m * abs(z_d)) * z0, 0.0)
+            th = z_b + spec.bearing_sigma_rad * z1
+            x, y = observer_m[0] + r * math.cos(th), observer_m[1] + r * math.sin(th)
+        elif mode == FROM_FREE_CELLS:
+            x, y = pmap.centres_m[min(int(u_pick * pmap.n_free), pmap.n_free - 1)]
+        else:
+            x, y = starts_m[min(int(u_pick * len(starts_m)), len(starts_m) - 1)]
+            v = 0.0
+        c = int(pmap.cell_of(np.array([x, y])))
+        cx, cy = pmap.centres_m[c]
+        x, y = min(max(x, cx - half), cx + half), min(max(y, cy - half), cy + half)
+        legal = [m for m in (1, 2, 3, 4) if pmap.neighbours[c, m] >= 0]
+        move = legal[min(int(u_move * len(legal)), len(legal) - 1)] if legal else 0
+        for a, value in zip(out[:5], (x, y, move, c, v), strict=True):
+            a[k] = value
+    return tuple(out)
+
+
+# -- the estimator ----------------------------------------------------------------------
+
+
+def lane_model(world: World) -> LaneModel:
+    """The world's `[estimation]` motion model of the particle filter."""
+    est = world.params["estimation"]
+    return LaneModel(est["particle_speed_tau_s"], est["particle_speed_sigma_mps2"],
+                     est["particle_turn_weight"], est["particle_reverse_weight"])
+
+
+class ParticleEstimator:
+    """Particle filter on the lanes for every (observer, target) pair (module docstring).
+
+    Args:
+        world: the world (arena, sensor model, `[estimation]` particle settings).
+        rng: the estimator's generator (the only source of its randomness).
+        n_particles: particles per pair, default the world's ``particle_count``.
+        model: the motion model, default the world's (`lane_model`).
+
+    Attributes:
+        x, y, move, cell, speed, w: (T, P) particle states and weights of the T pairs
+            (observer `obs[t]`, target `tgt[t]`).
+    """
+
+    name = "particle"
+
+    def __init__(self, world: World, rng: np.random.Generator, n_particles: int | None = None,
+                 model: LaneModel | None = None) -> None:
+        self.world = world
+        self.rng = rng
+        est = world.params["estimation"]
+        self.n_particles = est["particle_count"] if n_particles is None else n_particles
+        self.model = lane_model(world) if model is None else model
+        self.prior = est["particle_prior"]
+        self.gate_nis = est["particle_gate_nis"]
+        self.map = particle_map(world.arena)
+        n = world.n_robots
+        self.n = n
+        self.obs, self.tgt = (a.ravel() for a in np.nonzero(~np.eye(n, dtype=bool)))
+        self.top_speed_mps = np.array([world.robots[j].max_speed_mps for j in self.tgt])
+        shape = (len(self.obs), self.n_particles)
+        self.x = np.zeros(shape)
+        self.y = np.zeros(shape)
+        self.move = np.zeros(shape, dtype=np.int64)
+        self.cell = np.full(shape, -1, dtype=np.int64)
+        self.speed = np.zeros(shape)
+        self.w = np.full(shape, 1.0 / self.n_particles)
+        self._own: OwnState | None = None
+        self._starts, self._n_starts = self._start_positions()
+        self._no_measurement = np.zeros(len(self.obs))
+
+    def _start_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """(T, S, 2) start positions of each pair's target's role (padded) and (T,) counts:
+        what the ``starts`` prior spreads the particles over."""
+        robots = self.world.robots
+        by_robot = [np.array([r.start_m for r in robots if r.role == robots[j].role],
+                             dtype=float) for j in range(self.n)]
+        most = max(len(b) for b in by_robot)
+        starts = np.zeros((len(self.tgt), most, 2))
+        counts = np.zeros(len(self.tgt), dtype=np.int64)
+        for t, j in enumerate(self.tgt):
+            starts[t, :len(by_robot[j])] = by_robot[j]
+            counts[t] = len(by_robot[j])
+        return starts, counts
+
+    # -- the Estimator protocol --------------------------------------------------------
+
+    def reset(self, own: OwnState) -> None:
+        self._own = own
+        mode = FROM_STARTS if self.prior == "starts" else FROM_FREE_CELLS
+        pairs = np.arange(len(self.obs))
+        obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
+        self._restart(pairs, np.full(len(pairs), mode), obs_xy, self._no_measurement,
+                      self._no_measurement)
+
+    def predict(self, own: OwnState, dt_s: float) -> None:
+        self._own = own
+        m, pm = self.model, self.map
+        raw = self.rng.bit_generator.random_raw(self.x.size).reshape(self.x.shape)
+        _predict_kernel(self.x, self.y, self.move, self.cell, self.speed, self.top_speed_mps,
+                        dt_s, m.speed_decay(dt_s), m.speed_sigma_mps2 * dt_s, m.turn_weight,
+                        m.reverse_weight, raw, pm.free_flat, pm.nearest_flat, pm.neighbours,
+                        pm.cell_m, pm.nx, pm.ny, _LANE_GAIN, MOVE_DIRECTIONS, REVERSE)
+
+    def update(self, own: OwnState, measurements: Measurements) -> None:
+        self._own = own
+        seen = measurements.seen[self.obs, self.tgt]
+        z_d = np.where(seen, measurements.range_m[self.obs, self.tgt], 0.0)
+        z_b = np.where(seen, measurements.bearing_rad[self.obs, self.tgt], 0.0)
+        obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
+        obs_cell = self.map.cell_of(obs_xy)
+        min_nis, total = self._weigh(np.arange(len(self.obs)), obs_xy, obs_cell, seen, z_d,
+                                     z_b)
+        # A measurement no particle explains restarts the pair from it; a belief that
+        # negative information emptied restarts from every free cell.
+        restart = np.flatnonzero((seen & ((min_nis > self.gate_nis) | ~(total > 0)))
+                                 | (~seen & ~(total > 0)))
+        if restart.size:
+            modes = np.where(seen[restart], FROM_MEASUREMENT, FROM_FREE_CELLS)
+            self._restart(restart, modes, obs_xy, z_d, z_b)
+            lost = restart[~seen[restart]]
+            if lost.size:
+                _, again = self._weigh(lost, obs_xy, obs_cell, seen, z_d, z_b)
+                self.w[lost[~(again > 0)]] = 1.0 / self.n_particles
+        _resample_kernel(self.x, self.y, self.move, self.cell, self.speed, self.w,
+                         self.rng.random(len(self.obs)), RESAMPLE_ESS)
+
+    def beliefs(self) -> Beliefs:
+        own = self._own
+        assert own is not None, "reset() first"
+        n, p = self.n, self.n_particles
+        mean, vel, cov = np.empty((n, n, 2)), np.empty((n, n, 2)), np.empty((n, n, 2, 2))
+        parts, weights = np.empty((n, n, p, 2)), np.empty((n, n, p))
+        _beliefs_kernel(self.obs, self.tgt, self.x, self.y, self.w, self.move, self.speed,
+                        MOVE_DIRECTIONS, PARTICLE_KERNEL_FLOOR_M ** 2,
+                        np.ascontiguousarray(own.position_m, dtype=np.float64),
+                        np.ascontiguousarray(own.velocity_mps, dtype=np.float64), mean, vel,
+                        cov, parts, weights)
+        return Beliefs(mean, vel, cov, cell_m=self.map.cell_m, particles_m=parts,
+                       particle_weights=weights)
+
+    # -- weighing and restarts ----------------------------------------------------------
+
+    def _weigh(self, pairs: np.ndarray, obs_xy: np.ndarray, obs_cell: np.ndarray,
+               seen: np.ndarray, z_d: np.ndarray, z_b: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Bayes' rule on `pairs`; their (smallest NIS, weight left before normalizing)."""
+        spec, pm = self.world.sensor, self.map
+        t = len(self.obs)
+        min_nis, total = np.full(t, np.nan), np.zeros(t)
+        _weigh_kernel(pairs.astype(np.int64), self.x, self.y, self.w, obs_xy, obs_cell,
+                      seen, z_d, z_b, spec.own_position_sigma_m ** 2, spec.range_sigma_m,
+                      spec.range_sigma_per_m, spec.bearing_sigma_rad, spec.dropout_prob,
+                      spec.max_range_m, pm.visibility, pm.log_seen(spec.dropout_prob),
+                      pm.nearest_flat, pm.cell_m, pm.nx, pm.ny, math.log(SEEN_FLOOR), min_nis,
+                      total)
+        return min_nis[pairs], total[pairs]
+
+    def _restart(self, pairs: np.ndarray, modes: np.ndarray, obs_xy: np.ndarray,
+                 z_d: np.ndarray, z_b: np.ndarray) -> None:
+        """Draw the particles of `pairs` afresh (three raw words per particle)."""
+        spec, pm = self.world.sensor, self.map
+        raw = self.rng.bit_generator.random_raw(len(pairs) * self.n_particles * 3)
+        _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64),
+                        raw.reshape(len(pairs), self.n_particles, 3), obs_xy, z_d, z_b,
+                        spec.range_sigma_m, spec.range_sigma_per_m, spec.bearing_sigma_rad,
+                        self._starts, self._n_starts, pm.centres_m, pm.nearest_flat,
+                        pm.neighbours, pm.cell_m, pm.nx, pm.ny, self.top_speed_mps, self.x,
+                        self.y, self.move, self.cell, self.speed, self.w)
+
+
+__all__ = [
+    "FROM_FREE_CELLS",
+    "FROM_MEASUREMENT",
+    "FROM_STARTS",
+    "RESAMPLE_ESS",
+    "REVERSE",
+    "SEEN_FLOOR",
+    "LaneModel",
+    "ParticleEstimator",
+    "ParticleMap",
+    "draws_reference",
+    "lane_model",
+    "particle_map",
+    "predict_pair_reference",
+    "resample_pair_reference",
+    "restart_pair_reference",
+    "weigh_pair_reference",
+]

@@ -1,0 +1,397 @@
+"""The ``particle`` estimator: compiled kernels against the per-pair references, the model's
+behaviour (lanes, corridors, negative information, prior, restarts), recovery over long
+random runs (hypothesis), particle beliefs' queries, and the lane model's calibration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from robopursuit.estimation.belief import Beliefs, particle_kernel_variance
+from robopursuit.estimation.calibration import (
+    REVERSE,
+    STRAIGHT,
+    TURN,
+    fit_choice_weights,
+    fit_speed_model,
+)
+from robopursuit.estimation.particle import (
+    FROM_FREE_CELLS,
+    FROM_MEASUREMENT,
+    FROM_STARTS,
+    LaneModel,
+    ParticleEstimator,
+    particle_map,
+    predict_pair_reference,
+    resample_pair_reference,
+    restart_pair_reference,
+    weigh_pair_reference,
+)
+from robopursuit.features import FeatureMap
+from robopursuit.navigation import Move, NavigationGrid
+from robopursuit.sensors import Measurements, OwnState, measurements_from
+from robopursuit.simulation import Simulation
+from robopursuit.world import World
+from tests.test_estimation_properties import SENSOR
+from tests.test_estimation_tools import _trace
+
+DT = 0.1
+
+
+def _own(world: World) -> OwnState:
+    start = np.array([r.start_m for r in world.robots], dtype=float)
+    return OwnState(start, np.zeros_like(start))
+
+
+def _scrambled(world: World, seed: int, n_particles: int = 16) -> ParticleEstimator:
+    """An estimator whose particles are spread over the free cells with random moves,
+    speeds and weights (a state a long run could reach)."""
+    est = ParticleEstimator(world, np.random.default_rng(seed), n_particles=n_particles)
+    est.prior = "free"
+    est.reset(_own(world))
+    rng = np.random.default_rng(seed + 1)
+    est.x += rng.uniform(-0.3, 0.3, est.x.shape) * world.arena.cell_m
+    est.y += rng.uniform(-0.3, 0.3, est.y.shape) * world.arena.cell_m
+    est.speed[:] = rng.uniform(0, 2, est.speed.shape)
+    w = rng.random(est.w.shape) ** 4
+    est.w[:] = w / w.sum(axis=1, keepdims=True)
+    return est
+
+
+def _random_measurements(world: World, seed: int) -> tuple[OwnState, Measurements]:
+    rng = np.random.default_rng(seed)
+    nav = NavigationGrid(world.arena)
+    pos = nav.free_centres_m[rng.choice(nav.n_free, world.n_robots, replace=False)]
+    pos = pos + rng.uniform(-0.2, 0.2, pos.shape)
+    n = len(pos)
+    meas = measurements_from(pos, world.sensor, world.arena.sight_edges_m,
+                             rng.standard_normal((2, n, n)), rng.random((n, n)))
+    return OwnState(pos, np.zeros_like(pos)), meas
+
+
+@pytest.mark.parametrize("which", ["small", "classic", "open"])
+def test_predict_kernel_matches_the_per_pair_reference(worlds, which) -> None:
+    world = worlds[which]
+    est = _scrambled(world, 3)
+    ref = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed)]
+    for step in range(5):
+        state = np.random.default_rng(100 + step).bit_generator.state
+        est.rng.bit_generator.state = state
+        est.predict(_own(world), DT)
+        raw = np.random.default_rng(100 + step).bit_generator.random_raw(est.x.size)
+        raw = raw.reshape(est.x.shape)
+        for t in range(len(est.obs)):
+            predict_pair_reference(est.map, est.model, *(a[t] for a in ref),
+                                   est.top_speed_mps[t], DT, raw[t])
+    np.testing.assert_array_equal(est.move, ref[2])
+    np.testing.assert_array_equal(est.cell, ref[3])
+    np.testing.assert_allclose(est.x, ref[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(est.y, ref[1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(est.speed, ref[4], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("which", ["small", "open"])
+def test_weighing_matches_the_per_pair_reference(worlds, which) -> None:
+    world = worlds[which].with_overrides(sensor={"dropout_prob": 0.2,
+                                                 "own_position_sigma_m": 0.05})
+    est = _scrambled(world, 5)
+    own, meas = _random_measurements(world, 6)
+    seen = meas.seen[est.obs, est.tgt]
+    assert seen.any() and not seen.all()
+    w_ref = est.w.copy()
+    z_d = np.where(seen, meas.range_m[est.obs, est.tgt], 0.0)
+    z_b = np.where(seen, meas.bearing_rad[est.obs, est.tgt], 0.0)
+    obs_xy = np.ascontiguousarray(own.position_m[est.obs])
+    low, total = est._weigh(np.arange(len(est.obs)), obs_xy, est.map.cell_of(obs_xy), seen,
+                            z_d, z_b)
+    for t in range(len(est.obs)):
+        lo, tot = weigh_pair_reference(est.map, world, est.x[t], est.y[t], w_ref[t],
+                                       obs_xy[t], bool(seen[t]), z_d[t], z_b[t])
+        np.testing.assert_allclose([low[t], total[t]], [lo, tot], rtol=1e-12)
+    np.testing.assert_allclose(est.w, w_ref, rtol=1e-12, atol=1e-300)
+
+
+def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
+    world = worlds["classic"]
+    est = _scrambled(world, 7)
+    before = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed, est.w)]
+    u = np.random.default_rng(8).random(len(est.obs))
+    from robopursuit.estimation.particle import RESAMPLE_ESS, _resample_kernel
+
+    _resample_kernel(est.x, est.y, est.move, est.cell, est.speed, est.w, u, RESAMPLE_ESS)
+    resampled = 0
+    for t in range(len(est.obs)):
+        ref = [a[t].copy() for a in before]
+        resample_pair_reference(*ref, u[t])
+        resampled += not np.array_equal(ref[5], before[5][t])
+        for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), ref,
+                        strict=True):
+            np.testing.assert_array_equal(a[t], b)
+    assert 0 < resampled < len(est.obs)  # the ESS test is exercised both ways
+
+    pairs = np.array([0, 5, 9])
+    modes = np.array([FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS])
+    obs_xy = np.ascontiguousarray(_own(world).position_m[est.obs])
+    z_d, z_b = np.full(len(est.obs), 2.5), np.full(len(est.obs), 0.7)
+    state = est.rng.bit_generator.state
+    est._restart(pairs, modes, obs_xy, z_d, z_b)
+    est.rng.bit_generator.state = state
+    raw = est.rng.bit_generator.random_raw(len(pairs) * est.n_particles * 3)
+    raw = raw.reshape(len(pairs), est.n_particles, 3)
+    for q, (t, mode) in enumerate(zip(pairs, modes, strict=True)):
+        starts = est._starts[t, :est._n_starts[t]]
+        got = restart_pair_reference(est.map, world, int(mode), raw[q], obs_xy[t], z_d[t],
+                                     z_b[t], starts, est.top_speed_mps[t])
+        for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), got,
+                        strict=True):
+            np.testing.assert_allclose(a[t], b, rtol=0, atol=1e-12)
+
+
+def test_particles_stay_on_free_cells_and_keep_going_along_a_corridor(worlds) -> None:
+    world = worlds["classic"]
+    pm = particle_map(world.arena)
+    est = _scrambled(world, 9, n_particles=64)
+    for _ in range(300):
+        est.predict(_own(world), DT)
+        cells = (est.y * (1 / pm.cell_m)).astype(int) * pm.nx + (est.x / pm.cell_m).astype(int)
+        assert (pm.free_flat[cells] >= 0).all()
+    # Never back: the top corridor of classic is followed from its west end eastwards at
+    # top speed, and at its end (a wall east, a corridor south) the particles turn south.
+    ahead = ParticleEstimator(world, np.random.default_rng(0), n_particles=8,
+                              model=LaneModel(0.2, 0.0, 1.0, 0.0))
+    ahead.reset(_own(world))
+    ahead.x[:], ahead.y[:] = 1.5, 9.5
+    ahead.move[:], ahead.speed[:] = Move.EAST, 2.0
+    ahead.cell[:] = pm.cell_of(np.array([1.5, 9.5]))
+    for _ in range(10):  # 1 s at 2 m/s: two cells east, along the corridor's centre line
+        ahead.predict(_own(world), DT)
+    np.testing.assert_allclose(ahead.x, 3.5, atol=1e-9)
+    np.testing.assert_allclose(ahead.y, 9.5, atol=1e-9)
+    for _ in range(8):
+        ahead.predict(_own(world), DT)
+    assert (ahead.move == Move.SOUTH).all() and (ahead.y < 9.3).all()
+    assert ((ahead.x > 4.0) & (ahead.x < 5.0)).all()
+
+
+def test_not_seeing_a_visible_particle_leaves_the_dropout_share(worlds) -> None:
+    world = worlds["classic"].with_overrides(sensor={"dropout_prob": 0.1})
+    est = ParticleEstimator(world, np.random.default_rng(0), n_particles=2)
+    own = _own(world)
+    est.reset(own)
+    t = int(np.flatnonzero((est.obs == 4) & (est.tgt == 0))[0])  # the evader about a pursuer
+    o = own.position_m[4]
+    est.x[t], est.y[t] = [o[0] + 2.0, 4.5], [o[1], 9.5]  # in sight / behind walls
+    est.w[t] = 0.5
+    status = np.full((5, 5), 3, dtype=np.int8)
+    np.fill_diagonal(status, 1)
+    nan = np.full((5, 5), np.nan)
+    est.update(own, Measurements(nan, nan, nan, 0.05, status))
+    np.testing.assert_allclose(est.w[t], np.array([0.1, 1.0]) / 1.1)
+
+
+def test_the_prior_is_the_role_starts_or_every_free_cell(worlds) -> None:
+    world = worlds["classic"]
+    est = ParticleEstimator(world, np.random.default_rng(0))
+    est.reset(_own(world))
+    ghost_starts = {tuple(r.start_m) for r in world.robots if r.role == "pursuer"}
+    for t in np.flatnonzero(est.tgt != world.evader_index):
+        assert set(zip(est.x[t], est.y[t], strict=True)) <= ghost_starts
+    assert (est.speed == 0).all()
+    free = world.with_overrides(estimation={"particle_prior": "free"})
+    est = ParticleEstimator(free, np.random.default_rng(0))
+    est.reset(_own(free))
+    assert len(set(particle_map(free.arena).cell_of(np.stack([est.x[0], est.y[0]], -1)))) > 50
+
+
+def test_a_measurement_no_particle_explains_restarts_the_pair_from_it(worlds) -> None:
+    world = worlds["open"]
+    est = ParticleEstimator(world, np.random.default_rng(0))
+    own = _own(world)
+    est.reset(own)
+    n = world.n_robots
+    rng_m = np.full((n, n), np.nan)
+    bearing = np.full((n, n), np.nan)
+    sigma = np.full((n, n), np.nan)
+    status = np.full((n, n), 2, dtype=np.int8)
+    np.fill_diagonal(status, 1)
+    fix = own.position_m[3] + np.array([3.0, 0.0])  # far from pursuer 0's start
+    rng_m[3, 0], bearing[3, 0], sigma[3, 0], status[3, 0] = 3.0, 0.0, 0.21, 0
+    est.update(own, Measurements(rng_m, bearing, sigma, world.sensor.bearing_sigma_rad, status))
+    b = est.beliefs()
+    assert np.linalg.norm(b.mean_m[3, 0] - fix) < 0.2
+    assert np.linalg.norm(b.point_m[3, 0] - fix) < 0.3
+
+
+@settings(max_examples=3, deadline=None)
+@given(seed=st.integers(0, 2**31), sensor=SENSOR, which=st.sampled_from(["small", "open"]))
+def test_weights_stay_a_distribution_and_beliefs_finite_over_long_runs(worlds, seed, sensor,
+                                                                       which) -> None:
+    """Robots wander with persistent random velocities and the odd teleport (a respawn);
+    dropouts up to 60 %: every restart keeps the weights a distribution, never NaN."""
+    world = worlds[which].with_overrides(sensor=sensor)
+    rng = np.random.default_rng(seed)
+    blocked, cell = world.arena.blocked, world.arena.cell_m
+    ny, nx = blocked.shape
+    start = np.array([r.start_m for r in world.robots], dtype=float)
+    pos, vel, n = start.copy(), rng.normal(0, 1, start.shape), len(start)
+    est = ParticleEstimator(world, np.random.default_rng(seed), n_particles=32)
+    pm = particle_map(world.arena)
+    for k in range(1500):
+        vel = 0.9 * vel + rng.normal(0, 0.8, vel.shape)
+        cand = pos + vel * DT
+        ix = np.clip((cand[:, 0] / cell).astype(int), 0, nx - 1)
+        iy = np.clip((cand[:, 1] / cell).astype(int), 0, ny - 1)
+        ok = ~blocked[iy, ix]
+        pos = np.where(ok[:, None], cand, pos)
+        vel = np.where(ok[:, None], vel, -vel)
+        if rng.random() < 0.01:
+            pos[rng.integers(n)] = rng.uniform(0, [world.arena.width_m, world.arena.height_m])
+        own = OwnState(pos.copy(), vel.copy())
+        meas = measurements_from(pos, world.sensor, world.arena.sight_edges_m,
+                                 rng.standard_normal((2, n, n)), rng.random((n, n)))
+        if k == 0:
+            est.reset(own)
+        else:
+            est.predict(own, DT)
+        est.update(own, meas)
+        assert np.isfinite(est.w).all() and (est.w >= 0).all()
+        np.testing.assert_allclose(est.w.sum(axis=1), 1.0, atol=1e-9)
+        cells = (est.y / cell).astype(int) * nx + (est.x / cell).astype(int)
+        assert (pm.free_flat[cells] >= 0).all()
+        if k % 50 == 0:
+            b = est.beliefs()
+            c = b.cov_m2
+            det = c[..., 0, 0] * c[..., 1, 1] - c[..., 0, 1] * c[..., 1, 0]
+            assert np.isfinite(b.mean_m).all() and np.isfinite(b.point_m).all()
+            assert (c[..., 0, 0] > 0).all() and (det > 0).all()
+
+
+def test_a_belief_emptied_by_negative_information_restarts_from_the_free_cells(worlds) -> None:
+    world = worlds["open"].with_overrides(sensor={"dropout_prob": 0.0, "max_range_m": 1e9})
+    est = ParticleEstimator(world, np.random.default_rng(1), n_particles=16)
+    own = _own(world)
+    est.reset(own)
+    n = world.n_robots
+    status = np.full((n, n), 3, dtype=np.int8)  # nobody seen, although everything in sight
+    np.fill_diagonal(status, 1)
+    nan = np.full((n, n), np.nan)
+    est.update(own, Measurements(nan, nan, nan, 0.05, status))
+    assert np.isfinite(est.w).all()
+    np.testing.assert_allclose(est.w.sum(axis=1), 1.0)
+    assert len(np.unique(est.x)) > 10  # spread out again, not the start positions
+
+
+# -- particle beliefs ---------------------------------------------------------------------
+
+
+def _particle_beliefs(seed: int = 0) -> Beliefs:
+    rng = np.random.default_rng(seed)
+    n, p = 3, 40
+    parts = rng.uniform(0.2, 6.0, (n, n, p, 2))
+    w = rng.random((n, n, p))
+    w /= w.sum(-1, keepdims=True)
+    mean = (w[..., None] * parts).sum(-2)
+    return Beliefs(mean, np.zeros((n, n, 2)), np.broadcast_to(np.eye(2), (n, n, 2, 2)).copy(),
+                   cell_m=1.0, particles_m=parts, particle_weights=w)
+
+
+def test_particle_queries_are_weighted_sums_over_the_particles() -> None:
+    b = _particle_beliefs()
+    parts, w = b.particles_m[1], b.particle_weights[1]
+    point, r = np.array([3.0, 2.5]), 1.7
+    expect = (w * (np.linalg.norm(parts - point, axis=-1) < r)).sum(-1)
+    np.testing.assert_allclose(b.prob_within(1, point, r), expect)
+    a, c = np.array([1.0, 1.0]), np.array([4.0, 5.0])
+    near = np.linalg.norm(parts - a, axis=-1) < np.linalg.norm(parts - c, axis=-1)
+    np.testing.assert_allclose(b.prob_nearer(1, a, c), (w * near).sum(-1))
+    mask = np.zeros((7, 7), bool)
+    mask[2:4, 1:5] = True
+    inside = mask[parts[..., 1].astype(int), parts[..., 0].astype(int)]
+    np.testing.assert_allclose(b.prob_in_cells(1, mask), (w * inside).sum(-1))
+    one = b.of(1, 2)
+    assert one.prob_within(point, r) == pytest.approx(expect[2])
+    s = b.samples(1, 4000)
+    np.testing.assert_allclose(s.mean(axis=1), (w[..., None] * parts).sum(-2), atol=0.02)
+
+
+def test_point_is_the_weighted_mean_in_the_heaviest_cell() -> None:
+    one = np.array([[0.2, 0.2], [0.6, 0.4], [3.5, 3.5], [3.1, 3.9], [3.9, 3.2]])
+    parts = np.broadcast_to(one, (2, 2, 5, 2)).copy()
+    w = np.broadcast_to([0.3, 0.3, 0.1, 0.15, 0.15], (2, 2, 5)).copy()
+    b = Beliefs(np.zeros((2, 2, 2)), np.zeros((2, 2, 2)), np.broadcast_to(np.eye(2),
+                (2, 2, 2, 2)).copy(), cell_m=1.0, particles_m=parts, particle_weights=w)
+    # Two modes: the cell [0, 1)² holds 0.6 and the cell [3, 4)² 0.4; the mean (1.5, 1.4)
+    # lies between them where no particle is.
+    np.testing.assert_allclose(b.point_m[0, 1], [0.4, 0.3])
+    np.testing.assert_array_equal(b.point_m[1, 1], b.mean_m[1, 1])  # itself
+
+
+def test_with_self_puts_a_robots_particles_on_itself() -> None:
+    b = _particle_beliefs()
+    own = OwnState(np.array([[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]]), np.zeros((3, 2)))
+    s = b.with_self(own)
+    np.testing.assert_array_equal(s.particles_m[1, 1], np.full((40, 2), 2.0))
+    np.testing.assert_array_equal(s.point_m[2, 2], [3.0, 3.0])
+    np.testing.assert_array_equal(s.particles_m[0, 1], b.particles_m[0, 1])
+
+
+def test_beliefs_covariance_is_the_particles_plus_the_kernel(worlds) -> None:
+    world = worlds["small"]
+    est = _scrambled(world, 11, n_particles=32)
+    b = est.beliefs()
+    o, t = est.obs[3], est.tgt[3]
+    parts, w = b.particles_m[o, t], b.particle_weights[o, t]
+    dev = parts - (w[:, None] * parts).sum(0)
+    cov = np.einsum("k,ki,kj->ij", w, dev, dev) + np.eye(2) * particle_kernel_variance(parts, w)
+    np.testing.assert_allclose(b.cov_m2[o, t], cov, rtol=1e-10)
+
+
+def test_features_read_particle_beliefs_on_the_compiled_path(worlds) -> None:
+    world = worlds["classic"]
+    sim = Simulation(world.with_overrides(game={"time_limit_s": 3.0}), seed=4,
+                     estimator="particle")
+    rec = sim.reset(4)
+    while not rec.done:
+        rec = sim.step()
+        for i in (0, world.evader_index):
+            fm = FeatureMap(world, sim.navigation, i)
+            obs = sim.observation(i)
+            np.testing.assert_allclose(fm(obs), fm.reference(obs), rtol=1e-12, atol=1e-12)
+
+
+# -- calibration of the lane model ------------------------------------------------------
+
+
+def test_choice_weights_fit_recovers_the_luce_weights() -> None:
+    rng = np.random.default_rng(0)
+    w_true = np.array([1.0, 0.6, 0.15])
+    layouts = np.array([[1, 2, 1], [1, 0, 1], [0, 2, 1], [1, 1, 1], [0, 1, 1]])
+    avail = layouts[rng.integers(len(layouts), size=20000)]
+    p = avail * w_true
+    p /= p.sum(1, keepdims=True)
+    chosen = (rng.random(len(p))[:, None] > p.cumsum(1)).sum(1)
+    turn, back = fit_choice_weights(avail, chosen)
+    assert turn == pytest.approx(w_true[TURN], rel=0.05)
+    assert back == pytest.approx(w_true[REVERSE], rel=0.08)
+    assert STRAIGHT == 0
+
+
+def test_speed_model_fit_is_the_closed_form_ar1_of_the_deficit(worlds) -> None:
+    world = worlds["small"]
+    rng = np.random.default_rng(1)
+    k, n = 500, world.n_robots
+    top = np.array([r.max_speed_mps for r in world.robots])
+    vel = np.zeros((k, n, 2))
+    vel[..., 1] = rng.uniform(0, 1, (k, n)) * top
+    resp = np.zeros((k, n), bool)
+    resp[100, 0] = True  # the step into a respawn is no motion
+    tau, sigma = fit_speed_model(world, [_trace(np.zeros_like(vel), vel,
+                                                np.ones((k, n, n), bool), resp)])
+    deficit = top - vel[..., 1]
+    ok = ~resp[1:]
+    a, b = deficit[:-1][ok], deficit[1:][ok]
+    phi = (a * b).sum() / (a * a).sum()
+    assert tau == pytest.approx(-DT / np.log(phi))
+    assert sigma == pytest.approx(np.sqrt(((b - phi * a) ** 2).mean()) / DT)
