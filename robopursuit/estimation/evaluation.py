@@ -23,8 +23,18 @@ episodes:
   mean NEES of the M tracks alive is compared with [χ²₂ₘ(0.025)/M, χ²₂ₘ(0.975)/M]; the
   fraction of steps inside (stricter: tracks of one episode share the target's manoeuvres);
 * ``nis_mean``, ``nis_in_bound``: the same for the normalized innovation squared yᵀS⁻¹y of
-  each measurement fused (2 dof), for estimators that predict a measurement (``raw`` does
-  not: NaN).
+  each measurement fused (2 dof), for estimators that predict a measurement (``raw`` and
+  ``particle`` do not: NaN).
+
+Scores fair to any belief (`scores`: a grid or particle belief is the mixture of its cells
+or particles with the within-cell variance cell²/12):
+
+* ``point_rmse_m``: √mean ‖point_m − true position‖², the RMSE of the point behaviors
+  steer by (`Beliefs.point_m`: the mean of a Gaussian, the most probable cell otherwise);
+* ``mean_log_likelihood``: mean over samples of log f(x), the belief's density (1/m²) at
+  the true position (a proper scoring rule; larger is better);
+* ``hpd50_coverage``, ``hpd90_coverage``: the fraction of samples whose true position lies
+  in the belief's 50 % and 90 % highest-density regions (calibrated: 0.5 and 0.9).
 """
 
 from __future__ import annotations
@@ -37,6 +47,7 @@ from scipy import stats
 
 from robopursuit.estimation import make_estimator
 from robopursuit.estimation.base import ReportsInnovations
+from robopursuit.estimation.scores import belief_scores
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.world import World
 
@@ -44,6 +55,8 @@ from robopursuit.world import World
 CONFIDENCE = 0.95
 #: Degrees of freedom of position NEES and of range/bearing NIS.
 DOF = 2
+#: Probability contents of the highest-density regions whose coverage is reported.
+HPD_LEVELS = (0.5, 0.9)
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,6 +109,10 @@ class EstimatorReport:
     nis_mean: float
     nis_bound: tuple[float, float]
     nis_in_bound: float
+    point_rmse_m: float
+    mean_log_likelihood: float
+    hpd50_coverage: float
+    hpd90_coverage: float
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready mapping (NaN becomes None)."""
@@ -142,19 +159,43 @@ def record_episodes(world: World, episodes: int, seed: int | None = None,
     return traces
 
 
-def replay(world: World, estimator: str, trace: EpisodeTrace
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+@dataclass(frozen=True, eq=False)
+class Replay:
+    """One estimator's beliefs over a recorded episode (`replay`), K+1 steps.
+
+    Attributes:
+        mean_m: (K+1, N, N, 2); cov_m2: (K+1, N, N, 2, 2); point_m: (K+1, N, N, 2).
+        nis: (K+1, N, N), NaN where no measurement was fused or the estimator has no
+            innovation.
+        log_density, hpd_level: (K+1, N, N) the truth's `scores` under each belief, NaN
+            where not asked for.
+    """
+
+    mean_m: np.ndarray
+    cov_m2: np.ndarray
+    nis: np.ndarray
+    point_m: np.ndarray
+    log_density: np.ndarray
+    hpd_level: np.ndarray
+
+
+def replay(world: World, estimator: str, trace: EpisodeTrace,
+           scored: np.ndarray | None = None) -> Replay:
     """Run one estimator over a recorded episode, exactly as the simulation would.
 
-    Returns:
-        mean (K+1, N, N, 2), cov (K+1, N, N, 2, 2) and NIS (K+1, N, N) (NaN where no
-        measurement was fused or the estimator has no innovation).
+    Args:
+        world, estimator, trace: what to replay.
+        scored: (K+1, N, N) bool, the samples whose log-density and HPD level to compute
+            (default none: they cost a mixture evaluation each).
     """
     est = make_estimator(estimator, world, np.random.default_rng(trace.seed))
     k1, n = len(trace.own), world.n_robots
     mean = np.empty((k1, n, n, 2))
     cov = np.empty((k1, n, n, 2, 2))
+    point = np.empty((k1, n, n, 2))
     nis = np.full((k1, n, n), np.nan)
+    log_f = np.full((k1, n, n), np.nan)
+    level = np.full((k1, n, n), np.nan)
     reports = isinstance(est, ReportsInnovations)
     for k in range(k1):
         if k == 0:
@@ -163,10 +204,14 @@ def replay(world: World, estimator: str, trace: EpisodeTrace
             est.predict(trace.own[k], trace.dt_s)
         est.update(trace.own[k], trace.measurements[k])
         b = est.beliefs()
-        mean[k], cov[k] = b.mean_m, b.cov_m2
+        mean[k], cov[k], point[k] = b.mean_m, b.cov_m2, b.point_m
         if reports:
             nis[k] = est.innovation_nis()
-    return mean, cov, nis
+        if scored is not None and scored[k].any():
+            pairs = np.argwhere(scored[k])
+            lf, q = belief_scores(b, trace.positions_m[k], pairs)
+            log_f[k][scored[k]], level[k][scored[k]] = lf, q
+    return Replay(mean, cov, nis, point, log_f, level)
 
 
 def chi2_interval(dof: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
@@ -191,10 +236,16 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
     reports = []
     for name in estimators:
         err2, err2_seen, nees_all, nis_all, step_ok = [], [], [], [], []
+        point2, log_fs, levels = [], [], []
         for tr in traces:
-            mean, cov, nis = replay(world, name, tr)
             seen = tr.seen
             ever = np.logical_or.accumulate(seen, axis=0) & off
+            rep = replay(world, name, tr, ever)
+            mean, cov, nis = rep.mean_m, rep.cov_m2, rep.nis
+            ep = rep.point_m - tr.positions_m[:, None, :, :]
+            point2.append((ep * ep).sum(-1)[ever])
+            log_fs.append(rep.log_density[ever])
+            levels.append(rep.hpd_level[ever])
             e = mean - tr.positions_m[:, None, :, :]
             sq = (e * e).sum(-1)
             q = nees(e, cov)
@@ -211,6 +262,7 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
         sq, sq_seen = np.concatenate(err2), np.concatenate(err2_seen)
         q, s = np.concatenate(nees_all), np.concatenate(nis_all)
         ok = np.concatenate(step_ok)
+        lf, level = np.concatenate(log_fs), np.concatenate(levels)
 
         def frac_in(v: np.ndarray) -> float:
             return float(np.mean((v >= lo) & (v <= hi))) if v.size else float("nan")
@@ -221,7 +273,11 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
             nees_mean=float(q.mean()), nees_bound=(lo, hi), nees_in_bound=frac_in(q),
             step_nees_in_bound=float(ok.mean()) if ok.size else float("nan"),
             nis_samples=int(s.size), nis_mean=float(s.mean()) if s.size else float("nan"),
-            nis_bound=(lo, hi), nis_in_bound=frac_in(s)))
+            nis_bound=(lo, hi), nis_in_bound=frac_in(s),
+            point_rmse_m=float(np.sqrt(np.concatenate(point2).mean())),
+            mean_log_likelihood=float(lf.mean()),
+            hpd50_coverage=float(np.mean(level < HPD_LEVELS[0])),
+            hpd90_coverage=float(np.mean(level < HPD_LEVELS[1]))))
     return reports
 
 
@@ -235,12 +291,15 @@ def format_table(reports: Sequence[EstimatorReport]) -> str:
     def pct(v: float) -> str:
         return f"{100 * v:.1f} %" if np.isfinite(v) else "n/a"
 
-    lines = [f"| world | estimator | samples | RMSE m | RMSE seen m | mean NEES | NEES in "
+    lines = [f"| world | estimator | samples | RMSE m | RMSE seen m | RMSE point m | mean "
+             f"log-lik | in 50 % HPD | in 90 % HPD | mean NEES | NEES in "
              f"[{lo:.3f}, {hi:.2f}] | step-mean NEES in bound | mean NIS | NIS in bound |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in reports:
         lines.append(f"| {r.world} | {r.estimator} | {r.samples} | {f(r.rmse_m)} | "
-                     f"{f(r.rmse_seen_m)} | {f(r.nees_mean, '.2f')} | "
+                     f"{f(r.rmse_seen_m)} | {f(r.point_rmse_m)} | "
+                     f"{f(r.mean_log_likelihood, '.2f')} | {pct(r.hpd50_coverage)} | "
+                     f"{pct(r.hpd90_coverage)} | {f(r.nees_mean, '.2f')} | "
                      f"{pct(r.nees_in_bound)} | {pct(r.step_nees_in_bound)} | "
                      f"{f(r.nis_mean, '.2f')} | {pct(r.nis_in_bound)} |")
     return "\n".join(lines)
@@ -249,8 +308,10 @@ def format_table(reports: Sequence[EstimatorReport]) -> str:
 __all__ = [
     "CONFIDENCE",
     "DOF",
+    "HPD_LEVELS",
     "EpisodeTrace",
     "EstimatorReport",
+    "Replay",
     "chi2_interval",
     "estimate_report",
     "evaluate",
