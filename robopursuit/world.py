@@ -239,6 +239,10 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "particle_reverse_weight": Param(0.764, "particle: choice weight of turning back on "
                                          "entering a cell, relative to going straight on "
                                          "(fit: `robopursuit calibrate`)", "float", 0.0, 1e6),
+        "particle_jump_prob": Param(0.002, "particle: chance per step that a particle "
+                                    "moves to a uniformly drawn free cell (a target the "
+                                    "model cannot follow: respawns, pushes; keeps mass "
+                                    "where nobody has looked)", "float", 0.0, 0.5),
         "particle_gate_nis": Param(18.42, "particle: restart from the measurement when no "
                                    "particle is within this NIS of it (18.42 = χ²₂ at "
                                    "1 − 10⁻⁴; inf: never)", "float", 0.0, math.inf, True),

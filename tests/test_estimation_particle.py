@@ -104,8 +104,10 @@ def test_weighing_matches_the_per_pair_reference(worlds, which) -> None:
     z_d = np.where(seen, meas.range_m[est.obs, est.tgt], 0.0)
     z_b = np.where(seen, meas.bearing_rad[est.obs, est.tgt], 0.0)
     obs_xy = np.ascontiguousarray(own.position_m[est.obs])
-    low, total = est._weigh(np.arange(len(est.obs)), obs_xy, est.map.cell_of(obs_xy), seen,
-                            z_d, z_b)
+    restart = est._weigh(np.arange(len(est.obs)), own, meas)
+    low, total = est._min_nis, est._total
+    np.testing.assert_array_equal(restart >= 0, (seen & ((low > est.gate_nis) | ~(total > 0)))
+                                  | (~seen & (total < 1e-3)))
     for t in range(len(est.obs)):
         lo, tot = weigh_pair_reference(est.map, world, est.x[t], est.y[t], w_ref[t],
                                        obs_xy[t], bool(seen[t]), z_d[t], z_b[t])
@@ -133,10 +135,14 @@ def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
 
     pairs = np.array([0, 5, 9])
     modes = np.array([FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS])
-    obs_xy = np.ascontiguousarray(_own(world).position_m[est.obs])
+    own = _own(world)
+    obs_xy = np.ascontiguousarray(own.position_m[est.obs])
+    n = world.n_robots
     z_d, z_b = np.full(len(est.obs), 2.5), np.full(len(est.obs), 0.7)
+    meas = Measurements(np.full((n, n), 2.5), np.full((n, n), 0.7), np.full((n, n), 0.2),
+                        0.05, np.zeros((n, n), np.int8))
     state = est.rng.bit_generator.state
-    est._restart(pairs, modes, obs_xy, z_d, z_b)
+    est._restart(pairs, modes, own, meas)
     est.rng.bit_generator.state = state
     raw = est.rng.bit_generator.random_raw(len(pairs) * est.n_particles * 3)
     raw = raw.reshape(len(pairs), est.n_particles, 3)
@@ -395,3 +401,27 @@ def test_speed_model_fit_is_the_closed_form_ar1_of_the_deficit(worlds) -> None:
     phi = (a * b).sum() / (a * a).sum()
     assert tau == pytest.approx(-DT / np.log(phi))
     assert sigma == pytest.approx(np.sqrt(((b - phi * a) ** 2).mean()) / DT)
+
+
+def test_a_target_missed_where_it_was_believed_is_looked_for_everywhere(worlds) -> None:
+    """A respawn: the evader keeps missing an eaten pursuer where it ate it. Each miss
+    costs every particle the same dropout share, so only the evidence of the misses (0.05
+    per step here, below `LOST_EVIDENCE` = 1e-6 after five) shows the target is gone."""
+    world = worlds["classic"]
+    est = ParticleEstimator(world, np.random.default_rng(2), n_particles=32)
+    own = _own(world)
+    est.reset(own)
+    e = world.evader_index
+    t = int(np.flatnonzero((est.obs == e) & (est.tgt == 0))[0])
+    spot = own.position_m[e] + np.array([2.0, 0.0])  # in the evader's corridor
+    est.x[t], est.y[t] = spot
+    n = world.n_robots
+    status = np.full((n, n), 4, dtype=np.int8)
+    np.fill_diagonal(status, 1)
+    nan = np.full((n, n), np.nan)
+    for _ in range(4):
+        est.update(own, Measurements(nan, nan, nan, 0.05, status))
+        assert (est.x[t] == spot[0]).all()  # four misses: dropouts are still plausible
+    est.update(own, Measurements(nan, nan, nan, 0.05, status))
+    near = np.hypot(est.x[t] - spot[0], est.y[t] - spot[1]) < 1.0
+    assert est.w[t][near].sum() < 0.05 and len(np.unique(est.x[t])) > 5

@@ -32,9 +32,14 @@ range/bearing Gaussian, each on its nearest free cell, with a random legal move.
 
 *Update without one* (negative information): each particle's weight is multiplied by
 P(not seen | particle) = 1 − (1 − p_dropout)·vis·[d ≤ max_range], as in the grid filter.
-When that leaves no weight (the target is nowhere the belief said), the pair restarts
-from a uniform spread over all free cells and weighs it again; if even that leaves no
-weight every particle gets the same weight. Weights are never NaN.
+Normalizing alone cannot tell that the target is gone: a respawned pursuer missed where
+it was eaten loses the dropout share of every particle alike. So each pair keeps the
+probability its belief gave to the misses since its last sighting (the products of the
+weight left before normalizing); when it falls below `LOST_EVIDENCE` — or no weight is
+left at all — the pair restarts from a uniform spread over all free cells and weighs it
+by this step's miss again; if even that leaves no weight every particle gets the same
+weight. Weights are never NaN. A small share of particles also jumps each step to any
+free cell (``particle_jump_prob``), so mass stays where nobody has looked.
 
 *Resampling*: systematic, with one uniform per pair, when the effective sample size
 1/Σw² falls below `RESAMPLE_ESS` of P.
@@ -66,6 +71,15 @@ RESAMPLE_ESS = 0.5
 #: Smallest P(seen | particle) used with a measurement: the cell-level line of sight may
 #: call a particle hidden that the exact one would not.
 SEEN_FLOOR = 1e-3
+#: Restart a pair from every free cell when the misses since its last sighting had, under
+#: its belief, a probability below this (a respawned target keeps being missed where it
+#: was: each miss there has the dropout probability, and normalizing alone would keep the
+#: belief there). With 5 % dropout: five misses in full view, half a second. Measured on
+#: `classic` (10 episodes, README "Estimation"): 1e-3 gives the best log-likelihood but
+#: spreads beliefs that were nearly right (RMSE 1.85 m), 1e-6 and 1e-12 agree (1.79 m).
+LOST_EVIDENCE = 1e-6
+#: √6: scales the centred sum of two uniforms (variance 1/6) to unit variance.
+SQRT6 = math.sqrt(6.0)
 #: The move that turns back, indexed by `Move` (STAY stays).
 REVERSE = np.array([Move.STAY, Move.SOUTH, Move.NORTH, Move.WEST, Move.EAST], dtype=np.int64)
 
@@ -79,12 +93,14 @@ class LaneModel:
         speed_sigma_mps2: σ of the speed's noise per second.
         turn_weight: choice weight of a turn, relative to going straight on (1).
         reverse_weight: choice weight of turning back.
+        jump_prob: chance per step that a particle moves to a uniformly drawn free cell.
     """
 
     speed_tau_s: float
     speed_sigma_mps2: float
     turn_weight: float
     reverse_weight: float
+    jump_prob: float = 0.0
 
     def speed_decay(self, dt_s: float) -> float:
         """φ = exp(−dt/τ): the share of the speed deficit kept over one step."""
@@ -234,26 +250,36 @@ def _unit(bits: int) -> float:
 
 
 @njit(cache=True)
-def _draws(word: np.uint64) -> tuple[float, float]:
-    """(uniform for the choice, unit-variance noise for the speed) from one raw word."""
-    u = _unit(word & np.uint64(0xFFFF))
-    a = _unit((word >> np.uint64(16)) & np.uint64(0xFFFF))
-    b = _unit((word >> np.uint64(32)) & np.uint64(0xFFFF))
-    c = _unit(word >> np.uint64(48))
-    return u, 2.0 * (a + b + c - 1.5)
+def _draws(word: int) -> tuple[float, float, float]:
+    """(uniform for the choice, uniform for the jump, unit-variance noise for the speed)
+    from one raw word (its 64 bits as an int64: signed shifts, masked, read the same
+    fields as `draws_reference`)."""
+    a = _unit((word >> 32) & 0xFFFF)
+    b = _unit((word >> 48) & 0xFFFF)
+    return _unit(word & 0xFFFF), _unit((word >> 16) & 0xFFFF), SQRT6 * (a + b - 1.0)
 
 
 @njit(cache=True)
 def _predict_kernel(px, py, move, cell, speed, top_speed, dt, decay, speed_step, turn_w,
-                    reverse_w, raw, free_flat, nearest_flat, neighbours, cell_m, nx, ny,
-                    lane_gain, directions, reverse):  # pragma: no cover - compiled
+                    reverse_w, jump_prob, raw, free_flat, nearest_flat, neighbours, centres,
+                    cell_m, nx, ny, lane_gain, directions,
+                    reverse):  # pragma: no cover - compiled
     """Move every particle of every pair one step (see `predict_pair_reference`)."""
     inv_cell = 1.0 / cell_m
     t_n, p_n = px.shape
+    n_free = centres.shape[0]
     for t in range(t_n):
         top = top_speed[t]
         for k in range(p_n):
-            u, z = _draws(raw[t, k])
+            u, u_jump, z = _draws(raw[t, k])
+            if u_jump < jump_prob:  # somewhere the model cannot follow: any free cell
+                f = min(int(u * n_free), n_free - 1)
+                px[t, k] = centres[f, 0]
+                py[t, k] = centres[f, 1]
+                cell[t, k] = f
+                move[t, k] = 0
+                speed[t, k] = top
+                continue
             x = px[t, k]
             y = py[t, k]
             c = _cell_at(x, y, nearest_flat, inv_cell, nx, ny)
@@ -290,21 +316,28 @@ def _wrap(angle: float) -> float:
 
 
 @njit(cache=True)
-def _weigh_kernel(pairs, px, py, w, obs_xy, obs_cell, seen, z_d, z_b, own_var, sigma0,
-                  sigma_per_m, sigma_b, dropout, max_range, visibility, log_seen, nearest_flat,
-                  cell_m, nx, ny, log_floor, min_nis, total):  # pragma: no cover - compiled
+def _weigh_kernel(pairs, px, py, w, own_xy, obs, tgt, status, range_m, bearing_rad, own_var,
+                  sigma0, sigma_per_m, sigma_b, dropout, max_range, visibility, log_seen,
+                  nearest_flat, cell_m, nx, ny, log_floor, gate_nis, log_lost, min_nis, total,
+                  miss_log, restart):  # pragma: no cover - compiled
     """Bayes' rule on the listed pairs (see `weigh_pair_reference`); weights normalized
-    where any is left, `min_nis` and `total` (the weight before normalizing) per pair."""
+    where any is left; per pair the smallest NIS, the weight before normalizing, the log
+    probability of the misses since the last sighting (`miss_log`, updated) and how the
+    pair must restart (`FROM_MEASUREMENT`, `FROM_FREE_CELLS`, or -1: it need not)."""
     inv_cell = 1.0 / cell_m
     p_n = px.shape[1]
     ll = np.empty(p_n)
     for q in range(pairs.shape[0]):
         t = pairs[q]
-        ox = obs_xy[t, 0]
-        oy = obs_xy[t, 1]
-        oc = obs_cell[t]
+        i = obs[t]
+        ox = own_xy[i, 0]
+        oy = own_xy[i, 1]
+        oc = _cell_at(ox, oy, nearest_flat, inv_cell, nx, ny)
+        seen = status[i, tgt[t]] == 0
         s = 0.0
-        if seen[t]:
+        if seen:
+            zd = range_m[i, tgt[t]]
+            zb = bearing_rad[i, tgt[t]]
             best = -np.inf
             lowest = np.inf
             for k in range(p_n):
@@ -316,8 +349,8 @@ def _weigh_kernel(pairs, px, py, w, obs_xy, obs_cell, seen, z_d, z_b, own_var, s
                 sd = sigma0 + sigma_per_m * d
                 var_d = sd * sd + own_var + 1e-12
                 var_b = sigma_b * sigma_b + (own_var + 1e-12) / max(d * d, 1e-12)
-                e_d = z_d[t] - d
-                e_b = _wrap(z_b[t] - math.atan2(dy, dx))
+                e_d = zd - d
+                e_b = _wrap(zb - math.atan2(dy, dx))
                 nis = e_d * e_d / var_d + e_b * e_b / var_b
                 lowest = min(lowest, nis)
                 if d <= max_range:
@@ -348,6 +381,20 @@ def _weigh_kernel(pairs, px, py, w, obs_xy, obs_cell, seen, z_d, z_b, own_var, s
             inv = 1.0 / s
             for k in range(p_n):
                 w[t, k] *= inv
+        # A measurement no particle explains restarts the pair from it; a belief whose
+        # misses since the last sighting it found too unlikely (together below
+        # `LOST_EVIDENCE`: the target is not where it was believed) restarts from every
+        # free cell.
+        restart[t] = -1
+        if seen:
+            miss_log[t] = 0.0
+            if min_nis[t] > gate_nis or not s > 0.0:
+                restart[t] = 0
+        else:
+            miss_log[t] += math.log(s) if s > 0.0 else -np.inf
+            if miss_log[t] < log_lost:
+                restart[t] = 1
+                miss_log[t] = 0.0
 
 
 @njit(cache=True)
@@ -454,9 +501,9 @@ FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS = 0, 1, 2
 
 
 @njit(cache=True)
-def _unit48(word: np.uint64) -> float:
-    """Bits 16–63 of a raw word as a uniform in (0, 1)."""
-    return (float(word >> np.uint64(16)) + 0.5) * (1.0 / 281474976710656.0)
+def _unit48(word: int) -> float:
+    """Bits 16–63 of a raw word (as an int64) as a uniform in (0, 1)."""
+    return (float((word >> 16) & 0xFFFFFFFFFFFF) + 0.5) * (1.0 / 281474976710656.0)
 
 
 @njit(cache=True)
@@ -471,8 +518,8 @@ def _restart_kernel(pairs, modes, raw, obs_xy, z_d, z_b, sigma0, sigma_per_m, si
     for q in range(pairs.shape[0]):
         t = pairs[q]
         for k in range(p_n):
-            u_move, z0 = _draws(raw[q, k, 0])
-            u_speed, z1 = _draws(raw[q, k, 1])
+            u_move, _, z0 = _draws(raw[q, k, 0])
+            u_speed, _, z1 = _draws(raw[q, k, 1])
             u_pick = _unit48(raw[q, k, 2])
             v = u_speed * top_speed[t]
             if modes[q] == 0:
@@ -536,7 +583,12 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
                 and pmap.free_flat[iy * pmap.nx + ix] >= 0)
 
     for k in range(len(x)):
-        u, z = draws_reference(int(raw[k]))
+        u, u_jump, z = draws_reference(int(raw[k]))
+        if u_jump < model.jump_prob:
+            f = min(int(u * pmap.n_free), pmap.n_free - 1)
+            x[k], y[k] = pmap.centres_m[f]
+            cell[k], move[k], speed[k] = f, Move.STAY, top_speed_mps
+            continue
         here = int(pmap.cell_of(np.array([x[k], y[k]])))
         m = int(move[k])
         if here != cell[k] or m == Move.STAY:
@@ -580,16 +632,16 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
         x[k], y[k] = x1, y1
 
 
-def draws_reference(word: int) -> tuple[float, float]:
-    """What a particle draws from one raw 64-bit word of the generator: a uniform in (0, 1)
-    for its choice (bits 0–15) and a unit-variance noise for its speed, the centred sum of
-    three 16-bit uniforms (bits 16–63; Irwin–Hall, bounded by ±3: a near-Gaussian that
-    costs no transcendental function)."""
+def draws_reference(word: int) -> tuple[float, float, float]:
+    """What a particle draws from one raw 64-bit word of the generator: uniforms in (0, 1)
+    for its choice (bits 0–15) and for a jump (bits 16–31), and a unit-variance noise for
+    its speed, the centred sum of two 16-bit uniforms (bits 32–63: triangular, bounded by
+    ±√6 — a near-Gaussian that costs no transcendental function)."""
     def unit(bits: int) -> float:
         return (float(bits) + 0.5) * (1.0 / 65536.0)
 
-    a, b, c = (unit((word >> s) & 0xFFFF) for s in (16, 32, 48))
-    return unit(word & 0xFFFF), 2.0 * (a + b + c - 1.5)
+    a, b = unit((word >> 32) & 0xFFFF), unit((word >> 48) & 0xFFFF)
+    return unit(word & 0xFFFF), unit((word >> 16) & 0xFFFF), SQRT6 * (a + b - 1.0)
 
 
 def _reference_weight(m: int, current: int, model: LaneModel) -> float:
@@ -686,9 +738,9 @@ def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.n
            np.empty(p), np.full(p, 1.0 / p)]
     half = 0.5 * pmap.cell_m - 1e-6
     for k in range(p):
-        u_move, z0 = draws_reference(int(raw[k, 0]))
-        u_speed, z1 = draws_reference(int(raw[k, 1]))
-        u_pick = (float(int(raw[k, 2]) >> 16) + 0.5) * (1.0 / 2.0 ** 48)
+        u_move, _, z0 = draws_reference(int(raw[k, 0]))
+        u_speed, _, z1 = draws_reference(int(raw[k, 1]))
+        u_pick = (float((int(raw[k, 2]) >> 16) & 0xFFFFFFFFFFFF) + 0.5) * (1.0 / 2.0 ** 48)
         v = u_speed * top_speed_mps
         if mode == FROM_MEASUREMENT:
             r = max(z_d + (spec.range_sigma_m + spec.range_sigma_per_m * abs(z_d)) * z0, 0.0)
@@ -716,7 +768,8 @@ def lane_model(world: World) -> LaneModel:
     """The world's `[estimation]` motion model of the particle filter."""
     est = world.params["estimation"]
     return LaneModel(est["particle_speed_tau_s"], est["particle_speed_sigma_mps2"],
-                     est["particle_turn_weight"], est["particle_reverse_weight"])
+                     est["particle_turn_weight"], est["particle_reverse_weight"],
+                     est["particle_jump_prob"])
 
 
 class ParticleEstimator:
@@ -758,7 +811,9 @@ class ParticleEstimator:
         self.w = np.full(shape, 1.0 / self.n_particles)
         self._own: OwnState | None = None
         self._starts, self._n_starts = self._start_positions()
-        self._no_measurement = np.zeros(len(self.obs))
+        self._min_nis = np.full(len(self.obs), np.nan)
+        self._total = np.zeros(len(self.obs))
+        self._miss_log = np.zeros(len(self.obs))
 
     def _start_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """(T, S, 2) start positions of each pair's target's role (padded) and (T,) counts:
@@ -780,39 +835,30 @@ class ParticleEstimator:
         self._own = own
         mode = FROM_STARTS if self.prior == "starts" else FROM_FREE_CELLS
         pairs = np.arange(len(self.obs))
-        obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
-        self._restart(pairs, np.full(len(pairs), mode), obs_xy, self._no_measurement,
-                      self._no_measurement)
+        self._miss_log[:] = 0.0
+        self._restart(pairs, np.full(len(pairs), mode), own, None)
 
     def predict(self, own: OwnState, dt_s: float) -> None:
         self._own = own
         m, pm = self.model, self.map
-        raw = self.rng.bit_generator.random_raw(self.x.size).reshape(self.x.shape)
+        raw = self.rng.bit_generator.random_raw(self.x.size).view(np.int64).reshape(
+            self.x.shape)
         _predict_kernel(self.x, self.y, self.move, self.cell, self.speed, self.top_speed_mps,
                         dt_s, m.speed_decay(dt_s), m.speed_sigma_mps2 * dt_s, m.turn_weight,
-                        m.reverse_weight, raw, pm.free_flat, pm.nearest_flat, pm.neighbours,
-                        pm.cell_m, pm.nx, pm.ny, _LANE_GAIN, MOVE_DIRECTIONS, REVERSE)
+                        m.reverse_weight, m.jump_prob, raw, pm.free_flat, pm.nearest_flat,
+                        pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny, _LANE_GAIN,
+                        MOVE_DIRECTIONS, REVERSE)
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
-        seen = measurements.seen[self.obs, self.tgt]
-        z_d = np.where(seen, measurements.range_m[self.obs, self.tgt], 0.0)
-        z_b = np.where(seen, measurements.bearing_rad[self.obs, self.tgt], 0.0)
-        obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
-        obs_cell = self.map.cell_of(obs_xy)
-        min_nis, total = self._weigh(np.arange(len(self.obs)), obs_xy, obs_cell, seen, z_d,
-                                     z_b)
-        # A measurement no particle explains restarts the pair from it; a belief that
-        # negative information emptied restarts from every free cell.
-        restart = np.flatnonzero((seen & ((min_nis > self.gate_nis) | ~(total > 0)))
-                                 | (~seen & ~(total > 0)))
-        if restart.size:
-            modes = np.where(seen[restart], FROM_MEASUREMENT, FROM_FREE_CELLS)
-            self._restart(restart, modes, obs_xy, z_d, z_b)
-            lost = restart[~seen[restart]]
-            if lost.size:
-                _, again = self._weigh(lost, obs_xy, obs_cell, seen, z_d, z_b)
-                self.w[lost[~(again > 0)]] = 1.0 / self.n_particles
+        restart = self._weigh(np.arange(len(self.obs)), own, measurements)
+        todo = np.flatnonzero(restart >= 0)
+        if todo.size:
+            self._restart(todo, restart[todo], own, measurements)
+            lost = todo[restart[todo] == FROM_FREE_CELLS]
+            if lost.size:  # weigh the fresh spread by what was not seen this step
+                self._weigh(lost, own, measurements)
+                self.w[lost[~(self._total[lost] > 0)]] = 1.0 / self.n_particles
         _resample_kernel(self.x, self.y, self.move, self.cell, self.speed, self.w,
                          self.rng.random(len(self.obs)), RESAMPLE_ESS)
 
@@ -832,26 +878,35 @@ class ParticleEstimator:
 
     # -- weighing and restarts ----------------------------------------------------------
 
-    def _weigh(self, pairs: np.ndarray, obs_xy: np.ndarray, obs_cell: np.ndarray,
-               seen: np.ndarray, z_d: np.ndarray, z_b: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-        """Bayes' rule on `pairs`; their (smallest NIS, weight left before normalizing)."""
+    def _weigh(self, pairs: np.ndarray, own: OwnState, measurements: Measurements
+               ) -> np.ndarray:
+        """Bayes' rule on `pairs`. Leaves the smallest NIS and the weight left before
+        normalizing in `_min_nis` and `_total`; returns the (T,) restart modes (-1: none)."""
         spec, pm = self.world.sensor, self.map
-        t = len(self.obs)
-        min_nis, total = np.full(t, np.nan), np.zeros(t)
-        _weigh_kernel(pairs.astype(np.int64), self.x, self.y, self.w, obs_xy, obs_cell,
-                      seen, z_d, z_b, spec.own_position_sigma_m ** 2, spec.range_sigma_m,
-                      spec.range_sigma_per_m, spec.bearing_sigma_rad, spec.dropout_prob,
-                      spec.max_range_m, pm.visibility, pm.log_seen(spec.dropout_prob),
-                      pm.nearest_flat, pm.cell_m, pm.nx, pm.ny, math.log(SEEN_FLOOR), min_nis,
-                      total)
-        return min_nis[pairs], total[pairs]
+        restart = np.full(len(self.obs), -1, dtype=np.int64)
+        _weigh_kernel(pairs.astype(np.int64), self.x, self.y, self.w,
+                      np.ascontiguousarray(own.position_m, dtype=np.float64), self.obs,
+                      self.tgt, measurements.status, measurements.range_m,
+                      measurements.bearing_rad, spec.own_position_sigma_m ** 2,
+                      spec.range_sigma_m, spec.range_sigma_per_m, spec.bearing_sigma_rad,
+                      spec.dropout_prob, spec.max_range_m, pm.visibility,
+                      pm.log_seen(spec.dropout_prob), pm.nearest_flat, pm.cell_m, pm.nx, pm.ny,
+                      math.log(SEEN_FLOOR), self.gate_nis, math.log(LOST_EVIDENCE),
+                      self._min_nis, self._total, self._miss_log, restart)
+        return restart
 
-    def _restart(self, pairs: np.ndarray, modes: np.ndarray, obs_xy: np.ndarray,
-                 z_d: np.ndarray, z_b: np.ndarray) -> None:
+    def _restart(self, pairs: np.ndarray, modes: np.ndarray, own: OwnState,
+                 measurements: Measurements | None) -> None:
         """Draw the particles of `pairs` afresh (three raw words per particle)."""
         spec, pm = self.world.sensor, self.map
-        raw = self.rng.bit_generator.random_raw(len(pairs) * self.n_particles * 3)
+        raw = self.rng.bit_generator.random_raw(len(pairs) * self.n_particles * 3).view(
+            np.int64)
+        obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
+        if measurements is None:
+            z_d = z_b = np.zeros(len(self.obs))
+        else:
+            z_d = np.nan_to_num(measurements.range_m[self.obs, self.tgt])
+            z_b = np.nan_to_num(measurements.bearing_rad[self.obs, self.tgt])
         _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64),
                         raw.reshape(len(pairs), self.n_particles, 3), obs_xy, z_d, z_b,
                         spec.range_sigma_m, spec.range_sigma_per_m, spec.bearing_sigma_rad,
@@ -864,6 +919,7 @@ __all__ = [
     "FROM_FREE_CELLS",
     "FROM_MEASUREMENT",
     "FROM_STARTS",
+    "LOST_EVIDENCE",
     "RESAMPLE_ESS",
     "REVERSE",
     "SEEN_FLOOR",
