@@ -136,6 +136,9 @@ def main() -> None:
     add(f"{base.name}, baselines", base, "grid", loop(base, "grid"))
     add(f"{base.name}, learning pursuers (features + selection + TD)", learning, "ukf",
         loop(learning, "ukf"))
+    add(f"{base.name}, baselines", base, "particle", loop(base, "particle"))
+    add(f"{base.name}, learning pursuers (features + selection + TD)", learning, "particle",
+        loop(learning, "particle"))
     for k in (8, 16, 19, 32):
         w = crowd(base, k)
         add(f"{base.name}, {k} pursuers + 1 evader, baselines", w, "ukf", loop(w, "ukf"))
