@@ -34,7 +34,7 @@ from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.sensors import Measurements, OwnState, measurements_from
 from robopursuit.simulation import Simulation
 from robopursuit.world import World
-from tests.test_estimation_properties import SENSOR
+from tests.test_estimation_properties import SENSOR, wander
 from tests.test_estimation_tools import _trace
 
 DT = 0.1
@@ -234,29 +234,13 @@ def test_a_measurement_no_particle_explains_restarts_the_pair_from_it(worlds) ->
 @given(seed=st.integers(0, 2**31), sensor=SENSOR, which=st.sampled_from(["small", "open"]))
 def test_weights_stay_a_distribution_and_beliefs_finite_over_long_runs(worlds, seed, sensor,
                                                                        which) -> None:
-    """Robots wander with persistent random velocities and the odd teleport (a respawn);
-    dropouts up to 60 %: every restart keeps the weights a distribution, never NaN."""
+    """Robots wander with persistent random velocities and the odd respawn; dropouts up to
+    60 %: every restart keeps the weights a distribution, never NaN."""
     world = worlds[which].with_overrides(sensor=sensor)
-    rng = np.random.default_rng(seed)
-    blocked, cell = world.arena.blocked, world.arena.cell_m
-    ny, nx = blocked.shape
-    start = np.array([r.start_m for r in world.robots], dtype=float)
-    pos, vel, n = start.copy(), rng.normal(0, 1, start.shape), len(start)
+    cell, nx = world.arena.cell_m, world.arena.shape[1]
     est = ParticleEstimator(world, np.random.default_rng(seed), n_particles=32)
     pm = particle_map(world.arena)
-    for k in range(1500):
-        vel = 0.9 * vel + rng.normal(0, 0.8, vel.shape)
-        cand = pos + vel * DT
-        ix = np.clip((cand[:, 0] / cell).astype(int), 0, nx - 1)
-        iy = np.clip((cand[:, 1] / cell).astype(int), 0, ny - 1)
-        ok = ~blocked[iy, ix]
-        pos = np.where(ok[:, None], cand, pos)
-        vel = np.where(ok[:, None], vel, -vel)
-        if rng.random() < 0.01:
-            pos[rng.integers(n)] = rng.uniform(0, [world.arena.width_m, world.arena.height_m])
-        own = OwnState(pos.copy(), vel.copy())
-        meas = measurements_from(pos, world.sensor, world.arena.sight_edges_m,
-                                 rng.standard_normal((2, n, n)), rng.random((n, n)))
+    for k, (own, meas) in enumerate(wander(world, 1500, np.random.default_rng(seed))):
         if k == 0:
             est.reset(own)
         else:

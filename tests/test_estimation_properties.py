@@ -10,6 +10,7 @@ masses non-negative and summing to one.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from hypothesis import strategies as st
 
 from robopursuit.estimation import GridEstimator, PolarEstimator, RawEstimator, UKFEstimator
 from robopursuit.estimation.ukf import HAVE_NUMBA
-from robopursuit.sensors import OwnState, measurements_from
+from robopursuit.sensors import Measurements, OwnState, measurements_from
 from robopursuit.world import World
 
 SENSOR = st.fixed_dictionaries({
@@ -29,17 +30,18 @@ SENSOR = st.fixed_dictionaries({
 })
 
 
-def _run(world: World, make, steps: int, seed: int, check) -> None:
-    rng = np.random.default_rng(seed)
+def wander(world: World, steps: int, rng: np.random.Generator
+           ) -> Iterator[tuple[OwnState, Measurements]]:
+    """Robots wandering with persistent random velocities, bouncing off blocked cells, and
+    the odd respawn at the start; each step's own states and real-sensor measurements."""
     blocked = world.arena.blocked
     ny, nx = blocked.shape
     cell = world.arena.cell_m
     start = np.array([r.start_m for r in world.robots], dtype=float)
     pos, vel = start.copy(), rng.normal(0, 1, start.shape)
     n = len(pos)
-    est = make(world)
     dt = world.physics.control_dt_s
-    for k in range(steps):
+    for _ in range(steps):
         vel = 0.9 * vel + rng.normal(0, 0.8, vel.shape)
         cand = pos + vel * dt
         ix = np.clip((cand[:, 0] / cell).astype(int), 0, nx - 1)
@@ -54,6 +56,13 @@ def _run(world: World, make, steps: int, seed: int, check) -> None:
         meas = measurements_from(pos, world.sensor, world.arena.sight_edges_m,
                                  rng.standard_normal((2, n, n)), rng.random((n, n)))
         assert np.all(np.abs(meas.bearing_rad[meas.seen]) <= math.pi)
+        yield own, meas
+
+
+def _run(world: World, make, steps: int, seed: int, check) -> None:
+    est = make(world)
+    dt = world.physics.control_dt_s
+    for k, (own, meas) in enumerate(wander(world, steps, np.random.default_rng(seed))):
         if k == 0:
             est.reset(own)
         else:
