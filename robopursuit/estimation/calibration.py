@@ -17,15 +17,16 @@ on those tracks (steps at which a robot was respawned are left out: a teleport i
   sightings of a target by an observer, so the data are the true displacements Δp over
   every such interval of h steps, Δp ~ N(0, h σ² dt² I); the MLE is
   σ̂² = mean over intervals of ‖Δp‖² / (2 h dt²).
-* ``particle`` (`fit_lane_model`) — the targets' choices on entering a cell and their
-  speed. Each time a true track enters a new free cell from a neighbour, the next cell it
-  enters says which move it chose there: straight on, a turn or back. Luce's choice model
-  P(move) = w(class) / Σ over the legal moves of w (w = 1 for straight on) is fitted by
-  maximum likelihood with the MM iteration of Hunter (2004), which increases the
-  likelihood at every step: w_c ← (times c was chosen) / Σ_events n_c / Σ_a n_a w_a, with
-  n_c the legal moves of class c at that event. The speed deficit δ = top speed − ‖v‖
-  follows an AR(1), δ_{k+1} = φ δ_k + e_k with e_k ~ N(0, σ² dt²), fitted in closed form
-  like the UKF's velocity: φ̂ = Σ δ_k δ_{k+1} / Σ δ_k², σ̂² = mean (δ_{k+1} − φ̂ δ_k)² / dt²,
+* ``particle`` (`cell_entry_choices`, `fit_choice_weights`, `fit_speed_model`) — the
+  targets' choices on entering a cell and their speed. Each time a true track enters a new
+  free cell from a neighbour, the next cell it enters says which move it chose there:
+  straight on, a turn or back. Luce's choice model P(move) = w(class) / Σ over the legal
+  moves of w (w = 1 for straight on) is fitted by maximum likelihood with the MM
+  iteration of Hunter (2004), which increases the likelihood at every step:
+  w_c ← (times c was chosen) / Σ_events n_c / Σ_a n_a w_a, with n_c the legal moves of
+  class c at that event. The speed deficit δ = top speed − ‖v‖ follows an AR(1),
+  δ_{k+1} = φ δ_k + e_k with e_k ~ N(0, σ² dt²), fitted in closed form like the UKF's
+  velocity: φ̂ = Σ δ_k δ_{k+1} / Σ δ_k², σ̂² = mean (δ_{k+1} − φ̂ δ_k)² / dt²,
   τ = −dt / ln φ̂.
 """
 

@@ -2,7 +2,7 @@
 
 Each (observer, target) pair holds P weighted particles (``particle_count``); a particle is
 a target as the grid movers are (`controllers.GridMover`): a position, the move it is
-making and the cell in which it chose that move.
+making, the cell in which it chose that move, and its speed.
 
 *Prior* (``particle_prior``): ``"starts"`` puts the particles on the start positions of
 the target's role (every pursuer start for a pursuer, the evader's start for the evader),
@@ -14,12 +14,18 @@ cell and keep it until the next (or re-decide every step while standing). A part
 the same: on entering a cell it picks a legal move with probability proportional to a
 weight for its relation to the current move — 1 for going straight on, ``w_turn`` for a
 turn, ``w_reverse`` for turning back (a choice model in Luce's sense, renormalized over the
-legal moves, so a corridor is followed, a corner is turned and a junction branches). It
-then moves at the target's top speed by the robots' own lane-keeping law
-(`navigation.NavigationGrid.move_velocity_xy`), plus a Gaussian step of
-``particle_sigma_mps``·dt per axis (speed changes, the motor's lag, pushes), and a step
-that would enter a blocked cell keeps the blocked axis. ``w_turn``, ``w_reverse`` and σ
-are fitted by ``robopursuit calibrate`` (`calibration.fit_lane_model`).
+legal moves, so a corridor is followed, a corner is turned and a junction branches; a dead
+end, where every legal move has weight 0, is left by any). It then moves along that move by
+the robots' own lane-keeping law (`navigation.NavigationGrid.move_velocity_xy`) at its own
+speed v ≤ the target's top speed v_max, whose deficit follows an AR(1):
+v_max − v' = φ (v_max − v) + σ·dt·ε, φ = exp(−dt/τ), clipped to [0, v_max] (robots drive
+at top speed, slowed by turns, the motor's lag and each other). A step that would enter a
+blocked cell keeps the blocked axis. The choice weights and τ, σ
+(``particle_turn_weight``, ``particle_reverse_weight``, ``particle_speed_tau_s``,
+``particle_speed_sigma_mps2``) are fitted by ``robopursuit calibrate``
+(`calibration.cell_entry_choices`, `fit_choice_weights`, `fit_speed_model`). ε is the
+centred sum of two uniforms scaled to unit variance (`draws_reference`): one raw 64-bit
+word of the generator per particle and step gives the choice, the jump (below) and ε.
 
 *Update with a measurement*: the sensor model of `sensors` at each particle — range
 N(z_d; d, σ_d(d)²) with σ_d(d) = range_sigma_m + range_sigma_per_m·d, wrapped bearing
@@ -46,9 +52,9 @@ free cell (``particle_jump_prob``), so mass stays where nobody has looked.
 
 Randomness comes only from the estimator's generator, in draws of fixed shape per step
 (the restarts draw extra only for the pairs that restart). `ParticleEstimator` runs all
-pairs through compiled kernels; `predict_pair_reference` / `weigh_pair_reference` /
-`resample_pair_reference` are the plain per-pair versions that tests hold the kernels to
-with the same draws.
+pairs through compiled kernels; `predict_pair_reference`, `weigh_pair_reference`,
+`resample_pair_reference` and `restart_pair_reference` are the plain per-pair versions
+that tests hold the kernels to with the same draws.
 """
 
 from __future__ import annotations
