@@ -409,3 +409,15 @@ def test_a_target_missed_where_it_was_believed_is_looked_for_everywhere(worlds) 
     est.update(own, Measurements(nan, nan, nan, 0.05, status))
     near = np.hypot(est.x[t] - spot[0], est.y[t] - spot[1]) < 1.0
     assert est.w[t][near].sum() < 0.05 and len(np.unique(est.x[t])) > 5
+
+
+def test_a_bad_particle_key_stops_the_cli_with_status_2(tmp_path, capsys) -> None:
+    from robopursuit.cli import main
+    from tests.test_world import GOOD_MAP
+
+    path = tmp_path / "bad.toml"
+    path.write_text(GOOD_MAP + "[estimation]\nparticle_jump_prob = 0.9\n")
+    assert main(["estimate", str(path), "--episodes", "1", "--estimator", "particle"]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "[estimation] particle_jump_prob" in err
+    assert "Traceback" not in err

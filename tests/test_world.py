@@ -136,6 +136,10 @@ BAD_FILES = [
     ("not a table", "sensor = 3\n" + GOOD_MAP, r"\[sensor\]: expected a table"),
     ("nan", GOOD_MAP + "[sensor]\nrange_sigma_m = nan\n", r"\[sensor\] range_sigma_m"),
     ("point of wrong length", GOOD_MAP + "pellets = [[1, 2, 3]]\n", r"\[arena\] pellets"),
+    ("too few particles", GOOD_MAP + "[estimation]\nparticle_count = 4\n",
+     r"\[estimation\] particle_count: expected an integer in \[8, 65536\]"),
+    ("unknown particle prior", GOOD_MAP + "[estimation]\nparticle_prior = 'nowhere'\n",
+     r"\[estimation\] particle_prior: expected one of 'starts', 'free'"),
 ]
 
 
