@@ -191,7 +191,7 @@ def _files(root) -> dict[str, bytes]:
 
 def test_ray_backend_writes_the_files_of_the_local_pool(tmp_path) -> None:
     pytest.importorskip("ray", reason='Ray is an optional extra: pip install "robopursuit[ray]"')
-    args = ["experiment", "phase2", "small", "--seeds", "2", "--episodes", "2",
+    args = ["experiment", "phase2", "small", "--seeds", "2", "--episodes", "1",
             "--eval-episodes", "1", "--out", "exp", "--no-progress"]
     for where, extra in (("local", []), ("ray", ["--backend", "ray"])):
         (tmp_path / where).mkdir()

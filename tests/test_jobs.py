@@ -73,9 +73,10 @@ def test_finished_jobs_are_not_run_again(tmp_path: Path) -> None:
     calls = tmp_path / "calls"
     jobs = jobs_for(calls, 4)
     store = ResultStore(tmp_path / "jobs")
-    run_jobs(jobs[:2], record_call, workers=2, store=store, progress=False)
+    # (in this process: what is skipped does not depend on the backend)
+    run_jobs(jobs[:2], record_call, workers=1, store=store, progress=False)
     assert json.loads(store.path("j1").read_text()) == {"seed": 1, "pair": [1, 0.1]}
-    resumed = run_jobs(jobs, record_call, workers=2, store=store, progress=False)
+    resumed = run_jobs(jobs, record_call, workers=1, store=store, progress=False)
     assert sorted(p.name.split("-")[0] for p in calls.iterdir()) == ["0", "1", "2", "3"]
     assert resumed == [normalized(record_call(j.config, j.seed)) for j in jobs]
 
