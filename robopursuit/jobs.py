@@ -9,8 +9,9 @@ without redoing finished jobs, and a job's files are written on this machine, no
 node that ran it.
 
 Interrupts (STYLE rule 18). Ctrl-C reaches the whole process group: this process, the
-pool's workers and the processes of a local Ray instance. Workers and Ray's processes are
-started with SIGINT blocked, so they never print a traceback of their own; this process
+pool's workers and the processes of a local Ray instance. Pool workers are started with
+SIGINT ignored and Ray's processes with it blocked, so they never print a traceback of
+their own; this process
 then stops them (pool workers: SIGTERM, SIGKILL after `STOP_TIMEOUT_S`; Ray tasks:
 ``ray.cancel(force=True)``, then the local instance is shut down) and raises
 `KeyboardInterrupt`. A second Ctrl-C during that clean-up is held until it is done, and
@@ -260,10 +261,10 @@ def run_jobs(jobs: Sequence[Job], fn: JobFn, *, backend: str = "local", workers:
 def deferred_interrupts() -> Iterator[None]:
     """Hold Ctrl-C until the block ends, then raise `KeyboardInterrupt`.
 
-    Processes started inside the block inherit SIGINT blocked (the signal mask survives
-    fork and exec), so a Ctrl-C to the process group does not reach them: this process
-    stops them itself. Outside the main thread this does nothing (signals are the main
-    thread's).
+    Outside the main thread this does nothing (signals are the main thread's). A process
+    started inside the block does *not* inherit the blocked SIGINT (multiprocessing's
+    spawn starts its children with an empty signal mask): start it under
+    `ignoring_interrupts` so that a Ctrl-C to the process group cannot reach it.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -278,6 +279,23 @@ def deferred_interrupts() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
         if caught:
             raise KeyboardInterrupt
+
+
+@contextmanager
+def ignoring_interrupts() -> Iterator[None]:
+    """SIGINT ignored for the block: processes started in it inherit the ignored
+    disposition (it survives fork and exec, unlike the signal mask), so a Ctrl-C to the
+    process group cannot interrupt their interpreter's start-up with a traceback of its
+    own; this process stops them itself. Keep the block short: a Ctrl-C during it is
+    lost. Outside the main thread this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 # -- the job call, shared by every backend --------------------------------------------------
@@ -350,7 +368,8 @@ def _run_pool(jobs: Sequence[Job], fn: JobFn, workers: int,
                 parent, child = ctx.Pipe()
                 process = ctx.Process(target=_worker_main, args=(child, fn, os.getpid()),
                                       daemon=True)
-                process.start()
+                with ignoring_interrupts():
+                    process.start()
                 child.close()
                 pool.append(_Worker(process, parent))
         for worker in pool:
