@@ -9,6 +9,11 @@ One control step, in order (DESIGN.md §1):
 4. sensors measure; 5. estimators predict and update the beliefs;
 6. learners get their reward and the observation it led to.
 
+Every step's `Beliefs` carries `Beliefs.age_s`, kept here rather than in the estimators so
+that it means the same whatever the estimator: seconds since observer i last measured
+target j (``inf`` until a first measurement, and again from a respawn on, until it is
+measured where it reappeared).
+
 Randomness: one `numpy.random.SeedSequence(seed)` per episode, spawned into independent
 streams for the sensors, the estimator and each robot's controller, so the same world and
 seed give the same episode bit for bit.
@@ -38,6 +43,29 @@ from robopursuit.world import World, WorldError, load_world
 
 # Order of the per-episode random streams spawned from the episode's seed.
 _SENSOR_STREAM, _ESTIMATOR_STREAM, _CONTROLLER_STREAMS = 0, 1, 2
+
+
+def advance_age(age_s: np.ndarray, dt_s: float, seen: np.ndarray,
+                respawned: tuple[int, ...]) -> np.ndarray:
+    """`Beliefs.age_s` one control step later.
+
+    Args:
+        age_s: (N, N) seconds since observer i last measured target j.
+        dt_s: the step's length.
+        seen: (N, N) bool, the pairs measured at this step.
+        respawned: robots teleported back to their start at this step, before the
+            measurement: no earlier measurement describes where they reappeared, so they
+            are as never measured (``inf``) unless measured now.
+
+    Returns:
+        (N, N) a new array (earlier records keep theirs); 0 on the diagonal.
+    """
+    age = age_s + dt_s
+    for p in respawned:
+        age[:, p] = np.inf
+    age[seen] = 0.0
+    np.fill_diagonal(age, 0.0)  # a robot knows where it is
+    return age
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,8 +195,11 @@ class Simulation:
         positions, velocities = self.physics.positions_m, self.physics.velocities_mps
         self.own = self.sensor.own_state(positions, velocities)
         measurements = self.sensor.measure(positions)
-        beliefs = self._estimate(self.own, measurements, positions, velocities, predict=False)
         n = self.world.n_robots
+        never = np.full((n, n), np.inf)
+        np.fill_diagonal(never, 0.0)
+        self._age_s = never
+        beliefs = self._estimate(self.own, measurements, positions, velocities, predict=False)
         self._observations = [None] * n
         self.record = StepRecord(
             0, 0.0, positions, velocities, np.zeros((n, 2)), np.full(n, -1), measurements,
@@ -177,15 +208,21 @@ class Simulation:
         return self.record
 
     def _estimate(self, own: OwnState, measurements: Measurements, positions: np.ndarray,
-                  velocities: np.ndarray, predict: bool) -> Beliefs:
+                  velocities: np.ndarray, predict: bool,
+                  respawned: tuple[int, ...] = ()) -> Beliefs:
         if self._estimator is None:
             return truth_beliefs(positions, velocities)
         if predict:
             self._estimator.predict(own, self.world.physics.control_dt_s)
+            self._age_s = advance_age(self._age_s, self.world.physics.control_dt_s,
+                                      measurements.seen, respawned)
         else:
             self._estimator.reset(own)
+            self._age_s = advance_age(self._age_s, 0.0, measurements.seen, ())
         self._estimator.update(own, measurements)
-        return self._estimator.beliefs()
+        return self._estimator.beliefs().with_age(self._age_s)
+
+    _age_s: np.ndarray
 
     def observation(self, index: int) -> Observation:
         """What robot `index` knows now (its controller's input).
@@ -266,7 +303,8 @@ class Simulation:
         positions, velocities = self.physics.positions_m, self.physics.velocities_mps
         self.own = self.sensor.own_state(positions, velocities)
         measurements = self.sensor.measure(positions)
-        beliefs = self._estimate(self.own, measurements, positions, velocities, predict=True)
+        beliefs = self._estimate(self.own, measurements, positions, velocities, predict=True,
+                                 respawned=outcome.events.pursuers_eaten)
         rewards = outcome.rewards(self.roles)
         self._truth_cache = None
         self._speeds = self.game.max_speeds_mps().tolist()

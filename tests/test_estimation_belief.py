@@ -14,6 +14,7 @@ from robopursuit.estimation.probability import (
     gaussian_prob_nearer,
     gaussian_prob_within,
 )
+from robopursuit.sensors import OwnState
 
 
 def _rotated(l1: float, l2: float, angle: float) -> np.ndarray:
@@ -172,3 +173,64 @@ def test_point_estimate_is_the_mean_of_a_gaussian_and_the_mode_of_a_grid_belief(
     np.testing.assert_array_equal(grid.point_m[0, 1], [5.5 * cell, 3.5 * cell])
     np.testing.assert_array_equal(grid.point_m[1, 0], [1.5 * cell, 2.5 * cell])
     np.testing.assert_array_equal(grid.point_m[[0, 1], [0, 1]], mean[[0, 1], [0, 1]])
+
+
+def test_age_counts_time_since_the_last_measurement_and_a_respawn_forgets() -> None:
+    from robopursuit.simulation import advance_age
+
+    never = np.full((3, 3), np.inf)
+    np.fill_diagonal(never, 0.0)
+    seen = np.zeros((3, 3), bool)
+    seen[0, 1] = seen[2, 1] = True
+    age = advance_age(never, 0.0, seen, ())  # reset: only what is measured is known
+    assert age[0, 1] == 0.0 and age[0, 2] == np.inf and (np.diag(age) == 0).all()
+    later = age
+    for _ in range(3):
+        later = advance_age(later, 0.1, np.zeros((3, 3), bool), ())
+    assert later[0, 1] == pytest.approx(0.3) and later[1, 0] == np.inf
+    assert age[0, 1] == 0.0  # a new array: earlier beliefs keep their age
+    assert (np.diag(later) == 0).all()
+    seen_again = np.zeros((3, 3), bool)
+    seen_again[2, 1] = True
+    respawned = advance_age(later, 0.1, seen_again, (1,))
+    # Target 1 respawned: observer 0's old measurement no longer describes it; observer 2
+    # measured it where it reappeared.
+    assert respawned[0, 1] == np.inf and respawned[2, 1] == 0.0 and respawned[1, 1] == 0.0
+
+
+def test_every_estimator_carries_the_age_of_its_measurements(small) -> None:
+    from robopursuit.simulation import Simulation
+
+    dt = small.physics.control_dt_s
+    diag = np.eye(small.n_robots, dtype=bool)
+    respawns = 0
+    for name in ("raw", "polar", "ukf", "grid", "truth"):
+        sim = Simulation(small, seed=8, estimator=name)
+        rec = sim.reset(8)
+        if name == "truth":
+            assert (rec.beliefs.age_s == 0).all()  # the truth is never stale
+            continue
+        seen = rec.measurements.seen
+        assert (rec.beliefs.age_s[seen | diag] == 0).all()
+        assert (rec.beliefs.age_s[~seen & ~diag] == np.inf).all()
+        for _ in range(80):  # with ukf beliefs, pursuer 0 is eaten at step 60
+            before = rec.beliefs.age_s
+            rec = sim.step()
+            age, seen = rec.beliefs.age_s, rec.measurements.seen
+            assert (age[seen | diag] == 0).all(), name
+            gone = np.zeros_like(seen)
+            gone[:, list(rec.game.events.pursuers_eaten)] = True
+            respawns += gone.any()
+            assert (age[gone & ~seen & ~diag] == np.inf).all(), name
+            kept = ~seen & ~diag & ~gone
+            np.testing.assert_allclose(age[kept], before[kept] + dt, err_msg=name)
+    assert respawns  # the respawn rule was exercised
+
+
+def test_beliefs_built_without_an_age_are_fresh() -> None:
+    b = Beliefs(np.zeros((2, 2, 2)), np.zeros((2, 2, 2)), np.tile(np.eye(2), (2, 2, 1, 1)))
+    assert b.age_s is None and b.age_of(0, 1) == 0.0
+    aged = b.with_age(np.array([[0.0, 4.0], [np.inf, 0.0]]))
+    assert aged.age_of(0, 1) == 4.0 and aged.age_of(1, 0) == np.inf
+    own = OwnState(np.ones((2, 2)), np.zeros((2, 2)))
+    assert aged.with_self(own).age_of(0, 1) == 4.0

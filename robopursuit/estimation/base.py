@@ -61,7 +61,7 @@ def initial_beliefs(world: World, own: OwnState) -> Beliefs:
 
 
 def truth_beliefs(positions_m: np.ndarray, velocities_mps: np.ndarray) -> Beliefs:
-    """Everyone knows everyone's true state exactly (the `truth` estimator)."""
+    """Everyone knows everyone's true state exactly (the `truth` estimator; never stale)."""
     n = positions_m.shape[0]
     mean = np.empty((n, n, 2))
     mean[:] = positions_m
@@ -69,7 +69,7 @@ def truth_beliefs(positions_m: np.ndarray, velocities_mps: np.ndarray) -> Belief
     vel[:] = velocities_mps
     cov = np.zeros((n, n, 2, 2))
     cov[..., 0, 0] = cov[..., 1, 1] = 1e-12
-    return Beliefs(mean, vel, cov)
+    return Beliefs(mean, vel, cov, age_s=np.zeros((n, n)))
 
 
 def polar_to_cartesian(own_m: np.ndarray, range_m: np.ndarray, bearing_rad: np.ndarray,

@@ -6,7 +6,8 @@ view. Both answer the probability questions that features are built from:
 * ``prob_within``: P(‖target − point‖ < r);
 * ``prob_nearer``: P(target nearer to point a than to point b);
 * ``prob_in_cells``: P(target in a set of grid cells);
-* ``samples``: position samples.
+* ``samples``: position samples;
+* ``age_s``: how stale each belief is (seconds since the observer last measured the target).
 
 The batched forms on `Beliefs` answer for every target of one observer in one call, which
 is how features use them each step. Gaussian beliefs (``raw``, ``polar``, ``ukf``) answer
@@ -18,6 +19,7 @@ episode randomness unless a generator is passed to ``samples``.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -55,6 +57,13 @@ class Beliefs:
         cell_mass: (N, N, ny, nx) grid belief (sums to 1 over [i, j]), or None for Gaussian
             estimators.
         cell_m: cell edge of `cell_mass` (grid origin at (0, 0)).
+        age_s: (N, N) seconds since observer i last measured target j; ``inf`` when it has
+            not measured it since the episode started or since the target respawned (a
+            respawn puts a robot somewhere no earlier measurement describes); 0 on the
+            diagonal. The simulation fills it the same way whatever the estimator (see
+            `Simulation`); truth beliefs are never stale (zeros). None when built without
+            one (a `Beliefs` made outside a simulation): then every belief counts as fresh,
+            so behaviors act on it as on a belief measured just now.
     """
 
     mean_m: np.ndarray
@@ -62,6 +71,7 @@ class Beliefs:
     cov_m2: np.ndarray
     cell_mass: np.ndarray | None = None
     cell_m: float = 1.0
+    age_s: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -95,7 +105,15 @@ class Beliefs:
         mean[idx, idx] = own.position_m
         vel[idx, idx] = own.velocity_mps
         cov[idx, idx] = np.eye(2) * 1e-12
-        return Beliefs(mean, vel, cov, self.cell_mass, self.cell_m)
+        return Beliefs(mean, vel, cov, self.cell_mass, self.cell_m, self.age_s)
+
+    def age_of(self, observer: int, target: int) -> float:
+        """Seconds since `observer` last measured `target` (0 when `age_s` is not kept)."""
+        return 0.0 if self.age_s is None else float(self.age_s[observer, target])
+
+    def with_age(self, age_s: np.ndarray) -> Beliefs:
+        """A copy carrying `age_s` ((N, N) seconds since each pair's last measurement)."""
+        return dataclasses.replace(self, age_s=age_s)
 
     def of(self, observer: int, target: int) -> Belief:
         """One observer's belief about one target."""
