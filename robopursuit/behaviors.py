@@ -36,6 +36,7 @@ act on (no power pellet left, nobody scared, no active pursuer within
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -61,6 +62,9 @@ _CONTACT_PROB = 0.25
 _THREAT_PROB = 0.5
 #: A kept target may cost this factor more than the best one before it is dropped.
 _HYSTERESIS = 1.25
+#: Belief mass spread evenly over the free cells when searching: once every cell the
+#: belief holds has been looked into, what remains is a search of the unseen cells.
+_SEARCH_FLOOR = 1e-3
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,8 @@ class BehaviorContext:
         tables: the shared `MapTables`.
         params: the world's validated ``[behaviors]`` table.
         samples: (S, 2) standard-normal draws for belief → cell distributions.
+        memory: where this robot has looked (shared by its behaviors; `BehaviorSet`
+            updates it at every decision).
     """
 
     world: World
@@ -80,6 +86,7 @@ class BehaviorContext:
     tables: MapTables
     params: dict
     samples: np.ndarray
+    memory: SearchMemory
 
     @property
     def evader(self) -> int:
@@ -95,6 +102,117 @@ class BehaviorContext:
     def mates(self) -> tuple[int, ...]:
         """The other pursuers (empty for the evader)."""
         return tuple(j for j in self.world.pursuer_indices if j != self.index)
+
+
+class SearchMemory:
+    """Where one robot has looked: the last time each free cell was in its line of sight
+    (cell centre to cell centre, within the sensor's range).
+
+    A belief that carries no negative information (a Gaussian one) keeps its mass where
+    the robot has looked and seen nothing; a searcher that remembers where it looked does
+    not go back there. Grid beliefs already drop that mass; the memory changes little for
+    them.
+
+    Args:
+        sight: per free cell, the (K,) int64 free cells in sight of it (`sight_lines`).
+    """
+
+    def __init__(self, sight: list[np.ndarray]) -> None:
+        self.sight = sight
+        self.seen_at_s = np.full(len(sight), -np.inf)
+
+    def reset(self) -> None:
+        """Start of an episode: nothing looked at yet."""
+        self.seen_at_s[:] = -np.inf
+
+    def look(self, cell: int, time_s: float) -> None:
+        """The robot is in `cell` at `time_s`: every cell in its sight is looked into."""
+        self.seen_at_s[self.sight[cell]] = time_s
+
+    def unseen_share(self, since_s: float, now_s: float, memory_s: float) -> np.ndarray:
+        """(F,) in [0, 1]: how much of its belief mass each cell keeps, given that the
+        robot looked into it after `since_s` (the target's last measurement) and saw
+        nothing. 0 for a cell looked into just now, back to 1 after `memory_s` (the
+        target may have come back); 1 for cells not looked into since `since_s`."""
+        seen = self.seen_at_s
+        share = np.minimum((now_s - seen) / memory_s, 1.0)
+        return np.where(seen > since_s, share, 1.0)
+
+
+_SIGHT: weakref.WeakKeyDictionary[MapTables, dict[float, list[np.ndarray]]] = (
+    weakref.WeakKeyDictionary())
+
+
+def sight_lines(tables: MapTables, max_range_m: float) -> list[np.ndarray]:
+    """Per free cell, the free cells in its line of sight within `max_range_m` (straight
+    line between centres); built once per map and range."""
+    by_range = _SIGHT.setdefault(tables, {})
+    lines = by_range.get(max_range_m)
+    if lines is None:
+        centres = tables.nav.free_centres_m
+        near = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
+        sight = tables.visible & (near <= max_range_m)
+        lines = [np.flatnonzero(row) for row in sight]
+        by_range[max_range_m] = lines
+    return lines
+
+
+def mass_per_distance(pooled: np.ndarray, distance_m: np.ndarray, cell_m: float
+                      ) -> np.ndarray:
+    """What heading for each cell is worth to a searcher: the belief mass pooled there
+    per metre of path to it, counting one cell for looking (so a cell at zero distance
+    is finite).
+
+    Args:
+        pooled: (F,) belief mass near each cell.
+        distance_m: (..., F) path distance from the searcher(s) to each cell.
+        cell_m: cell edge.
+
+    Returns:
+        (..., F) pooled / (distance + cell_m).
+    """
+    return pooled / (distance_m + cell_m)
+
+
+def assign_search_goals(mass: np.ndarray, pool: np.ndarray, distance_m: np.ndarray,
+                        cells: Sequence[int], cell_m: float, claim_m: float,
+                        stop_at: int | None = None) -> list[int]:
+    """Spread a team of searchers over a belief: greedy assignment by mass per distance.
+
+    Repeatedly, the (searcher, cell) pair with the most pooled mass per metre of path
+    (`mass_per_distance`) is assigned; the mass within `claim_m` of that cell is then
+    the assigned searcher's, and the others share out what is left. Two searchers thus
+    go for two modes rather than both for the larger one, unless one mode is worth
+    more, even halved, than the other at their distance.
+
+    Args:
+        mass: (F,) belief mass of each free cell (need not sum to 1).
+        pool: (F, F) weights pooling mass into a cell (row c: how much of each cell's
+            mass counts for c; e.g. 1 within a path radius).
+        distance_m: (F, F) path distances between free cells.
+        cells: each searcher's cell.
+        cell_m: cell edge.
+        claim_m: path radius of the mass an assigned goal takes.
+        stop_at: a searcher's position in `cells`: stop once it is assigned.
+
+    Returns:
+        The goal cell of each searcher in `cells` order (-1 for those not assigned,
+        after `stop_at`'s).
+    """
+    left = mass.astype(np.float64, copy=True)
+    goals = [-1] * len(cells)
+    todo = list(range(len(cells)))
+    rows = distance_m[np.asarray(cells, dtype=np.int64)]
+    while todo:
+        worth = mass_per_distance(pool @ left, rows[todo], cell_m)  # (T, F)
+        flat = int(np.argmax(worth))
+        k, goal = todo[flat // worth.shape[1]], flat % worth.shape[1]
+        goals[k] = goal
+        if k == stop_at:
+            break
+        todo.remove(k)
+        left[distance_m[goal] <= claim_m] = 0.0
+    return goals
 
 
 class Behavior(Protocol):
@@ -169,18 +287,60 @@ class _Base:
 # ----------------------------------------------------------------------------------------
 
 
-class Chase(_Base):
-    """Shortest path to the evader's believed cell (`Beliefs.point_m`)."""
+class _Searcher(_Base):
+    """A pursuer behavior that heads for the evader's belief: while the belief is fresh,
+    for its point (`Beliefs.point_m`); once it is stale (`search_after_s`), it searches
+    (`search_target`)."""
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.search_after_s = float(ctx.params["search_after_s"])
+        self.search_radius_m = float(ctx.params["search_radius_m"])
+        self.memory_s = float(ctx.params["search_memory_s"])
+        # Cells within the search radius pool their mass (half a cell of slack: path
+        # distances are whole cells; the table is cached on the map tables).
+        self.pool = self.t.predicates((self.search_radius_m + 0.5 * self.cell_m,))[0]
+
+    def stale(self, obs: Observation) -> bool:
+        """Whether the evader was last measured more than `search_after_s` ago (or never):
+        its belief is then a distribution to search, not a point to head for."""
+        return obs.beliefs.age_of(obs.index, self.ctx.evader) > self.search_after_s
+
+    def search_target(self, obs: Observation, here: int) -> int:
+        """Where to search for the evader: the goal `assign_search_goals` gives me, with
+        my teammates at their believed cells, over the evader's belief as cell masses
+        (less what I have looked into since its last measurement, plus a little mass on
+        every cell, so that a belief searched out leaves a search of what is unseen);
+        then the most probable cell near that goal.
+        """
+        e, ctx = self.ctx.evader, self.ctx
+        w = self.t.cell_weights(obs.beliefs, obs.index, np.array([e], np.int64),
+                                ctx.samples)[0]
+        since = obs.time_s - obs.beliefs.age_of(obs.index, e)
+        mass = (w + _SEARCH_FLOOR / w.size) * ctx.memory.unseen_share(
+            since, obs.time_s, self.memory_s)
+        cells = [here, *(self.believed_cell(obs, j) for j in ctx.mates)]
+        goal = assign_search_goals(mass, self.pool, self.t.distance_m, cells, self.cell_m,
+                                   2 * self.search_radius_m, stop_at=0)[0]
+        near = np.flatnonzero(self.t.distance_m[goal] <= self.search_radius_m)
+        return int(near[np.argmax(mass[near])])
+
+
+class Chase(_Searcher):
+    """Shortest path to the evader's believed cell (`Beliefs.point_m`); stale: search."""
 
     name = "chase"
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        if self.stale(obs):
+            return self.toward(options, self.search_target(obs, here))
         return self.toward(options, self.believed_cell(obs, self.ctx.evader))
 
 
-class Intercept(_Base):
+class Intercept(_Searcher):
     """To the evader's predicted cell: its believed cell carried along its corridor by the
-    estimated velocity for the time I need to reach it (at most `intercept_horizon_s`)."""
+    estimated velocity for the time I need to reach it (at most `intercept_horizon_s`);
+    stale: search."""
 
     name = "intercept"
 
@@ -189,7 +349,9 @@ class Intercept(_Base):
         self.horizon_s = float(ctx.params["intercept_horizon_s"])
 
     def target(self, obs: Observation, here: int) -> int:
-        """The predicted cell of the evader."""
+        """The predicted cell of the evader (where to search for it, when stale)."""
+        if self.stale(obs):
+            return self.search_target(obs, here)
         e_cell = self.believed_cell(obs, self.ctx.evader)
         vx, vy = obs.beliefs.velocity_mps[obs.index, self.ctx.evader].tolist()
         speed = math.hypot(vx, vy)
@@ -204,10 +366,11 @@ class Intercept(_Base):
         return self.toward(options, self.target(obs, here))
 
 
-class Flank(_Base):
+class Flank(_Searcher):
     """To the ring of cells `flank_radius_m` around the evader on the side away from the
     teammate nearest to it (the cells where that teammate's path runs through the
-    evader); there already, close to the evader, or alone, it chases."""
+    evader); there already, close to the evader, or alone, it chases; stale: search (the
+    search spreads the team by itself)."""
 
     name = "flank"
 
@@ -216,6 +379,8 @@ class Flank(_Base):
         self.radius_m = float(ctx.params["flank_radius_m"])
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        if self.stale(obs):
+            return self.toward(options, self.search_target(obs, here))
         e_cell = self.believed_cell(obs, self.ctx.evader)
         target = e_cell
         mates = self.ctx.mates
@@ -234,10 +399,11 @@ class Flank(_Base):
         return self.toward(options, target)
 
 
-class CutOff(_Base):
+class CutOff(_Searcher):
     """To the junction or remaining pellet ahead of the evader (its estimated heading
     shortens the path to it; between one cell and `cutoff_range_m` away) where I arrive
-    with the largest lead over the evader; chases when the evader seems to stand still."""
+    with the largest lead over the evader; chases when the evader seems to stand still;
+    stale: search."""
 
     name = "cut-off"
 
@@ -247,7 +413,9 @@ class CutOff(_Base):
         self._pellet_mask = np.zeros(self.t.n_cells, dtype=bool)
 
     def target(self, obs: Observation, here: int) -> int:
-        """The cell to cut the evader off at."""
+        """The cell to cut the evader off at (where to search for it, when stale)."""
+        if self.stale(obs):
+            return self.search_target(obs, here)
         e_cell = self.believed_cell(obs, self.ctx.evader)
         vx, vy = obs.beliefs.velocity_mps[obs.index, self.ctx.evader].tolist()
         if vx * vx + vy * vy < (0.25 * self.cell_m) ** 2:
@@ -557,8 +725,10 @@ class BehaviorSet:
         self.index = index
         self.nav = navigation
         samples = antithetic_samples(world.params["features"]["samples"])
-        ctx = BehaviorContext(world, navigation, index, map_tables(world, navigation),
-                              dict(world.params["behaviors"]), samples)
+        tables = map_tables(world, navigation)
+        self.memory = SearchMemory(sight_lines(tables, world.sensor.max_range_m))
+        ctx = BehaviorContext(world, navigation, index, tables,
+                              dict(world.params["behaviors"]), samples, self.memory)
         self.behaviors: tuple[Behavior, ...] = tuple(registry[n](ctx) for n in chosen)
         self.hold_steps = 2 * math.ceil(world.move_time_s / world.physics.control_dt_s)
         self.reset(np.random.default_rng(0))
@@ -573,6 +743,7 @@ class BehaviorSet:
         self._move = int(Move.STAY)
         self._held = 0
         self._last = -1
+        self.memory.reset()
         for b in self.behaviors:
             b.reset()
 
@@ -585,6 +756,7 @@ class BehaviorSet:
         if (cell != self._cell or behavior_index != self._last or self._held >= self.hold_steps
                 or self._move == Move.STAY or behavior.every_step):
             self._cell, self._held, self._last = cell, 0, behavior_index
+            self.memory.look(cell, obs.time_s)
             self._move = self._choose(behavior, obs, cell)
         return self._move
 
@@ -600,4 +772,5 @@ class BehaviorSet:
         return best[int(self.rng.random() * len(best))] if len(best) > 1 else best[0]
 
 
-__all__ = ["BEHAVIORS", "Behavior", "BehaviorContext", "BehaviorSet"]
+__all__ = ["BEHAVIORS", "Behavior", "BehaviorContext", "BehaviorSet", "SearchMemory",
+           "assign_search_goals", "mass_per_distance", "sight_lines"]

@@ -243,6 +243,15 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "cutoff_range_m": Param(8.0, "cut-off: farthest junction or pellet ahead of the evader "
                                 "it considers (path metres from the evader)", "float",
                                 0.0, 1e4, True),
+        "search_after_s": Param(1.5, "chase, intercept, flank and cut-off search instead "
+                                "when the evader was last measured longer ago than this",
+                                "float", 0.0, 1e4),
+        "search_radius_m": Param(2.0, "search: path radius over which belief mass is pooled "
+                                 "into one goal (and twice it: what a teammate heading "
+                                 "there claims)", "float", 0.0, 1e4, True),
+        "search_memory_s": Param(10.0, "search: a cell the robot has looked into counts as "
+                                 "empty, regaining its belief mass over this long",
+                                 "float", 0.0, 1e4, True),
         "danger_weight": Param(10.0, "collect-safe: a pellet's path cost is multiplied by "
                                "1 + danger_weight · P(a pursuer gets there first)", "float",
                                0.0, 1e6),

@@ -206,3 +206,120 @@ map = """
     near = Observation(e, "evader", pos[e], np.zeros(2), truth_beliefs(pos, np.zeros((n, 2))),
                        obs.pellets_left, obs.power_left, scared, 2.0, 0.0)
     assert bs.command(1, near) == Move.EAST
+
+
+# ----------------------------------------------------------------------------------------
+# Searching a spread or stale belief
+# ----------------------------------------------------------------------------------------
+
+
+def _line_distances(n: int) -> np.ndarray:
+    cells = np.arange(n, dtype=float)
+    return np.abs(cells[:, None] - cells[None, :])
+
+
+def test_search_goes_for_the_most_mass_per_metre_of_path() -> None:
+    from robopursuit.behaviors import assign_search_goals, mass_per_distance
+
+    d = _line_distances(12)  # a corridor of 1 m cells, the searcher in cell 0
+    pool = np.eye(12)  # no pooling: each cell's own mass
+    mass = np.zeros(12)
+    mass[2], mass[10] = 0.3, 0.7
+    # 0.3 / (2 + 1) = 0.100 beats 0.7 / (10 + 1) = 0.064: the nearer, smaller mode.
+    np.testing.assert_allclose(mass_per_distance(mass, d[0], 1.0)[[2, 10]], [0.1, 0.7 / 11])
+    assert assign_search_goals(mass, pool, d, [0], 1.0, 1.0) == [2]
+    mass[2], mass[10] = 0.2, 0.8
+    # 0.2 / 3 = 0.067 loses to 0.8 / 11 = 0.073: the larger mode is worth the walk.
+    assert assign_search_goals(mass, pool, d, [0], 1.0, 1.0) == [10]
+
+
+def test_two_searchers_split_over_two_modes() -> None:
+    from robopursuit.behaviors import assign_search_goals
+
+    d = _line_distances(21)
+    pool = np.eye(21)
+    mass = np.zeros(21)
+    mass[0], mass[20] = 0.6, 0.4
+    # Alone, each of the searchers in cells 5 and 6 would go for the larger western mode.
+    assert assign_search_goals(mass, pool, d, [5], 1.0, 2.0) == [0]
+    assert assign_search_goals(mass, pool, d, [6], 1.0, 2.0) == [0]
+    # Together, the one nearer to it takes it, and the other the eastern one.
+    assert assign_search_goals(mass, pool, d, [6, 5], 1.0, 2.0) == [20, 0]
+    assert assign_search_goals(mass, pool, d, [6, 5], 1.0, 2.0, stop_at=1) == [-1, 0]
+
+
+def _shafts_world():
+    # Two dead-end shafts out of sight of the corridor where the pursuers start.
+    return parse_world('''
+[arena]
+map = """
+%%%%%%%%%%%%%%%
+%.%%%%%%%%%%%.%
+%.%%%%%%%%%%%.%
+%.....GG..P...%
+%%%%%%%%%%%%%%%
+"""
+''')
+
+
+def test_pursuers_search_two_modes_of_a_stale_belief_apart() -> None:
+    """The evader was last seen long ago; it is believed at the top of one of the two
+    shafts, a little more likely the western one. Both pursuers would go west alone; the
+    team splits: the western pursuer goes west, the eastern one east."""
+    from robopursuit.estimation import Beliefs
+
+    world = _shafts_world()
+    nav = NavigationGrid(world.arena)
+    west, east = world.pursuer_indices
+    e = world.evader_index
+    pos = np.array([r.start_m for r in world.robots], dtype=float)
+    n, (ny, nx), cell = world.n_robots, world.arena.shape, world.arena.cell_m
+    mass = np.zeros((n, n, ny, nx))
+    for i in range(n):
+        for j in range(n):
+            mass[i, j, int(pos[j, 1] / cell), int(pos[j, 0] / cell)] = 1.0
+    top = ny - 2  # the shafts' top row (row 0 is the bottom wall)
+    for p in (west, east):
+        mass[p, e] = 0.0
+        mass[p, e, top, 1], mass[p, e, top, 13] = 0.6, 0.4
+    age = np.where(np.eye(n, dtype=bool), 0.0, 30.0)
+    beliefs = Beliefs(np.broadcast_to(pos, (n, n, 2)).copy(), np.zeros((n, n, 2)),
+                      np.tile(np.eye(2), (n, n, 1, 1)), mass, cell, age)
+
+    def move(p: int, time_s: float = 40.0) -> int:
+        obs = Observation(p, "pursuer", pos[p], np.zeros(2), beliefs,
+                          np.ones(len(world.arena.pellets_m), bool), np.zeros(0, bool),
+                          np.zeros(n), 2.0, time_s)
+        return BehaviorSet(world, nav, p, ["chase"]).command(0, obs)
+
+    assert move(west) == Move.WEST
+    assert move(east) == Move.EAST
+    # Measured just now, the same belief is a point to head for: its mode, west.
+    fresh = Beliefs(beliefs.mean_m, beliefs.velocity_mps, beliefs.cov_m2, mass, cell,
+                    np.zeros((n, n)))
+    beliefs = fresh
+    assert move(east) == Move.WEST
+
+
+@pytest.mark.parametrize("estimator", ["ukf", "polar"])
+def test_a_never_seen_evader_sends_the_team_searching_not_home(worlds, estimator) -> None:
+    """On classic the broad prior of a Gaussian estimator sits at the arena centre, the
+    pursuers' start box. Chasing it as a point keeps them home; searching it leaves."""
+    world = worlds["classic"]
+    nav = NavigationGrid(world.arena)
+    starts = np.array([world.robots[p].start_m for p in world.pursuer_indices])
+    ctrls = {i: BehaviorController(ControllerContext(world, nav, i), "chase")
+             for i in world.pursuer_indices}
+    sim = Simulation(world, estimator=estimator, controllers=ctrls)
+    rec = sim.reset(0)
+    e, pursuers = world.evader_index, list(world.pursuer_indices)
+    assert np.isinf(rec.beliefs.age_s[pursuers, e]).all()
+    farthest = 0.0
+    while rec.time_s < 15.0 and not rec.done:
+        rec = sim.step()
+        if rec.measurements.seen[pursuers, e].any():
+            break
+        farthest = max(farthest, float(np.linalg.norm(
+            rec.positions_m[pursuers] - starts, axis=1).max()))
+    assert rec.measurements.seen[pursuers, e].any() or rec.done  # found within 15 s
+    assert farthest > 3.0  # ... after leaving the start box (2 m wide)
