@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from robopursuit.controllers import Command, Observation
 from robopursuit.features import MapTables, antithetic_samples, heading_move, map_tables
@@ -155,6 +156,27 @@ def sight_lines(tables: MapTables, max_range_m: float) -> list[np.ndarray]:
         lines = [np.flatnonzero(row) for row in sight]
         by_range[max_range_m] = lines
     return lines
+
+
+_POOL: weakref.WeakKeyDictionary[MapTables, dict[float, tuple[np.ndarray, ...]]] = (
+    weakref.WeakKeyDictionary())
+
+
+def pool_table(tables: MapTables, radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which cells pool their belief mass into each cell: those within `radius_m` of path.
+
+    Returns:
+        (F, F) float64 0/1 table (for matrix products), and its CSR rows (indptr (F + 1,),
+        indices) for kernels; built once per map and radius.
+    """
+    by_radius = _POOL.setdefault(tables, {})
+    pool = by_radius.get(radius_m)
+    if pool is None:
+        table = (tables.distance_m < radius_m).astype(np.float64)
+        ptr = np.concatenate([[0], np.cumsum((table != 0).sum(axis=1))]).astype(np.int64)
+        pool = (table, ptr, np.nonzero(table)[1].astype(np.int64))
+        by_radius[radius_m] = pool
+    return pool  # type: ignore[return-value]
 
 
 def mass_per_distance(pooled: np.ndarray, distance_m: np.ndarray, cell_m: float
@@ -298,8 +320,10 @@ class _Searcher(_Base):
         self.search_radius_m = float(ctx.params["search_radius_m"])
         self.memory_s = float(ctx.params["search_memory_s"])
         # Cells within the search radius pool their mass (half a cell of slack: path
-        # distances are whole cells; the table is cached on the map tables).
-        self.pool = self.t.predicates((self.search_radius_m + 0.5 * self.cell_m,))[0]
+        # distances are whole cells); dense for the reference, CSR rows for the kernel.
+        self.pool, self.pool_ptr, self.pool_cells = pool_table(
+            self.t, self.search_radius_m + 0.5 * self.cell_m)
+        self._evader = np.array([ctx.evader], dtype=np.int64)
 
     def stale(self, obs: Observation) -> bool:
         """Whether the evader was last measured more than `search_after_s` ago (or never):
@@ -309,21 +333,87 @@ class _Searcher(_Base):
     def search_target(self, obs: Observation, here: int) -> int:
         """Where to search for the evader: the goal `assign_search_goals` gives me, with
         my teammates at their believed cells, over the evader's belief as cell masses
-        (less what I have looked into since its last measurement, plus a little mass on
-        every cell, so that a belief searched out leaves a search of what is unseen);
-        then the most probable cell near that goal.
+        (less what I have looked into since its last measurement, `unseen_share`, plus a
+        little mass on every cell, so that a belief searched out leaves a search of what
+        is unseen); then the most probable cell within `search_radius_m` of that goal.
+
+        One compiled kernel; `search_target_reference` is the NumPy formulation that
+        tests hold it to.
         """
-        e, ctx = self.ctx.evader, self.ctx
-        w = self.t.cell_weights(obs.beliefs, obs.index, np.array([e], np.int64),
-                                ctx.samples)[0]
-        since = obs.time_s - obs.beliefs.age_of(obs.index, e)
-        mass = (w + _SEARCH_FLOOR / w.size) * ctx.memory.unseen_share(
+        w, since, cells = self._search_inputs(obs, here)
+        return int(_search_kernel(
+            w, self.ctx.memory.seen_at_s, since, obs.time_s, self.memory_s,
+            _SEARCH_FLOOR / w.size, self.pool_ptr, self.pool_cells, self.t.distance_m,
+            cells, self.cell_m, 2 * self.search_radius_m, self.search_radius_m))
+
+    def search_target_reference(self, obs: Observation, here: int) -> int:
+        """`search_target` in NumPy, from the public pieces."""
+        w, since, cells = self._search_inputs(obs, here)
+        mass = (w + _SEARCH_FLOOR / w.size) * self.ctx.memory.unseen_share(
             since, obs.time_s, self.memory_s)
-        cells = [here, *(self.believed_cell(obs, j) for j in ctx.mates)]
-        goal = assign_search_goals(mass, self.pool, self.t.distance_m, cells, self.cell_m,
-                                   2 * self.search_radius_m, stop_at=0)[0]
+        goal = assign_search_goals(mass, self.pool, self.t.distance_m, cells.tolist(),
+                                   self.cell_m, 2 * self.search_radius_m, stop_at=0)[0]
         near = np.flatnonzero(self.t.distance_m[goal] <= self.search_radius_m)
         return int(near[np.argmax(mass[near])])
+
+    def _search_inputs(self, obs: Observation, here: int
+                       ) -> tuple[np.ndarray, float, np.ndarray]:
+        """The evader's belief as (F,) cell weights, the time of its last measurement, and
+        the searchers' cells (mine first)."""
+        e = self.ctx.evader
+        w = self.t.cell_weights(obs.beliefs, obs.index, self._evader, self.ctx.samples)[0]
+        since = obs.time_s - obs.beliefs.age_of(obs.index, e)
+        cells = np.array([here, *(self.believed_cell(obs, j) for j in self.ctx.mates)],
+                         dtype=np.int64)
+        return w, since, cells
+
+
+@njit(cache=True)
+def _search_kernel(w: np.ndarray, seen_at_s: np.ndarray, since_s: float, now_s: float,
+                   memory_s: float, floor: float, pool_ptr: np.ndarray,
+                   pool_cells: np.ndarray, distance_m: np.ndarray, cells: np.ndarray,
+                   cell_m: float, claim_m: float, radius_m: float) -> int:
+    """`_Searcher.search_target_reference` compiled: the same steps, the pooled sums
+    accumulated cell by cell (CSR rows of the pool) instead of by a matrix product."""
+    n = w.shape[0]
+    mass = np.empty(n)
+    for c in range(n):
+        share = 1.0
+        if seen_at_s[c] > since_s:
+            share = min((now_s - seen_at_s[c]) / memory_s, 1.0)
+        mass[c] = (w[c] + floor) * share
+    left = mass.copy()
+    pooled = np.empty(n)
+    todo = np.ones(cells.shape[0], dtype=np.bool_)
+    goal = 0
+    for _ in range(cells.shape[0]):
+        for c in range(n):
+            acc = 0.0
+            for k in range(pool_ptr[c], pool_ptr[c + 1]):
+                acc += left[pool_cells[k]]
+            pooled[c] = acc
+        best, best_k, goal = -1.0, -1, 0
+        for k in range(cells.shape[0]):
+            if not todo[k]:
+                continue
+            row = distance_m[cells[k]]
+            for c in range(n):
+                v = pooled[c] / (row[c] + cell_m)
+                if v > best:
+                    best, best_k, goal = v, k, c
+        if best_k == 0:
+            break
+        todo[best_k] = False
+        row = distance_m[goal]
+        for c in range(n):
+            if row[c] <= claim_m:
+                left[c] = 0.0
+    row = distance_m[goal]
+    target, top = goal, -1.0
+    for c in range(n):
+        if row[c] <= radius_m and mass[c] > top:
+            target, top = c, mass[c]
+    return target
 
 
 class Chase(_Searcher):
@@ -773,4 +863,4 @@ class BehaviorSet:
 
 
 __all__ = ["BEHAVIORS", "Behavior", "BehaviorContext", "BehaviorSet", "SearchMemory",
-           "assign_search_goals", "mass_per_distance", "sight_lines"]
+           "assign_search_goals", "mass_per_distance", "pool_table", "sight_lines"]

@@ -9,7 +9,7 @@ import pytest
 
 from robopursuit.behaviors import BEHAVIORS, BehaviorSet
 from robopursuit.controllers import ControllerContext, Observation
-from robopursuit.estimation import truth_beliefs
+from robopursuit.estimation import Beliefs, truth_beliefs
 from robopursuit.learning import BehaviorController
 from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.simulation import Simulation
@@ -118,8 +118,6 @@ def test_behaviors_steer_by_the_mode_of_a_bimodal_grid_belief() -> None:
     """The evader is believed in one of two dead ends, a little more likely the western
     one. The belief's mean lies east of the pursuer, between the modes, where the evader
     is believed not to be; chase heads west, for the more probable end."""
-    from robopursuit.estimation import Beliefs
-
     world = _line_world()
     nav = NavigationGrid(world.arena)
     p, e = world.pursuer_indices[0], world.evader_index  # p: the western G, at x cell 4
@@ -266,8 +264,6 @@ def test_pursuers_search_two_modes_of_a_stale_belief_apart() -> None:
     """The evader was last seen long ago; it is believed at the top of one of the two
     shafts, a little more likely the western one. Both pursuers would go west alone; the
     team splits: the western pursuer goes west, the eastern one east."""
-    from robopursuit.estimation import Beliefs
-
     world = _shafts_world()
     nav = NavigationGrid(world.arena)
     west, east = world.pursuer_indices
@@ -323,3 +319,27 @@ def test_a_never_seen_evader_sends_the_team_searching_not_home(worlds, estimator
             rec.positions_m[pursuers] - starts, axis=1).max()))
     assert rec.measurements.seen[pursuers, e].any() or rec.done  # found within 15 s
     assert farthest > 3.0  # ... after leaving the start box (2 m wide)
+
+
+@pytest.mark.parametrize("name", ["small", "classic", "corridors"])
+def test_search_kernel_matches_its_numpy_reference(worlds, name) -> None:
+    world = worlds[name]
+    nav = NavigationGrid(world.arena)
+    rng = np.random.default_rng(11)
+    p = world.pursuer_indices[0]
+    bs = BehaviorSet(world, nav, p, ["chase"])
+    chase = bs.behaviors[0]
+    for trial in range(30):
+        obs = _obs(world, nav, rng, p)
+        n = world.n_robots
+        cov = np.tile(np.eye(2) * rng.uniform(0.1, 30.0), (n, n, 1, 1))
+        age = np.where(np.eye(n, dtype=bool), 0.0, rng.uniform(0.0, 20.0))
+        b = obs.beliefs
+        beliefs = Beliefs(b.mean_m, b.velocity_mps, cov, age_s=age)
+        obs = Observation(p, "pursuer", obs.position_m, obs.velocity_mps, beliefs,
+                          obs.pellets_left, obs.power_left, obs.scared_s, 2.0, 20.0)
+        bs.memory.reset()
+        for cell in rng.choice(nav.n_free, size=trial % 6, replace=False):
+            bs.memory.look(int(cell), float(rng.uniform(0.0, 20.0)))
+        here = nav.cell_at(*obs.position_m)
+        assert chase.search_target(obs, here) == chase.search_target_reference(obs, here)
