@@ -678,6 +678,33 @@ def _finite(c: Any) -> bool:
     return isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
 
 
+def _check_closed_border(check: _Checker, rows: list[str], width: int) -> None:
+    """Refuse a map that is open at its border.
+
+    Berkeley layouts (and the arcade game) may leave a row open at both ends for a
+    wrap-around tunnel; here the arena's wall would silently close it, so that the map
+    would not mean what it shows. Wrap-around is not implemented (physics, sensing,
+    navigation, estimation and rendering would all have to agree on it), so such a map
+    is an error naming the row.
+    """
+    def fail(row: int, where: str, found: str) -> WorldError:
+        return check.fail("arena", "map", f"row {row} is open at the {where} border ({found} "
+                          "where a wall '%' must be): wrap-around tunnels are not supported; "
+                          "close the map's border with '%'")
+
+    for i, r in enumerate(rows):
+        if i in (0, len(rows) - 1) and set(r.ljust(width)) != {"%"}:
+            col = next(k for k, ch in enumerate(r.ljust(width)) if ch != "%")
+            side = "northern" if i == 0 else "southern"
+            raise fail(i + 1, side, f"{r.ljust(width)[col]!r} in column {col + 1}")
+        if not r.startswith("%"):
+            raise fail(i + 1, "western", f"{r[:1]!r} in column 1")
+        if len(r) < width:
+            raise fail(i + 1, "eastern", f"the row ends at column {len(r)} of {width}")
+        if not r.endswith("%"):
+            raise fail(i + 1, "eastern", f"{r[-1]!r} in column {width}")
+
+
 def _build(data: dict[str, Any], source: str, text: str) -> World:
     check = _Checker(data, source, text)
     t = check.tables()
@@ -698,6 +725,7 @@ def _build(data: dict[str, Any], source: str, text: str) -> World:
                 raise check.fail("arena", "map", f"row {i + 1} has {sorted(bad)!r}; the map "
                                  "alphabet is " + ", ".join(f"{k!r} {v}" for k, v in
                                                             MAP_ALPHABET.items()))
+        _check_closed_border(check, rows, width)
         rows = [r.ljust(width) for r in rows]
         ny, nx = len(rows), width
         wall_cells = np.zeros((ny, nx), dtype=bool)

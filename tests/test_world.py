@@ -33,6 +33,25 @@ def test_bundled_worlds_include_the_required_ones(worlds) -> None:
     assert all(w.description for w in worlds.values())
 
 
+def test_warren_is_larger_than_classic_and_the_pursuers_start_out_of_sight(worlds) -> None:
+    from robopursuit.features import map_tables
+    from robopursuit.navigation import NavigationGrid
+
+    warren, classic = worlds["warren"], worlds["classic"]
+    assert warren.arena.width_m * warren.arena.height_m > (
+        classic.arena.width_m * classic.arena.height_m)
+    nav = NavigationGrid(warren.arena)
+    assert np.isfinite(nav.distance_m).all()  # one connected maze
+    tables = map_tables(warren, nav)
+    evader = nav.cell_at(*warren.robots[warren.evader_index].start_m)
+    for p in warren.pursuer_indices:
+        assert not tables.visible[evader, nav.cell_at(*warren.robots[p].start_m)]
+    # A Gaussian prior's mean (the arena's centre) is a corridor, not the pursuers' house.
+    centre = nav.cell_at(warren.arena.width_m / 2, warren.arena.height_m / 2)
+    house = nav.cell_at(*warren.robots[warren.pursuer_indices[0]].start_m)
+    assert nav.distance_m[centre, house] > 5.0
+
+
 def test_classic_lists_every_schema_key_with_its_default() -> None:
     """The reference world documents every parameter; its values are the defaults."""
     data = tomllib.loads(bundled_worlds()["classic"].read_text())
@@ -112,6 +131,17 @@ BAD_FILES = [
      r"\[evader\] start: no evader start"),
     ("two evader starts", '[arena]\nmap = """\n%%%%%%\n%P.GP%\n%%%%%%\n"""\n',
      r"the map has 2"),
+    ("tunnel row", '[arena]\nmap = """\n%%%%%%\n P..G \n%%%%%%\n"""\n',
+     r"\[arena\] map: row 2 is open at the western border \(' ' in column 1 .*wrap-around "
+     r"tunnels are not supported"),
+    ("open east end", '[arena]\nmap = """\n%%%%%%\n%P..G.\n%%%%%%\n"""\n',
+     r"\[arena\] map: row 2 is open at the eastern border \('\.' in column 6"),
+    ("short row", '[arena]\nmap = """\n%%%%%%\n%P.G%\n%%%%%%\n"""\n',
+     r"row 2 is open at the eastern border \(the row ends at column 5 of 6"),
+    ("open top", '[arena]\nmap = """\n%%.%%%\n%P..G%\n%%%%%%\n"""\n',
+     r"row 1 is open at the northern border \('\.' in column 3"),
+    ("open bottom", '[arena]\nmap = """\n%%%%%%\n%P..G%\n%%%% %\n"""\n',
+     r"row 3 is open at the southern border \(' ' in column 5"),
     ("bad map character", '[arena]\nmap = """\n%%%%%\n%P#G%\n%%%%%\n"""\n',
      r"\[arena\] map: row 2 has \['#'\]"),
     ("overlapping starts", "[arena]\nwidth_m = 5.0\nheight_m = 5.0\npellets = [[1, 1]]\n"
