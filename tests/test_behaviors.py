@@ -69,7 +69,7 @@ def _obs(world, nav, rng, index, scared=False):
                        pellets, power, scared_s, world.robots[index].max_speed_mps, 1.0)
 
 
-@pytest.mark.parametrize("name", ["small", "classic", "open", "corridors"])
+@pytest.mark.parametrize("name", ["small", "classic", "open", "corridors", "warren"])
 def test_every_behavior_makes_a_legal_move(worlds, name) -> None:
     world = worlds[name]
     nav = NavigationGrid(world.arena)
