@@ -204,8 +204,7 @@ def assign_search_goals(mass: np.ndarray, pool: np.ndarray, distance_m: np.ndarr
     Repeatedly, the (searcher, cell) pair with the most pooled mass per metre of path
     (`mass_per_distance`) is assigned; the mass within `claim_m` of that cell is then
     the assigned searcher's, and the others share out what is left. Two searchers thus
-    go for two modes rather than both for the larger one, unless one mode is worth
-    more, even halved, than the other at their distance.
+    go for two modes rather than both for the larger one.
 
     Args:
         mass: (F,) belief mass of each free cell (need not sum to 1).
