@@ -21,7 +21,10 @@ the evader will be after the time I need to reach it, from its velocity estimate
 its corridor), ``flank`` (to the side of the evader away from the teammate nearest to
 it), ``cut-off`` (to the junction or pellet ahead of the evader that I reach first
 relative to it), ``patrol`` (a loop over the maze's junctions), ``retreat`` (away from the
-evader, for when scared).
+evader, for when scared). The first four head for the evader's believed cell only while
+the belief is fresh (`Beliefs.age_s` at most ``search_after_s``); a staler one they
+search: `assign_search_goals` over its cell masses, less what the robot has looked into
+since (`SearchMemory`), spreading the team over the belief's modes.
 
 Evader: ``collect`` (nearest pellet by path), ``collect-safe`` (pellet cost weighted by
 the probability that a pursuer gets there first, avoiding cells next to believed
