@@ -280,7 +280,7 @@ def test_pursuers_search_two_modes_of_a_stale_belief_apart() -> None:
         mass[p, e, top, 1], mass[p, e, top, 13] = 0.6, 0.4
     age = np.where(np.eye(n, dtype=bool), 0.0, 30.0)
     beliefs = Beliefs(np.broadcast_to(pos, (n, n, 2)).copy(), np.zeros((n, n, 2)),
-                      np.tile(np.eye(2), (n, n, 1, 1)), mass, cell, age)
+                      np.tile(np.eye(2), (n, n, 1, 1)), mass, cell, age_s=age)
 
     def move(p: int, time_s: float = 40.0) -> int:
         obs = Observation(p, "pursuer", pos[p], np.zeros(2), beliefs,
@@ -292,7 +292,7 @@ def test_pursuers_search_two_modes_of_a_stale_belief_apart() -> None:
     assert move(east) == Move.EAST
     # Measured just now, the same belief is a point to head for: its mode, west.
     fresh = Beliefs(beliefs.mean_m, beliefs.velocity_mps, beliefs.cov_m2, mass, cell,
-                    np.zeros((n, n)))
+                    age_s=np.zeros((n, n)))
     beliefs = fresh
     assert move(east) == Move.WEST
 
