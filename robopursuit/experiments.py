@@ -70,7 +70,7 @@ LEARNERS = {"pursuers": ("pursuer",), "evader": ("evader",), "both": ("pursuer",
 EXPERIMENTS = ("phase1", "phase2", "phase3", "ablation")
 #: Sensor noise multipliers of the ablation.
 ABLATION_NOISE = (1.0, 4.0)
-ABLATION_ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid")
+ABLATION_ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid", "particle")
 #: Episodes a recorded ``train``/``evaluate`` records by default, spread over the run: a
 #: classic episode takes up to ~6 MB, so recording all 400 training episodes would fill
 #: gigabytes, while ~20 (start to end of learning) show how behavior changed.
