@@ -21,7 +21,10 @@ the evader will be after the time I need to reach it, from its velocity estimate
 its corridor), ``flank`` (to the side of the evader away from the teammate nearest to
 it), ``cut-off`` (to the junction or pellet ahead of the evader that I reach first
 relative to it), ``patrol`` (a loop over the maze's junctions), ``retreat`` (away from the
-evader, for when scared).
+evader, for when scared). The first four head for the evader's believed cell only while
+the belief is fresh (`Beliefs.age_s` at most ``search_after_s``); a staler one they
+search: `assign_search_goals` over its cell masses, less what the robot has looked into
+since (`SearchMemory`), spreading the team over the belief's modes.
 
 Evader: ``collect`` (nearest pellet by path), ``collect-safe`` (pellet cost weighted by
 the probability that a pursuer gets there first, avoiding cells next to believed
@@ -37,11 +40,13 @@ which behaviors have something to act on now (the envs' action mask).
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from robopursuit.controllers import Command, Observation
 from robopursuit.features import MapTables, antithetic_samples, heading_move, map_tables
@@ -62,6 +67,9 @@ _CONTACT_PROB = 0.25
 _THREAT_PROB = 0.5
 #: A kept target may cost this factor more than the best one before it is dropped.
 _HYSTERESIS = 1.25
+#: Belief mass spread evenly over the free cells when searching: once every cell the
+#: belief holds has been looked into, what remains is a search of the unseen cells.
+_SEARCH_FLOOR = 1e-3
 
 
 @dataclass(frozen=True)
@@ -73,6 +81,8 @@ class BehaviorContext:
         tables: the shared `MapTables`.
         params: the world's validated ``[behaviors]`` table.
         samples: (S, 2) standard-normal draws for belief → cell distributions.
+        memory: where this robot has looked (shared by its behaviors; `BehaviorSet`
+            updates it at every decision).
     """
 
     world: World
@@ -81,6 +91,7 @@ class BehaviorContext:
     tables: MapTables
     params: dict
     samples: np.ndarray
+    memory: SearchMemory
 
     @property
     def evader(self) -> int:
@@ -96,6 +107,137 @@ class BehaviorContext:
     def mates(self) -> tuple[int, ...]:
         """The other pursuers (empty for the evader)."""
         return tuple(j for j in self.world.pursuer_indices if j != self.index)
+
+
+class SearchMemory:
+    """Where one robot has looked: the last time each free cell was in its line of sight
+    (cell centre to cell centre, within the sensor's range).
+
+    A belief that carries no negative information (a Gaussian one) keeps its mass where
+    the robot has looked and seen nothing; a searcher that remembers where it looked does
+    not go back there. Grid beliefs already drop that mass; the memory changes little for
+    them.
+
+    Args:
+        sight: per free cell, the (K,) int64 free cells in sight of it (`sight_lines`).
+    """
+
+    def __init__(self, sight: list[np.ndarray]) -> None:
+        self.sight = sight
+        self.seen_at_s = np.full(len(sight), -np.inf)
+
+    def reset(self) -> None:
+        """Start of an episode: nothing looked at yet."""
+        self.seen_at_s[:] = -np.inf
+
+    def look(self, cell: int, time_s: float) -> None:
+        """The robot is in `cell` at `time_s`: every cell in its sight is looked into."""
+        self.seen_at_s[self.sight[cell]] = time_s
+
+    def unseen_share(self, since_s: float, now_s: float, memory_s: float) -> np.ndarray:
+        """(F,) in [0, 1]: how much of its belief mass each cell keeps, given that the
+        robot looked into it after `since_s` (the target's last measurement) and saw
+        nothing. 0 for a cell looked into just now, back to 1 after `memory_s` (the
+        target may have come back); 1 for cells not looked into since `since_s`."""
+        seen = self.seen_at_s
+        share = np.minimum((now_s - seen) / memory_s, 1.0)
+        return np.where(seen > since_s, share, 1.0)
+
+
+_SIGHT: weakref.WeakKeyDictionary[MapTables, dict[float, list[np.ndarray]]] = (
+    weakref.WeakKeyDictionary())
+
+
+def sight_lines(tables: MapTables, max_range_m: float) -> list[np.ndarray]:
+    """Per free cell, the free cells in its line of sight within `max_range_m` (straight
+    line between centres); built once per map and range."""
+    by_range = _SIGHT.setdefault(tables, {})
+    lines = by_range.get(max_range_m)
+    if lines is None:
+        centres = tables.nav.free_centres_m
+        near = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
+        sight = tables.visible & (near <= max_range_m)
+        lines = [np.flatnonzero(row) for row in sight]
+        by_range[max_range_m] = lines
+    return lines
+
+
+_POOL: weakref.WeakKeyDictionary[MapTables, dict[float, tuple[np.ndarray, ...]]] = (
+    weakref.WeakKeyDictionary())
+
+
+def pool_table(tables: MapTables, radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which cells pool their belief mass into each cell: those within `radius_m` of path.
+
+    Returns:
+        (F, F) float64 0/1 table (for matrix products), and its CSR rows (indptr (F + 1,),
+        indices) for kernels; built once per map and radius.
+    """
+    by_radius = _POOL.setdefault(tables, {})
+    pool = by_radius.get(radius_m)
+    if pool is None:
+        table = (tables.distance_m < radius_m).astype(np.float64)
+        ptr = np.concatenate([[0], np.cumsum((table != 0).sum(axis=1))]).astype(np.int64)
+        pool = (table, ptr, np.nonzero(table)[1].astype(np.int64))
+        by_radius[radius_m] = pool
+    return pool  # type: ignore[return-value]
+
+
+def mass_per_distance(pooled: np.ndarray, distance_m: np.ndarray, cell_m: float
+                      ) -> np.ndarray:
+    """What heading for each cell is worth to a searcher: the belief mass pooled there
+    per metre of path to it, counting one cell for looking (so a cell at zero distance
+    is finite).
+
+    Args:
+        pooled: (F,) belief mass near each cell.
+        distance_m: (..., F) path distance from the searcher(s) to each cell.
+        cell_m: cell edge.
+
+    Returns:
+        (..., F) pooled / (distance + cell_m).
+    """
+    return pooled / (distance_m + cell_m)
+
+
+def assign_search_goals(mass: np.ndarray, pool: np.ndarray, distance_m: np.ndarray,
+                        cells: Sequence[int], cell_m: float, claim_m: float,
+                        stop_at: int | None = None) -> list[int]:
+    """Spread a team of searchers over a belief: greedy assignment by mass per distance.
+
+    Repeatedly, the (searcher, cell) pair with the most pooled mass per metre of path
+    (`mass_per_distance`) is assigned; the mass within `claim_m` of that cell is then
+    the assigned searcher's, and the others share out what is left. Two searchers thus
+    go for two modes rather than both for the larger one.
+
+    Args:
+        mass: (F,) belief mass of each free cell (need not sum to 1).
+        pool: (F, F) weights pooling mass into a cell (row c: how much of each cell's
+            mass counts for c; e.g. 1 within a path radius).
+        distance_m: (F, F) path distances between free cells.
+        cells: each searcher's cell.
+        cell_m: cell edge.
+        claim_m: path radius of the mass an assigned goal takes.
+        stop_at: a searcher's position in `cells`: stop once it is assigned.
+
+    Returns:
+        The goal cell of each searcher in `cells` order (-1 for those not assigned,
+        after `stop_at`'s).
+    """
+    left = mass.astype(np.float64, copy=True)
+    goals = [-1] * len(cells)
+    todo = list(range(len(cells)))
+    rows = distance_m[np.asarray(cells, dtype=np.int64)]
+    while todo:
+        worth = mass_per_distance(pool @ left, rows[todo], cell_m)  # (T, F)
+        flat = int(np.argmax(worth))
+        k, goal = todo[flat // worth.shape[1]], flat % worth.shape[1]
+        goals[k] = goal
+        if k == stop_at:
+            break
+        todo.remove(k)
+        left[distance_m[goal] <= claim_m] = 0.0
+    return goals
 
 
 class Behavior(Protocol):
@@ -179,18 +321,128 @@ class _Base:
 # ----------------------------------------------------------------------------------------
 
 
-class Chase(_Base):
-    """Shortest path to the evader's believed cell (`Beliefs.point_m`)."""
+class _Searcher(_Base):
+    """A pursuer behavior that heads for the evader's belief: while the belief is fresh,
+    for its point (`Beliefs.point_m`); once it is stale (`search_after_s`), it searches
+    (`search_target`)."""
+
+    def __init__(self, ctx: BehaviorContext) -> None:
+        super().__init__(ctx)
+        self.search_after_s = float(ctx.params["search_after_s"])
+        self.search_radius_m = float(ctx.params["search_radius_m"])
+        self.memory_s = float(ctx.params["search_memory_s"])
+        # Cells within the search radius pool their mass (half a cell of slack: path
+        # distances are whole cells); dense for the reference, CSR rows for the kernel.
+        self.pool, self.pool_ptr, self.pool_cells = pool_table(
+            self.t, self.search_radius_m + 0.5 * self.cell_m)
+        self._evader = np.array([ctx.evader], dtype=np.int64)
+
+    def stale(self, obs: Observation) -> bool:
+        """Whether the evader was last measured more than `search_after_s` ago (or never):
+        its belief is then a distribution to search, not a point to head for."""
+        return obs.beliefs.age_of(obs.index, self.ctx.evader) > self.search_after_s
+
+    def search_target(self, obs: Observation, here: int) -> int:
+        """Where to search for the evader: the goal `assign_search_goals` gives me, with
+        my teammates at their believed cells, over the evader's belief as cell masses
+        (less what I have looked into since its last measurement, `unseen_share`, plus a
+        little mass on every cell, so that a belief searched out leaves a search of what
+        is unseen); then the most probable cell within `search_radius_m` of that goal.
+
+        One compiled kernel; `search_target_reference` is the NumPy formulation that
+        tests hold it to.
+        """
+        w, since, cells = self._search_inputs(obs, here)
+        return int(_search_kernel(
+            w, self.ctx.memory.seen_at_s, since, obs.time_s, self.memory_s,
+            _SEARCH_FLOOR / w.size, self.pool_ptr, self.pool_cells, self.t.distance_m,
+            cells, self.cell_m, 2 * self.search_radius_m, self.search_radius_m))
+
+    def search_target_reference(self, obs: Observation, here: int) -> int:
+        """`search_target` in NumPy, from the public pieces."""
+        w, since, cells = self._search_inputs(obs, here)
+        mass = (w + _SEARCH_FLOOR / w.size) * self.ctx.memory.unseen_share(
+            since, obs.time_s, self.memory_s)
+        goal = assign_search_goals(mass, self.pool, self.t.distance_m, cells.tolist(),
+                                   self.cell_m, 2 * self.search_radius_m, stop_at=0)[0]
+        near = np.flatnonzero(self.t.distance_m[goal] <= self.search_radius_m)
+        return int(near[np.argmax(mass[near])])
+
+    def _search_inputs(self, obs: Observation, here: int
+                       ) -> tuple[np.ndarray, float, np.ndarray]:
+        """The evader's belief as (F,) cell weights, the time of its last measurement, and
+        the searchers' cells (mine first)."""
+        e = self.ctx.evader
+        w = self.t.cell_weights(obs.beliefs, obs.index, self._evader, self.ctx.samples)[0]
+        since = obs.time_s - obs.beliefs.age_of(obs.index, e)
+        cells = np.array([here, *(self.believed_cell(obs, j) for j in self.ctx.mates)],
+                         dtype=np.int64)
+        return w, since, cells
+
+
+@njit(cache=True)
+def _search_kernel(w: np.ndarray, seen_at_s: np.ndarray, since_s: float, now_s: float,
+                   memory_s: float, floor: float, pool_ptr: np.ndarray,
+                   pool_cells: np.ndarray, distance_m: np.ndarray, cells: np.ndarray,
+                   cell_m: float, claim_m: float, radius_m: float) -> int:
+    """`_Searcher.search_target_reference` compiled: the same steps, the pooled sums
+    accumulated cell by cell (CSR rows of the pool) instead of by a matrix product."""
+    n = w.shape[0]
+    mass = np.empty(n)
+    for c in range(n):
+        share = 1.0
+        if seen_at_s[c] > since_s:
+            share = min((now_s - seen_at_s[c]) / memory_s, 1.0)
+        mass[c] = (w[c] + floor) * share
+    left = mass.copy()
+    pooled = np.empty(n)
+    todo = np.ones(cells.shape[0], dtype=np.bool_)
+    goal = 0
+    for _ in range(cells.shape[0]):
+        for c in range(n):
+            acc = 0.0
+            for k in range(pool_ptr[c], pool_ptr[c + 1]):
+                acc += left[pool_cells[k]]
+            pooled[c] = acc
+        best, best_k, goal = -1.0, -1, 0
+        for k in range(cells.shape[0]):
+            if not todo[k]:
+                continue
+            row = distance_m[cells[k]]
+            for c in range(n):
+                v = pooled[c] / (row[c] + cell_m)
+                if v > best:
+                    best, best_k, goal = v, k, c
+        if best_k == 0:
+            break
+        todo[best_k] = False
+        row = distance_m[goal]
+        for c in range(n):
+            if row[c] <= claim_m:
+                left[c] = 0.0
+    row = distance_m[goal]
+    target, top = goal, -1.0
+    for c in range(n):
+        if row[c] <= radius_m and mass[c] > top:
+            target, top = c, mass[c]
+    return target
+
+
+class Chase(_Searcher):
+    """Shortest path to the evader's believed cell (`Beliefs.point_m`); stale: search."""
 
     name = "chase"
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        if self.stale(obs):
+            return self.toward(options, self.search_target(obs, here))
         return self.toward(options, self.believed_cell(obs, self.ctx.evader))
 
 
-class Intercept(_Base):
+class Intercept(_Searcher):
     """To the evader's predicted cell: its believed cell carried along its corridor by the
-    estimated velocity for the time I need to reach it (at most `intercept_horizon_s`)."""
+    estimated velocity for the time I need to reach it (at most `intercept_horizon_s`);
+    stale: search."""
 
     name = "intercept"
 
@@ -199,7 +451,9 @@ class Intercept(_Base):
         self.horizon_s = float(ctx.params["intercept_horizon_s"])
 
     def target(self, obs: Observation, here: int) -> int:
-        """The predicted cell of the evader."""
+        """The predicted cell of the evader (where to search for it, when stale)."""
+        if self.stale(obs):
+            return self.search_target(obs, here)
         e_cell = self.believed_cell(obs, self.ctx.evader)
         vx, vy = obs.beliefs.velocity_mps[obs.index, self.ctx.evader].tolist()
         speed = math.hypot(vx, vy)
@@ -214,10 +468,11 @@ class Intercept(_Base):
         return self.toward(options, self.target(obs, here))
 
 
-class Flank(_Base):
+class Flank(_Searcher):
     """To the ring of cells `flank_radius_m` around the evader on the side away from the
     teammate nearest to it (the cells where that teammate's path runs through the
-    evader); there already, close to the evader, or alone, it chases."""
+    evader); there already, close to the evader, or alone, it chases; stale: search (the
+    search spreads the team by itself)."""
 
     name = "flank"
 
@@ -226,6 +481,8 @@ class Flank(_Base):
         self.radius_m = float(ctx.params["flank_radius_m"])
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        if self.stale(obs):
+            return self.toward(options, self.search_target(obs, here))
         e_cell = self.believed_cell(obs, self.ctx.evader)
         target = e_cell
         mates = self.ctx.mates
@@ -244,10 +501,11 @@ class Flank(_Base):
         return self.toward(options, target)
 
 
-class CutOff(_Base):
+class CutOff(_Searcher):
     """To the junction or remaining pellet ahead of the evader (its estimated heading
     shortens the path to it; between one cell and `cutoff_range_m` away) where I arrive
-    with the largest lead over the evader; chases when the evader seems to stand still."""
+    with the largest lead over the evader; chases when the evader seems to stand still;
+    stale: search."""
 
     name = "cut-off"
 
@@ -257,7 +515,9 @@ class CutOff(_Base):
         self._pellet_mask = np.zeros(self.t.n_cells, dtype=bool)
 
     def target(self, obs: Observation, here: int) -> int:
-        """The cell to cut the evader off at."""
+        """The cell to cut the evader off at (where to search for it, when stale)."""
+        if self.stale(obs):
+            return self.search_target(obs, here)
         e_cell = self.believed_cell(obs, self.ctx.evader)
         vx, vy = obs.beliefs.velocity_mps[obs.index, self.ctx.evader].tolist()
         if vx * vx + vy * vy < (0.25 * self.cell_m) ** 2:
@@ -586,8 +846,10 @@ class BehaviorSet:
         self.index = index
         self.nav = navigation
         samples = antithetic_samples(world.params["features"]["samples"])
-        ctx = BehaviorContext(world, navigation, index, map_tables(world, navigation),
-                              dict(world.params["behaviors"]), samples)
+        tables = map_tables(world, navigation)
+        self.memory = SearchMemory(sight_lines(tables, world.sensor.max_range_m))
+        ctx = BehaviorContext(world, navigation, index, tables,
+                              dict(world.params["behaviors"]), samples, self.memory)
         self.behaviors: tuple[Behavior, ...] = tuple(registry[n](ctx) for n in chosen)
         self.hold_steps = 2 * math.ceil(world.move_time_s / world.physics.control_dt_s)
         self.reset(np.random.default_rng(0))
@@ -602,6 +864,7 @@ class BehaviorSet:
         self._move = int(Move.STAY)
         self._held = 0
         self._last = -1
+        self.memory.reset()
         for b in self.behaviors:
             b.reset()
 
@@ -614,6 +877,7 @@ class BehaviorSet:
         if (cell != self._cell or behavior_index != self._last or self._held >= self.hold_steps
                 or self._move == Move.STAY or behavior.every_step):
             self._cell, self._held, self._last = cell, 0, behavior_index
+            self.memory.look(cell, obs.time_s)
             self._move = self._choose(behavior, obs, cell)
         return self._move
 
@@ -638,4 +902,5 @@ class BehaviorSet:
         return best[int(self.rng.random() * len(best))] if len(best) > 1 else best[0]
 
 
-__all__ = ["BEHAVIORS", "Behavior", "BehaviorContext", "BehaviorSet"]
+__all__ = ["BEHAVIORS", "Behavior", "BehaviorContext", "BehaviorSet", "SearchMemory",
+           "assign_search_goals", "mass_per_distance", "pool_table", "sight_lines"]

@@ -293,6 +293,15 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "cutoff_range_m": Param(8.0, "cut-off: farthest junction or pellet ahead of the evader "
                                 "it considers (path metres from the evader)", "float",
                                 0.0, 1e4, True),
+        "search_after_s": Param(1.5, "chase, intercept, flank and cut-off search instead "
+                                "when the evader was last measured longer ago than this",
+                                "float", 0.0, 1e4),
+        "search_radius_m": Param(2.0, "search: path radius over which belief mass is pooled "
+                                 "into one goal (and twice it: what a teammate heading "
+                                 "there claims)", "float", 0.0, 1e4, True),
+        "search_memory_s": Param(10.0, "search: a cell the robot has looked into counts as "
+                                 "empty, regaining its belief mass over this long",
+                                 "float", 0.0, 1e4, True),
         "danger_weight": Param(10.0, "collect-safe: a pellet's path cost is multiplied by "
                                "1 + danger_weight · P(a pursuer gets there first)", "float",
                                0.0, 1e6),
@@ -833,6 +842,33 @@ def _size(n_bytes: float) -> str:
     return f"{n_bytes / 2**30:.1f} GiB" if n_bytes >= 2**30 else f"{n_bytes / 2**20:.0f} MiB"
 
 
+def _check_closed_border(check: _Checker, rows: list[str], width: int) -> None:
+    """Refuse a map that is open at its border.
+
+    Berkeley layouts (and the arcade game) may leave a row open at both ends for a
+    wrap-around tunnel; here the arena's wall would silently close it, so that the map
+    would not mean what it shows. Wrap-around is not implemented (physics, sensing,
+    navigation, estimation and rendering would all have to agree on it), so such a map
+    is an error naming the row.
+    """
+    def fail(row: int, where: str, found: str) -> WorldError:
+        return check.fail("arena", "map", f"row {row} is open at the {where} border ({found} "
+                          "where a wall '%' must be): wrap-around tunnels are not supported; "
+                          "close the map's border with '%'")
+
+    for i, r in enumerate(rows):
+        if i in (0, len(rows) - 1) and set(r.ljust(width)) != {"%"}:
+            col = next(k for k, ch in enumerate(r.ljust(width)) if ch != "%")
+            side = "northern" if i == 0 else "southern"
+            raise fail(i + 1, side, f"{r.ljust(width)[col]!r} in column {col + 1}")
+        if not r.startswith("%"):
+            raise fail(i + 1, "western", f"{r[:1]!r} in column 1")
+        if len(r) < width:
+            raise fail(i + 1, "eastern", f"the row ends at column {len(r)} of {width}")
+        if not r.endswith("%"):
+            raise fail(i + 1, "eastern", f"{r[-1]!r} in column {width}")
+
+
 def _build(data: dict[str, Any], source: str, text: str,
            labels: Mapping[tuple[str, str], str] | None = None) -> World:
     check = _Checker(data, source, text, labels)
@@ -854,6 +890,7 @@ def _build(data: dict[str, Any], source: str, text: str,
                 raise check.fail("arena", "map", f"row {i + 1} has {sorted(bad)!r}; the map "
                                  "alphabet is " + ", ".join(f"{k!r} {v}" for k, v in
                                                             MAP_ALPHABET.items()))
+        _check_closed_border(check, rows, width)
         rows = [r.ljust(width) for r in rows]
         ny, nx = len(rows), width
         wall_cells = np.zeros((ny, nx), dtype=bool)

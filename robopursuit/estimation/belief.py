@@ -6,7 +6,8 @@ view. Both answer the probability questions that features are built from:
 * ``prob_within``: P(‖target − point‖ < r);
 * ``prob_nearer``: P(target nearer to point a than to point b);
 * ``prob_in_cells``: P(target in a set of grid cells);
-* ``samples``: position samples.
+* ``samples``: position samples;
+* ``age_s``: how stale each belief is (seconds since the observer last measured the target).
 
 The batched forms on `Beliefs` answer for every target of one observer in one call, which
 is how features use them each step. Gaussian beliefs (``raw``, ``polar``, ``ukf``) answer
@@ -69,6 +70,13 @@ class Beliefs:
         particles_m: (N, N, P, 2) particle positions of a particle belief, or None; a
             robot's particles of itself all sit at its own position.
         particle_weights: (N, N, P) their weights (each [i, j] row sums to 1), or None.
+        age_s: (N, N) seconds since observer i last measured target j; ``inf`` when it has
+            not measured it since the episode started or since the target respawned (a
+            respawn puts a robot somewhere no earlier measurement describes); 0 on the
+            diagonal. The simulation fills it the same way whatever the estimator (see
+            `Simulation`); truth beliefs are never stale (zeros). None when built without
+            one (a `Beliefs` made outside a simulation): then every belief counts as fresh,
+            so behaviors act on it as on a belief measured just now.
     """
 
     mean_m: np.ndarray
@@ -78,6 +86,7 @@ class Beliefs:
     cell_m: float = 1.0
     particles_m: np.ndarray | None = None
     particle_weights: np.ndarray | None = None
+    age_s: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -128,6 +137,14 @@ class Beliefs:
             weights[idx, idx] = 1.0 / weights.shape[-1]
         return replace(self, mean_m=mean, velocity_mps=vel, cov_m2=cov, particles_m=parts,
                        particle_weights=weights)
+
+    def age_of(self, observer: int, target: int) -> float:
+        """Seconds since `observer` last measured `target` (0 when `age_s` is not kept)."""
+        return 0.0 if self.age_s is None else float(self.age_s[observer, target])
+
+    def with_age(self, age_s: np.ndarray) -> Beliefs:
+        """A copy carrying `age_s` ((N, N) seconds since each pair's last measurement)."""
+        return replace(self, age_s=age_s)
 
     def of(self, observer: int, target: int) -> Belief:
         """One observer's belief about one target."""
