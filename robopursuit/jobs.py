@@ -11,9 +11,8 @@ node that ran it.
 Interrupts (STYLE rule 18). Ctrl-C reaches the whole process group: this process, the
 pool's workers and the processes of a local Ray instance. Pool workers are started with
 SIGINT ignored and Ray's processes with it blocked, so they never print a traceback of
-their own; this process
-then stops them (pool workers: SIGTERM, SIGKILL after `STOP_TIMEOUT_S`; Ray tasks:
-``ray.cancel(force=True)``, then the local instance is shut down) and raises
+their own; this process then stops them (pool workers: SIGTERM, SIGKILL after `STOP_TIMEOUT_S`; Ray tasks:
+``ray.cancel(force=True)`` on a cluster, a local instance shut down) and raises
 `KeyboardInterrupt`. A second Ctrl-C during that clean-up is held until it is done, and
 pool workers die with this process even if it is killed (``PR_SET_PDEATHSIG``), so no
 process is left behind. A Ctrl-C while a local Ray instance starts takes effect once it
@@ -496,8 +495,14 @@ def _run_ray(jobs: Sequence[Job], fn: JobFn, address: str | None,
                 deliver(job, _checked(job, status, value))
     finally:
         with deferred_interrupts():
-            for ref in pending:
-                ray.cancel(ref, force=True)
+            if address:
+                # On a cluster that outlives this command, unfinished tasks must be
+                # cancelled. A local instance is shut down instead, which ends its workers:
+                # force-cancelling a task that is just finishing can trip a fatal check in
+                # Ray's own task manager ("Tried to complete task that was not pending",
+                # seen with ray 2.61), which kills this process.
+                for ref in pending:
+                    ray.cancel(ref, force=True)
             if started_here and ray.is_initialized():
                 ray.shutdown()
 
