@@ -11,8 +11,9 @@ node that ran it.
 Interrupts (STYLE rule 18). Ctrl-C reaches the whole process group: this process, the
 pool's workers and the processes of a local Ray instance. Pool workers are started with
 SIGINT ignored and Ray's processes with it blocked, so they never print a traceback of
-their own; this process then stops them (pool workers: SIGTERM, SIGKILL after `STOP_TIMEOUT_S`; Ray tasks:
-``ray.cancel(force=True)`` on a cluster, a local instance shut down) and raises
+their own; this process then stops them (pool workers: SIGTERM, SIGKILL after
+`STOP_TIMEOUT_S`; Ray tasks: ``ray.cancel(force=True)`` on a cluster, a local instance
+shut down) and raises
 `KeyboardInterrupt`. A second Ctrl-C during that clean-up is held until it is done, and
 pool workers die with this process even if it is killed (``PR_SET_PDEATHSIG``), so no
 process is left behind. A Ctrl-C while a local Ray instance starts takes effect once it

@@ -36,7 +36,7 @@ MOVE_OFFSETS = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=int)
 _DIRECTION_ROWS: list[tuple[float, float]] = [(0.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 0.0),
                                               (-1.0, 0.0)]
 #: Lateral error (in cells) at which lane keeping steers as hard as it drives forward.
-_LANE_GAIN = 4.0
+LANE_GAIN = 4.0
 
 
 class NavigationGrid:
@@ -174,7 +174,7 @@ class NavigationGrid:
         dx, dy = _DIRECTION_ROWS[move]
         lateral = x_m if dx == 0 else y_m
         centre = (math.floor(lateral * self._inv_cell) + 0.5) * self.cell_m
-        correction = min(max(_LANE_GAIN * (centre - lateral) * self._inv_cell, -1.5), 1.5)
+        correction = min(max(LANE_GAIN * (centre - lateral) * self._inv_cell, -1.5), 1.5)
         if dx == 0:
             vx, vy = correction, dy
         else:

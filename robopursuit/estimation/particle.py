@@ -68,7 +68,7 @@ from numba import njit
 
 from robopursuit.estimation.belief import PARTICLE_KERNEL_FLOOR_M, Beliefs
 from robopursuit.estimation.grid import grid_model
-from robopursuit.navigation import _LANE_GAIN, MOVE_DIRECTIONS, Move
+from robopursuit.navigation import LANE_GAIN, MOVE_DIRECTIONS, Move
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.world import Arena, World
 
@@ -623,7 +623,7 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
             dx, dy = MOVE_DIRECTIONS[m]
             lateral = x[k] if dx == 0 else y[k]
             centre = (math.floor(lateral * inv_cell) + 0.5) * pmap.cell_m
-            corr = min(max(_LANE_GAIN * (centre - lateral) * inv_cell, -1.5), 1.5)
+            corr = min(max(LANE_GAIN * (centre - lateral) * inv_cell, -1.5), 1.5)
             vx, vy = (corr, dy) if dx == 0 else (dx, corr)
             scale = v / math.sqrt(vx * vx + vy * vy)
             vx, vy = vx * scale, vy * scale
@@ -852,7 +852,7 @@ class ParticleEstimator:
         _predict_kernel(self.x, self.y, self.move, self.cell, self.speed, self.top_speed_mps,
                         dt_s, m.speed_decay(dt_s), m.speed_sigma_mps2 * dt_s, m.turn_weight,
                         m.reverse_weight, m.jump_prob, raw, pm.free_flat, pm.nearest_flat,
-                        pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny, _LANE_GAIN,
+                        pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny, LANE_GAIN,
                         MOVE_DIRECTIONS, REVERSE)
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
