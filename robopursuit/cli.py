@@ -26,6 +26,7 @@ from robopursuit.stats import mean_ci, strict_json
 from robopursuit.world import (
     ESTIMATORS,
     EVADER_CONTROLLERS,
+    NON_FINITE,
     PURSUER_CONTROLLERS,
     SCHEMA,
     World,
@@ -325,8 +326,8 @@ def _parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
             raise UsageError(f"--set {item!r}: expected TABLE.KEY=VALUE, e.g. "
                              "learning.gamma=0.995")
         value: object
-        if text.strip().lower() in _NON_FINITE:  # the schema writes `inf`; JSON cannot
-            value = _NON_FINITE[text.strip().lower()]
+        if text.strip().lower() in NON_FINITE:  # the schema writes `inf`; JSON cannot
+            value = NON_FINITE[text.strip().lower()]
         else:
             try:
                 value = json.loads(text)
@@ -334,11 +335,6 @@ def _parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
                 value = text
         out.setdefault(table, {})[name] = value
     return out
-
-
-#: `--set` values read as the floats JSON has no literal for.
-_NON_FINITE = {"inf": float("inf"), "+inf": float("inf"), "infinity": float("inf"),
-               "-inf": float("-inf"), "-infinity": float("-inf"), "nan": float("nan")}
 
 
 def _experiment_call(fn: Callable[[], object]) -> object:

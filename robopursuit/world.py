@@ -614,8 +614,11 @@ def world_from_params(params: Mapping[str, Mapping[str, Any]], source: str) -> W
     return _build(_unflatten(params_from_json(params)), source, text="")
 
 
-#: How the floats JSON has no literal for are stored in run directories.
-_NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
+#: The floats JSON has no literal for, by the spellings read for them: run directories
+#: store ``"inf"``, ``"-inf"`` and ``"nan"`` (`params_to_json`); ``--set`` also reads the
+#: others (case-insensitively).
+NON_FINITE = {"inf": math.inf, "+inf": math.inf, "infinity": math.inf, "-inf": -math.inf,
+              "-infinity": -math.inf, "nan": math.nan}
 
 
 def params_to_json(tables: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -635,7 +638,7 @@ def params_from_json(tables: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[
     def back(table: str, key: str, v: Any) -> Any:
         param = SCHEMA.get(table, {}).get(key)
         if param is not None and param.kind == "float" and isinstance(v, str):
-            return _NON_FINITE.get(v, v)
+            return NON_FINITE.get(v, v)
         return v
     return {t: {k: back(t, k, v) for k, v in table.items()} if isinstance(table, Mapping)
             else table for t, table in tables.items()}
@@ -1183,6 +1186,7 @@ def _occupancy(wall_cells: np.ndarray, cell: float, width_m: float, height_m: fl
 
 
 __all__ = [
+    "NON_FINITE",
     "SCHEMA",
     "Arena",
     "GameSpec",
