@@ -8,7 +8,7 @@ API (stable; the gymnasium/PettingZoo adapters build on it):
   Command`` every control step (a `Move` int; the simulation turns it into a
   lane-keeping velocity with `NavigationGrid.move_velocity`).
 * ``BEHAVIORS[role][name]``: the registry, a factory ``(BehaviorContext) -> Behavior``;
-  its names are `world.PURSUER_BEHAVIORS` / `world.EVADER_BEHAVIORS`.
+  a view of `registry.pursuer_behaviors` / `registry.evader_behaviors`.
 
 Behaviors are procedural: each reads the robot's beliefs (``obs.beliefs``, row
 ``obs.index``) and the map, and scores the cells the legal moves lead to (lower is
@@ -41,13 +41,14 @@ from __future__ import annotations
 
 import math
 import weakref
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 from numba import njit
 
+from robopursuit import registry
 from robopursuit.controllers import Command, Observation
 from robopursuit.features import MapTables, antithetic_samples, heading_move, map_tables
 from robopursuit.navigation import Move, NavigationGrid
@@ -811,12 +812,12 @@ class Hunt(_FallsBackToCollectSafe):
 
 BehaviorFactory = Callable[[BehaviorContext], Behavior]
 
-#: Behaviors by role and name (names match `world.PURSUER_BEHAVIORS` / `EVADER_BEHAVIORS`).
-BEHAVIORS: dict[str, dict[str, BehaviorFactory]] = {
-    "pursuer": {"chase": Chase, "intercept": Intercept, "flank": Flank, "cut-off": CutOff,
-                "patrol": Patrol, "retreat": Retreat},
-    "evader": {"collect": Collect, "collect-safe": CollectSafe, "flee": Flee, "hide": Hide,
-               "power": Power, "hunt": Hunt},
+#: Behaviors by role and name: read-only views of `registry.pursuer_behaviors` /
+#: `evader_behaviors`, where the names, their classes and their keys are registered (a
+#: ``module:attr`` spec naming a `Behavior` factory is in them too).
+BEHAVIORS: dict[str, Mapping[str, BehaviorFactory]] = {
+    "pursuer": registry.pursuer_behaviors.factories(),
+    "evader": registry.evader_behaviors.factories(),
 }
 
 

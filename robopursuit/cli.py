@@ -21,13 +21,17 @@ from typing import TYPE_CHECKING
 
 from robopursuit import __version__
 from robopursuit.jobs import JobError, deferred_interrupts
+from robopursuit.registry import (
+    Registry,
+    SpecError,
+    estimators,
+    evader_controllers,
+    pursuer_controllers,
+)
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci, strict_json
 from robopursuit.world import (
-    ESTIMATORS,
-    EVADER_CONTROLLERS,
     NON_FINITE,
-    PURSUER_CONTROLLERS,
     SCHEMA,
     World,
     WorldError,
@@ -48,20 +52,51 @@ class UsageError(Exception):
 
 def _world_with_options(args: argparse.Namespace, controllers: bool = True) -> World:
     """Load WORLD and apply ``--set`` and (with `controllers`) the controller and
-    estimator options shared by several commands."""
+    estimator options shared by several commands, each labelled with its flag in errors."""
     world = load_world(args.world)
     overrides = _parse_overrides(getattr(args, "overrides", None) or [])
-    if controllers and getattr(args, "pursuers", None):
-        overrides.setdefault("pursuers", {})["controller"] = args.pursuers
-    if controllers and getattr(args, "evader", None):
-        overrides.setdefault("evader", {})["controller"] = args.evader
-    if controllers and getattr(args, "estimator", None):
-        overrides.setdefault("estimation", {})["method"] = args.estimator
-    return world.with_overrides(source=SET_SOURCE, **overrides) if overrides else world
+    if overrides:
+        world = world.with_overrides(source=SET_SOURCE, **overrides)
+    if controllers:
+        for flag, value, reg in _code_options(args):
+            world = world.with_overrides(source=flag, **{reg.table: {reg.key: value}})
+    return world
 
 
-#: How errors name a value given with ``--set`` (or --pursuers, --evader, --estimator).
+#: How errors name a value given with ``--set``.
 SET_SOURCE = "--set"
+
+#: The options that name code, by the argparse attribute: (flag, registry).
+CODE_OPTIONS: dict[str, tuple[str, Registry]] = {
+    "pursuers": ("--pursuers", pursuer_controllers),
+    "evader": ("--evader", evader_controllers),
+    "estimator": ("--estimator", estimators),
+}
+
+
+def _code_options(args: argparse.Namespace) -> list[tuple[str, str, Registry]]:
+    """(flag, value, registry) of every code-naming option given."""
+    return [(flag, value, reg) for dest, (flag, reg) in CODE_OPTIONS.items()
+            if isinstance(value := getattr(args, dest, None), str)]
+
+
+def check_code_options(args: argparse.Namespace) -> None:
+    """Refuse, before any work, a ``--pursuers`` / ``--evader`` / ``--estimator`` that is
+    neither a registered name nor a ``module:attr`` spec that imports.
+
+    Raises:
+        UsageError: naming the flag and the spec.
+    """
+    for flag, value, reg in _code_options(args):
+        try:
+            reg.check(value)
+        except SpecError as exc:
+            raise UsageError(f"{flag}: {exc}") from None
+
+
+def _code_help(what: str, reg: Registry) -> str:
+    return (f"{what}: {', '.join(reg.names())}, or a module:attr spec naming your own "
+            "(see README, Your own code)")
 
 
 def _add_world_argument(p: argparse.ArgumentParser) -> None:
@@ -80,9 +115,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=_positive_int, default=10, help="episodes (default 10)")
     p.add_argument("--seed", type=_natural_int, default=None,
                    help="seed of the first episode (default: the world's); episode k uses seed+k")
-    p.add_argument("--pursuers", choices=PURSUER_CONTROLLERS, help="controller for every pursuer")
-    p.add_argument("--evader", choices=EVADER_CONTROLLERS, help="controller for the evader")
-    p.add_argument("--estimator", choices=ESTIMATORS, help="state estimator of every robot")
+    _add_controller_options(p, "controller of every pursuer", "controller of the evader")
+    _add_estimator_option(p)
     _add_set(p)
     p.add_argument("--json", action="store_true",
                    help="one JSON object per episode, then a summary object; nothing else")
@@ -109,6 +143,7 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, object]:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    check_code_options(args)
     world = _world_with_options(args)
     base = world.seed if args.seed is None else args.seed
     sim = Simulation(world, seed=base)
@@ -314,7 +349,19 @@ def _add_set(p: argparse.ArgumentParser) -> None:
 
 def _add_overrides(p: argparse.ArgumentParser) -> None:
     _add_set(p)
-    p.add_argument("--estimator", choices=ESTIMATORS, help="state estimator of every robot")
+    _add_estimator_option(p)
+
+
+def _add_controller_options(p: argparse.ArgumentParser, pursuers: str, evader: str) -> None:
+    p.add_argument("--pursuers", metavar="NAME|MODULE:ATTR",
+                   help=_code_help(pursuers, pursuer_controllers))
+    p.add_argument("--evader", metavar="NAME|MODULE:ATTR",
+                   help=_code_help(evader, evader_controllers))
+
+
+def _add_estimator_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--estimator", metavar="NAME|MODULE:ATTR",
+                   help=_code_help("state estimator of every robot", estimators))
 
 
 def _parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
@@ -363,10 +410,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                    "{seed}__{time})")
     p.add_argument("--resume", action="store_true",
                    help="continue the interrupted run in --out (same metrics as uninterrupted)")
-    p.add_argument("--pursuers", choices=PURSUER_CONTROLLERS,
-                   help="controller of non-learning pursuers")
-    p.add_argument("--evader", choices=EVADER_CONTROLLERS, help="controller of a non-learning "
-                   "evader")
+    _add_controller_options(p, "controller of non-learning pursuers",
+                            "controller of a non-learning evader")
     p.add_argument("--checkpoint-every", type=_positive_int, default=1,
                    help="episodes between checkpoints (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -421,6 +466,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.resume and not args.out:
         raise UsageError("--resume needs the --out directory of the run to continue")
     _check_record_every(args)
+    check_code_options(args)
     kw = {k: v for k, v in (("pursuers", args.pursuers), ("evader", args.evader)) if v}
     config = train_config(args.world, args.learners, args.episodes, args.seed,
                           _parse_overrides(args.overrides), args.estimator, **kw)
@@ -568,6 +614,7 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     from robopursuit.experiments import run_experiment, run_name
 
     _check_runner_options(args)
+    check_code_options(args)
     out = args.out or f"runs/{run_name(args.world, args.kind, args.first_seed)}"
     summary = _experiment_call(lambda: run_experiment(
         args.kind, args.world, args.seeds, args.episodes, out, workers=args.workers,
@@ -666,7 +713,7 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
 
 #: Estimators `estimate` can score (``truth`` has no error to score).
-SCORED_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "truth")
+SCORED_ESTIMATORS = tuple(e for e in estimators.builtin_names() if e != "truth")
 
 
 # -- plumbing ----------------------------------------------------------------------------
@@ -756,7 +803,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         command = f"robopursuit {args.command}"
         with world_warnings_as_lines(command):
             return COMMANDS[args.command][1](args)
-    except (WorldError, UsageError) as exc:
+    except (WorldError, UsageError, SpecError) as exc:
+        # SpecError: user code named by a spec that failed while running (a bad command).
         print(f"{command}: error: {exc}", file=sys.stderr)
         return 2
     except JobError as exc:

@@ -28,6 +28,7 @@ from typing import Protocol
 import numpy as np
 from numba import njit
 
+from robopursuit import registry
 from robopursuit.estimation import Beliefs
 from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.world import Role, World
@@ -274,41 +275,21 @@ def _nearest(distance_m: np.ndarray, sources: np.ndarray, cells: np.ndarray,
 
 ControllerFactory = Callable[[ControllerContext], Controller]
 
-
-def _params(world: World, name: str) -> dict:
-    return dict(world.params.get(f"controllers.{name}", {}))
-
-
-def _learning(ctx: ControllerContext) -> Controller:
-    """`learning.LearningController`, learning online from θ = 0 (imported here: the
-    learning stage builds on this module)."""
-    from robopursuit.learning import make_learning_controller
-
-    return make_learning_controller(ctx)
-
-
-PURSUER_FACTORIES: dict[str, ControllerFactory] = {
-    "random": RandomMover,
-    "directional": lambda ctx: DirectionalPursuer(
-        ctx, **_params(ctx.world, "directional")),
-    "omniscient": OmniscientPursuer,
-    "learning": _learning,
-}
-EVADER_FACTORIES: dict[str, ControllerFactory] = {
-    "random": RandomMover,
-    "greedy": lambda ctx: GreedyEvader(ctx, **_params(ctx.world, "greedy")),
-    "learning": _learning,
-}
+#: Controllers by name, per role: read-only views of `registry.pursuer_controllers` /
+#: `evader_controllers`, where the names, their code and their keys are registered (a
+#: ``module:attr`` spec is in them too).
+PURSUER_FACTORIES = registry.pursuer_controllers.factories()
+EVADER_FACTORIES = registry.evader_controllers.factories()
 
 
 def make_controller(name: str, ctx: ControllerContext) -> Controller:
-    """Build a registered controller for robot `ctx.index`.
+    """Build the controller `name` for robot `ctx.index`: a name registered for the
+    robot's role, or a ``module:attr`` spec (a controller class or a factory taking the
+    context, or a function ``Observation -> command``; see `robopursuit.usercode`).
 
     Raises:
-        KeyError: for a name not registered for the robot's role, listing the known ones.
+        registry.SpecError: (a `KeyError`) for a name not registered for the robot's role,
+            listing the known ones, or a spec that cannot be used, naming it.
     """
     role = ctx.world.robots[ctx.index].role
-    table = PURSUER_FACTORIES if role == "pursuer" else EVADER_FACTORIES
-    if name not in table:
-        raise KeyError(f"unknown {role} controller {name!r}; known: {', '.join(sorted(table))}")
-    return table[name](ctx)
+    return registry.controllers(role).factory(name)(ctx)

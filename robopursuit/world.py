@@ -19,7 +19,7 @@ import os
 import re
 import tomllib
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -28,17 +28,19 @@ from typing import Any, Literal
 import numpy as np
 from scipy import ndimage
 
+from robopursuit import registry
 from robopursuit.geometry import distance_to_segments, point_in_polygon
+from robopursuit.registry import Param, SpecError
+from robopursuit.registry.base import generation
 
 Role = Literal["pursuer", "evader"]
 
-#: Names a world may use; the registries in `controllers` and `estimation` are tested to match.
-PURSUER_CONTROLLERS = ("random", "directional", "omniscient", "learning")
-EVADER_CONTROLLERS = ("random", "greedy", "learning")
-#: Behavior names a world may list in `[behaviors]`; `behaviors.BEHAVIORS` is tested to match.
-PURSUER_BEHAVIORS = ("chase", "intercept", "flank", "cut-off", "patrol", "retreat")
-EVADER_BEHAVIORS = ("collect", "collect-safe", "flee", "hide", "power", "hunt")
-ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid", "particle")
+#: The built-in names (each registry lists its own; these are derived, for older callers).
+PURSUER_CONTROLLERS = registry.pursuer_controllers.builtin_names()
+EVADER_CONTROLLERS = registry.evader_controllers.builtin_names()
+PURSUER_BEHAVIORS = registry.pursuer_behaviors.builtin_names()
+EVADER_BEHAVIORS = registry.evader_behaviors.builtin_names()
+ESTIMATORS = registry.estimators.builtin_names()
 
 #: Automatic substeps keep each substep's travel at top speed within this many radii.
 SUBSTEP_TRAVEL_RADII = 0.25
@@ -94,40 +96,7 @@ class WorldWarning(UserWarning):
 # --------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Param:
-    """One world-file field: its kind, allowed values, default and meaning."""
-
-    default: Any
-    doc: str
-    # float | int | bool | str | choice | names | point | points | segments | polygons
-    kind: str = "float"
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False  # True: value must be > low (not >=)
-    choices: tuple[str, ...] = ()
-
-    def expectation(self) -> str:
-        """Human text for what a valid value looks like."""
-        if self.kind == "choice":
-            return "one of " + ", ".join(repr(c) for c in self.choices)
-        if self.kind == "names":
-            return ("a non-empty list of distinct names from " +
-                    ", ".join(repr(c) for c in self.choices))
-        text = {"float": "a number", "int": "an integer", "bool": "true or false",
-                "str": "a string", "point": "a point [x, y] in metres",
-                "points": "a list of points [[x, y], ...] in metres",
-                "segments": "a list of segments [[x0, y0, x1, y1], ...] in metres",
-                "polygons": "a list of polygons [[[x, y], [x, y], [x, y], ...], ...]"}[self.kind]
-        if self.low is not None and self.high is not None:
-            lo = "(" if self.low_open else "["
-            text += f" in {lo}{self.low:g}, {self.high:g}]"
-        elif self.low is not None:
-            text += f" {'>' if self.low_open else '>='} {self.low:g}"
-        return text
-
-
-def _robot_table(role: Role, controller: str, choices: tuple[str, ...]) -> dict[str, Param]:
+def _robot_table(role: Role) -> dict[str, Param]:
     many = role == "pursuer"
     return {
         "count": Param(-1 if many else 1,
@@ -145,11 +114,14 @@ def _robot_table(role: Role, controller: str, choices: tuple[str, ...]) -> dict[
         "mass_kg": Param(1.0, "mass", "float", 0.0, 1000.0, True),
         "max_speed_mps": Param(2.0, "top speed", "float", 0.0, 100.0, True),
         "max_force_n": Param(20.0, "largest force the motors can apply", "float", 0.0, 1e5, True),
-        "controller": Param(controller, "who drives it", "choice", choices=choices),
+        "controller": registry.controllers(role).selector(),
     }
 
 
-SCHEMA: dict[str, dict[str, Param]] = {
+#: The tables this module owns. The keys that pick code (``[pursuers] controller``,
+#: ``[estimation] method``, ``[behaviors] pursuer``) and the keys that code reads come from
+#: the registries (`_assemble`).
+_OWN_TABLES: dict[str, dict[str, Param]] = {
     "world": {
         "name": Param("", "short name (default: the file name without .toml)", "str"),
         "description": Param("", "one line shown by `robopursuit worlds`", "str"),
@@ -173,8 +145,6 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "power_pellets": Param([], "power pellet positions (added to the map's `o` cells; "
                                "warning: one the evader cannot reach)", "points"),
     },
-    "pursuers": _robot_table("pursuer", "directional", PURSUER_CONTROLLERS),
-    "evader": _robot_table("evader", "greedy", EVADER_CONTROLLERS),
     "sensor": {
         "range_sigma_m": Param(0.15, "range noise σ at zero distance", "float", 0.0, 100.0),
         "range_sigma_per_m": Param(0.02, "range noise σ added per metre of distance",
@@ -219,98 +189,6 @@ SCHEMA: dict[str, dict[str, Param]] = {
                                      0.0, 1.0, True),
         "time_limit_s": Param(150.0, "episode length limit (truncation)", "float", 0.0, 1e7, True),
     },
-    "estimation": {
-        "method": Param("ukf", "state estimator used by every robot", "choice",
-                        choices=ESTIMATORS),
-        "ukf_accel_sigma_mps2": Param(5.43, "ukf: white-acceleration σ per axis of the "
-                                      "constant-velocity model (fit: `robopursuit calibrate`)",
-                                      "float", 0.0, 1e4, True),
-        "ukf_velocity_tau_s": Param(0.868, "ukf: time constant of the velocity's decay, "
-                                    "φ = exp(−dt/τ) per step (inf: constant velocity; fit: "
-                                    "`robopursuit calibrate`)", "float", 0.0, math.inf, True),
-        "ukf_gate_nis": Param(18.42, "ukf: restart a track from its measurement when the "
-                              "innovation's NIS exceeds this (18.42 = χ²₂ at 1 − 10⁻⁴; "
-                              "inf: never)", "float", 0.0, math.inf, True),
-        "ukf_alpha": Param(1.0, "ukf: sigma-point spread α (1 with κ = 0: no negative weight)",
-                           "float", 0.0, 10.0, True),
-        "ukf_beta": Param(2.0, "ukf: prior-knowledge β (2 is optimal for Gaussians)", "float",
-                          0.0, 100.0),
-        "ukf_kappa": Param(0.0, "ukf: secondary scaling κ", "float", -3.0, 100.0),
-        "ukf_backend": Param("auto", "ukf: batched implementation (auto: numba when "
-                             "installed, else numpy; filterpy: the slow per-track reference)",
-                             "choice", choices=("auto", "numpy", "numba", "filterpy")),
-        "polar_sigma_mps": Param(1.17, "polar: process σ of the target's displacement per "
-                                 "axis per second (fit: `robopursuit calibrate`)",
-                                 "float", 0.0, 1e4, True),
-        "grid_sigma_mps": Param(1.17, "grid: diffusion σ of the target per axis per second "
-                                "(fit: `robopursuit calibrate`)", "float", 0.0, 1e4, True),
-        "grid_uniform_mix": Param(1e-6, "grid: probability mixed in uniformly each step "
-                                  "(respawns; recovery of a lost target)", "float", 0.0, 0.5),
-        "particle_count": Param(128, "particle: particles per (observer, target) pair", "int",
-                                8, 65536),
-        "particle_prior": Param("starts", "particle: belief before the first sighting — "
-                                "'starts': on the start positions of the target's role; "
-                                "'free': spread over every free cell", "choice",
-                                choices=("starts", "free")),
-        "particle_speed_tau_s": Param(0.213, "particle: time constant with which a "
-                                      "particle's speed returns to the target's top speed "
-                                      "(fit: `robopursuit calibrate`)", "float", 0.0, 1e4),
-        "particle_speed_sigma_mps2": Param(5.29, "particle: σ of the speed's noise per "
-                                           "second (fit: `robopursuit calibrate`)", "float",
-                                           0.0, 1e4),
-        "particle_turn_weight": Param(0.744, "particle: choice weight of turning on entering "
-                                      "a cell, relative to going straight on (fit: "
-                                      "`robopursuit calibrate`)", "float", 0.0, 1e6),
-        "particle_reverse_weight": Param(0.764, "particle: choice weight of turning back on "
-                                         "entering a cell, relative to going straight on "
-                                         "(fit: `robopursuit calibrate`)", "float", 0.0, 1e6),
-        "particle_jump_prob": Param(0.002, "particle: chance per step that a particle "
-                                    "moves to a uniformly drawn free cell (a target the "
-                                    "model cannot follow: respawns, pushes; keeps mass "
-                                    "where nobody has looked)", "float", 0.0, 0.5),
-        "particle_gate_nis": Param(18.42, "particle: restart from the measurement when no "
-                                   "particle is within this NIS of it (18.42 = χ²₂ at "
-                                   "1 − 10⁻⁴; inf: never)", "float", 0.0, math.inf, True),
-    },
-    "controllers.directional": {
-        "greed": Param(0.8, "chance of the best move (the Berkeley DirectionalGhost's 0.8)",
-                       "float", 0.0, 1.0),
-    },
-    "controllers.greedy": {
-        "danger_radius_m": Param(3.0, "flee when a pursuer is believed this close", "float",
-                                 0.0, 1e4),
-    },
-    "behaviors": {
-        "pursuer": Param(list(PURSUER_BEHAVIORS), "behaviors a learning pursuer chooses from",
-                         "names", choices=PURSUER_BEHAVIORS),
-        "evader": Param(list(EVADER_BEHAVIORS), "behaviors a learning evader chooses from",
-                        "names", choices=EVADER_BEHAVIORS),
-        "intercept_horizon_s": Param(3.0, "intercept: longest look-ahead along the evader's "
-                                     "estimated motion", "float", 0.0, 1e4),
-        "flank_radius_m": Param(3.0, "flank: path radius of the ring around the evader it "
-                                "aims for, on the side away from its nearest teammate",
-                                "float", 0.0, 1e4, True),
-        "cutoff_range_m": Param(8.0, "cut-off: farthest junction or pellet ahead of the evader "
-                                "it considers (path metres from the evader)", "float",
-                                0.0, 1e4, True),
-        "search_after_s": Param(1.5, "chase, intercept, flank and cut-off search instead "
-                                "when the evader was last measured longer ago than this",
-                                "float", 0.0, 1e4),
-        "search_radius_m": Param(2.0, "search: path radius over which belief mass is pooled "
-                                 "into one goal (and twice it: what a teammate heading "
-                                 "there claims)", "float", 0.0, 1e4, True),
-        "search_memory_s": Param(10.0, "search: a cell the robot has looked into counts as "
-                                 "empty, regaining its belief mass over this long",
-                                 "float", 0.0, 1e4, True),
-        "danger_weight": Param(10.0, "collect-safe: a pellet's path cost is multiplied by "
-                               "1 + danger_weight · P(a pursuer gets there first)", "float",
-                               0.0, 1e6),
-        "flee_radius_m": Param(3.0, "flee: it runs to the safest cell within this path "
-                               "distance, re-chosen every step", "float", 0.0, 1e4, True),
-        "threat_radius_m": Param(5.0, "flee and hide act only while an active pursuer is "
-                                 "believed within this path distance (else collect-safe)",
-                                 "float", 0.0, 1e4, True),
-    },
     "features": {
         "near_m": Param(2.0, "'near' in features: P(target within this path distance)",
                         "float", 0.0, 1e4, True),
@@ -350,6 +228,61 @@ SCHEMA: dict[str, dict[str, Param]] = {
                               0.0, 1e6, True),
     },
 }
+
+
+def _assemble() -> dict[str, dict[str, Param]]:
+    """Every table in file order: this module's, and the registries' keys in between."""
+    own = _OWN_TABLES
+    est, pb, eb = registry.estimators, registry.pursuer_behaviors, registry.evader_behaviors
+    tables: dict[str, dict[str, Param]] = {
+        "world": own["world"], "arena": own["arena"],
+        "pursuers": _robot_table("pursuer"), "evader": _robot_table("evader"),
+        "sensor": own["sensor"], "physics": own["physics"], "game": own["game"],
+        est.table: {est.key: est.selector()},
+    }
+    for reg in (est, registry.pursuer_controllers, registry.evader_controllers):
+        _merge(tables, reg)
+    tables[pb.table] = {pb.key: pb.selector(), eb.key: eb.selector()}
+    for reg in (pb, eb):
+        _merge(tables, reg)
+    tables["features"], tables["learning"] = own["features"], own["learning"]
+    return tables
+
+
+def _merge(tables: dict[str, dict[str, Param]], reg: registry.Registry) -> None:
+    for table, params in reg.tables().items():
+        into = tables.setdefault(table, {})
+        for key, param in params.items():
+            if into.get(key, param) is not param:
+                raise ValueError(f"[{table}] {key} is declared twice (the {reg.kind} "
+                                 "registry's is the second); give the key another name")
+            into[key] = param
+
+
+class _Schema(Mapping[str, Mapping[str, Param]]):
+    """`SCHEMA`, a read-only mapping: assembled again whenever a registry changes."""
+
+    def __init__(self) -> None:
+        self._generation = -1
+        self._tables: dict[str, dict[str, Param]] = {}
+
+    def _current(self) -> dict[str, dict[str, Param]]:
+        if self._generation != generation():
+            self._tables, self._generation = _assemble(), generation()
+        return self._tables
+
+    def __getitem__(self, table: str) -> Mapping[str, Param]:
+        return self._current()[table]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._current())
+
+    def __len__(self) -> int:
+        return len(self._current())
+
+
+#: Every table and key a world file may hold, ``{table: {key: Param}}`` in file order.
+SCHEMA: Mapping[str, Mapping[str, Param]] = _Schema()
 
 
 # --------------------------------------------------------------------------------------
@@ -752,13 +685,21 @@ class _Checker:
             return v
         if p.kind == "choice":
             if v not in p.choices:
-                raise bad
+                if p.registry is None or not isinstance(v, str):
+                    raise bad
+                _check_code(p, v, f"expected {p.expectation()}, or a 'module:attr' spec "
+                            f"naming your own, got {v!r}")
             return v
         if p.kind == "names":
             if not isinstance(v, list) or not v or not all(isinstance(n, str) for n in v):
                 raise bad
             unknown = [n for n in v if n not in p.choices]
-            if unknown:
+            if unknown and p.registry is not None:
+                for n in unknown:
+                    _check_code(p, n, f"unknown name {n!r}; known names are "
+                                + ", ".join(repr(c) for c in p.choices)
+                                + " (or a 'module:attr' spec naming your own)")
+            elif unknown:
                 raise _Invalid(f"unknown name {unknown[0]!r}; known names are "
                                + ", ".join(repr(c) for c in p.choices))
             if len(set(v)) != len(v):
@@ -789,6 +730,18 @@ class _Checker:
         if not (isinstance(v, list) and len(v) == 2 and all(_finite(c) for c in v)):
             raise bad
         return [float(v[0]), float(v[1])]
+
+
+def _check_code(p: Param, value: str, unknown: str) -> None:
+    """A value of a key that names code and is not a registered name: a ``module:attr``
+    spec that imports to something callable (the code is not run), else `_Invalid`."""
+    assert p.registry is not None
+    if not registry.is_spec(value):
+        raise _Invalid(unknown)
+    try:
+        p.registry.check(value)
+    except SpecError as exc:
+        raise _Invalid(str(exc)) from None
 
 
 def _finite(c: Any) -> bool:

@@ -6,7 +6,8 @@ Every robot tracks every other robot. An `Estimator` holds the tracks of all
 that pair's update (the grid filter uses it as negative information). ``beliefs()``
 returns the filtered beliefs as arrays.
 
-Estimators by name (`make_estimator`, chosen by ``[estimation] method`` or ``--estimator``):
+Estimators by name (`make_estimator`, chosen by ``[estimation] method`` or ``--estimator``;
+registered in `registry.estimators`, with their keys):
 
 * ``raw``: believe the last measurement (the no-filter ablation), `base`;
 * ``polar``: the paper's Gaussian program over distance and direction, `polar`;
@@ -26,6 +27,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from robopursuit import registry
 from robopursuit.estimation.base import (
     Estimator,
     RawEstimator,
@@ -41,26 +43,51 @@ from robopursuit.estimation.ukf import UKFEstimator
 from robopursuit.world import World
 
 EstimatorFactory = Callable[[World, np.random.Generator], Estimator]
-ESTIMATOR_FACTORIES: dict[str, EstimatorFactory] = {
-    "raw": lambda world, rng: RawEstimator(world),
-    "polar": lambda world, rng: PolarEstimator(world),
-    "ukf": lambda world, rng: UKFEstimator(
-        world, backend=world.params["estimation"]["ukf_backend"]),
-    "grid": lambda world, rng: GridEstimator(world),
-    "particle": lambda world, rng: ParticleEstimator(world, rng),
-}
+
+
+# The built-in entries' targets (registered in `registry.estimators`).
+def raw_estimator(world: World, rng: np.random.Generator) -> Estimator:
+    """``raw``: believe the last measurement."""
+    return RawEstimator(world)
+
+
+def polar_estimator(world: World, rng: np.random.Generator) -> Estimator:
+    """``polar``: the paper's Gaussians over distance and direction."""
+    return PolarEstimator(world)
+
+
+def ukf_estimator(world: World, rng: np.random.Generator) -> Estimator:
+    """``ukf``: the unscented Kalman filter, in the world's ``ukf_backend``."""
+    return UKFEstimator(world, backend=world.params["estimation"]["ukf_backend"])
+
+
+def grid_estimator(world: World, rng: np.random.Generator) -> Estimator:
+    """``grid``: the histogram filter."""
+    return GridEstimator(world)
+
+
+def particle_estimator(world: World, rng: np.random.Generator) -> Estimator:
+    """``particle``: the particle filter (draws from `rng`)."""
+    return ParticleEstimator(world, rng)
+
+
+#: Estimators by name: a read-only view of `registry.estimators` (without ``truth``,
+#: which the simulation handles); a ``module:attr`` spec is in it too.
+ESTIMATOR_FACTORIES = registry.estimators.factories()
 
 
 def make_estimator(name: str, world: World, rng: np.random.Generator) -> Estimator:
-    """Build a registered estimator by name (``truth`` is handled by the simulation).
+    """Build a registered estimator by name, or a ``module:attr`` spec naming a factory
+    ``(world, rng) -> Estimator`` (``truth`` is handled by the simulation).
 
     Raises:
-        KeyError: for an unknown name, listing the known ones.
+        registry.SpecError: (a `KeyError`) for an unknown name, listing the known ones, or
+            a spec that cannot be used, naming it.
     """
-    if name not in ESTIMATOR_FACTORIES:
-        raise KeyError(f"unknown estimator {name!r}; known: "
-                       f"{', '.join(sorted([*ESTIMATOR_FACTORIES, 'truth']))}")
-    return ESTIMATOR_FACTORIES[name](world, rng)
+    if name == "truth":
+        raise registry.SpecError("the truth estimator is the simulation's own: it has no "
+                                 "factory")
+    return registry.estimators.factory(name)(world, rng)
 
 
 __all__ = [

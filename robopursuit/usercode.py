@@ -1,0 +1,201 @@
+"""User code enters the loop here: a user's controller or estimator becomes one the
+simulation runs, with what it returns checked.
+
+A controller a world file, a command, an env's ``opponents=`` or a scenario script names
+(by a ``module:attr`` spec, or a name registered with `registry.*.register`) may be:
+
+* a **class** with ``decide(obs) -> command`` (and, if it needs them, ``reset(rng)`` at
+  the start of an episode, ``feedback(reward, obs, done)`` after each step, and the
+  attributes ``uses_truth`` and ``learns`` of `controllers.Controller`); it is built
+  once per robot as ``Class(ctx)`` with the robot's `ControllerContext`;
+* a **factory** function ``ctx -> controller``: a function whose first parameter is
+  annotated `ControllerContext` or named ``ctx`` or ``context``;
+* any other **function**, ``Observation -> command``: a policy without state, called
+  every control step.
+
+A command is a `Move` (an int 0..4) or a velocity (vx, vy) in m/s. Every command of user
+code is checked (`simulation.check_command`): a bad one stops the run with one
+`SpecError` naming the spec and the robot. The built-in controllers are not wrapped, so
+their hot path pays nothing.
+
+An estimator spec names a factory ``(world, rng) -> Estimator`` (a class taking those
+two arguments is one); what it builds must have ``reset``, ``predict``, ``update`` and
+``beliefs``.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from robopursuit.controllers import Command, Controller, ControllerContext, Observation
+from robopursuit.registry import SpecError
+from robopursuit.simulation import CommandError, check_command
+from robopursuit.world import World
+
+#: What a controller class must have, and what it may have.
+_CONTROLLER_NEEDS = ("decide",)
+_ESTIMATOR_NEEDS = ("reset", "predict", "update", "beliefs")
+
+
+class CheckedController:
+    """A user's controller as the loop runs it: its commands checked, the optional parts
+    of the `Controller` contract filled in (no ``reset``: nothing to reset; no
+    ``feedback``: it does not learn).
+
+    Args:
+        inner: the user's controller (has ``decide``).
+        label: the spec or registered name it came from (named by errors).
+        ctx: the robot's context.
+    """
+
+    def __init__(self, inner: Any, label: str, ctx: ControllerContext) -> None:
+        self.inner, self.label = inner, label
+        self.world: World = ctx.world
+        self.index = ctx.index
+        self.uses_truth = bool(getattr(inner, "uses_truth", False))
+        self._feedback = getattr(inner, "feedback", None)
+        self.learns = self._feedback is not None and bool(getattr(inner, "learns", True))
+        self._reset = getattr(inner, "reset", None)
+
+    @property
+    def last_decision(self) -> Any:
+        """What the user's controller reports about its last decision (for the recorder)."""
+        return getattr(self.inner, "last_decision", {})
+
+    def reset(self, rng: np.random.Generator) -> None:
+        if self._reset is not None:
+            self._reset(rng)
+
+    def decide(self, obs: Observation) -> Command:
+        return checked_command(self.world, self.index, self.inner.decide(obs), self.label)
+
+    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
+        if self._feedback is not None:
+            self._feedback(reward, obs, done)
+
+
+class FunctionController:
+    """A plain function ``Observation -> command`` as a controller (no state, no learning;
+    its commands checked).
+
+    Args:
+        policy: the function.
+        label: the spec or registered name it came from.
+        ctx: the robot's context.
+    """
+
+    uses_truth = False
+    learns = False
+
+    def __init__(self, policy: Callable[[Observation], Any], label: str,
+                 ctx: ControllerContext) -> None:
+        self.policy, self.label = policy, label
+        self.world: World = ctx.world
+        self.index = ctx.index
+        self.last_decision: dict[str, object] = {}
+
+    def reset(self, rng: np.random.Generator) -> None:
+        del rng  # a plain function owns no episode randomness
+
+    def decide(self, obs: Observation) -> Command:
+        return checked_command(self.world, self.index, self.policy(obs), self.label)
+
+    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
+        del reward, obs, done
+
+
+def checked_command(world: World, index: int, command: object, label: str) -> Command:
+    """`command` of user code `label` for robot `index`, checked; `SpecError` if bad."""
+    try:
+        return check_command(world, index, command)
+    except CommandError as exc:
+        role = world.robots[index].role
+        raise SpecError(f"{role} controller {label!r} returned a bad command: {exc}") from None
+
+
+def takes_context(fn: Callable[..., Any]) -> bool:
+    """Whether function `fn` is a factory ``ctx -> controller`` rather than a policy
+    ``Observation -> command``: its first parameter is annotated `ControllerContext`, or
+    (unannotated) named ``ctx`` or ``context``."""
+    try:
+        parameters = list(inspect.signature(fn).parameters.values())
+    except (TypeError, ValueError):  # a builtin without a signature: call it as a policy
+        return False
+    positional = [p for p in parameters
+                  if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    if not positional:
+        return False
+    first = positional[0]
+    annotation = first.annotation
+    if isinstance(annotation, str):  # ``from __future__ import annotations``
+        annotation = annotation.rsplit(".", 1)[-1]
+        if annotation in ("ControllerContext", "Observation"):
+            return annotation == "ControllerContext"
+    elif annotation is ControllerContext or annotation is Observation:
+        return annotation is ControllerContext
+    return first.name in ("ctx", "context")
+
+
+def controller_factory(target: Any, label: str, params_table: str | None = None
+                       ) -> Callable[[ControllerContext], Controller]:
+    """The registries' adapter for user controllers: `target` (a class, a factory or a
+    policy function; see the module docstring) → a factory ``ctx -> Controller`` whose
+    commands are checked.
+
+    Args:
+        target: the user's code.
+        label: its spec or registered name, named by errors.
+        params_table: the world table of its keys, passed as keyword arguments (an entry
+            registered with ``params``), or None.
+
+    Raises:
+        SpecError: `target` is neither a controller class nor a function.
+    """
+    def keywords(ctx: ControllerContext) -> dict[str, Any]:
+        return dict(ctx.world.params.get(params_table, {})) if params_table else {}
+
+    if isinstance(target, type):
+        missing = [m for m in _CONTROLLER_NEEDS if not callable(getattr(target, m, None))]
+        if missing:
+            raise SpecError(f"controller {label!r}: class {target.__name__} has no "
+                            f"{missing[0]}(obs) method; a controller class has "
+                            "decide(obs) -> command (and may have reset(rng) and "
+                            "feedback(reward, obs, done))")
+        return lambda ctx: CheckedController(target(ctx, **keywords(ctx)), label, ctx)
+    if not callable(target):
+        raise SpecError(f"controller {label!r}: {type(target).__name__} is not callable; "
+                        "expected a controller class, a factory taking the "
+                        "ControllerContext, or a function Observation -> command")
+    if takes_context(target):
+        def build(ctx: ControllerContext) -> Controller:
+            made = target(ctx, **keywords(ctx))
+            if not callable(getattr(made, "decide", None)):
+                raise SpecError(f"controller {label!r}: the factory returned "
+                                f"{type(made).__name__}, which has no decide(obs) method")
+            return CheckedController(made, label, ctx)  # type: ignore[return-value]
+        return build
+    return lambda ctx: FunctionController(target, label, ctx)  # type: ignore[return-value]
+
+
+def estimator_factory(target: Any, label: str, params_table: str | None = None
+                      ) -> Callable[[World, np.random.Generator], Any]:
+    """The registries' adapter for user estimators: ``(world, rng) -> Estimator``, with
+    what it builds checked for the estimator's four methods."""
+    del params_table  # an estimator reads its keys from world.params["estimation"]
+    if not callable(target):
+        raise SpecError(f"estimator {label!r}: {type(target).__name__} is not callable; "
+                        "expected a factory (world, rng) -> Estimator")
+
+    def build(world: World, rng: np.random.Generator) -> Any:
+        made = target(world, rng)
+        missing = [m for m in _ESTIMATOR_NEEDS if not callable(getattr(made, m, None))]
+        if missing:
+            raise SpecError(f"estimator {label!r} built a {type(made).__name__} without "
+                            f"{', '.join(missing)}; an estimator has reset(own), "
+                            "predict(own, dt_s), update(own, measurements) and beliefs()")
+        return made
+    return build
