@@ -693,8 +693,9 @@ def _add_estimate(sub: argparse._SubParsersAction) -> None:
                        "estimator on the same measurements; report position RMSE, mean "
                        "NEES and NIS with their 95 % chi-square bounds.")
     _add_world_argument(p)
-    p.add_argument("--estimator", action="append", choices=[*SCORED_ESTIMATORS, "all"],
-                   help="estimator to score; repeat for several, or 'all' (default: all)")
+    p.add_argument("--estimator", action="append", metavar="NAME|MODULE:ATTR",
+                   help=f"estimator to score: {', '.join(SCORED_ESTIMATORS)}, 'all' (the "
+                        "default) or a module:attr spec naming your own; repeat for several")
     p.add_argument("--episodes", type=_positive_int, default=10, help="episodes (default 10)")
     p.add_argument("--seed", type=_natural_int, default=None,
                    help="seed of the first episode (default: the world's)")
@@ -707,6 +708,14 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
     chosen = args.estimator or ["all"]
     names = list(SCORED_ESTIMATORS) if "all" in chosen else list(dict.fromkeys(chosen))
+    for name in names:
+        if name == "truth":
+            raise UsageError("--estimator: truth has no error to score; choose from "
+                             f"{', '.join(SCORED_ESTIMATORS)}, all, or a module:attr spec")
+        try:
+            estimators.check(name)
+        except SpecError as exc:
+            raise UsageError(f"--estimator: {exc}") from None
     world = _world_with_options(args, controllers=False)  # --estimator picks what to score
     print(estimate_report(world, names, args.episodes, args.seed, args.json))
     return 0
