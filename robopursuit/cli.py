@@ -53,7 +53,17 @@ class UsageError(Exception):
 def _world_with_options(args: argparse.Namespace, controllers: bool = True) -> World:
     """Load WORLD and apply ``--set`` and (with `controllers`) the controller and
     estimator options shared by several commands, each labelled with its flag in errors."""
-    world = load_world(args.world)
+    from robopursuit.scenario import is_scenario_path
+
+    if is_scenario_path(args.world):
+        raise UsageError(f"{args.world} is a scenario script: scenario scripts run with "
+                         "`robopursuit run SCRIPT.py`; this command takes a world")
+    return _apply_options(load_world(args.world), args, controllers)
+
+
+def _apply_options(world: World, args: argparse.Namespace, controllers: bool = True
+                   ) -> World:
+    """`world` with ``--set`` and (with `controllers`) the code-naming options applied."""
     overrides = _parse_overrides(getattr(args, "overrides", None) or [])
     if overrides:
         world = world.with_overrides(source=SET_SOURCE, **overrides)
@@ -99,10 +109,12 @@ def _code_help(what: str, reg: Registry) -> str:
             "(see README, Your own code)")
 
 
-def _add_world_argument(p: argparse.ArgumentParser) -> None:
+def _add_world_argument(p: argparse.ArgumentParser, scripts: bool = False) -> None:
+    script = (", or a scenario script SCRIPT.py (a Python file setting `world` and "
+              "`controllers`; see README, Scenario scripts)") if scripts else ""
     p.add_argument("world", nargs="?", default=DEFAULT_WORLD,
-                   help=f"bundled world name or path to a TOML file (default: {DEFAULT_WORLD}); "
-                        "`robopursuit worlds` lists the bundled ones")
+                   help=f"bundled world name or path to a TOML file (default: {DEFAULT_WORLD}; "
+                        f"`robopursuit worlds` lists the bundled ones){script}")
 
 
 # -- run ---------------------------------------------------------------------------------
@@ -111,7 +123,7 @@ def _add_world_argument(p: argparse.ArgumentParser) -> None:
 def _add_run(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="play episodes with the world's robots and print scores",
                        description="Play episodes and print one line each, then a summary.")
-    _add_world_argument(p)
+    _add_world_argument(p, scripts=True)
     p.add_argument("--episodes", type=_positive_int, default=10, help="episodes (default 10)")
     p.add_argument("--seed", type=_natural_int, default=None,
                    help="seed of the first episode (default: the world's); episode k uses seed+k")
@@ -143,10 +155,15 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, object]:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from robopursuit.scenario import is_scenario_path
+
     check_code_options(args)
-    world = _world_with_options(args)
+    if is_scenario_path(args.world):
+        world, sim = _scenario_simulation(args)
+    else:
+        world = _world_with_options(args)
+        sim = Simulation(world, seed=world.seed if args.seed is None else args.seed)
     base = world.seed if args.seed is None else args.seed
-    sim = Simulation(world, seed=base)
     results: list[EpisodeResult] = []
     interrupted = False
     try:
@@ -177,6 +194,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if interrupted:
         raise KeyboardInterrupt
     return 0
+
+
+def _scenario_simulation(args: argparse.Namespace) -> tuple[World, Simulation]:
+    """The world and simulation of a scenario script (`robopursuit.scenario`), with the
+    command line's options: ``--set`` and ``--estimator`` change its world, ``--pursuers``
+    and ``--evader`` replace its controllers of that role."""
+    from robopursuit.scenario import ScenarioError, load_scenario
+
+    replaced = tuple(role for role, dest in (("pursuer", "pursuers"), ("evader", "evader"))
+                     if getattr(args, dest, None))
+    try:
+        scenario = load_scenario(args.world, without=replaced)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    world = _apply_options(scenario.world, args)
+    return world, scenario.with_world(world).simulation(
+        seed=world.seed if args.seed is None else args.seed)
 
 
 # -- recording (shared by run, train, evaluate) and view ---------------------------------
