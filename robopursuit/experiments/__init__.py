@@ -1,0 +1,141 @@
+"""Experiments: training runs, their evaluation, and the paper's three phases (§6).
+
+API (stable; issue 7 runs `run_job` on Ray):
+
+* ``run_job(config: dict, seed: int) -> dict``: the unit of work, a plain picklable
+  top-level function. Trains the learners the config names (if any) on training seeds,
+  then evaluates with ε = 0 on held-out seeds; returns per-episode training metrics and
+  evaluation episodes. `job_config(...)` documents and builds the config.
+* ``train_run(config, out_dir, resume=False)``: the ``train`` command: progress bar,
+  per-episode metrics CSV, atomic weights checkpoints, config snapshot; ``resume=True``
+  continues an interrupted run and produces the same metrics as an uninterrupted one.
+* ``evaluate_run(run_dir, episodes)``: the ``evaluate`` command.
+* Both take an optional `Recorder` (``--record``): the episodes `is_recorded` picks are
+  played through it, the others as usual; what is learned and measured is the same.
+* ``run_experiment(kind, world, seeds, episodes, out_dir, workers, backend=...)``:
+  ``phase1``, ``phase2``, ``phase3`` and the estimator ``ablation``: jobs through
+  `robopursuit.jobs` (a local process pool or Ray, each job's result saved as it
+  finishes, ``resume=True`` to continue), then ``summary.json``, ``results.md``,
+  learning-curve PNGs and Welch tests.
+
+Seeds. Job seed s trains on episode seeds ``s·SEED_STRIDE + k`` and evaluates on
+``s·SEED_STRIDE + EVAL_SEED_OFFSET + k``: evaluation seeds are never trained on, and every
+controller of an experiment is evaluated on the same episodes (the same seed gives the
+same start, sensor noise and dropouts; what differs is what the controllers do). A
+``train`` run with ``--seed S`` trains on S + k and ``evaluate`` uses S + EVAL_SEED_OFFSET
++ k.
+
+Controller specs in a config (per role): a registered controller name (``directional``,
+``greedy``, ``omniscient``, ...), ``learning`` (a `LearnerTeam` trained in the job),
+``behavior:<name>`` (always that behavior) or ``behavior:uniform`` (a uniformly random
+behavior every k steps).
+
+Rooms: `configs` (seeds, controller specs, a config's world), `episodes` (the simulation of
+a pairing, metrics rows, held-out evaluation), `job` (`run_job` and its files),
+`run_directory` (a ``train`` run's directory: checks, resume, loading), `training`
+(``train``), `evaluation` (``evaluate``), `phases` (the experiments and `run_experiment`),
+`report` (summary, Welch tests, results.md), `plots` (learning curves). Everything public
+is importable from ``robopursuit.experiments``.
+"""
+
+from robopursuit.experiments.configs import (
+    ABLATION_ESTIMATORS,
+    ABLATION_NOISE,
+    EVAL_SEED_OFFSET,
+    EXPERIMENTS,
+    LEARNERS,
+    RECORDED_EPISODES,
+    ROLES,
+    SEED_STRIDE,
+    ExperimentError,
+    build_world,
+    job_config,
+    learning_roles,
+    portable_config,
+)
+from robopursuit.experiments.episodes import (
+    episode_row,
+    evaluate_pairing,
+    summarize_episodes,
+)
+from robopursuit.experiments.evaluation import evaluate_run
+from robopursuit.experiments.job import (
+    job_file_config,
+    run_job,
+    slug,
+    write_job_files,
+)
+from robopursuit.experiments.phases import (
+    EXPERIMENT_IDENTITY,
+    experiment_configs,
+    run_experiment,
+)
+from robopursuit.experiments.plots import plot_learning_curves
+from robopursuit.experiments.report import (
+    results_markdown,
+    summarize_experiment,
+)
+from robopursuit.experiments.run_directory import (
+    RUN_CONFIG_KEYS,
+    RUN_FILES,
+    TrainedRun,
+    check_train_dir,
+    load_run,
+    prepare_run_dir,
+    read_run_json,
+    remove_if_empty,
+    run_name,
+    saved_world,
+)
+from robopursuit.experiments.training import (
+    default_record_every,
+    is_recorded,
+    train_config,
+    train_run,
+    train_world,
+)
+
+__all__ = [
+    "ABLATION_ESTIMATORS",
+    "ABLATION_NOISE",
+    "EVAL_SEED_OFFSET",
+    "EXPERIMENTS",
+    "EXPERIMENT_IDENTITY",
+    "LEARNERS",
+    "RECORDED_EPISODES",
+    "ROLES",
+    "RUN_CONFIG_KEYS",
+    "RUN_FILES",
+    "SEED_STRIDE",
+    "ExperimentError",
+    "TrainedRun",
+    "build_world",
+    "check_train_dir",
+    "default_record_every",
+    "episode_row",
+    "evaluate_pairing",
+    "evaluate_run",
+    "experiment_configs",
+    "is_recorded",
+    "job_config",
+    "job_file_config",
+    "learning_roles",
+    "load_run",
+    "plot_learning_curves",
+    "portable_config",
+    "prepare_run_dir",
+    "read_run_json",
+    "remove_if_empty",
+    "results_markdown",
+    "run_experiment",
+    "run_job",
+    "run_name",
+    "saved_world",
+    "slug",
+    "summarize_episodes",
+    "summarize_experiment",
+    "train_config",
+    "train_run",
+    "train_world",
+    "write_job_files",
+]

@@ -1,0 +1,133 @@
+"""Episodes of a controller pairing: the simulation a config's specs build (learners,
+fixed behaviors, registered controllers), the per-episode metrics rows, evaluation on
+held-out seeds, and the summary of evaluated episodes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from robopursuit.controllers import Controller, ControllerContext
+from robopursuit.experiments.configs import EVAL_SEED_OFFSET, _indices
+from robopursuit.learning import BehaviorController, LearnerTeam, LearningController
+from robopursuit.navigation import NavigationGrid
+from robopursuit.simulation import EpisodeResult, Simulation
+from robopursuit.stats import mean_ci
+from robopursuit.world import Role, World
+
+
+def _controllers(world: World, nav: NavigationGrid, specs: Mapping[Role, str],
+                 teams: Mapping[Role, LearnerTeam], learning: bool,
+                 truth_fed: Sequence[Role] = ()) -> dict[int, Controller]:
+    """Controllers for robots whose spec is not a plain registered name."""
+    out: dict[int, Controller] = {}
+    for role, spec in specs.items():
+        if spec == "learning":
+            team = teams[role]
+            ctrls = team.controllers(nav, learning=learning)
+            if role in truth_fed:
+                for c in ctrls.values():
+                    c.uses_truth = True  # this learner's observations carry the true state
+            out.update(ctrls)
+        elif spec.startswith("behavior:"):
+            choice = spec.split(":", 1)[1]
+            for i in _indices(world, role):
+                out[i] = BehaviorController(ControllerContext(world, nav, i),
+                                            None if choice == "uniform" else choice)
+    return out
+
+
+
+def _world_for(world: World, specs: Mapping[Role, str]) -> World:
+    """The world with plain registered controller names applied."""
+    tables = {("pursuers" if r == "pursuer" else "evader"): {"controller": s}
+              for r, s in specs.items() if s != "learning" and not s.startswith("behavior:")}
+    return world.with_overrides(**tables) if tables else world
+
+
+
+def _simulation(world: World, specs: Mapping[Role, str], teams: Mapping[Role, LearnerTeam],
+                learning: bool, truth_fed: Sequence[Role] = ()) -> Simulation:
+    w = _world_for(world, specs)
+    nav = NavigationGrid(w.arena)
+    return Simulation(w, seed=w.seed, controllers=_controllers(w, nav, specs, teams, learning,
+                                                               truth_fed))
+
+
+
+def _hyper(teams: Mapping[Role, LearnerTeam]) -> dict[Role, tuple[float, float]]:
+    """(ε, α) each team uses in the episode about to start."""
+    return {r: (t.learners[0].epsilon, t.learners[0].alpha) for r, t in teams.items()}
+
+
+
+def episode_row(episode: int, result: EpisodeResult, sim: Simulation,
+                teams: Mapping[Role, LearnerTeam],
+                hyper: Mapping[Role, tuple[float, float]]) -> dict[str, Any]:
+    """One metrics row: the episode's outcome and, per learning role, the ε and α it was
+    played with (`hyper`, from `_hyper` before the episode), mean |δ| and the share of
+    decisions that went to each behavior."""
+    row: dict[str, Any] = {
+        "episode": episode, "seed": result.seed, "outcome": result.outcome,
+        "score": result.score, "steps": result.steps, "time_s": round(result.time_s, 6),
+        "pellets_eaten": result.pellets_eaten, "captured": int(result.captured)}
+    for role, team in teams.items():
+        ctrls = [sim.controllers[i] for i in team.indices]
+        row[f"{role}_epsilon"], row[f"{role}_alpha"] = hyper[role]
+        counts = np.zeros(len(team.behavior_names))
+        td_sum, td_n = 0.0, 0
+        for c in ctrls:
+            assert isinstance(c, LearningController)
+            counts += c.decisions
+            td_sum += c.td_abs_sum
+            td_n += c.td_count
+        row[f"{role}_td_abs"] = td_sum / td_n if td_n else 0.0
+        total = counts.sum() or 1.0
+        for name, n in zip(team.behavior_names, counts, strict=True):
+            row[f"{role}_share_{name}"] = float(n / total)
+    return row
+
+
+
+def _eval_episode(result: EpisodeResult) -> dict[str, Any]:
+    return {"seed": result.seed, "outcome": result.outcome, "score": result.score,
+            "steps": result.steps, "time_s": round(result.time_s, 6),
+            "pellets_eaten": result.pellets_eaten, "captured": int(result.captured)}
+
+
+
+def _train_seed(base: int, k: int) -> int:
+    return base + k
+
+
+
+def _eval_seed(base: int, k: int) -> int:
+    return base + EVAL_SEED_OFFSET + k
+
+
+
+def evaluate_pairing(world: World, specs: Mapping[Role, str],
+                     teams: Mapping[Role, LearnerTeam], episodes: int, base_seed: int,
+                     truth_fed: Sequence[Role] = ()) -> list[dict[str, Any]]:
+    """Play `episodes` held-out episodes with frozen learners (ε = 0)."""
+    frozen = {}
+    for role in specs:
+        if specs[role] == "learning":
+            copy = LearnerTeam(teams[role].world, role)
+            copy.load_dict(teams[role].to_dict(), check_world=False)
+            frozen[role] = copy
+    sim = _simulation(world, specs, frozen, learning=False, truth_fed=truth_fed)
+    return [_eval_episode(sim.run_episode(_eval_seed(base_seed, k))) for k in range(episodes)]
+
+
+
+def summarize_episodes(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Mean score with its 95 % CI over episodes, capture rate, mean time to capture."""
+    score = mean_ci([r["score"] for r in rows])
+    captured = [r["time_s"] for r in rows if r["captured"]]
+    return {"score_mean": score.mean, "score_ci95": score.half_width,
+            "capture_rate": len(captured) / len(rows) if rows else float("nan"),
+            "time_to_capture_s": float(np.mean(captured)) if captured else None}

@@ -1,0 +1,68 @@
+"""The ``evaluate`` command: a trained run's learners with ε = 0 on held-out seeds."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from robopursuit.experiments.episodes import (
+    _eval_episode,
+    _eval_seed,
+    _simulation,
+    summarize_episodes,
+)
+from robopursuit.experiments.job import _write_csv
+from robopursuit.experiments.run_directory import load_run
+from robopursuit.experiments.training import _play, default_record_every, is_recorded
+from robopursuit.learning import write_json_atomic
+from robopursuit.world import Role
+
+if TYPE_CHECKING:  # rerun is imported only by a caller that records
+    from robopursuit.recording import Recorder
+
+
+def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
+                 recorder: Recorder | None = None, record_every: int | None = None
+                 ) -> dict[str, Any]:
+    """Evaluate a training run's weights with ε = 0 on held-out seeds.
+
+    Writes ``evaluation.json`` (summary) and ``evaluation.csv`` (episodes) in the run
+    directory.
+
+    Args:
+        run_dir: a directory written by `train_run`.
+        episodes: evaluation episodes (episode k uses seed SEED + EVAL_SEED_OFFSET + k).
+        progress: show a tqdm bar on stderr.
+        recorder, record_every: record the episodes `is_recorded` picks, as in
+            `train_run` (None: nothing recording-related runs; the results are the same).
+
+    Raises:
+        ExperimentError: not a run directory, or weights that do not fit its world.
+    """
+    from tqdm import tqdm
+
+    loaded = load_run(run_dir)
+    run, config, world, teams = loaded.path, loaded.config, loaded.world, loaded.teams
+    specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
+    sim = _simulation(world, specs, teams, learning=False)
+    every = record_every or default_record_every(episodes)
+    rows = []
+    recorded = 0
+    for k in tqdm(range(episodes), file=sys.stderr, disable=not progress,
+                  desc=f"evaluate {world.name}", unit="ep", dynamic_ncols=True):
+        seed = _eval_seed(config["seed"], k)
+        if recorder is not None and is_recorded(k, episodes, every):
+            result = _play(sim, seed, recorder, k, "evaluation, ε = 0")
+            recorded += 1
+        else:
+            result = sim.run_episode(seed)
+        rows.append(_eval_episode(result))
+    summary = {"run": str(run), "episodes": episodes,
+               **summarize_episodes(rows),
+               "trained_episodes": {r: t.episodes for r, t in teams.items()}}
+    _write_csv(run / "evaluation.csv", rows)
+    write_json_atomic(run / "evaluation.json", summary)
+    if recorder is not None:
+        summary = {**summary, "recorded_episodes": recorded}
+    return summary

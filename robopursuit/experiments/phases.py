@@ -1,0 +1,161 @@
+"""The experiments: the paper's phases 1–3 and the estimator ablation, as controller
+pairings × seeds run through `robopursuit.jobs`, then their summary, table and plots.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from robopursuit.experiments.configs import (
+    ABLATION_ESTIMATORS,
+    ABLATION_NOISE,
+    EXPERIMENTS,
+    ExperimentError,
+    build_world,
+    job_config,
+    portable_config,
+)
+from robopursuit.experiments.job import job_file_config, run_job, slug, write_job_files
+from robopursuit.experiments.plots import plot_learning_curves
+from robopursuit.experiments.report import results_markdown, summarize_experiment
+from robopursuit.jobs import Job, deferred_interrupts, results_folder, run_jobs
+from robopursuit.learning import write_json_atomic
+
+
+def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,
+                       overrides: Mapping[str, Mapping[str, Any]] | None = None,
+                       estimator: str | None = None) -> list[dict[str, Any]]:
+    """The controller pairings of an experiment (each becomes one job per seed).
+
+    phase1: the evader learns against directional pursuers; compared with the greedy
+    and random evaders, each single evader behavior and a uniformly random choice.
+    phase2: the pursuers learn against the greedy evader; compared with random,
+    directional and omniscient pursuers, each single behavior for all pursuers, and a
+    uniformly random behavior choice. phase3: both learn; evaluated together and each
+    against the other side's phase-1/2 baseline, with probes during training.
+    ablation: learned pursuers (phase 2) and directional ones with every estimator
+    (``truth``: the true state as every robot's belief), at the default sensor noise and
+    at ABLATION_NOISE times its σ.
+    """
+    w = build_world({"world": world, "overrides": overrides or {}, "estimator": estimator})
+    common = {"overrides": overrides, "estimator": estimator}
+    if kind == "phase2":
+        cfgs = [job_config("learned", world, pursuers="learning", evader="greedy",
+                           train_episodes=episodes, eval_episodes=eval_episodes, **common)]
+        for p in ("random", "directional", "omniscient"):
+            cfgs.append(job_config(p, world, pursuers=p, evader="greedy",
+                                   eval_episodes=eval_episodes, **common))
+        for b in [*w.params["behaviors"]["pursuer"], "uniform"]:
+            cfgs.append(job_config(f"behavior:{b}", world, pursuers=f"behavior:{b}",
+                                   evader="greedy", eval_episodes=eval_episodes, **common))
+        return cfgs
+    if kind == "phase1":
+        cfgs = [job_config("learned", world, pursuers="directional", evader="learning",
+                           train_episodes=episodes, eval_episodes=eval_episodes, **common)]
+        for e in ("greedy", "random"):
+            cfgs.append(job_config(e, world, pursuers="directional", evader=e,
+                                   eval_episodes=eval_episodes, **common))
+        for b in [*w.params["behaviors"]["evader"], "uniform"]:
+            cfgs.append(job_config(f"behavior:{b}", world, pursuers="directional",
+                                   evader=f"behavior:{b}", eval_episodes=eval_episodes,
+                                   **common))
+        return cfgs
+    if kind == "phase3":
+        probes = max(1, episodes // 10)
+        evaluations = [
+            {"name": "learned vs learned", "pursuers": "learning", "evader": "learning"},
+            {"name": "learned pursuers vs greedy", "pursuers": "learning", "evader": "greedy"},
+            {"name": "directional vs learned evader", "pursuers": "directional",
+             "evader": "learning"}]
+        return [job_config("co-learning", world, pursuers="learning", evader="learning",
+                           train_episodes=episodes, eval_episodes=eval_episodes,
+                           evaluations=evaluations, probe_every=probes,
+                           probe_episodes=max(2, eval_episodes // 4), **common),
+                job_config("directional vs greedy", world, pursuers="directional",
+                           evader="greedy", eval_episodes=eval_episodes, **common)]
+    if kind == "ablation":
+        cfgs = []
+        sensor = w.params["sensor"]
+        for noise in ABLATION_NOISE:
+            ov = {t: dict(v) for t, v in (overrides or {}).items()}
+            if noise != 1.0:
+                ov.setdefault("sensor", {}).update({
+                    k: sensor[k] * noise for k in ("range_sigma_m", "range_sigma_per_m",
+                                                   "bearing_sigma_rad")})
+            # Every robot uses the estimator of the row (the evader too): the learners'
+            # beliefs change, and so do the greedy evader's; the directional rows show how
+            # much of a difference is the evader's.
+            for est in ABLATION_ESTIMATORS:
+                if est == "truth" and noise != 1.0:
+                    continue  # sensor noise does not reach true beliefs: the ×1 row serves
+                cfgs.append(job_config(f"{est} ×{noise:g}", world, pursuers="learning",
+                                       evader="greedy", train_episodes=episodes,
+                                       eval_episodes=eval_episodes, overrides=ov,
+                                       estimator=est))
+                cfgs.append(job_config(f"directional {est} ×{noise:g}", world,
+                                       pursuers="directional", evader="greedy",
+                                       eval_episodes=eval_episodes, overrides=ov,
+                                       estimator=est))
+        return cfgs
+    raise ExperimentError(f"unknown experiment {kind!r}; known: {', '.join(EXPERIMENTS)}")
+
+
+
+def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: str | Path,
+                   workers: int = 2, eval_episodes: int = 20, first_seed: int = 0,
+                   overrides: Mapping[str, Mapping[str, Any]] | None = None,
+                   estimator: str | None = None, progress: bool = True,
+                   command: str = "", backend: str = "local", address: str | None = None,
+                   resume: bool = False, force: bool = False) -> dict[str, Any]:
+    """Run an experiment's jobs (configs × seeds) and write the results.
+
+    Writes in `out_dir`: ``experiment.json`` (the request, first), ``jobs/<config>__<seed>/``
+    (each job's files and ``result.json``, as the job finishes), then ``summary.json``,
+    ``results.md``, ``learning_curve*.png``. The results are the same on every backend.
+
+    Args:
+        backend, workers, address: where the jobs run (see `jobs.run_jobs`).
+        resume: continue the interrupted experiment in `out_dir` (finished jobs are not
+            run again); force: overwrite the results of an earlier one.
+
+    Returns:
+        The summary (also in ``summary.json``).
+
+    Raises:
+        OutputError: `out_dir` cannot be used; BackendError; JobError: a job failed.
+    """
+    configs = experiment_configs(kind, world, episodes, eval_episodes, overrides, estimator)
+    jobs = [Job(f"{slug(cfg['name'])}__{s}", portable_config(cfg), s)
+            for cfg in configs for s in range(first_seed, first_seed + seeds)]
+    # Long (training) jobs first, so the pool does not end waiting on one of them.
+    jobs.sort(key=lambda j: -j.config["train_episodes"])
+    request = {"kind": kind, "world": world, "seeds": seeds, "first_seed": first_seed,
+               "episodes": episodes, "eval_episodes": eval_episodes, "workers": workers,
+               "backend": backend, "address": address, "overrides": overrides or {},
+               "estimator": estimator, "command": command, "configs": configs}
+    out = Path(out_dir)
+    with results_folder(out, request, request_file="experiment.json", resume=resume,
+                        force=force, same=EXPERIMENT_IDENTITY) as store:
+        start = time.perf_counter()
+        results = run_jobs(jobs, run_job, backend=backend, workers=workers, address=address,
+                           store=store, progress=progress,
+                           on_result=lambda job, r: write_job_files(
+                               store.root / job.key, job_file_config(job.config), r),
+                           desc=f"{kind} {Path(world).stem}")
+        wall = time.perf_counter() - start
+        summary = summarize_experiment(kind, world, results, configs, wall,
+                                       workers if backend == "local" else None, command)
+        with deferred_interrupts():  # Ctrl-C now waits for whole files
+            write_json_atomic(out / "summary.json", summary)
+            (out / "results.md").write_text(results_markdown(summary), encoding="utf-8")
+            plot_learning_curves(summary, results, out)
+    return summary
+
+
+
+#: Keys of experiment.json that a resumed experiment must share with the interrupted one.
+EXPERIMENT_IDENTITY = ("kind", "world", "seeds", "first_seed", "episodes", "eval_episodes",
+                       "overrides", "estimator", "configs")
