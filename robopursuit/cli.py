@@ -589,6 +589,9 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--first-seed", type=_natural_int, default=0, help="first job seed")
     p.add_argument("--out", help="output directory (default runs/{world}__{kind}__{seed}__"
                    "{time})")
+    _add_controller_options(p, "phase1: the pursuers the evader learns against (default "
+                            "directional)", "phase2 and ablation: the evader the pursuers "
+                            "learn against (default greedy)")
     _add_runner_options(p)
     _add_overrides(p)
 
@@ -655,7 +658,8 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
         eval_episodes=args.eval_episodes, first_seed=args.first_seed,
         overrides=_parse_overrides(args.overrides), estimator=args.estimator,
         progress=not args.no_progress, command=recorded_command(sys.argv[1:]),
-        backend=args.backend, address=args.address, resume=args.resume, force=args.force))
+        backend=args.backend, address=args.address, resume=args.resume, force=args.force,
+        pursuers=args.pursuers, evader=args.evader))
     print(f"{out}/results.md")
     rows = {k: {"score_mean": v["score_mean"], "ci95_seeds": v["score_ci95_seeds"],
                 "capture_rate": v["capture_rate"]}

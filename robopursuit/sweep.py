@@ -8,7 +8,7 @@ world keys with the values to try::
     world = "classic"
     seeds = 3                 # job seeds 0, 1, 2 for every grid point
     pursuers = "directional"  # a controller spec per role, as in `experiment`
-    evader = "greedy"         # ("learning" trains that role first)
+    evader = "greedy"         # ("learning" trains that role first; "module:attr": yours)
     train_episodes = 0
     eval_episodes = 10
 
@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robopursuit.controllers import EVADER_FACTORIES, PURSUER_FACTORIES
+from robopursuit import registry
 from robopursuit.experiments import (
     build_world,
     job_config,
@@ -150,12 +150,19 @@ def load_sweep(path: str | Path) -> Sweep:
     except WorldError as exc:
         raise SweepError(f"{path}: [sweep] world: {exc}") from None
     for key, role in (("pursuers", "pursuer"), ("evader", "evader")):
-        registry = PURSUER_FACTORIES if role == "pursuer" else EVADER_FACTORIES
-        known = [*registry, *(f"behavior:{b}"
-                              for b in [*base.params["behaviors"][role], "uniform"])]
-        if values[key] not in known:
+        reg = registry.controllers(role)
+        known = [*reg.names(), *(f"behavior:{b}"
+                                 for b in [*base.params["behaviors"][role], "uniform"])]
+        if values[key] in known:
+            continue
+        if not registry.is_spec(values[key]) or values[key].startswith("behavior:"):
             raise SweepError(f"{path}: [sweep] {key}: unknown controller {values[key]!r}; "
-                             f"known: {', '.join(known)}")
+                             f"known: {', '.join(known)}, or a 'module:attr' spec naming "
+                             "your own")
+        try:
+            reg.check(values[key])
+        except registry.SpecError as exc:
+            raise SweepError(f"{path}: [sweep] {key}: {exc}") from None
     grid: dict[str, tuple[Any, ...]] = {}
     for dotted, options in data.get("grid", {}).items():
         table_name, _, key = dotted.rpartition(".")

@@ -180,3 +180,38 @@ def test_the_same_spec_gives_the_same_episode(small: World, tactics: str) -> Non
     a = Simulation(world).run_episode(seed=5)
     b = Simulation(world).run_episode(seed=5)
     assert a == b and np.isfinite(a.score)
+
+
+def test_a_sweep_runs_a_users_evader_in_pool_workers(tactics: str,
+                                                     capsys: pytest.CaptureFixture) -> None:
+    # The pool's workers are other processes: the spec is imported there (they start with
+    # this process's sys.path and current directory).
+    Path("s.toml").write_text(f'[sweep]\nworld = "small"\nseeds = 1\nevader = '
+                              f'"{tactics}:north"\neval_episodes = 1\n\n[grid]\n'
+                              '"game.time_limit_s" = [5.0]\n', encoding="utf-8")
+    assert main(["sweep", "s.toml", "--out", "out", "--workers", "2", "--no-progress"]) == 0
+    summary = json.loads(Path("out/summary.json").read_text())
+    assert summary["jobs"] == 1
+    Path("bad.toml").write_text('[sweep]\nworld = "small"\nevader = "nowhere_module:f"\n',
+                                encoding="utf-8")
+    capsys.readouterr()
+    assert main(["sweep", "bad.toml", "--out", "bad"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.toml: [sweep] evader: evader controller 'nowhere_module:f': no module" in err
+    assert err.count("\n") == 1
+
+
+def test_an_experiment_against_a_users_evader(tactics: str,
+                                              capsys: pytest.CaptureFixture) -> None:
+    spec = f"{tactics}:north"
+    assert main(["experiment", "phase2", "small", "--seeds", "1", "--episodes", "1",
+                 "--eval-episodes", "1", "--workers", "1", "--no-progress", "--out", "x",
+                 "--evader", spec, "--set", "game.time_limit_s=5"]) == 0
+    request = json.loads(Path("x/experiment.json").read_text())
+    assert request["evader"] == spec
+    assert {c["evader"] for c in request["configs"]} == {spec}
+    capsys.readouterr()
+    assert main(["experiment", "phase2", "small", "--pursuers", "random", "--out", "y"]) == 2
+    assert ("--pursuers does not apply to phase2: it takes --evader (the fixed side)"
+            in capsys.readouterr().err)
+    assert not Path("y").exists()

@@ -27,7 +27,8 @@ from robopursuit.learning import write_json_atomic
 
 def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,
                        overrides: Mapping[str, Mapping[str, Any]] | None = None,
-                       estimator: str | None = None) -> list[dict[str, Any]]:
+                       estimator: str | None = None, pursuers: str = "directional",
+                       evader: str = "greedy") -> list[dict[str, Any]]:
     """The controller pairings of an experiment (each becomes one job per seed).
 
     phase1: the evader learns against directional pursuers; compared with the greedy
@@ -39,27 +40,31 @@ def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,
     ablation: learned pursuers (phase 2) and directional ones with every estimator
     (``truth``: the true state as every robot's belief), at the default sensor noise and
     at ABLATION_NOISE times its σ.
+
+    `pursuers` are the fixed pursuers of phase 1 (what the evader learns against), `evader`
+    the fixed evader of phase 2 and the ablation (a registered name or a ``module:attr``
+    spec; see `opponents_for`).
     """
     w = build_world({"world": world, "overrides": overrides or {}, "estimator": estimator})
     common = {"overrides": overrides, "estimator": estimator}
     if kind == "phase2":
-        cfgs = [job_config("learned", world, pursuers="learning", evader="greedy",
+        cfgs = [job_config("learned", world, pursuers="learning", evader=evader,
                            train_episodes=episodes, eval_episodes=eval_episodes, **common)]
         for p in ("random", "directional", "omniscient"):
-            cfgs.append(job_config(p, world, pursuers=p, evader="greedy",
+            cfgs.append(job_config(p, world, pursuers=p, evader=evader,
                                    eval_episodes=eval_episodes, **common))
         for b in [*w.params["behaviors"]["pursuer"], "uniform"]:
             cfgs.append(job_config(f"behavior:{b}", world, pursuers=f"behavior:{b}",
-                                   evader="greedy", eval_episodes=eval_episodes, **common))
+                                   evader=evader, eval_episodes=eval_episodes, **common))
         return cfgs
     if kind == "phase1":
-        cfgs = [job_config("learned", world, pursuers="directional", evader="learning",
+        cfgs = [job_config("learned", world, pursuers=pursuers, evader="learning",
                            train_episodes=episodes, eval_episodes=eval_episodes, **common)]
         for e in ("greedy", "random"):
-            cfgs.append(job_config(e, world, pursuers="directional", evader=e,
+            cfgs.append(job_config(e, world, pursuers=pursuers, evader=e,
                                    eval_episodes=eval_episodes, **common))
         for b in [*w.params["behaviors"]["evader"], "uniform"]:
-            cfgs.append(job_config(f"behavior:{b}", world, pursuers="directional",
+            cfgs.append(job_config(f"behavior:{b}", world, pursuers=pursuers,
                                    evader=f"behavior:{b}", eval_episodes=eval_episodes,
                                    **common))
         return cfgs
@@ -92,15 +97,40 @@ def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,
                 if est == "truth" and noise != 1.0:
                     continue  # sensor noise does not reach true beliefs: the ×1 row serves
                 cfgs.append(job_config(f"{est} ×{noise:g}", world, pursuers="learning",
-                                       evader="greedy", train_episodes=episodes,
+                                       evader=evader, train_episodes=episodes,
                                        eval_episodes=eval_episodes, overrides=ov,
                                        estimator=est))
                 cfgs.append(job_config(f"directional {est} ×{noise:g}", world,
-                                       pursuers="directional", evader="greedy",
+                                       pursuers="directional", evader=evader,
                                        eval_episodes=eval_episodes, overrides=ov,
                                        estimator=est))
         return cfgs
     raise ExperimentError(f"unknown experiment {kind!r}; known: {', '.join(EXPERIMENTS)}")
+
+
+#: The fixed opponent each experiment lets the command line choose: the side that does
+#: not learn (phase 3's sides both learn, and its baselines are the defaults).
+OPPONENTS = {"phase1": ("pursuers",), "phase2": ("evader",), "ablation": ("evader",),
+             "phase3": ()}
+
+
+def opponents_for(kind: str, pursuers: str | None = None, evader: str | None = None
+                  ) -> dict[str, str]:
+    """The `experiment_configs` opponents of an experiment from ``--pursuers`` /
+    ``--evader`` (None: the default baseline).
+
+    Raises:
+        ExperimentError: an option the experiment has no use for, saying which it takes.
+    """
+    given = {k: v for k, v in (("pursuers", pursuers), ("evader", evader)) if v is not None}
+    allowed = OPPONENTS.get(kind, ())
+    for option in given:
+        if option not in allowed:
+            takes = (f"it takes --{allowed[0]} (the fixed side)" if allowed else
+                     "both sides learn there, against the default baselines")
+            raise ExperimentError(f"--{option} does not apply to {kind}: {takes}; phase1 "
+                                  "takes --pursuers, phase2 and ablation --evader")
+    return given
 
 
 
@@ -109,7 +139,8 @@ def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: st
                    overrides: Mapping[str, Mapping[str, Any]] | None = None,
                    estimator: str | None = None, progress: bool = True,
                    command: str = "", backend: str = "local", address: str | None = None,
-                   resume: bool = False, force: bool = False) -> dict[str, Any]:
+                   resume: bool = False, force: bool = False, pursuers: str | None = None,
+                   evader: str | None = None) -> dict[str, Any]:
     """Run an experiment's jobs (configs × seeds) and write the results.
 
     Writes in `out_dir`: ``experiment.json`` (the request, first), ``jobs/<config>__<seed>/``
@@ -120,6 +151,7 @@ def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: st
         backend, workers, address: where the jobs run (see `jobs.run_jobs`).
         resume: continue the interrupted experiment in `out_dir` (finished jobs are not
             run again); force: overwrite the results of an earlier one.
+        pursuers, evader: the fixed opponent (see `opponents_for`; None: the baseline).
 
     Returns:
         The summary (also in ``summary.json``).
@@ -127,7 +159,8 @@ def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: st
     Raises:
         OutputError: `out_dir` cannot be used; BackendError; JobError: a job failed.
     """
-    configs = experiment_configs(kind, world, episodes, eval_episodes, overrides, estimator)
+    configs = experiment_configs(kind, world, episodes, eval_episodes, overrides, estimator,
+                                 **opponents_for(kind, pursuers, evader))
     jobs = [Job(f"{slug(cfg['name'])}__{s}", portable_config(cfg), s)
             for cfg in configs for s in range(first_seed, first_seed + seeds)]
     # Long (training) jobs first, so the pool does not end waiting on one of them.
@@ -135,7 +168,8 @@ def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: st
     request = {"kind": kind, "world": world, "seeds": seeds, "first_seed": first_seed,
                "episodes": episodes, "eval_episodes": eval_episodes, "workers": workers,
                "backend": backend, "address": address, "overrides": overrides or {},
-               "estimator": estimator, "command": command, "configs": configs}
+               "estimator": estimator, "pursuers": pursuers, "evader": evader,
+               "command": command, "configs": configs}
     out = Path(out_dir)
     with results_folder(out, request, request_file="experiment.json", resume=resume,
                         force=force, same=EXPERIMENT_IDENTITY) as store:
