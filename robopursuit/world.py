@@ -2,7 +2,11 @@
 
 Every parameter of a run lives in the world file. `SCHEMA` below is the single source of
 truth for each field's type, allowed range, default and meaning; the README's reference
-table is generated from it (`robopursuit worlds --schema`). Validation happens once, here,
+table is generated from it (`robopursuit worlds --schema`). It is assembled from this
+module's own tables and the registries' (`robopursuit.registry`): a key that picks code
+(``[pursuers] controller``, ``[estimation] method``, ``[behaviors] pursuer``) lists the
+registered names and also takes a ``module:attr`` spec, imported when the file is checked,
+and each registered entry brings the keys it reads. Validation happens once, here,
 and every problem is reported as a `WorldError` naming the file, the table and key (and
 the line, where it can be found) and what would have been right.
 

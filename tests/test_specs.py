@@ -215,3 +215,18 @@ def test_an_experiment_against_a_users_evader(tactics: str,
     assert ("--pursuers does not apply to phase2: it takes --evader (the fixed side)"
             in capsys.readouterr().err)
     assert not Path("y").exists()
+
+
+def test_an_env_with_a_spec_opponent_pickles_and_continues_alike(tactics: str) -> None:
+    import pickle
+
+    from robopursuit.envs import MotionEnv
+
+    env = MotionEnv(world="small", role="pursuer",
+                    opponents={"pursuer": f"{tactics}:Stay", "evader": f"{tactics}:north"})
+    env.reset(seed=1)
+    env.step(1)
+    copy = pickle.loads(pickle.dumps(env))
+    for _ in range(5):
+        a, b = env.step(3), copy.step(3)
+        assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]

@@ -44,8 +44,9 @@ FRAME_SIZE_PX = 480
 
 #: A policy for a robot the caller does not drive: its observation → a command.
 Policy = Callable[[Observation], Command]
-#: How a robot that the caller does not drive is controlled: a baseline's name (see
-#: `controllers.PURSUER_FACTORIES` / `EVADER_FACTORIES`), a `Controller`, or a `Policy`.
+#: How a robot that the caller does not drive is controlled: a registered controller's
+#: name or a ``module:attr`` spec (`controllers.make_controller`; see `robopursuit.registry`
+#: and `robopursuit.usercode`), a `Controller`, or a `Policy`.
 Opponent = str | Controller | Policy
 #: `opponents` option of every env: one `Opponent` for all the other robots, or a mapping
 #: from a robot's name (``"pursuer_1"``, ``"evader"``) or the role ``"pursuer"`` (every
