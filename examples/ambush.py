@@ -7,9 +7,9 @@ the maze (`Beliefs.prob_in_cells`: the probability mass in the cells within
 `CATCHMENT_M` of path of the junction) and goes to wait at the most likely one that no
 teammate has taken: the best junction to the first pursuer, the next best to the second,
 ... When it believes the evader is close (`Beliefs.prob_within`), it leaves its post and
-chases the point its belief steers by (`Beliefs.point_m`). With the `particle` or `grid`
-estimator (``--estimator particle``) the mass flows along the corridors while the evader
-is out of sight.
+chases the point its belief steers by (`obs.believed_position`: `Beliefs.point_m`). With
+the `particle` or `grid` estimator (``--estimator particle``) the mass flows along the
+corridors while the evader is out of sight.
 """
 
 import numpy as np
@@ -51,7 +51,7 @@ class Ambusher:
         here = self.nav.cell_at(*obs.position_m)
         close = beliefs.prob_within(me, obs.position_m, CHASE_RADIUS_M)[self.evader]
         if close >= CHASE_PROB or obs.scared_s[me] > 0 or not len(self.junctions):
-            goal = self.nav.cell_at(*beliefs.point_m[me, self.evader])
+            goal = self.nav.cell_at(*obs.believed_position(self.evader))
             if obs.scared_s[me] > 0:  # scared: keep away instead
                 return self.step(here, goal, away=True)
             return self.step(here, goal)

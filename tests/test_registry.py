@@ -193,3 +193,13 @@ def test_factory_views_hold_names_and_specs() -> None:
     assert "some_module:thing" in PURSUER_FACTORIES and "sprinter" not in PURSUER_FACTORIES
     with pytest.raises(SpecError, match="unknown pursuer controller 'sprinter'"):
         PURSUER_FACTORIES["sprinter"]
+
+
+def test_the_world_file_reference_is_what_it_was_before_the_registries() -> None:
+    # `robopursuit worlds --schema` as main printed it when the keys still lived in
+    # world.py. A deliberate change of a key updates the file: `robopursuit worlds
+    # --schema > tests/golden/schema.md`.
+    from robopursuit.cli import schema_markdown
+
+    golden = Path(__file__).resolve().parent / "golden" / "schema.md"
+    assert schema_markdown() + "\n" == golden.read_text(encoding="utf-8")
