@@ -123,6 +123,11 @@ def test_run_takes_specs_for_every_role_and_the_estimator(tactics: str,
     assert code == 0, out.err
     episode = json.loads(out.out.splitlines()[0])
     assert episode["outcome"] == "timeout"  # pursuers that stay never catch anyone
+    # estimate scores a user's estimator beside a built-in one, on the same measurements
+    assert main(["estimate", "small", "--episodes", "1", "--json", "--estimator", "raw",
+                 "--estimator", "filters:last_seen"]) == 0
+    raw, mine = (json.loads(x) for x in capsys.readouterr().out.splitlines())
+    assert mine["estimator"] == "filters:last_seen" and mine["rmse_m"] == raw["rmse_m"]
 
 
 @pytest.mark.parametrize(("option", "spec", "message"), [
