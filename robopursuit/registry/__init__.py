@@ -3,18 +3,14 @@
 One `Registry` per extension kind, each holding its built-in entries and any a user
 registers:
 
-=====================  =================================  ==============================
-registry               chosen by                          an entry's target
-=====================  =================================  ==============================
-`pursuer_controllers`  ``[pursuers] controller``,         ``(ControllerContext, **keys)
-                       ``--pursuers``, ``opponents=``     -> Controller``
-`evader_controllers`   ``[evader] controller``,           the same
-                       ``--evader``, ``opponents=``
-`pursuer_behaviors`    ``[behaviors] pursuer``            ``(BehaviorContext) -> Behavior``
-`evader_behaviors`     ``[behaviors] evader``             the same
-`estimators`           ``[estimation] method``,           ``(World, Generator)
-                       ``--estimator``                    -> Estimator``
-=====================  =================================  ==============================
+* `pursuer_controllers`, `evader_controllers`: chosen by ``[pursuers] controller`` /
+  ``[evader] controller``, ``--pursuers`` / ``--evader``, an env's ``opponents=``; a
+  target is ``(ControllerContext, **keys) -> Controller``;
+* `pursuer_behaviors`, `evader_behaviors`: chosen by ``[behaviors] pursuer`` /
+  ``evader`` (what a learning robot chooses from); a target is
+  ``(BehaviorContext) -> Behavior``;
+* `estimators`: chosen by ``[estimation] method``, ``--estimator``; a target is
+  ``(World, Generator) -> Estimator``.
 
 Every entry carries the world-file keys it reads (`Param`), and `world.SCHEMA` is
 assembled from them: a stage owns its keys, and each name is listed once, here.
