@@ -229,7 +229,7 @@ def _add_view(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from robopursuit import recording  # rerun is imported only when viewing
+    from robopursuit import viewer as recording  # the viewer as a process: rerun not imported
 
     try:
         path = recording.check_recording(args.file)
