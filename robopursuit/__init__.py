@@ -3,21 +3,57 @@
 Disk robots in a walled 2D arena (pymunk) measure range and bearing to each other through
 noisy sensors, track each other with Bayesian estimators, and choose behaviors with
 linear Q-learning. See README.md for the commands and DESIGN.md for the stages.
+
+Importing the package is light (no numba, pymunk, scipy, gymnasium or rerun): the public
+names below load their module on first use (PEP 562), as do the submodules (``import
+robopursuit.envs`` registers the gymnasium ids).
 """
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from typing import Any
 
 # First: a Ctrl-C while the command line is still importing exits 130 without a traceback.
 import robopursuit._startup
 
-# Before anything compiles: say so on stderr when numba compiles the kernels (first run).
-import robopursuit.compiling
-
-# `robopursuit.envs` registers the gymnasium ids robopursuit/...-v0 on import (gymnasium
-# 1.x loads no plugin entry points).
-import robopursuit.envs  # noqa: F401
-from robopursuit.simulation import CommandError, EpisodeResult, Simulation, StepRecord
-from robopursuit.world import World, WorldError, load_world
-
 __version__ = "0.1.0"
+
+#: The public names, by the module each comes from (imported when first used).
+_PUBLIC = {
+    "CommandError": "robopursuit.simulation",
+    "EpisodeResult": "robopursuit.simulation",
+    "Simulation": "robopursuit.simulation",
+    "StepRecord": "robopursuit.simulation",
+    "World": "robopursuit.world",
+    "WorldError": "robopursuit.world",
+    "load_world": "robopursuit.world",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _PUBLIC:
+        value = getattr(importlib.import_module(_PUBLIC[name]), name)
+        globals()[name] = value  # later lookups do not come here again
+        return value
+    # A submodule not imported yet (``robopursuit.envs`` after ``import robopursuit``).
+    if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}"):
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_PUBLIC})
+
+
+# gymnasium ids: `robopursuit.envs` registers them (``import robopursuit.envs``, or
+# ``gym.make("robopursuit.envs:robopursuit/Pursuer-v0")`` with no import). Registering them
+# here would cost every import gymnasium's (~0.2 s); when gymnasium is loaded already, as in
+# ``gym.make("robopursuit:robopursuit/...")``, the older spelling, they cost nothing.
+if "gymnasium" in sys.modules:
+    import robopursuit.envs  # noqa: F401
 
 __all__ = ["CommandError", "EpisodeResult", "Simulation", "StepRecord", "World", "WorldError",
            "__version__", "load_world"]

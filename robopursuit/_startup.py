@@ -1,9 +1,10 @@
 """Start-up of the `robopursuit` command: imported first by the package.
 
-Importing the package takes about a second (gymnasium, pettingzoo, numba, ...). When this
-import is the command line starting, a Ctrl-C in that second exits with status 130 and
-one line, like a Ctrl-C later on (`cli.main` then installs Python's usual handler); as a
-library, nothing changes.
+Importing the command line takes a fraction of a second (numpy, the world schema); the
+heavy modules (numba, scipy, pymunk, ...) load inside the commands, after `cli.main` has
+installed Python's usual handler, so a Ctrl-C there is the command's usual interrupt. When
+this import is the command line starting, a Ctrl-C before `main` runs exits with status
+130 and one line, like a Ctrl-C later on; as a library, nothing changes.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ def launched_as_cli() -> bool:
 
 
 def interrupted_while_starting(signum: int, frame: object) -> None:
-    """Ctrl-C before `cli.main` runs (the imports take about a second): exit 130 quietly,
+    """Ctrl-C before `cli.main` runs (while the CLI imports): exit 130 quietly,
     as `main` does; nothing has been written yet."""
     print("robopursuit: interrupted", file=sys.stderr, flush=True)
     os._exit(130)

@@ -46,8 +46,8 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 
+from robopursuit.compiling import njit
 from robopursuit.controllers import Command, Observation
 from robopursuit.features import MapTables, antithetic_samples, heading_move, map_tables
 from robopursuit.navigation import Move, NavigationGrid

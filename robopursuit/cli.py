@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING
 
 from robopursuit import __version__
 from robopursuit.jobs import JobError, deferred_interrupts
-from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci, strict_json
 from robopursuit.world import (
     ESTIMATORS,
@@ -36,8 +35,9 @@ from robopursuit.world import (
     load_world,
 )
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the commands import what they use (`robopursuit worlds` stays quick)
     from robopursuit.recording import Recorder
+    from robopursuit.simulation import EpisodeResult, Simulation
 
 DEFAULT_WORLD = "classic"
 
@@ -109,6 +109,8 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, object]:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from robopursuit.simulation import Simulation
+
     world = _world_with_options(args)
     base = world.seed if args.seed is None else args.seed
     sim = Simulation(world, seed=base)

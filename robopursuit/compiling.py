@@ -8,7 +8,11 @@ milliseconds. The first run after an install or an upgrade compiles them, which 
 this listens to numba's own ``numba:compile`` events, which numba sends only when it
 really compiles (a kernel loaded from the cache sends none): at the first one it prints
 one line, and at exit how many kernels it compiled and how long that took. A run with a
-warm cache prints nothing. Importing `robopursuit` installs the listener.
+warm cache prints nothing.
+
+Every module with kernels takes `njit` from here (``from robopursuit.compiling import
+njit``: numba's own), so the listener is installed before any kernel can compile, while
+``import robopursuit`` alone loads no numba.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import contextlib
 import sys
 import time
 
+from numba import njit
 from numba.core import event
 
 _PACKAGE = "robopursuit"
@@ -65,9 +70,9 @@ class CompileNotice(event.Listener):
                       file=sys.stderr, flush=True)
 
 
-#: The listener `import robopursuit` installs.
+#: The listener, installed when the first module with kernels is imported.
 NOTICE = CompileNotice()
 event.register("numba:compile", NOTICE)
 atexit.register(NOTICE.report)
 
-__all__ = ["NOTICE", "CompileNotice"]
+__all__ = ["NOTICE", "CompileNotice", "njit"]

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 
+from robopursuit.compiling import njit
 from robopursuit.estimation import Beliefs
 from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.world import Role, World

@@ -76,13 +76,13 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from robopursuit.compiling import njit
 from robopursuit.controllers import Observation
 from robopursuit.estimation import Beliefs
 from robopursuit.estimation.belief import STANDARD_SAMPLES
-from robopursuit.geometry import segments_cross
 from robopursuit.navigation import Move, NavigationGrid
+from robopursuit.sight import segments_cross
 from robopursuit.world import Role, World
 
 PURSUER_FEATURES = (

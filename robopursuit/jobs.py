@@ -22,13 +22,10 @@ has started (Ray's start-up cannot be interrupted cleanly).
 
 from __future__ import annotations
 
-import ctypes
 import json
-import multiprocessing
 import os
 import shutil
 import signal
-import socket
 import sys
 import threading
 import time
@@ -37,11 +34,13 @@ from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
-from multiprocessing.connection import Connection, wait
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from robopursuit.learning import read_json_object, write_json_atomic
+from robopursuit.files import read_json_object, write_json_atomic
+
+if TYPE_CHECKING:  # the pool's modules load when a pool runs (the CLI starts without them)
+    from multiprocessing.connection import Connection
 
 BACKENDS = ("local", "ray")
 #: Seconds to wait for a Ray cluster's address to accept a connection before giving up
@@ -331,6 +330,8 @@ class _Worker:
 def _die_with_parent() -> None:
     """Linux: have the kernel kill this process when its parent dies (even by SIGKILL)."""
     if sys.platform.startswith("linux"):
+        import ctypes
+
         try:
             PR_SET_PDEATHSIG = 1
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -359,6 +360,9 @@ def _worker_main(conn: Connection, fn: JobFn, parent: int) -> None:
 def _run_pool(jobs: Sequence[Job], fn: JobFn, workers: int,
               deliver: Callable[[Job, dict[str, Any]], None]) -> None:
     """The jobs on `workers` spawned processes, one job at a time each, in `jobs` order."""
+    import multiprocessing
+    from multiprocessing.connection import wait
+
     ctx = multiprocessing.get_context("spawn")  # no fork of a parent that has threads
     queue = deque(jobs)
     pool: list[_Worker] = []
@@ -445,6 +449,8 @@ def check_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> Non
     if not sep or not host or not port.isdigit():
         raise BackendError(f"--address {address!r}: expected HOST:PORT, e.g. 10.0.0.5:6379 "
                            "(the head node's GCS port, 6379 by default)")
+    import socket
+
     try:
         with socket.create_connection((host, int(port)), timeout=timeout_s):
             pass

@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 import pymunk
-from numba import njit
 from pymunk import batch
 
+from robopursuit.compiling import njit
 from robopursuit.world import World
 
 _WALL_CATEGORY = 0b10

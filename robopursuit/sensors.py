@@ -21,9 +21,10 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from numba import njit
 
-from robopursuit.geometry import crosses_any, segment_crosses_reference, wrap_angle
+from robopursuit.compiling import njit
+from robopursuit.geometry import wrap_angle
+from robopursuit.sight import crosses_any, segment_crosses_reference
 from robopursuit.world import SensorSpec
 
 

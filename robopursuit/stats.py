@@ -1,5 +1,6 @@
 """Small statistics used to report results honestly: means with confidence intervals and
-tests of difference (scipy does the distributions)."""
+tests of difference (scipy does the distributions; scipy.stats, ~0.8 s to import, is
+imported where a statistic needs it, not with this module)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 
 @dataclass(frozen=True)
@@ -43,12 +43,16 @@ def mean_ci(values: Sequence[float] | np.ndarray, level: float = 0.95) -> MeanCI
         return MeanCI(float("nan"), float("nan"), 0, level)
     if n < 2:
         return MeanCI(float(x.mean()), float("nan"), 1, level)
+    from scipy import stats
+
     sem = x.std(ddof=1) / np.sqrt(n)
     return MeanCI(float(x.mean()), float(stats.t.ppf(0.5 + level / 2, n - 1) * sem), n, level)
 
 
 def welch_test(a: Sequence[float], b: Sequence[float]) -> float:
     """Two-sided p-value of Welch's t-test that the means of `a` and `b` differ."""
+    from scipy import stats
+
     result = stats.ttest_ind(np.asarray(a, float), np.asarray(b, float), equal_var=False)
     return float(result.pvalue)
 

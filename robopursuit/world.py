@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from scipy import ndimage
 
 from robopursuit.geometry import distance_to_segments, point_in_polygon
 
@@ -1045,39 +1044,75 @@ def _check_playable(check: _Checker, robots: list[RobotSpec], blocked: np.ndarra
                              f"wide and the map has passages one cell ({cell:g} m) wide: it "
                              f"would stick in them; choose radius_m < {cell / 2:g} (or a "
                              "larger cell_m)")
-    labels, _ = ndimage.label(~blocked)  # 4-connected components of the free cells
-    # A point in a blocked cell (near a wall in an open arena) belongs to its nearest free
-    # cell, as `NavigationGrid.cell_of` has it.
-    _, (near_y, near_x) = ndimage.distance_transform_edt(blocked, return_indices=True)
     ny, nx = blocked.shape
 
-    def region(points_m: np.ndarray) -> np.ndarray:
+    def cells(points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The free cell (iy, ix) of each point: its own, or for a point in a blocked cell
+        (near a wall in an open arena) the nearest free one, as `NavigationGrid.cell_of`
+        has it."""
         pts = np.asarray(points_m, dtype=float).reshape(-1, 2)
         ix = np.clip((pts[:, 0] / cell).astype(np.int64), 0, nx - 1)
         iy = np.clip((pts[:, 1] / cell).astype(np.int64), 0, ny - 1)
-        return labels[near_y[iy, ix], near_x[iy, ix]]
+        if blocked[iy, ix].any():
+            # Rare (no bundled world has such a point), and scipy takes ~0.3 s to import:
+            # loading a world imports it only then.
+            from scipy import ndimage
+
+            _, (near_y, near_x) = ndimage.distance_transform_edt(blocked, return_indices=True)
+            iy, ix = near_y[iy, ix], near_x[iy, ix]
+        return iy, ix
 
     evader = next(r for r in robots if r.role == "evader")
-    home = int(region(np.array([evader.start_m]))[0])
+    (home_y,), (home_x,) = cells(np.array([evader.start_m]))
+    reach = _reachable(~blocked, int(home_y), int(home_x))
+
+    def connected(points_m: np.ndarray) -> np.ndarray:
+        """Whether each point's free cell is connected to the evader's start."""
+        return reach[cells(points_m)]
+
     why = (f"walled off from the evader's start on the {cell:g} m navigation grid (a passage "
            "narrower than the robots counts as a wall)")
-    away = np.flatnonzero(region(pellets) != home)
+    away = np.flatnonzero(~connected(pellets))
     if away.size:
         k = int(away[0])
         raise check.fail("arena", "pellets", f"pellet at ({pellets[k, 0]:g}, {pellets[k, 1]:g})"
                          f" cannot be reached: {why}, so the board can never be cleared"
                          + (f"; so are {away.size - 1} more" if away.size > 1 else ""))
     cut_off = [f"power pellet at ({x:g}, {y:g})" for (x, y), g in
-               zip(power.tolist(), region(power), strict=True) if int(g) != home]
+               zip(power.tolist(), connected(power), strict=True) if not g]
     pursuers = [r for r in robots if r.role == "pursuer"]
-    starts = region(np.array([r.start_m for r in pursuers]))
-    cut_off += [r.name for r, g in zip(pursuers, starts, strict=True) if int(g) != home]
+    starts = connected(np.array([r.start_m for r in pursuers]))
+    cut_off += [r.name for r, g in zip(pursuers, starts, strict=True) if not g]
     if cut_off:
         table, key = (("arena", "power_pellets") if cut_off[0].startswith("power")
                       else ("pursuers", "starts"))
         warnings.warn(str(check.fail(table, key, f"{', '.join(cut_off)} can never reach or "
                                      f"be reached by the evader: {why}")), WorldWarning,
                       stacklevel=2)
+
+
+def _reachable(free: np.ndarray, iy: int, ix: int) -> np.ndarray:
+    """The free cells 4-connected to cell (iy, ix) through free cells (a flood fill; the
+    connectivity of `scipy.ndimage.label`'s default, which the navigation grid moves by).
+
+    Args:
+        free: (ny, nx) bool, True for a free cell.
+        iy, ix: the start cell (a free one).
+
+    Returns:
+        (ny, nx) bool.
+    """
+    ny, nx = free.shape
+    reached = np.zeros_like(free, dtype=bool)
+    reached[iy, ix] = True
+    todo = [(iy, ix)]
+    while todo:
+        y, x = todo.pop()
+        for v, u in ((y - 1, x), (y + 1, x), (y, x - 1), (y, x + 1)):
+            if 0 <= v < ny and 0 <= u < nx and free[v, u] and not reached[v, u]:
+                reached[v, u] = True
+                todo.append((v, u))
+    return reached
 
 
 def clearance_m(arena: Arena, points_m: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import robopursuit
+import robopursuit.envs
 from robopursuit.behaviors import BehaviorSet
 from robopursuit.envs import ENV_IDS
 from robopursuit.features import FeatureMap
@@ -47,16 +47,19 @@ def assert_same(a: list[tuple], b: list[tuple]) -> None:
             np.testing.assert_array_equal(ia[k], ib[k])
 
 
-def test_every_id_is_registered_by_importing_the_package() -> None:
+def test_every_id_is_registered_by_importing_the_envs() -> None:
     assert robopursuit.envs is not None
     for env_id in ENV_IDS:
         assert env_id in gym.registry
 
 
-def test_module_prefix_makes_an_env_without_a_prior_import() -> None:
+@pytest.mark.parametrize("module", ["robopursuit.envs", "robopursuit"])
+def test_module_prefix_makes_an_env_without_a_prior_import(module: str) -> None:
+    # "robopursuit.envs:" is the documented prefix; "robopursuit:" is the older spelling,
+    # which keeps working (the package registers the ids when gymnasium is loaded already).
     code = ("import gymnasium as gym, sys\n"
             "assert 'robopursuit' not in sys.modules\n"
-            "env = gym.make('robopursuit:robopursuit/EvaderMotion-v0', world='small')\n"
+            f"env = gym.make('{module}:robopursuit/EvaderMotion-v0', world='small')\n"
             "obs, info = env.reset(seed=0)\n"
             "print(obs.shape[0] == env.observation_space.shape[0])\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

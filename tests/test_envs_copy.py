@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import robopursuit  # noqa: F401  (registers the ids)
+import robopursuit.envs  # noqa: F401  (registers the ids)
 from robopursuit.envs import ENV_IDS, BehaviorParallelEnv, MotionParallelEnv
 
 COPIES: dict[str, Callable[[object], object]] = {

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import robopursuit  # noqa: F401 - registers the ids
+import robopursuit.envs  # noqa: F401 - registers the ids
 from robopursuit.envs import ENV_IDS, BehaviorParallelEnv, MotionParallelEnv
 from robopursuit.envs.base import FRAME_SIZE_PX
 from robopursuit.rendering import NoDisplayWarning, render_frame

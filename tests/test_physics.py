@@ -7,9 +7,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from robopursuit.geometry import segments_cross
 from robopursuit.navigation import MOVE_DIRECTIONS
 from robopursuit.physics import Physics
+from robopursuit.sight import segments_cross
 from robopursuit.world import bundled_worlds, clearance_m
 
 STEPS = 10_000

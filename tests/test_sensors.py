@@ -8,8 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robopursuit.geometry import segment_crosses_reference, segments_cross, wrap_angle
+from robopursuit.geometry import wrap_angle
 from robopursuit.sensors import Sensor, Status, measure_pair_reference, measurements_from
+from robopursuit.sight import segment_crosses_reference, segments_cross
 from robopursuit.world import SensorSpec
 
 

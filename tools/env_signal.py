@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
-import robopursuit
+import robopursuit.envs  # registers the robopursuit/... gymnasium ids
 from robopursuit.simulation import Simulation
 from robopursuit.stats import mean_ci
 

@@ -32,7 +32,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-import robopursuit
+import robopursuit.envs  # registers the robopursuit/... gymnasium ids
 from robopursuit.controllers import ControllerContext
 from robopursuit.features import FEATURE_NAMES
 from robopursuit.learning import LearningController, LearningParams, LinearQ

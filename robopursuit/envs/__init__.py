@@ -1,7 +1,8 @@
 """Adapters: gymnasium `Env`s and PettingZoo `ParallelEnv`s around the one `Simulation`.
 
 gymnasium and pettingzoo are imported here and nowhere else in the package. Importing
-this module (which ``import robopursuit`` does) registers the gymnasium ids:
+this module (``import robopursuit.envs``; ``import robopursuit`` does not load gymnasium)
+registers the gymnasium ids:
 
 * ``robopursuit/Pursuer-v0``, ``robopursuit/Evader-v0``: choose one robot's behavior,
   observe its features (`BehaviorEnv`); ``robopursuit/LonePursuer-v0``: the same for the
@@ -9,9 +10,10 @@ this module (which ``import robopursuit`` does) registers the gymnasium ids:
 * ``robopursuit/PursuerMotion-v0``, ``robopursuit/EvaderMotion-v0``: move one robot,
   observe its beliefs (`MotionEnv`).
 
-gymnasium 1.x loads no plugin entry points; ``gym.make("robopursuit:robopursuit/...")``
-imports the package first. The PettingZoo envs, `BehaviorParallelEnv` and
-`MotionParallelEnv` (every robot an agent), import pettingzoo only when first used; so do
+gymnasium 1.x loads no plugin entry points; ``gym.make("robopursuit.envs:robopursuit/...")``
+imports this module first (the older ``"robopursuit:robopursuit/..."`` works too). The
+PettingZoo envs, `BehaviorParallelEnv` and `MotionParallelEnv` (every robot an agent),
+import pettingzoo only when first used; so do
 their PettingZoo-style modules ``robopursuit.envs.pursuit_v0`` and
 ``robopursuit.envs.pursuit_motion_v0`` (``env()``, ``parallel_env()``, ``raw_env``).
 """

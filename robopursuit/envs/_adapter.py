@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from gymnasium import spaces
-from numba import njit
 
+from robopursuit.compiling import njit
 from robopursuit.controllers import (
     Command,
     Controller,

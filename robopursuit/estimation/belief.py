@@ -24,8 +24,8 @@ import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
 
+from robopursuit.compiling import njit
 from robopursuit.estimation.probability import (
     gaussian_cell_masses,
     gaussian_prob_nearer,

@@ -26,7 +26,7 @@ sight, range ≤ max_range and no dropout, so P(not seen | target in c) =
 1 − (1 − p_dropout)·vis(c)·[d_c ≤ max_range] — the exact likelihood of "not seen" when
 vis(c) ∈ {0, 1}. vis(c) is the fraction of 5 points of cell c (centre and the centres of
 its quarters) in line of sight from the observer's cell centre, precomputed once per
-arena for every pair of free cells with `geometry.segments_cross`. The observer does not
+arena for every pair of free cells with `sight.segments_cross`. The observer does not
 know *why* a target was missed (range, wall or dropout), so every missing measurement is
 treated alike.
 
@@ -45,9 +45,10 @@ from scipy import sparse
 from scipy.special import ndtr
 
 from robopursuit.estimation.belief import Beliefs
-from robopursuit.geometry import segments_cross, wrap_angle
+from robopursuit.geometry import wrap_angle
 from robopursuit.navigation import NavigationGrid
 from robopursuit.sensors import Measurements, OwnState
+from robopursuit.sight import segments_cross
 from robopursuit.world import Arena, World
 
 #: Probability of a step smaller than this is dropped from the transition matrix.

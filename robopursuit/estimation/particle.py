@@ -64,8 +64,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from robopursuit.compiling import njit
 from robopursuit.estimation.belief import PARTICLE_KERNEL_FLOOR_M, Beliefs
 from robopursuit.estimation.grid import grid_model
 from robopursuit.navigation import LANE_GAIN, MOVE_DIRECTIONS, Move

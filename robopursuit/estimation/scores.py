@@ -32,8 +32,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from robopursuit.compiling import njit
 from robopursuit.estimation.belief import Beliefs, particle_kernel_variance
 
 #: Draws from a mixture belief per HPD level (stratified over the components).

@@ -35,65 +35,73 @@ a pairing, metrics rows, held-out evaluation), `job` (`run_job` and its files),
 `run_directory` (a ``train`` run's directory: checks, resume, loading), `training`
 (``train``), `evaluation` (``evaluate``), `phases` (the experiments and `run_experiment`),
 `report` (summary, Welch tests, results.md), `plots` (learning curves). Everything public
-is importable from ``robopursuit.experiments``.
+is importable from ``robopursuit.experiments``, loading only the room it lives in (so
+the CLI reads `EXPERIMENTS` without the simulation).
 """
 
-from robopursuit.experiments.configs import (
-    ABLATION_ESTIMATORS,
-    ABLATION_NOISE,
-    EVAL_SEED_OFFSET,
-    EXPERIMENTS,
-    LEARNERS,
-    RECORDED_EPISODES,
-    ROLES,
-    SEED_STRIDE,
-    ExperimentError,
-    build_world,
-    job_config,
-    learning_roles,
-    portable_config,
-)
-from robopursuit.experiments.episodes import (
-    episode_row,
-    evaluate_pairing,
-    summarize_episodes,
-)
-from robopursuit.experiments.evaluation import evaluate_run
-from robopursuit.experiments.job import (
-    job_file_config,
-    run_job,
-    slug,
-    write_job_files,
-)
-from robopursuit.experiments.phases import (
-    EXPERIMENT_IDENTITY,
-    experiment_configs,
-    run_experiment,
-)
-from robopursuit.experiments.plots import plot_learning_curves
-from robopursuit.experiments.report import (
-    results_markdown,
-    summarize_experiment,
-)
-from robopursuit.experiments.run_directory import (
-    RUN_CONFIG_KEYS,
-    RUN_FILES,
-    TrainedRun,
-    check_train_dir,
-    load_run,
-    prepare_run_dir,
-    read_run_json,
-    remove_if_empty,
-    run_name,
-    saved_world,
-)
-from robopursuit.experiments.training import (
-    default_record_every,
-    is_recorded,
-    train_config,
-    train_run,
-    train_world,
-)
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: Each public name, by the room (module of this package) that holds it.
+_ROOMS = {
+    "ABLATION_ESTIMATORS": "configs",
+    "ABLATION_NOISE": "configs",
+    "EVAL_SEED_OFFSET": "configs",
+    "EXPERIMENTS": "configs",
+    "ExperimentError": "configs",
+    "LEARNERS": "configs",
+    "RECORDED_EPISODES": "configs",
+    "ROLES": "configs",
+    "SEED_STRIDE": "configs",
+    "build_world": "configs",
+    "job_config": "configs",
+    "learning_roles": "configs",
+    "portable_config": "configs",
+    "episode_row": "episodes",
+    "evaluate_pairing": "episodes",
+    "summarize_episodes": "episodes",
+    "evaluate_run": "evaluation",
+    "job_file_config": "job",
+    "run_job": "job",
+    "slug": "job",
+    "write_job_files": "job",
+    "EXPERIMENT_IDENTITY": "phases",
+    "experiment_configs": "phases",
+    "run_experiment": "phases",
+    "plot_learning_curves": "plots",
+    "results_markdown": "report",
+    "summarize_experiment": "report",
+    "RUN_CONFIG_KEYS": "run_directory",
+    "RUN_FILES": "run_directory",
+    "TrainedRun": "run_directory",
+    "check_train_dir": "run_directory",
+    "load_run": "run_directory",
+    "prepare_run_dir": "run_directory",
+    "read_run_json": "run_directory",
+    "remove_if_empty": "run_directory",
+    "run_name": "run_directory",
+    "saved_world": "run_directory",
+    "default_record_every": "training",
+    "is_recorded": "training",
+    "train_config": "training",
+    "train_run": "training",
+    "train_world": "training",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _ROOMS:
+        value = getattr(importlib.import_module(f"{__name__}.{_ROOMS[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_ROOMS})
+
 
 __all__ = [
     "ABLATION_ESTIMATORS",

@@ -15,7 +15,7 @@ from robopursuit.experiments.episodes import (
 from robopursuit.experiments.job import _write_csv
 from robopursuit.experiments.run_directory import load_run
 from robopursuit.experiments.training import _play, default_record_every, is_recorded
-from robopursuit.learning import write_json_atomic
+from robopursuit.files import write_json_atomic
 from robopursuit.world import Role
 
 if TYPE_CHECKING:  # rerun is imported only by a caller that records

@@ -23,7 +23,8 @@ from robopursuit.experiments.episodes import (
     episode_row,
     evaluate_pairing,
 )
-from robopursuit.learning import LearnerTeam, write_json_atomic
+from robopursuit.files import write_json_atomic
+from robopursuit.learning import LearnerTeam
 from robopursuit.world import Role, World
 
 

@@ -21,8 +21,8 @@ from robopursuit.experiments.configs import (
 from robopursuit.experiments.job import job_file_config, run_job, slug, write_job_files
 from robopursuit.experiments.plots import plot_learning_curves
 from robopursuit.experiments.report import results_markdown, summarize_experiment
+from robopursuit.files import write_json_atomic
 from robopursuit.jobs import Job, deferred_interrupts, results_folder, run_jobs
-from robopursuit.learning import write_json_atomic
 
 
 def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,

@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from robopursuit.experiments.configs import ExperimentError, build_world, learning_roles
-from robopursuit.learning import LearnerTeam, WeightsError, read_json_object
+from robopursuit.files import read_json_object
+from robopursuit.learning import LearnerTeam, WeightsError
 from robopursuit.world import Role, World, WorldError, world_from_params
 
 #: Keys of a run's config.json that evaluating or resuming it reads.

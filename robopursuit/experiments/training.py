@@ -32,7 +32,8 @@ from robopursuit.experiments.run_directory import (
     read_run_json,
     saved_world,
 )
-from robopursuit.learning import LearnerTeam, LearningDiverged, WeightsError, write_json_atomic
+from robopursuit.files import write_json_atomic
+from robopursuit.learning import LearnerTeam, LearningDiverged, WeightsError
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.world import Role, World, params_to_json
 
