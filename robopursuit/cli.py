@@ -619,7 +619,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-# -- calibrate / estimate (logic in robopursuit.estimation.calibration / .evaluation) -----
+# -- calibrate / estimate (logic in robopursuit.calibration / robopursuit.estimator_quality)
 
 
 def _add_calibrate(sub: argparse._SubParsersAction) -> None:
@@ -636,7 +636,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from robopursuit.estimation.calibration import calibrate_report
+    from robopursuit.calibration import calibrate_report
 
     print(calibrate_report(_world_with_options(args), args.episodes, args.seed, args.json))
     return 0
@@ -658,7 +658,7 @@ def _add_estimate(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    from robopursuit.estimation.evaluation import estimate_report
+    from robopursuit.estimator_quality import estimate_report
 
     chosen = args.estimator or ["all"]
     names = list(SCORED_ESTIMATORS) if "all" in chosen else list(dict.fromkeys(chosen))

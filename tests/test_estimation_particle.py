@@ -9,14 +9,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robopursuit.estimation.belief import Beliefs, particle_kernel_variance
-from robopursuit.estimation.calibration import (
+from robopursuit.calibration import (
     REVERSE,
     STRAIGHT,
     TURN,
     fit_choice_weights,
     fit_speed_model,
 )
+from robopursuit.estimation.belief import Beliefs, particle_kernel_variance
 from robopursuit.estimation.particle import (
     FROM_FREE_CELLS,
     FROM_MEASUREMENT,

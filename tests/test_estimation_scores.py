@@ -12,7 +12,6 @@ from scipy import stats
 
 from robopursuit.cli import main
 from robopursuit.estimation.belief import Beliefs
-from robopursuit.estimation.evaluation import evaluate, record_episodes
 from robopursuit.estimation.scores import (
     MIXTURE_DRAWS,
     belief_scores,
@@ -20,6 +19,7 @@ from robopursuit.estimation.scores import (
     mixture_scores,
     within_cell_variance,
 )
+from robopursuit.estimator_quality import evaluate, record_episodes
 
 
 def _covariances(rng: np.random.Generator, k: int) -> np.ndarray:

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from robopursuit.calibration import fit_random_walk, fit_velocity_model
 from robopursuit.cli import main
 from robopursuit.estimation import ESTIMATOR_FACTORIES
-from robopursuit.estimation.calibration import fit_random_walk, fit_velocity_model
-from robopursuit.estimation.evaluation import (
+from robopursuit.estimator_quality import (
     EpisodeTrace,
     chi2_interval,
     evaluate,

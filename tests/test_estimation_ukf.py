@@ -9,7 +9,6 @@ import pytest
 from filterpy.common import Q_discrete_white_noise
 
 from robopursuit.estimation import initial_beliefs
-from robopursuit.estimation.evaluation import record_episodes
 from robopursuit.estimation.ukf import (
     HAVE_NUMBA,
     BatchedUKF,
@@ -21,6 +20,7 @@ from robopursuit.estimation.ukf import (
     merwe_weights,
     unscented_update,
 )
+from robopursuit.estimator_quality import record_episodes
 from robopursuit.geometry import wrap_angle
 from robopursuit.sensors import Measurements, OwnState
 

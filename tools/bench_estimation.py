@@ -70,7 +70,7 @@ def time_bank(bank: BatchedUKF | FilterpyUKFBank, sc: dict[str, np.ndarray],
 def estimator_step_us(repeats: int) -> dict[str, float]:
     """µs per full `ukf` estimator step on the 5-robot classic world (20 pairs)."""
     from robopursuit.estimation import make_estimator
-    from robopursuit.estimation.evaluation import record_episodes
+    from robopursuit.estimator_quality import record_episodes
     from robopursuit.world import load_world
 
     world = load_world("classic").with_overrides(game={"time_limit_s": 20.0})

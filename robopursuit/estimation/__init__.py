@@ -16,8 +16,9 @@ Estimators by name (`make_estimator`, chosen by ``[estimation] method`` or ``--e
   information, a prior before the first sighting), `particle`;
 * ``truth``: the true state (the omniscient bound), handled by the simulation.
 
-`evaluation` (RMSE, NEES, NIS against the truth) and `calibration` (maximum-likelihood
-process noise) run whole simulations and are imported on demand, not here.
+Estimator quality (RMSE, NEES, NIS against the truth: `robopursuit.estimator_quality`) and
+calibration (maximum-likelihood process noise: `robopursuit.calibration`) run whole
+simulations, so they live above the simulation, not in this stage.
 """
 
 from __future__ import annotations

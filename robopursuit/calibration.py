@@ -1,7 +1,7 @@
 """Process noise learned from data (``robopursuit calibrate``; the paper's σ "learned from
 experimental data δ", eq. 19–20).
 
-Baseline games are played (`evaluation.record_episodes`) and the *true* tracks of every
+Baseline games are played (`estimator_quality.record_episodes`) and the *true* tracks of every
 robot are kept. Each process model's σ is then its closed-form maximum-likelihood estimate
 on those tracks (steps at which a robot was respawned are left out: a teleport is no motion):
 
@@ -39,7 +39,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from robopursuit.estimation.evaluation import EpisodeTrace, record_episodes
+from robopursuit.estimator_quality import EpisodeTrace, record_episodes
 from robopursuit.navigation import MOVE_OFFSETS, NavigationGrid
 from robopursuit.stats import strict_json
 from robopursuit.world import World

@@ -4,8 +4,9 @@ Method. Baseline games are played once (`record_episodes`: the world's own contr
 driven by the world's estimator) and every robot's own state, every measurement and the
 true state are recorded at each control step. Each estimator is then *replayed* on exactly
 the same measurement stream (`replay`), so all estimators are judged on the same data.
-This module sits above stage 3 (it runs whole simulations), so it imports the simulation
-inside its functions; the filters never depend on it.
+This module sits above the simulation (it runs whole games; stage 3, the filters, never
+imports it), and imports the simulation inside its functions so that reading its scores
+needs no physics.
 
 What is averaged. A *sample* is one (step, observer, target) triple with observer ≠ target
 at which the observer has measured the target at least once so far in the episode (before
