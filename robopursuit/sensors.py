@@ -81,12 +81,6 @@ def range_sigma(spec: SensorSpec, range_m: np.ndarray | float) -> np.ndarray | f
     return spec.range_sigma_m + spec.range_sigma_per_m * np.abs(range_m)
 
 
-def true_range_bearing(positions_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Noise-free range (N, N) and bearing (N, N) from every robot to every other."""
-    delta = positions_m[None, :, :] - positions_m[:, None, :]  # [obs, tgt] = tgt - obs
-    return np.hypot(delta[..., 0], delta[..., 1]), np.arctan2(delta[..., 1], delta[..., 0])
-
-
 class Sensor:
     """The range/bearing sensors of all robots.
 

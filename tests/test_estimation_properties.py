@@ -18,7 +18,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from robopursuit.estimation import GridEstimator, PolarEstimator, RawEstimator, UKFEstimator
-from robopursuit.estimation.ukf import HAVE_NUMBA
 from robopursuit.sensors import Measurements, OwnState, measurements_from
 from robopursuit.world import World
 
@@ -110,9 +109,8 @@ def _check_grid(est: GridEstimator) -> None:
 @given(seed=st.integers(0, 2**31), sensor=SENSOR, which=st.sampled_from(["small", "open"]))
 def test_ukf_covariances_stay_positive_definite_over_10k_steps(worlds, seed, sensor,
                                                                which) -> None:
-    backend = "numba" if HAVE_NUMBA else "numpy"
     world = worlds[which].with_overrides(sensor=sensor)
-    _run(world, lambda w: UKFEstimator(w, backend=backend), 2500, seed, _check_ukf)
+    _run(world, lambda w: UKFEstimator(w, backend="numba"), 2500, seed, _check_ukf)
 
 
 @settings(max_examples=2, deadline=None)

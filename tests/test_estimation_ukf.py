@@ -10,7 +10,6 @@ from filterpy.common import Q_discrete_white_noise
 
 from robopursuit.estimation import initial_beliefs
 from robopursuit.estimation.ukf import (
-    HAVE_NUMBA,
     BatchedUKF,
     FilterpyUKFBank,
     UKFEstimator,
@@ -24,7 +23,7 @@ from robopursuit.estimator_quality import record_episodes
 from robopursuit.geometry import wrap_angle
 from robopursuit.sensors import Measurements, OwnState
 
-BATCHED = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+BATCHED = ["numpy", "numba"]
 DT = 0.1
 
 

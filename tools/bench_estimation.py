@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from robopursuit.estimation.ukf import HAVE_NUMBA, BatchedUKF, FilterpyUKFBank, UKFParams
+from robopursuit.estimation.ukf import BatchedUKF, FilterpyUKFBank, UKFParams
 from robopursuit.geometry import wrap_angle
 
 DT_S = 0.1
@@ -76,7 +76,7 @@ def estimator_step_us(repeats: int) -> dict[str, float]:
     world = load_world("classic").with_overrides(game={"time_limit_s": 20.0})
     trace = record_episodes(world, 1)[0]
     out = {}
-    backends = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+    backends = ["numpy", "numba"]
     for backend in backends:
         w = world.with_overrides(estimation={"ukf_backend": backend})
         est = make_estimator("ukf", w, np.random.default_rng(0))
@@ -97,7 +97,7 @@ def estimator_step_us(repeats: int) -> dict[str, float]:
 def ukf_rows(repeats: int, sizes: tuple[int, ...] = (20, 200, 2000)
              ) -> list[tuple[int, float, dict[str, float]]]:
     """(tracks, filterpy µs/track, {batched backend: µs/track}) for each size."""
-    batched = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+    batched = ["numpy", "numba"]
     rows = []
     for n in sizes:
         steps_fp = max(3, 2000 // n)
@@ -117,9 +117,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="best of this many runs")
     args = parser.parse_args()
-    batched = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+    batched = ["numpy", "numba"]
     print(f"UKF, 4-D state, range/bearing, µs per track per step (predict + update); "
-          f"best of {args.repeats}; numba {'on' if HAVE_NUMBA else 'not installed'}")
+          f"best of {args.repeats}")
     header = f"{'tracks':>7} {'filterpy':>10}" + "".join(
         f" {b:>9} {'ratio':>7}" for b in batched)
     print(header)

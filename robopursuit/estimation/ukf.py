@@ -49,7 +49,7 @@ Implementations, agreeing to ≤ 1e-9 on x and P (tests/test_estimation_ukf.py):
   2×2 innovation algebra).
 * `BatchedUKF(backend="numba")`: the same algebra compiled, one loop over tracks; with
   `UKFEstimator` the whole step (prediction, track management, update, beliefs) is three
-  compiled calls. The fast path of the control loop, used when numba is importable
+  compiled calls. The fast path of the control loop, the default
   (``ukf_backend = "auto"``); about 10 µs per control step for 20 pairs
   (tools/bench_estimation.py).
 """
@@ -62,18 +62,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robopursuit.compiling import njit
 from robopursuit.estimation.base import VARIANCE_FLOOR, polar_to_cartesian
 from robopursuit.estimation.belief import Beliefs
 from robopursuit.geometry import wrap_angle
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.world import World
-
-try:  # numba is the optional fast path; the NumPy implementation is always there.
-    from numba import njit
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised only without numba
-    HAVE_NUMBA = False
 
 #: Dimension of the state (x, y, vx, vy) and of the measurement (range, bearing).
 DIM_X, DIM_Z = 4, 2
@@ -363,7 +357,8 @@ class BatchedUKF:
     Args:
         n_tracks: number of tracks T.
         params: the UKF tuning.
-        backend: "numpy", "numba" or "auto" (numba when importable).
+        backend: "numba" (the fast path; "auto" means it too) or "numpy" (the same algebra
+            as array operations, the reference the compiled one is tested against).
 
     Attributes:
         x: (T, 4) states, updated in place.
@@ -372,9 +367,7 @@ class BatchedUKF:
 
     def __init__(self, n_tracks: int, params: UKFParams, backend: str = "auto") -> None:
         if backend == "auto":
-            backend = "numba" if HAVE_NUMBA else "numpy"
-        if backend == "numba" and not HAVE_NUMBA:
-            raise ValueError("ukf backend 'numba' needs numba installed; use 'numpy'")
+            backend = "numba"
         if backend not in ("numpy", "numba"):
             raise ValueError(f"unknown batched UKF backend {backend!r}")
         self.backend = backend
@@ -477,229 +470,227 @@ class BatchedUKF:
         return nis
 
 
-if HAVE_NUMBA:
-
-    @njit(cache=True)
-    def _predict_kernel(x, p, dt, phi, q, mask):  # pragma: no cover - compiled
-        for t in range(x.shape[0]):
-            if not mask[t]:
-                continue
-            x[t, 0] += dt * x[t, 2]
-            x[t, 1] += dt * x[t, 3]
-            x[t, 2] *= phi
-            x[t, 3] *= phi
-            for j in range(4):
-                p[t, 0, j] += dt * p[t, 2, j]
-                p[t, 1, j] += dt * p[t, 3, j]
-                p[t, 2, j] *= phi
-                p[t, 3, j] *= phi
-            for i in range(4):
-                p[t, i, 0] += dt * p[t, i, 2]
-                p[t, i, 1] += dt * p[t, i, 3]
-                p[t, i, 2] *= phi
-                p[t, i, 3] *= phi
-            for i in range(4):
-                for j in range(4):
-                    p[t, i, j] += q[i, j]
-
-    @njit(cache=True)
-    def _chol4(m, out):  # pragma: no cover - compiled
-        """Lower Cholesky of a 4×4 matrix into `out`; False when not positive definite."""
+@njit(cache=True)
+def _predict_kernel(x, p, dt, phi, q, mask):  # pragma: no cover - compiled
+    for t in range(x.shape[0]):
+        if not mask[t]:
+            continue
+        x[t, 0] += dt * x[t, 2]
+        x[t, 1] += dt * x[t, 3]
+        x[t, 2] *= phi
+        x[t, 3] *= phi
         for j in range(4):
-            acc = m[j, j]
-            for k in range(j):
-                acc -= out[j, k] * out[j, k]
-            if not acc > 0.0:
-                return False
-            d = np.sqrt(acc)
-            out[j, j] = d
-            for i in range(j + 1, 4):
-                acc = m[i, j]
-                for k in range(j):
-                    acc -= out[i, k] * out[j, k]
-                out[i, j] = acc / d
-            for i in range(j):
-                out[i, j] = 0.0
-        return True
-
-    @njit(cache=True)
-    def _update_scratch():  # pragma: no cover - compiled
-        """The scratch arrays `_update_one` works in, allocated once per kernel call."""
-        return (np.empty((4, 4)), np.zeros((4, 4)), np.empty((9, 4)), np.empty((9, 2)),
-                np.empty(9), np.empty(9), np.empty((4, 2)))
-
-    @njit(cache=True)
-    def _update_one(x, p, t, ox, oy, z_r, z_b, var_r, var_b, wm, wc, scale, m, chol, dx, dz,
-                    r, th, gain):  # pragma: no cover - compiled
-        """UKF update of track t in place (scratch arrays passed in); returns its NIS."""
-        pi = np.pi
-        two_pi = 2.0 * np.pi
+            p[t, 0, j] += dt * p[t, 2, j]
+            p[t, 1, j] += dt * p[t, 3, j]
+            p[t, 2, j] *= phi
+            p[t, 3, j] *= phi
+        for i in range(4):
+            p[t, i, 0] += dt * p[t, i, 2]
+            p[t, i, 1] += dt * p[t, i, 3]
+            p[t, i, 2] *= phi
+            p[t, i, 3] *= phi
         for i in range(4):
             for j in range(4):
-                m[i, j] = scale * 0.5 * (p[t, i, j] + p[t, j, i])
-        if not _chol4(m, chol):
-            w, v = np.linalg.eigh(m)
-            for i in range(4):
-                for k in range(4):
-                    chol[i, k] = v[i, k] * np.sqrt(max(w[k], 1e-9))
+                p[t, i, j] += q[i, j]
+
+@njit(cache=True)
+def _chol4(m, out):  # pragma: no cover - compiled
+    """Lower Cholesky of a 4×4 matrix into `out`; False when not positive definite."""
+    for j in range(4):
+        acc = m[j, j]
+        for k in range(j):
+            acc -= out[j, k] * out[j, k]
+        if not acc > 0.0:
+            return False
+        d = np.sqrt(acc)
+        out[j, j] = d
+        for i in range(j + 1, 4):
+            acc = m[i, j]
+            for k in range(j):
+                acc -= out[i, k] * out[j, k]
+            out[i, j] = acc / d
+        for i in range(j):
+            out[i, j] = 0.0
+    return True
+
+@njit(cache=True)
+def _update_scratch():  # pragma: no cover - compiled
+    """The scratch arrays `_update_one` works in, allocated once per kernel call."""
+    return (np.empty((4, 4)), np.zeros((4, 4)), np.empty((9, 4)), np.empty((9, 2)),
+            np.empty(9), np.empty(9), np.empty((4, 2)))
+
+@njit(cache=True)
+def _update_one(x, p, t, ox, oy, z_r, z_b, var_r, var_b, wm, wc, scale, m, chol, dx, dz,
+                r, th, gain):  # pragma: no cover - compiled
+    """UKF update of track t in place (scratch arrays passed in); returns its NIS."""
+    pi = np.pi
+    two_pi = 2.0 * np.pi
+    for i in range(4):
+        for j in range(4):
+            m[i, j] = scale * 0.5 * (p[t, i, j] + p[t, j, i])
+    if not _chol4(m, chol):
+        w, v = np.linalg.eigh(m)
         for i in range(4):
-            dx[0, i] = 0.0
             for k in range(4):
-                dx[1 + k, i] = chol[i, k]
-                dx[5 + k, i] = -chol[i, k]
-        rx = x[t, 0] - ox
-        ry = x[t, 1] - oy
-        r_hat = 0.0
-        sb = 0.0
-        cb = 0.0
-        for k in range(9):
-            px = rx + dx[k, 0]
-            py = ry + dx[k, 1]
-            r[k] = np.sqrt(px * px + py * py)
-            th[k] = np.arctan2(py, px)
-            r_hat += wm[k] * r[k]
-            sb += wm[k] * np.sin(th[k])
-            cb += wm[k] * np.cos(th[k])
-        th_hat = np.arctan2(sb, cb)
-        s00 = var_r
-        s01 = 0.0
-        s11 = var_b
-        for k in range(9):
-            dz[k, 0] = r[k] - r_hat
-            dz[k, 1] = pi - np.mod(pi - (th[k] - th_hat), two_pi)
-            s00 += wc[k] * dz[k, 0] * dz[k, 0]
-            s01 += wc[k] * dz[k, 0] * dz[k, 1]
-            s11 += wc[k] * dz[k, 1] * dz[k, 1]
-        det = s00 * s11 - s01 * s01
-        i00 = s11 / det
-        i01 = -s01 / det
-        i11 = s00 / det
-        y0 = z_r - r_hat
-        y1 = pi - np.mod(pi - (z_b - th_hat), two_pi)
-        for i in range(4):
-            c0 = 0.0
-            c1 = 0.0
-            for k in range(1, 9):
-                c0 += wc[k] * dx[k, i] * dz[k, 0]
-                c1 += wc[k] * dx[k, i] * dz[k, 1]
-            gain[i, 0] = c0 * i00 + c1 * i01
-            gain[i, 1] = c0 * i01 + c1 * i11
-        for i in range(4):
-            x[t, i] += gain[i, 0] * y0 + gain[i, 1] * y1
-        for i in range(4):
-            ks0 = gain[i, 0] * s00 + gain[i, 1] * s01  # (K S)_i
-            ks1 = gain[i, 0] * s01 + gain[i, 1] * s11
-            for j in range(i, 4):
-                d = ks0 * gain[j, 0] + ks1 * gain[j, 1]
-                sym = 0.5 * ((p[t, i, j] - d) + (p[t, j, i] - d))
-                p[t, i, j] = sym
-                p[t, j, i] = sym
-        return y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)
+                chol[i, k] = v[i, k] * np.sqrt(max(w[k], 1e-9))
+    for i in range(4):
+        dx[0, i] = 0.0
+        for k in range(4):
+            dx[1 + k, i] = chol[i, k]
+            dx[5 + k, i] = -chol[i, k]
+    rx = x[t, 0] - ox
+    ry = x[t, 1] - oy
+    r_hat = 0.0
+    sb = 0.0
+    cb = 0.0
+    for k in range(9):
+        px = rx + dx[k, 0]
+        py = ry + dx[k, 1]
+        r[k] = np.sqrt(px * px + py * py)
+        th[k] = np.arctan2(py, px)
+        r_hat += wm[k] * r[k]
+        sb += wm[k] * np.sin(th[k])
+        cb += wm[k] * np.cos(th[k])
+    th_hat = np.arctan2(sb, cb)
+    s00 = var_r
+    s01 = 0.0
+    s11 = var_b
+    for k in range(9):
+        dz[k, 0] = r[k] - r_hat
+        dz[k, 1] = pi - np.mod(pi - (th[k] - th_hat), two_pi)
+        s00 += wc[k] * dz[k, 0] * dz[k, 0]
+        s01 += wc[k] * dz[k, 0] * dz[k, 1]
+        s11 += wc[k] * dz[k, 1] * dz[k, 1]
+    det = s00 * s11 - s01 * s01
+    i00 = s11 / det
+    i01 = -s01 / det
+    i11 = s00 / det
+    y0 = z_r - r_hat
+    y1 = pi - np.mod(pi - (z_b - th_hat), two_pi)
+    for i in range(4):
+        c0 = 0.0
+        c1 = 0.0
+        for k in range(1, 9):
+            c0 += wc[k] * dx[k, i] * dz[k, 0]
+            c1 += wc[k] * dx[k, i] * dz[k, 1]
+        gain[i, 0] = c0 * i00 + c1 * i01
+        gain[i, 1] = c0 * i01 + c1 * i11
+    for i in range(4):
+        x[t, i] += gain[i, 0] * y0 + gain[i, 1] * y1
+    for i in range(4):
+        ks0 = gain[i, 0] * s00 + gain[i, 1] * s01  # (K S)_i
+        ks1 = gain[i, 0] * s01 + gain[i, 1] * s11
+        for j in range(i, 4):
+            d = ks0 * gain[j, 0] + ks1 * gain[j, 1]
+            sym = 0.5 * ((p[t, i, j] - d) + (p[t, j, i] - d))
+            p[t, i, j] = sym
+            p[t, j, i] = sym
+    return y0 * (i00 * y0 + i01 * y1) + y1 * (i01 * y0 + i11 * y1)
 
-    @njit(cache=True)
-    def _update_kernel(x, p, own, z_r, z_b, var_r, var_b, mask, wm, wc, scale,
-                       nis):  # pragma: no cover - compiled
-        m, chol, dx, dz, r, th, gain = _update_scratch()
-        for t in range(x.shape[0]):
-            if not mask[t]:
-                nis[t] = np.nan
-                continue
-            nis[t] = _update_one(x, p, t, own[t, 0], own[t, 1], z_r[t], z_b[t],
-                                 var_r[t] + 1e-12, var_b, wm, wc, scale, m, chol, dx, dz, r,
-                                 th, gain)
+@njit(cache=True)
+def _update_kernel(x, p, own, z_r, z_b, var_r, var_b, mask, wm, wc, scale,
+                   nis):  # pragma: no cover - compiled
+    m, chol, dx, dz, r, th, gain = _update_scratch()
+    for t in range(x.shape[0]):
+        if not mask[t]:
+            nis[t] = np.nan
+            continue
+        nis[t] = _update_one(x, p, t, own[t, 0], own[t, 1], z_r[t], z_b[t],
+                             var_r[t] + 1e-12, var_b, wm, wc, scale, m, chol, dx, dz, r,
+                             th, gain)
 
-    @njit(cache=True)
-    def _estimator_predict_kernel(x, p, init, dt, phi, q, forget_m2, prior_x,
-                                  prior_p):  # pragma: no cover - compiled
-        """`UKFEstimator.predict` fused: predict started tracks, forget the hopeless."""
-        _predict_kernel(x, p, dt, phi, q, init)
-        for t in range(x.shape[0]):
-            if init[t] and p[t, 0, 0] + p[t, 1, 1] > forget_m2:
-                init[t] = False
-                x[t] = prior_x[t]
-                p[t] = prior_p[t]
+@njit(cache=True)
+def _estimator_predict_kernel(x, p, init, dt, phi, q, forget_m2, prior_x,
+                              prior_p):  # pragma: no cover - compiled
+    """`UKFEstimator.predict` fused: predict started tracks, forget the hopeless."""
+    _predict_kernel(x, p, dt, phi, q, init)
+    for t in range(x.shape[0]):
+        if init[t] and p[t, 0, 0] + p[t, 1, 1] > forget_m2:
+            init[t] = False
+            x[t] = prior_x[t]
+            p[t] = prior_p[t]
 
-    @njit(cache=True)
-    def _estimator_update_kernel(x, p, init, own, z_r, z_b, sigma_r, status, var_b, wm, wc,
-                                 scale, dominance, gate, speed_var, nis
-                                 ):  # pragma: no cover - compiled
-        """`UKFEstimator.update` fused: the same decisions as its NumPy path, per pair."""
-        n = own.shape[0]
-        m, chol, dx, dz, r, th, gain = _update_scratch()
-        for i in range(n):
-            for j in range(n):
-                t = i * n + j
-                if status[i, j] != 0:
-                    nis[i, j] = np.nan
-                    continue
-                zr = z_r[i, j]
-                zb = z_b[i, j]
-                vr = sigma_r[i, j] * sigma_r[i, j]
-                c = np.cos(zb)
-                s = np.sin(zb)
-                lat = var_b * zr * zr
+@njit(cache=True)
+def _estimator_update_kernel(x, p, init, own, z_r, z_b, sigma_r, status, var_b, wm, wc,
+                             scale, dominance, gate, speed_var, nis
+                             ):  # pragma: no cover - compiled
+    """`UKFEstimator.update` fused: the same decisions as its NumPy path, per pair."""
+    n = own.shape[0]
+    m, chol, dx, dz, r, th, gain = _update_scratch()
+    for i in range(n):
+        for j in range(n):
+            t = i * n + j
+            if status[i, j] != 0:
                 nis[i, j] = np.nan
-                if init[t] and dominance > 0:
-                    # Largest eigenvalue of the measurement's Cartesian covariance vs the
-                    # smallest of the prediction's position covariance.
-                    a00 = vr * c * c + lat * s * s
-                    a11 = vr * s * s + lat * c * c
-                    a01 = (vr - lat) * c * s
-                    tr = a00 + a11
-                    big = 0.5 * tr + np.sqrt(max(0.25 * tr * tr - (a00 * a11 - a01 * a01), 0.0))
-                    tr = p[t, 0, 0] + p[t, 1, 1]
-                    det = p[t, 0, 0] * p[t, 1, 1] - p[t, 0, 1] * p[t, 1, 0]
-                    small = 0.5 * tr - np.sqrt(max(0.25 * tr * tr - det, 0.0))
-                    if small > dominance * big:
-                        init[t] = False
-                if init[t]:
-                    v = _update_one(x, p, t, own[i, 0], own[i, 1], zr, zb, vr + 1e-12,
-                                    var_b + 1e-12, wm, wc, scale, m, chol, dx, dz, r, th, gain)
-                    nis[i, j] = v
-                    if v > gate:
-                        init[t] = False
-                if not init[t]:
-                    vb = var_b + 1e-12
-                    lat = vb * zr * zr
-                    x[t, 0] = own[i, 0] + zr * c
-                    x[t, 1] = own[i, 1] + zr * s
-                    x[t, 2] = 0.0
-                    x[t, 3] = 0.0
-                    for a in range(4):
-                        for b in range(4):
-                            p[t, a, b] = 0.0
-                    p[t, 0, 0] = vr * c * c + lat * s * s + 1e-12
-                    p[t, 1, 1] = vr * s * s + lat * c * c + 1e-12
-                    p[t, 0, 1] = (vr - lat) * c * s
-                    p[t, 1, 0] = p[t, 0, 1]
-                    p[t, 2, 2] = speed_var[t]
-                    p[t, 3, 3] = speed_var[t]
-                    init[t] = True
+                continue
+            zr = z_r[i, j]
+            zb = z_b[i, j]
+            vr = sigma_r[i, j] * sigma_r[i, j]
+            c = np.cos(zb)
+            s = np.sin(zb)
+            lat = var_b * zr * zr
+            nis[i, j] = np.nan
+            if init[t] and dominance > 0:
+                # Largest eigenvalue of the measurement's Cartesian covariance vs the
+                # smallest of the prediction's position covariance.
+                a00 = vr * c * c + lat * s * s
+                a11 = vr * s * s + lat * c * c
+                a01 = (vr - lat) * c * s
+                tr = a00 + a11
+                big = 0.5 * tr + np.sqrt(max(0.25 * tr * tr - (a00 * a11 - a01 * a01), 0.0))
+                tr = p[t, 0, 0] + p[t, 1, 1]
+                det = p[t, 0, 0] * p[t, 1, 1] - p[t, 0, 1] * p[t, 1, 0]
+                small = 0.5 * tr - np.sqrt(max(0.25 * tr * tr - det, 0.0))
+                if small > dominance * big:
+                    init[t] = False
+            if init[t]:
+                v = _update_one(x, p, t, own[i, 0], own[i, 1], zr, zb, vr + 1e-12,
+                                var_b + 1e-12, wm, wc, scale, m, chol, dx, dz, r, th, gain)
+                nis[i, j] = v
+                if v > gate:
+                    init[t] = False
+            if not init[t]:
+                vb = var_b + 1e-12
+                lat = vb * zr * zr
+                x[t, 0] = own[i, 0] + zr * c
+                x[t, 1] = own[i, 1] + zr * s
+                x[t, 2] = 0.0
+                x[t, 3] = 0.0
+                for a in range(4):
+                    for b in range(4):
+                        p[t, a, b] = 0.0
+                p[t, 0, 0] = vr * c * c + lat * s * s + 1e-12
+                p[t, 1, 1] = vr * s * s + lat * c * c + 1e-12
+                p[t, 0, 1] = (vr - lat) * c * s
+                p[t, 1, 0] = p[t, 0, 1]
+                p[t, 2, 2] = speed_var[t]
+                p[t, 3, 3] = speed_var[t]
+                init[t] = True
 
-    @njit(cache=True)
-    def _beliefs_kernel(x, p, own_pos, own_vel, mean, vel, cov):  # pragma: no cover
-        n = own_pos.shape[0]
-        for i in range(n):
-            for j in range(n):
-                t = i * n + j
-                if i == j:
-                    mean[i, j, 0] = own_pos[i, 0]
-                    mean[i, j, 1] = own_pos[i, 1]
-                    vel[i, j, 0] = own_vel[i, 0]
-                    vel[i, j, 1] = own_vel[i, 1]
-                    cov[i, j, 0, 0] = 1e-12
-                    cov[i, j, 1, 1] = 1e-12
-                    cov[i, j, 0, 1] = 0.0
-                    cov[i, j, 1, 0] = 0.0
-                    continue
-                mean[i, j, 0] = x[t, 0]
-                mean[i, j, 1] = x[t, 1]
-                vel[i, j, 0] = x[t, 2]
-                vel[i, j, 1] = x[t, 3]
-                cov[i, j, 0, 0] = p[t, 0, 0]
-                cov[i, j, 0, 1] = p[t, 0, 1]
-                cov[i, j, 1, 0] = p[t, 1, 0]
-                cov[i, j, 1, 1] = p[t, 1, 1]
+@njit(cache=True)
+def _beliefs_kernel(x, p, own_pos, own_vel, mean, vel, cov):  # pragma: no cover
+    n = own_pos.shape[0]
+    for i in range(n):
+        for j in range(n):
+            t = i * n + j
+            if i == j:
+                mean[i, j, 0] = own_pos[i, 0]
+                mean[i, j, 1] = own_pos[i, 1]
+                vel[i, j, 0] = own_vel[i, 0]
+                vel[i, j, 1] = own_vel[i, 1]
+                cov[i, j, 0, 0] = 1e-12
+                cov[i, j, 1, 1] = 1e-12
+                cov[i, j, 0, 1] = 0.0
+                cov[i, j, 1, 0] = 0.0
+                continue
+            mean[i, j, 0] = x[t, 0]
+            mean[i, j, 1] = x[t, 1]
+            vel[i, j, 0] = x[t, 2]
+            vel[i, j, 1] = x[t, 3]
+            cov[i, j, 0, 0] = p[t, 0, 0]
+            cov[i, j, 0, 1] = p[t, 0, 1]
+            cov[i, j, 1, 0] = p[t, 1, 0]
+            cov[i, j, 1, 1] = p[t, 1, 1]
 
 
 # --------------------------------------------------------------------------------------
@@ -875,7 +866,6 @@ class UKFEstimator:
 
 __all__ = [
     "BACKENDS",
-    "HAVE_NUMBA",
     "BatchedUKF",
     "FilterpyUKFBank",
     "UKFEstimator",

@@ -1,0 +1,196 @@
+"""The house: how the package's modules depend on each other, and what importing it costs.
+
+* no import cycles among robopursuit's modules, function-level (lazy) imports included;
+* nothing in stage 3 (robopursuit/estimation) imports the simulation above it;
+* ``import robopursuit`` and ``import robopursuit.world`` load none of the heavy
+  libraries (checked in a fresh interpreter's ``sys.modules``; nothing is timed);
+* every compiled kernel announces its first compile (`robopursuit.compiling`);
+* CI runs exactly the README's test command.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "robopursuit"
+
+#: Import cycles that exist today, each as the set of modules of one strongly connected
+#: component. Stages 4–6 import in a circle (controllers -> learning -> behaviors ->
+#: controllers, with features); removing it is other work of issue 13. Emptied once it is
+#: gone: a cycle found must lie inside one of these.
+KNOWN_CYCLES: list[frozenset[str]] = [
+    frozenset({"robopursuit.behaviors", "robopursuit.controllers", "robopursuit.features",
+               "robopursuit.learning"}),
+]
+
+#: What ``import robopursuit`` and ``import robopursuit.world`` must not load.
+HEAVY = ("gymnasium", "pettingzoo", "pymunk", "numba", "scipy", "rerun")
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULES = {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _type_checking_only(tree: ast.Module) -> set[int]:
+    """Nodes inside ``if TYPE_CHECKING:`` blocks (never imported at run time)."""
+    inside: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            for child in node.body:
+                inside.update(id(n) for n in ast.walk(child))
+    return inside
+
+
+def imports_of(module: str, type_checking: bool = False) -> set[str]:
+    """The robopursuit modules `module` imports anywhere in its code (module level and
+    inside functions); ``from pkg import name`` counts as importing ``pkg.name`` when that
+    is a module. With `type_checking`, imports only for type checkers count too."""
+    path = MODULES[module]
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    skip = set() if type_checking else _type_checking_only(tree)
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # relative: from the module's own package upwards
+                package = module.split(".") if path.name == "__init__.py" else \
+                    module.split(".")[:-1]
+                package = package[:len(package) - node.level + 1]
+                base = ".".join([*package, base] if base else package)
+            for alias in node.names:
+                full = f"{base}.{alias.name}"
+                found.add(full if full in MODULES else base)
+    return {m for m in found if m in MODULES and m != module}
+
+
+def import_cycles() -> list[frozenset[str]]:
+    """The strongly connected components of the import graph with more than one module."""
+    graph = {m: imports_of(m) for m in MODULES}
+    order: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles: list[frozenset[str]] = []
+
+    def visit(v: str) -> None:  # Tarjan's algorithm
+        order[v] = low[v] = len(order)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in order:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], order[w])
+        if low[v] == order[v]:
+            component = set()
+            while True:
+                w = stack.pop()
+                component.add(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(frozenset(component))
+
+    for module in graph:
+        if module not in order:
+            visit(module)
+    return cycles
+
+
+def test_the_import_graph_sees_lazy_imports() -> None:
+    # The CLI imports the simulation inside its `run` command only: still an edge.
+    assert "robopursuit.simulation" in imports_of("robopursuit.cli")
+    assert "robopursuit.experiments.configs" in imports_of("robopursuit.experiments.phases")
+
+
+def test_no_import_cycles_beyond_the_known_ones() -> None:
+    new = [sorted(c) for c in import_cycles() if not any(c <= known for known in KNOWN_CYCLES)]
+    assert new == [], f"import cycles: {new}"
+
+
+def test_nothing_in_estimation_imports_the_simulation() -> None:
+    below = [m for m in MODULES if m.startswith("robopursuit.estimation")]
+    assert below
+    offenders = [m for m in below if "robopursuit.simulation" in imports_of(m, True)]
+    assert offenders == []
+
+
+def test_importing_the_package_and_the_world_loads_nothing_heavy() -> None:
+    code = ("import json, sys\n"
+            f"heavy = {HEAVY!r}\n"
+            "def loaded():\n"
+            "    return sorted({m.split('.')[0] for m in sys.modules} & set(heavy))\n"
+            "import robopursuit\n"
+            "after_package = loaded()\n"
+            "import robopursuit.world\n"
+            "robopursuit.world.load_world('classic')\n"
+            "print(json.dumps({'package': after_package, 'world': loaded(),\n"
+            "                  'names': sorted(robopursuit.__all__)}))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120, cwd=ROOT)
+    result = json.loads(out.stdout)
+    assert result["package"] == []
+    assert result["world"] == []  # loading a bundled world too
+    assert {"Simulation", "World", "load_world", "WorldError", "CommandError",
+            "EpisodeResult", "StepRecord"} <= set(result["names"])
+
+
+def test_public_names_load_on_first_use() -> None:
+    import robopursuit
+    from robopursuit.simulation import Simulation
+
+    assert robopursuit.Simulation is Simulation
+    assert "Simulation" in dir(robopursuit)
+    assert robopursuit.envs.ENV_IDS  # a submodule, imported when first named
+    with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
+        robopursuit.nothing_here  # noqa: B018
+
+
+def test_every_kernel_module_takes_njit_from_compiling() -> None:
+    # So the first-run notice is installed before any kernel compiles, whichever module
+    # a program imports first.
+    direct = [m for m, p in MODULES.items() if m != "robopursuit.compiling"
+              and re.search(r"^\s*from numba import .*\bnjit\b", p.read_text(), re.M)]
+    assert direct == []
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_the_worlds_flood_fill_agrees_with_scipy_labels(seed: int) -> None:
+    from scipy import ndimage
+
+    from robopursuit.world import _reachable
+
+    rng = np.random.default_rng(seed)
+    free = rng.random((int(rng.integers(1, 25)), int(rng.integers(1, 25)))) < 0.6
+    cells = np.argwhere(free)
+    if not cells.size:
+        return
+    iy, ix = cells[rng.integers(len(cells))]
+    labels, _ = ndimage.label(free)  # the default structure: 4-connected
+    np.testing.assert_array_equal(_reachable(free, int(iy), int(ix)),
+                                  labels == labels[iy, ix])
+
+
+def test_ci_runs_the_readmes_test_command() -> None:
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    command = re.search(r"Run the lint and the tests.*?```\n(.*?)\n```", readme, re.S)
+    assert command is not None
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()[-1]
+    assert ci == command.group(1).strip()
+    assert "ruff check" in ci
