@@ -1,4 +1,9 @@
-"""`robopursuit` run end to end, as a user runs it."""
+"""`robopursuit` run end to end, as a user runs it.
+
+The commands run in this process (`cli.main` with the arguments a user types; output,
+exit status and files are what a user sees); `test_python_dash_m_and_a_closed_pipe` and
+tests/test_interrupts.py start real processes where the process itself matters.
+"""
 
 from __future__ import annotations
 
@@ -6,17 +11,46 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
-
-def robopursuit(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "robopursuit.cli", *args], capture_output=True,
-                          text=True, timeout=600, cwd=cwd)
+from robopursuit.cli import main
 
 
-def test_run_prints_episodes_and_a_summary(tmp_path: Path) -> None:
+@dataclass
+class Ran:
+    """How a command ended, as a shell would see it."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+Robopursuit = Callable[..., Ran]
+
+
+@pytest.fixture
+def robopursuit(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> Robopursuit:
+    """``robopursuit ARGS`` (optionally in `cwd`): its exit status, stdout and stderr."""
+
+    def run(*args: str, cwd: Path | None = None) -> Ran:
+        if cwd is not None:
+            monkeypatch.chdir(cwd)
+        capsys.readouterr()  # only this command's output
+        try:
+            code = main(list(args))
+        except SystemExit as exc:  # argparse: bad arguments (2), --help (0)
+            code = exc.code if isinstance(exc.code, int) else 1
+        out = capsys.readouterr()
+        return Ran(code, out.out, out.err)
+
+    return run
+
+
+def test_run_prints_episodes_and_a_summary(tmp_path: Path, robopursuit: Robopursuit) -> None:
     proc = robopursuit("run", "small", "--episodes", "3", "--seed", "4", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.strip().splitlines()
@@ -27,7 +61,8 @@ def test_run_prints_episodes_and_a_summary(tmp_path: Path) -> None:
     assert "score" in lines[3] and "95% CI" in lines[3] and "capture rate" in lines[3]
 
 
-def test_run_json_is_one_object_per_episode_then_a_summary(tmp_path: Path) -> None:
+def test_run_json_is_one_object_per_episode_then_a_summary(tmp_path: Path,
+                                                          robopursuit: Robopursuit) -> None:
     proc = robopursuit("run", "small", "--episodes", "4", "--seed", "7", "--pursuers",
                        "directional", "--evader", "greedy", "--json", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
@@ -47,14 +82,15 @@ def test_run_json_is_one_object_per_episode_then_a_summary(tmp_path: Path) -> No
     assert again.stdout == proc.stdout
 
 
-def test_run_accepts_a_path_and_the_default_world(tmp_path: Path) -> None:
+def test_run_accepts_a_path_and_the_default_world(tmp_path: Path,
+                                                  robopursuit: Robopursuit) -> None:
     world = Path(__file__).resolve().parent.parent / "worlds" / "small.toml"
     assert robopursuit("run", str(world), "--episodes", "1").returncode == 0
     proc = robopursuit("run", "--episodes", "1", "--json", cwd=tmp_path)
     assert proc.returncode == 0 and json.loads(proc.stdout.splitlines()[-1])["episodes"] == 1
 
 
-def test_worlds_lists_every_bundled_world() -> None:
+def test_worlds_lists_every_bundled_world(robopursuit: Robopursuit) -> None:
     proc = robopursuit("worlds")
     names = [line.split()[0] for line in proc.stdout.splitlines()]
     assert {"classic", "small", "open", "corridors"} <= set(names)
@@ -62,7 +98,7 @@ def test_worlds_lists_every_bundled_world() -> None:
     assert "| `[sensor]` | `range_sigma_m` |" in schema
 
 
-def test_run_set_overrides_a_world_parameter(tmp_path: Path) -> None:
+def test_run_set_overrides_a_world_parameter(tmp_path: Path, robopursuit: Robopursuit) -> None:
     short = robopursuit("run", "small", "--episodes", "3", "--json", "--set",
                         "game.time_limit_s=3", cwd=tmp_path)
     assert short.returncode == 0, short.stderr
@@ -93,13 +129,15 @@ def test_python_dash_m_and_a_closed_pipe(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("args", [["run", "--pursuers", "clever"], ["run", "--episodes", "0"],
                                   ["run", "no_such_world"], ["launch"]])
-def test_bad_arguments_exit_2_without_traceback(args: list[str]) -> None:
+def test_bad_arguments_exit_2_without_traceback(args: list[str],
+                                               robopursuit: Robopursuit) -> None:
     proc = robopursuit(*args)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and proc.stderr.strip()
 
 
-def test_json_stays_strict_json_for_a_single_episode(tmp_path: Path) -> None:
+def test_json_stays_strict_json_for_a_single_episode(tmp_path: Path,
+                                                     robopursuit: Robopursuit) -> None:
     """One episode has no confidence interval: null, never NaN (which is not JSON)."""
     proc = robopursuit("run", "small", "--episodes", "1", "--json", cwd=tmp_path)
 
