@@ -4,6 +4,8 @@ random runs (hypothesis), particle beliefs' queries, and the lane model's calibr
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -21,12 +23,14 @@ from robopursuit.estimation.particle import (
     FROM_FREE_CELLS,
     FROM_MEASUREMENT,
     FROM_STARTS,
+    LOST_EVIDENCE,
     LaneModel,
     ParticleEstimator,
     particle_map,
     predict_pair_reference,
     resample_pair_reference,
     restart_pair_reference,
+    stream_words_reference,
     weigh_pair_reference,
 )
 from robopursuit.features import FeatureMap
@@ -75,16 +79,18 @@ def _random_measurements(world: World, seed: int) -> tuple[OwnState, Measurement
 def test_predict_kernel_matches_the_per_pair_reference(worlds, which) -> None:
     world = worlds[which]
     est = _scrambled(world, 3)
+    est.model = replace(est.model, evader_turn_weight=1.3, evader_reverse_weight=0.1)
+    est._choice = np.array([est.model.choice_weights(world.robots[j].role) for j in est.tgt])
     ref = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed)]
-    for step in range(5):
-        state = np.random.default_rng(100 + step).bit_generator.state
-        est.rng.bit_generator.state = state
+    states = [int(s) for s in est.stream]
+    for _ in range(5):
         est.predict(_own(world), DT)
-        raw = np.random.default_rng(100 + step).bit_generator.random_raw(est.x.size)
-        raw = raw.reshape(est.x.shape)
         for t in range(len(est.obs)):
+            raw, states[t] = stream_words_reference(states[t], est.n_particles)
             predict_pair_reference(est.map, est.model, *(a[t] for a in ref),
-                                   est.top_speed_mps[t], DT, raw[t])
+                                   est.top_speed_mps[t], DT, raw,
+                                   world.robots[est.tgt[t]].role)
+    assert [int(s) for s in est.stream] == states
     np.testing.assert_array_equal(est.move, ref[2])
     np.testing.assert_array_equal(est.cell, ref[3])
     np.testing.assert_allclose(est.x, ref[0], rtol=0, atol=1e-12)
@@ -119,15 +125,20 @@ def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
     world = worlds["classic"]
     est = _scrambled(world, 7)
     before = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed, est.w)]
-    u = np.random.default_rng(8).random(len(est.obs))
     from robopursuit.estimation.particle import RESAMPLE_ESS, _resample_kernel
 
-    _resample_kernel(est.x, est.y, est.move, est.cell, est.speed, est.w, u, RESAMPLE_ESS)
+    states = [int(s) for s in est.stream]
+    _resample_kernel(est.x, est.y, est.move, est.cell, est.speed, est.w, est.stream,
+                     RESAMPLE_ESS)
     resampled = 0
     for t in range(len(est.obs)):
         ref = [a[t].copy() for a in before]
-        resample_pair_reference(*ref, u[t])
-        resampled += not np.array_equal(ref[5], before[5][t])
+        # A pair draws its one uniform (bits 16–63 of a word) only when it resamples.
+        word, after = stream_words_reference(states[t], 1)
+        resample_pair_reference(*ref, (float(int(word[0]) >> 16) + 0.5) / 2.0 ** 48)
+        changed = not np.array_equal(ref[5], before[5][t])
+        resampled += changed
+        assert int(est.stream[t]) == (after if changed else states[t])
         for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), ref,
                         strict=True):
             np.testing.assert_array_equal(a[t], b)
@@ -141,18 +152,58 @@ def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
     z_d, z_b = np.full(len(est.obs), 2.5), np.full(len(est.obs), 0.7)
     meas = Measurements(np.full((n, n), 2.5), np.full((n, n), 0.7), np.full((n, n), 0.2),
                         0.05, np.zeros((n, n), np.int8))
-    state = est.rng.bit_generator.state
+    states = [int(s) for s in est.stream]
     est._restart(pairs, modes, own, meas)
-    est.rng.bit_generator.state = state
-    raw = est.rng.bit_generator.random_raw(len(pairs) * est.n_particles * 3)
-    raw = raw.reshape(len(pairs), est.n_particles, 3)
-    for q, (t, mode) in enumerate(zip(pairs, modes, strict=True)):
+    for t, mode in zip(pairs, modes, strict=True):
+        raw, after = stream_words_reference(states[t], est.n_particles * 3)
+        assert int(est.stream[t]) == after
         starts = est._starts[t, :est._n_starts[t]]
-        got = restart_pair_reference(est.map, world, int(mode), raw[q], obs_xy[t], z_d[t],
-                                     z_b[t], starts, est.top_speed_mps[t])
+        got = restart_pair_reference(est.map, world, int(mode), raw.reshape(-1, 3), obs_xy[t],
+                                     z_d[t], z_b[t], starts, est.top_speed_mps[t])
         for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), got,
                         strict=True):
             np.testing.assert_allclose(a[t], b, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("which", ["small", "classic"])
+def test_one_update_call_is_the_stages_in_turn(worlds, which) -> None:
+    """`update` runs weigh, restart, weigh again (a pair restarted from every free cell),
+    resample and the summaries in one compiled pass: the same as the stages one by one,
+    and its `point_m` is `particle_modes` of its particles."""
+    import copy
+
+    from robopursuit.estimation.belief import particle_modes
+    from robopursuit.estimation.particle import RESAMPLE_ESS, _resample_kernel
+
+    world = worlds[which].with_overrides(sensor={"dropout_prob": 0.2})
+    est = _scrambled(world, 12)
+    est.gate_nis = est._consts[7] = 3.0  # some measured pairs restart from the measurement
+    own, meas = _random_measurements(world, 13)
+    stages = copy.deepcopy(est)
+    stages._miss_log[:] = est._miss_log[:] = np.log(LOST_EVIDENCE) + 1e-9  # about lost
+    est.update(own, meas)
+    restart = stages._weigh(np.arange(len(est.obs)), own, meas)
+    assert (restart == FROM_MEASUREMENT).any() and (restart == FROM_FREE_CELLS).any()
+    todo = np.flatnonzero(restart >= 0)
+    stages._restart(todo, restart[todo], own, meas)
+    lost = todo[restart[todo] == FROM_FREE_CELLS]
+    stages._weigh(lost, own, meas)
+    _resample_kernel(stages.x, stages.y, stages.move, stages.cell, stages.speed, stages.w,
+                     stages.stream, RESAMPLE_ESS)
+    stages._own = own  # the state the update saw (a robot's belief of itself)
+    np.testing.assert_array_equal(est.restarts, restart)
+    for name in ("x", "y", "move", "cell", "speed", "w", "stream", "_miss_log"):
+        np.testing.assert_array_equal(getattr(est, name), getattr(stages, name), err_msg=name)
+    b, ref = est.beliefs(), stages.beliefs()
+    for name in ("mean_m", "velocity_mps", "cov_m2", "particles_m", "particle_weights",
+                 "point_m"):
+        np.testing.assert_array_equal(getattr(b, name), getattr(ref, name), err_msg=name)
+    n, p = world.n_robots, est.n_particles
+    modes = particle_modes(b.particles_m.reshape(n * n, p, 2),
+                           b.particle_weights.reshape(n * n, p), world.arena.cell_m)
+    off = ~np.eye(n, dtype=bool)
+    np.testing.assert_array_equal(b.point_m[off], modes.reshape(n, n, 2)[off])
+    np.testing.assert_array_equal(b.point_m[~off], own.position_m)
 
 
 def test_particles_stay_on_free_cells_and_keep_going_along_a_corridor(worlds) -> None:

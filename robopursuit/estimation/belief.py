@@ -77,6 +77,9 @@ class Beliefs:
             `Simulation`); truth beliefs are never stale (zeros). None when built without
             one (a `Beliefs` made outside a simulation): then every belief counts as fresh,
             so behaviors act on it as on a belief measured just now.
+        points_m: (N, N, 2) `point_m` as the estimator already computed it (the particle
+            filter does, in the same pass as its other summaries), or None: derived on
+            first use.
     """
 
     mean_m: np.ndarray
@@ -87,6 +90,7 @@ class Beliefs:
     particles_m: np.ndarray | None = None
     particle_weights: np.ndarray | None = None
     age_s: np.ndarray | None = None
+    points_m: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -106,6 +110,8 @@ class Beliefs:
         largest particle weight) and in it the weighted mean of its particles. A robot's
         belief of itself is its own position either way.
         """
+        if self.points_m is not None:
+            return self.points_m
         if self.particles_m is not None and self.particle_weights is not None:
             n, m, p, _ = self.particles_m.shape
             modes = particle_modes(self.particles_m.reshape(n * m, p, 2),
@@ -135,8 +141,12 @@ class Beliefs:
             parts, weights = parts.copy(), weights.copy()
             parts[idx, idx] = own.position_m[:, None, :]
             weights[idx, idx] = 1.0 / weights.shape[-1]
+        points = self.points_m
+        if points is not None:
+            points = points.copy()
+            points[idx, idx] = own.position_m
         return replace(self, mean_m=mean, velocity_mps=vel, cov_m2=cov, particles_m=parts,
-                       particle_weights=weights)
+                       particle_weights=weights, points_m=points)
 
     def age_of(self, observer: int, target: int) -> float:
         """Seconds since `observer` last measured `target` (0 when `age_s` is not kept)."""

@@ -24,8 +24,8 @@ blocked cell keeps the blocked axis. The choice weights and τ, σ
 (``particle_turn_weight``, ``particle_reverse_weight``, ``particle_speed_tau_s``,
 ``particle_speed_sigma_mps2``) are fitted by ``robopursuit calibrate``
 (`calibration.cell_entry_choices`, `fit_choice_weights`, `fit_speed_model`). ε is the
-centred sum of two uniforms scaled to unit variance (`draws_reference`): one raw 64-bit
-word of the generator per particle and step gives the choice, the jump (below) and ε.
+centred sum of two uniforms scaled to unit variance (`draws_reference`): one 64-bit word
+of the pair's stream per particle and step gives the choice, the jump (below) and ε.
 
 *Update with a measurement*: the sensor model of `sensors` at each particle — range
 N(z_d; d, σ_d(d)²) with σ_d(d) = range_sigma_m + range_sigma_per_m·d, wrapped bearing
@@ -50,11 +50,16 @@ free cell (``particle_jump_prob``), so mass stays where nobody has looked.
 *Resampling*: systematic, with one uniform per pair, when the effective sample size
 1/Σw² falls below `RESAMPLE_ESS` of P.
 
-Randomness comes only from the estimator's generator, in draws of fixed shape per step
-(the restarts draw extra only for the pairs that restart). `ParticleEstimator` runs all
-pairs through compiled kernels; `predict_pair_reference`, `weigh_pair_reference`,
-`resample_pair_reference` and `restart_pair_reference` are the plain per-pair versions
-that tests hold the kernels to with the same draws.
+Randomness comes only from the estimator's generator: each `reset` draws one word per
+pair from it to seed that pair's SplitMix64 stream (`stream_words_reference`), from which
+the pair then draws, in order, one word per particle to predict, three per particle when it
+restarts and one when it resamples. Per-pair streams keep a pair's draws independent of
+the other pairs' restarts and resamplings, and cost the kernels no call out to NumPy.
+`ParticleEstimator` runs a step as two compiled calls over all pairs (predict; then
+weigh, restart, resample and the beliefs' summaries, `point_m` included);
+`predict_pair_reference`, `weigh_pair_reference`, `resample_pair_reference` and
+`restart_pair_reference` are the plain per-pair versions that tests hold the compiled
+stages to with the same draws.
 """
 
 from __future__ import annotations
@@ -100,6 +105,10 @@ class LaneModel:
         turn_weight: choice weight of a turn, relative to going straight on (1).
         reverse_weight: choice weight of turning back.
         jump_prob: chance per step that a particle moves to a uniformly drawn free cell.
+        evader_turn_weight, evader_reverse_weight: the choice weights of an evader target
+            (None: the same as a pursuer's, `turn_weight` and `reverse_weight`). The roles
+            move differently: on `classic` pursuers turn back about as often as they go
+            straight on, the evader hardly ever.
     """
 
     speed_tau_s: float
@@ -107,6 +116,17 @@ class LaneModel:
     turn_weight: float
     reverse_weight: float
     jump_prob: float = 0.0
+    evader_turn_weight: float | None = None
+    evader_reverse_weight: float | None = None
+
+    def choice_weights(self, role: str) -> tuple[float, float]:
+        """(w_turn, w_reverse) of a target of this role."""
+        if role == "evader":
+            return (self.turn_weight if self.evader_turn_weight is None
+                    else self.evader_turn_weight,
+                    self.reverse_weight if self.evader_reverse_weight is None
+                    else self.evader_reverse_weight)
+        return self.turn_weight, self.reverse_weight
 
     def speed_decay(self, dt_s: float) -> float:
         """φ = exp(−dt/τ): the share of the speed deficit kept over one step."""
@@ -166,7 +186,15 @@ def particle_map(arena: Arena) -> ParticleMap:
     return ParticleMap(arena)
 
 
-# -- the compiled kernels (all pairs) ---------------------------------------------------
+# -- the compiled kernels -----------------------------------------------------------------
+#
+# Each stage has one compiled function per pair (`_predict_pair`, `_weigh_pair`,
+# `_restart_pair`, `_resample_pair`, `_summarize_pair`); a step calls two kernels that run
+# them over every pair: `_predict_kernel` and `_update_kernel` (weigh, restart, resample and
+# the belief's summaries in one pass, so the loop pays one call, not five). The thin
+# all-pairs loops `_weigh_kernel`, `_resample_kernel` and `_restart_kernel` run the same
+# per-pair functions on their own (resets, and the tests that hold each stage to its
+# reference).
 
 
 @njit(cache=True)
@@ -192,18 +220,18 @@ def _is_free(x: float, y: float, free_flat: np.ndarray, inv_cell: float, nx: int
 
 
 @njit(cache=True)
-def _choose_move(row: np.ndarray, current: int, u: float, turn_w: float, reverse_w: float,
-                 reverse: np.ndarray) -> int:
-    """A legal move from a cell's neighbour row, drawn with the choice weights by `u`
+def _choose_move(neighbours: np.ndarray, c: int, current: int, u: float, turn_w: float,
+                 reverse_w: float, reverse: np.ndarray) -> int:
+    """A legal move from cell `c`'s neighbour row, drawn with the choice weights by `u`
     (uniformly when every legal move has weight 0: a dead end still has a way out)."""
     total = 0.0
     for m in range(1, 5):
-        if row[m] >= 0:
+        if neighbours[c, m] >= 0:
             total += _choice_weight(m, current, turn_w, reverse_w, reverse)
     if total <= 0.0:
         current = 0  # every legal move alike
         for m in range(1, 5):
-            if row[m] >= 0:
+            if neighbours[c, m] >= 0:
                 total += 1.0
         if total <= 0.0:
             return 0
@@ -211,7 +239,7 @@ def _choose_move(row: np.ndarray, current: int, u: float, turn_w: float, reverse
     acc = 0.0
     last = 0
     for m in range(1, 5):
-        if row[m] >= 0:
+        if neighbours[c, m] >= 0:
             acc += _choice_weight(m, current, turn_w, reverse_w, reverse)
             last = m
             if target < acc:
@@ -249,66 +277,104 @@ def _lane_velocity(move: int, x: float, y: float, speed: float, cell_m: float,
     return vx * scale, vy * scale
 
 
+#: SplitMix64's increment (the golden ratio in 64 bits).
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
 @njit(cache=True)
-def _unit(bits: int) -> float:
+def _mix(s: np.uint64) -> np.uint64:
+    """SplitMix64's output function: the word of stream state `s`."""
+    z = (s ^ (s >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True)
+def _next_word(stream: np.ndarray, t: int) -> np.uint64:
+    """The next 64-bit word of pair `t`'s stream (SplitMix64; `stream_words_reference`)."""
+    s = stream[t] + _GOLDEN
+    stream[t] = s
+    return _mix(s)
+
+
+@njit(cache=True)
+def _unit(bits: np.uint64) -> float:
     """A 16-bit field as a uniform in (0, 1), centred in its bin."""
     return (float(bits) + 0.5) * (1.0 / 65536.0)
 
 
 @njit(cache=True)
-def _draws(word: int) -> tuple[float, float, float]:
+def _draws(word: np.uint64) -> tuple[float, float, float]:
     """(uniform for the choice, uniform for the jump, unit-variance noise for the speed)
-    from one raw word (its 64 bits as an int64: signed shifts, masked, read the same
-    fields as `draws_reference`)."""
-    a = _unit((word >> 32) & 0xFFFF)
-    b = _unit((word >> 48) & 0xFFFF)
-    return _unit(word & 0xFFFF), _unit((word >> 16) & 0xFFFF), SQRT6 * (a + b - 1.0)
+    from one word (the fields `draws_reference` reads)."""
+    mask = np.uint64(0xFFFF)
+    a = _unit((word >> np.uint64(32)) & mask)
+    b = _unit((word >> np.uint64(48)) & mask)
+    return _unit(word & mask), _unit((word >> np.uint64(16)) & mask), SQRT6 * (a + b - 1.0)
 
 
 @njit(cache=True)
-def _predict_kernel(px, py, move, cell, speed, top_speed, dt, decay, speed_step, turn_w,
-                    reverse_w, jump_prob, raw, free_flat, nearest_flat, neighbours, centres,
-                    cell_m, nx, ny, lane_gain, directions,
-                    reverse):  # pragma: no cover - compiled
-    """Move every particle of every pair one step (see `predict_pair_reference`)."""
+def _unit48(word: np.uint64) -> float:
+    """Bits 16–63 of a word as a uniform in (0, 1)."""
+    return (float(word >> np.uint64(16)) + 0.5) * (1.0 / 281474976710656.0)
+
+
+@njit(cache=True)
+def _predict_pair(t, px, py, move, cell, speed, top, stream, dt, decay, speed_step, turn_w,
+                  reverse_w, jump_prob, free_flat, nearest_flat, neighbours, centres, cell_m,
+                  nx, ny, lane_gain, directions, reverse):  # pragma: no cover - compiled
+    """Move pair `t`'s particles one step (see `predict_pair_reference`): one word each."""
     inv_cell = 1.0 / cell_m
-    t_n, p_n = px.shape
     n_free = centres.shape[0]
-    for t in range(t_n):
-        top = top_speed[t]
-        for k in range(p_n):
-            u, u_jump, z = _draws(raw[t, k])
-            if u_jump < jump_prob:  # somewhere the model cannot follow: any free cell
-                f = min(int(u * n_free), n_free - 1)
-                px[t, k] = centres[f, 0]
-                py[t, k] = centres[f, 1]
-                cell[t, k] = f
-                move[t, k] = 0
-                speed[t, k] = top
-                continue
-            x = px[t, k]
-            y = py[t, k]
-            c = _cell_at(x, y, nearest_flat, inv_cell, nx, ny)
-            m = move[t, k]
-            if c != cell[t, k] or m == 0:
-                m = _choose_move(neighbours[c], m, u, turn_w, reverse_w, reverse)
-                move[t, k] = m
-                cell[t, k] = c
-            v = min(max(top - decay * (top - speed[t, k]) + speed_step * z, 0.0), top)
-            speed[t, k] = v
-            vx, vy = _lane_velocity(m, x, y, v, cell_m, inv_cell, lane_gain, directions)
-            x1 = x + vx * dt
-            y1 = y + vy * dt
-            if not _is_free(x1, y1, free_flat, inv_cell, nx, ny):
-                if _is_free(x1, y, free_flat, inv_cell, nx, ny):
-                    y1 = y
-                elif _is_free(x, y1, free_flat, inv_cell, nx, ny):
-                    x1 = x
-                else:
-                    x1 = x
-                    y1 = y
-            px[t, k] = x1
-            py[t, k] = y1
+    state = stream[t]  # kept in a register: the words of `_next_word`, in order
+    for k in range(px.shape[1]):
+        state += _GOLDEN
+        u, u_jump, z = _draws(_mix(state))
+        if u_jump < jump_prob:  # somewhere the model cannot follow: any free cell
+            f = min(int(u * n_free), n_free - 1)
+            px[t, k] = centres[f, 0]
+            py[t, k] = centres[f, 1]
+            cell[t, k] = f
+            move[t, k] = 0
+            speed[t, k] = top
+            continue
+        x = px[t, k]
+        y = py[t, k]
+        c = _cell_at(x, y, nearest_flat, inv_cell, nx, ny)
+        m = move[t, k]
+        if c != cell[t, k] or m == 0:
+            m = _choose_move(neighbours, c, m, u, turn_w, reverse_w, reverse)
+            move[t, k] = m
+            cell[t, k] = c
+        v = min(max(top - decay * (top - speed[t, k]) + speed_step * z, 0.0), top)
+        speed[t, k] = v
+        vx, vy = _lane_velocity(m, x, y, v, cell_m, inv_cell, lane_gain, directions)
+        x1 = x + vx * dt
+        y1 = y + vy * dt
+        if not _is_free(x1, y1, free_flat, inv_cell, nx, ny):
+            if _is_free(x1, y, free_flat, inv_cell, nx, ny):
+                y1 = y
+            elif _is_free(x, y1, free_flat, inv_cell, nx, ny):
+                x1 = x
+            else:
+                x1 = x
+                y1 = y
+        px[t, k] = x1
+        py[t, k] = y1
+    stream[t] = state
+
+
+@njit(cache=True)
+def _predict_kernel(px, py, move, cell, speed, top_speed, choice, stream, motion, free_flat,
+                    nearest_flat, neighbours, centres, cell_m, nx, ny, directions,
+                    reverse):  # pragma: no cover - compiled
+    """`_predict_pair` for every pair; `choice` (T, 2): each pair's (w_turn, w_reverse);
+    `motion` = (dt, φ, σ·dt, p_jump, lane gain)."""
+    for t in range(px.shape[0]):
+        _predict_pair(t, px, py, move, cell, speed, top_speed[t], stream, motion[0],
+                      motion[1], motion[2], choice[t, 0], choice[t, 1], motion[3], free_flat,
+                      nearest_flat, neighbours, centres, cell_m, nx, ny, motion[4],
+                      directions, reverse)
 
 
 @njit(cache=True)
@@ -321,175 +387,315 @@ def _wrap(angle: float) -> float:
     return angle
 
 
+#: Indices into the estimator's constants (`ParticleEstimator._consts`).
+_OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE, _LOG_FLOOR, _GATE_NIS, \
+    _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR = range(11)
+
+
 @njit(cache=True)
-def _weigh_kernel(pairs, px, py, w, own_xy, obs, tgt, status, range_m, bearing_rad, own_var,
-                  sigma0, sigma_per_m, sigma_b, dropout, max_range, visibility, log_seen,
-                  nearest_flat, cell_m, nx, ny, log_floor, gate_nis, log_lost, min_nis, total,
-                  miss_log, restart):  # pragma: no cover - compiled
-    """Bayes' rule on the listed pairs (see `weigh_pair_reference`); weights normalized
-    where any is left; per pair the smallest NIS, the weight before normalizing, the log
-    probability of the misses since the last sighting (`miss_log`, updated) and how the
+def _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
+                nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
+                ll):  # pragma: no cover - compiled
+    """Bayes' rule on pair `t` (see `weigh_pair_reference`); weights normalized where any
+    is left; the smallest NIS, the weight before normalizing and the log probability of
+    the misses since the last sighting (`miss_log`, updated) are kept. Returns how the
     pair must restart (`FROM_MEASUREMENT`, `FROM_FREE_CELLS`, or -1: it need not)."""
     inv_cell = 1.0 / cell_m
     p_n = px.shape[1]
-    ll = np.empty(p_n)
-    for q in range(pairs.shape[0]):
-        t = pairs[q]
-        i = obs[t]
-        ox = own_xy[i, 0]
-        oy = own_xy[i, 1]
-        oc = _cell_at(ox, oy, nearest_flat, inv_cell, nx, ny)
-        seen = status[i, tgt[t]] == 0
-        s = 0.0
-        if seen:
-            zd = range_m[i, tgt[t]]
-            zb = bearing_rad[i, tgt[t]]
-            best = -np.inf
-            lowest = np.inf
-            for k in range(p_n):
-                if w[t, k] <= 0.0:
-                    continue
-                dx = px[t, k] - ox
-                dy = py[t, k] - oy
-                d = math.sqrt(dx * dx + dy * dy)
-                sd = sigma0 + sigma_per_m * d
-                var_d = sd * sd + own_var + 1e-12
-                var_b = sigma_b * sigma_b + (own_var + 1e-12) / max(d * d, 1e-12)
-                e_d = zd - d
-                e_b = _wrap(zb - math.atan2(dy, dx))
-                nis = e_d * e_d / var_d + e_b * e_b / var_b
-                lowest = min(lowest, nis)
-                if d <= max_range:
-                    c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
-                    seen_term = log_seen[oc, c]
-                else:
-                    seen_term = log_floor
-                ll[k] = -0.5 * nis - 0.5 * math.log(var_d * var_b) + seen_term
-                if ll[k] > best:
-                    best = ll[k]
-            min_nis[t] = lowest
-            for k in range(p_n):
-                if w[t, k] > 0.0:
-                    w[t, k] *= math.exp(ll[k] - best)
-                    s += w[t, k]
-        else:
-            min_nis[t] = np.nan
-            keep = 1.0 - dropout
-            for k in range(p_n):
-                dx = px[t, k] - ox
-                dy = py[t, k] - oy
-                if dx * dx + dy * dy <= max_range * max_range:
-                    c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
-                    w[t, k] *= 1.0 - keep * visibility[oc, c]
+    own_var = consts[_OWN_VAR]
+    max_range = consts[_MAX_RANGE]
+    oc = _cell_at(ox, oy, nearest_flat, inv_cell, nx, ny)
+    s = 0.0
+    if seen:
+        sigma0 = consts[_SIGMA0]
+        sigma_per_m = consts[_SIGMA_PER_M]
+        var_b0 = consts[_SIGMA_B] * consts[_SIGMA_B]
+        best = -np.inf
+        lowest = np.inf
+        for k in range(p_n):
+            if w[t, k] <= 0.0:
+                continue
+            dx = px[t, k] - ox
+            dy = py[t, k] - oy
+            d = math.sqrt(dx * dx + dy * dy)
+            sd = sigma0 + sigma_per_m * d
+            var_d = sd * sd + own_var + 1e-12
+            var_b = var_b0 + (own_var + 1e-12) / max(d * d, 1e-12)
+            e_d = zd - d
+            e_b = _wrap(zb - math.atan2(dy, dx))
+            nis = e_d * e_d / var_d + e_b * e_b / var_b
+            lowest = min(lowest, nis)
+            if d <= max_range:
+                c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
+                seen_term = log_seen[oc, c]
+            else:
+                seen_term = consts[_LOG_FLOOR]
+            ll[k] = -0.5 * nis - 0.5 * math.log(var_d * var_b) + seen_term
+            if ll[k] > best:
+                best = ll[k]
+        min_nis[t] = lowest
+        for k in range(p_n):
+            if w[t, k] > 0.0:
+                w[t, k] *= math.exp(ll[k] - best)
                 s += w[t, k]
-        total[t] = s
-        if s > 0.0:
-            inv = 1.0 / s
-            for k in range(p_n):
-                w[t, k] *= inv
-        # A measurement no particle explains restarts the pair from it; a belief whose
-        # misses since the last sighting it found too unlikely (together below
-        # `LOST_EVIDENCE`: the target is not where it was believed) restarts from every
-        # free cell.
-        restart[t] = -1
-        if seen:
-            miss_log[t] = 0.0
-            if min_nis[t] > gate_nis or not s > 0.0:
-                restart[t] = 0
-        else:
-            miss_log[t] += math.log(s) if s > 0.0 else -np.inf
-            if miss_log[t] < log_lost:
-                restart[t] = 1
-                miss_log[t] = 0.0
+    else:
+        min_nis[t] = np.nan
+        keep = 1.0 - consts[_DROPOUT]
+        r2 = max_range * max_range
+        for k in range(p_n):
+            dx = px[t, k] - ox
+            dy = py[t, k] - oy
+            if dx * dx + dy * dy <= r2:
+                c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
+                w[t, k] *= 1.0 - keep * visibility[oc, c]
+            s += w[t, k]
+    total[t] = s
+    if s > 0.0:
+        inv = 1.0 / s
+        for k in range(p_n):
+            w[t, k] *= inv
+    # A measurement no particle explains restarts the pair from it; a belief whose misses
+    # since the last sighting it found too unlikely (together below `LOST_EVIDENCE`: the
+    # target is not where it was believed) restarts from every free cell.
+    if seen:
+        miss_log[t] = 0.0
+        if min_nis[t] > consts[_GATE_NIS] or not s > 0.0:
+            return FROM_MEASUREMENT
+        return -1
+    miss_log[t] += math.log(s) if s > 0.0 else -np.inf
+    if miss_log[t] < consts[_LOG_LOST]:
+        miss_log[t] = 0.0
+        return FROM_FREE_CELLS
+    return -1
 
 
 @njit(cache=True)
-def _resample_kernel(px, py, move, cell, speed, w, u,
+def _weigh_kernel(pairs, px, py, w, own_xy, obs, tgt, status, range_m, bearing_rad, consts,
+                  visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis, total,
+                  miss_log, restart):  # pragma: no cover - compiled
+    """`_weigh_pair` on the listed pairs; `restart[t]` gets each one's restart mode."""
+    ll = np.empty(px.shape[1])
+    for q in range(pairs.shape[0]):
+        t = pairs[q]
+        i = obs[t]
+        j = tgt[t]
+        restart[t] = _weigh_pair(t, px, py, w, own_xy[i, 0], own_xy[i, 1], status[i, j] == 0,
+                                 range_m[i, j], bearing_rad[i, j], consts, visibility,
+                                 log_seen, nearest_flat, cell_m, nx, ny, min_nis, total,
+                                 miss_log, ll)
+
+
+@njit(cache=True)
+def _resample_pair(t, px, py, move, cell, speed, w, stream, threshold, idx, bx, by, bm, bc,
+                   bs):  # pragma: no cover - compiled
+    """Systematic resampling of pair `t` when its effective sample size is below
+    `threshold`·P (see `resample_pair_reference`); draws one word only then."""
+    p_n = px.shape[1]
+    sq = 0.0
+    for k in range(p_n):
+        sq += w[t, k] * w[t, k]
+    if sq * threshold * p_n <= 1.0:
+        return
+    u = _unit48(_next_word(stream, t))
+    acc = w[t, 0]
+    j = 0
+    for k in range(p_n):
+        pos = (u + k) / p_n
+        while pos >= acc and j < p_n - 1:
+            j += 1
+            acc += w[t, j]
+        idx[k] = j
+    for k in range(p_n):
+        bx[k] = px[t, idx[k]]
+        by[k] = py[t, idx[k]]
+        bm[k] = move[t, idx[k]]
+        bc[k] = cell[t, idx[k]]
+        bs[k] = speed[t, idx[k]]
+    for k in range(p_n):
+        px[t, k] = bx[k]
+        py[t, k] = by[k]
+        move[t, k] = bm[k]
+        cell[t, k] = bc[k]
+        speed[t, k] = bs[k]
+        w[t, k] = 1.0 / p_n
+
+
+@njit(cache=True)
+def _resample_kernel(px, py, move, cell, speed, w, stream,
                      threshold):  # pragma: no cover - compiled
-    """Systematic resampling of the pairs whose effective sample size is below
-    `threshold`·P (see `resample_pair_reference`)."""
-    t_n, p_n = px.shape
+    """`_resample_pair` for every pair."""
+    p_n = px.shape[1]
     idx = np.empty(p_n, dtype=np.int64)
     bx = np.empty(p_n)
     by = np.empty(p_n)
     bm = np.empty(p_n, dtype=move.dtype)
     bc = np.empty(p_n, dtype=cell.dtype)
     bs = np.empty(p_n)
-    for t in range(t_n):
-        sq = 0.0
-        for k in range(p_n):
-            sq += w[t, k] * w[t, k]
-        if sq * threshold * p_n <= 1.0:
-            continue
-        acc = w[t, 0]
-        j = 0
-        for k in range(p_n):
-            pos = (u[t] + k) / p_n
-            while pos >= acc and j < p_n - 1:
-                j += 1
-                acc += w[t, j]
-            idx[k] = j
-        for k in range(p_n):
-            bx[k] = px[t, idx[k]]
-            by[k] = py[t, idx[k]]
-            bm[k] = move[t, idx[k]]
-            bc[k] = cell[t, idx[k]]
-            bs[k] = speed[t, idx[k]]
-        for k in range(p_n):
-            px[t, k] = bx[k]
-            py[t, k] = by[k]
-            move[t, k] = bm[k]
-            cell[t, k] = bc[k]
-            speed[t, k] = bs[k]
-            w[t, k] = 1.0 / p_n
+    for t in range(px.shape[0]):
+        _resample_pair(t, px, py, move, cell, speed, w, stream, threshold, idx, bx, by, bm,
+                       bc, bs)
+
+
+#: How a pair restarts (`_restart_pair`).
+FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS = 0, 1, 2
 
 
 @njit(cache=True)
-def _beliefs_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor, own_xy, own_v,
-                    mean, vel, cov, parts, weights):  # pragma: no cover - compiled
-    """Fill the (N, N, ...) belief arrays: per pair the particles, their weighted mean,
-    covariance plus the kernel (`belief.particle_kernel_variance`) and velocity (each
-    particle's speed along its move); a robot's belief of itself is its own state
-    (`Beliefs.with_self`)."""
-    t_n, p_n = px.shape
-    for t in range(t_n):
-        i = obs[t]
-        j = tgt[t]
-        mx = 0.0
-        my = 0.0
-        vx = 0.0
-        vy = 0.0
+def _restart_pair(t, mode, stream, ox, oy, zd, zb, consts, starts, n_starts, centres,
+                  nearest_flat, neighbours, cell_m, nx, ny, top, px, py, move, cell, speed,
+                  w):  # pragma: no cover - compiled
+    """Draw pair `t`'s particles afresh, three words each (see `restart_pair_reference`)."""
+    inv_cell = 1.0 / cell_m
+    half = 0.5 * cell_m - 1e-6
+    p_n = px.shape[1]
+    n_free = centres.shape[0]
+    sigma0 = consts[_SIGMA0]
+    sigma_per_m = consts[_SIGMA_PER_M]
+    sigma_b = consts[_SIGMA_B]
+    for k in range(p_n):
+        u_move, _, z0 = _draws(_next_word(stream, t))
+        u_speed, _, z1 = _draws(_next_word(stream, t))
+        u_pick = _unit48(_next_word(stream, t))
+        v = u_speed * top
+        if mode == FROM_MEASUREMENT:
+            r = max(zd + (sigma0 + sigma_per_m * abs(zd)) * z0, 0.0)
+            th = zb + sigma_b * z1
+            x = ox + r * math.cos(th)
+            y = oy + r * math.sin(th)
+        elif mode == FROM_FREE_CELLS:
+            f = min(int(u_pick * n_free), n_free - 1)
+            x = centres[f, 0]
+            y = centres[f, 1]
+        else:
+            s = min(int(u_pick * n_starts[t]), n_starts[t] - 1)
+            x = starts[t, s, 0]
+            y = starts[t, s, 1]
+            v = 0.0  # robots start at rest
+        c = _cell_at(x, y, nearest_flat, inv_cell, nx, ny)
+        x = min(max(x, centres[c, 0] - half), centres[c, 0] + half)
+        y = min(max(y, centres[c, 1] - half), centres[c, 1] + half)
+        count = 0
+        for m in range(1, 5):
+            if neighbours[c, m] >= 0:
+                count += 1
+        pick = min(int(u_move * count), count - 1)
+        chosen = 0
+        for m in range(1, 5):
+            if neighbours[c, m] >= 0:
+                if pick == 0:
+                    chosen = m
+                    break
+                pick -= 1
+        px[t, k] = x
+        py[t, k] = y
+        move[t, k] = chosen
+        cell[t, k] = c
+        speed[t, k] = v
+        w[t, k] = 1.0 / p_n
+
+
+@njit(cache=True)
+def _restart_kernel(pairs, modes, stream, obs_xy, z_d, z_b, consts, starts, n_starts,
+                    centres, nearest_flat, neighbours, cell_m, nx, ny, top_speed, px, py, move,
+                    cell, speed, w):  # pragma: no cover - compiled
+    """`_restart_pair` on the listed pairs (`obs_xy`, `z_d`, `z_b`: (T, ...) per pair)."""
+    for q in range(pairs.shape[0]):
+        t = pairs[q]
+        _restart_pair(t, modes[q], stream, obs_xy[t, 0], obs_xy[t, 1], z_d[t], z_b[t], consts,
+                      starts, n_starts, centres, nearest_flat, neighbours, cell_m, nx, ny,
+                      top_speed[t], px, py, move, cell, speed, w)
+
+
+@njit(cache=True)
+def _summarize_pair(t, i, j, px, py, w, move, speed, directions, kernel_floor, inv_cell, nx,
+                    mean, vel, cov, point, parts, weights, mass, sx, sy,
+                    keys):  # pragma: no cover - compiled
+    """Pair `t`'s belief at [i, j]: its particles, their weighted mean, covariance plus the
+    kernel (`belief.particle_kernel_variance`), velocity (each particle's speed along its
+    move) and point (`belief.particle_modes`, the same sums in the same order)."""
+    p_n = px.shape[1]
+    mx = 0.0
+    my = 0.0
+    vx = 0.0
+    vy = 0.0
+    for k in range(p_n):
+        wk = w[t, k]
+        x = px[t, k]
+        y = py[t, k]
+        mx += wk * x
+        my += wk * y
+        vx += wk * speed[t, k] * directions[move[t, k], 0]
+        vy += wk * speed[t, k] * directions[move[t, k], 1]
+        parts[i, j, k, 0] = x
+        parts[i, j, k, 1] = y
+        weights[i, j, k] = wk
+        c = max(int(y * inv_cell), 0) * nx + max(int(x * inv_cell), 0)
+        keys[k] = c
+        mass[c] += wk
+        sx[c] += wk * x
+        sy[c] += wk * y
+    sxx = 0.0
+    sxy = 0.0
+    syy = 0.0
+    sw2 = 0.0
+    for k in range(p_n):
+        ex = px[t, k] - mx
+        ey = py[t, k] - my
+        sxx += w[t, k] * ex * ex
+        sxy += w[t, k] * ex * ey
+        syy += w[t, k] * ey * ey
+        sw2 += w[t, k] * w[t, k]
+    h2 = max((1.0 / sw2) ** (-1.0 / 3.0) * (sxx + syy) / 2.0, kernel_floor)
+    mean[i, j, 0] = mx
+    mean[i, j, 1] = my
+    cov[i, j, 0, 0] = sxx + h2
+    cov[i, j, 0, 1] = sxy
+    cov[i, j, 1, 0] = sxy
+    cov[i, j, 1, 1] = syy + h2
+    vel[i, j, 0] = vx
+    vel[i, j, 1] = vy
+    best = -1.0
+    best_key = keys[0]
+    for k in range(p_n):
+        if mass[keys[k]] > best:
+            best = mass[keys[k]]
+            best_key = keys[k]
+    if best > 0.0:
+        point[i, j, 0] = sx[best_key] / best
+        point[i, j, 1] = sy[best_key] / best
+    else:  # no weight at all: the plain mean
+        point[i, j, 0] = 0.0
+        point[i, j, 1] = 0.0
         for k in range(p_n):
-            mx += w[t, k] * px[t, k]
-            my += w[t, k] * py[t, k]
-            vx += w[t, k] * speed[t, k] * directions[move[t, k], 0]
-            vy += w[t, k] * speed[t, k] * directions[move[t, k], 1]
-            parts[i, j, k, 0] = px[t, k]
-            parts[i, j, k, 1] = py[t, k]
-            weights[i, j, k] = w[t, k]
-        sxx = 0.0
-        sxy = 0.0
-        syy = 0.0
-        sw2 = 0.0
-        for k in range(p_n):
-            ex = px[t, k] - mx
-            ey = py[t, k] - my
-            sxx += w[t, k] * ex * ex
-            sxy += w[t, k] * ex * ey
-            syy += w[t, k] * ey * ey
-            sw2 += w[t, k] * w[t, k]
-        h2 = max((1.0 / sw2) ** (-1.0 / 3.0) * (sxx + syy) / 2.0, kernel_floor)
-        mean[i, j, 0] = mx
-        mean[i, j, 1] = my
-        cov[i, j, 0, 0] = sxx + h2
-        cov[i, j, 0, 1] = sxy
-        cov[i, j, 1, 0] = sxy
-        cov[i, j, 1, 1] = syy + h2
-        vel[i, j, 0] = vx
-        vel[i, j, 1] = vy
+            point[i, j, 0] += px[t, k] / p_n
+            point[i, j, 1] += py[t, k] / p_n
+    for k in range(p_n):
+        mass[keys[k]] = 0.0
+        sx[keys[k]] = 0.0
+        sy[keys[k]] = 0.0
+
+
+@njit(cache=True)
+def _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor, cell_m, nx,
+                      ny, own_xy, own_v, mean, vel, cov, point, parts,
+                      weights):  # pragma: no cover - compiled
+    """Fill the (N, N, ...) belief arrays (`_summarize_pair`); a robot's belief of itself is
+    its own state (`Beliefs.with_self`)."""
+    p_n = px.shape[1]
+    mass = np.zeros(nx * ny)
+    sx = np.zeros(nx * ny)
+    sy = np.zeros(nx * ny)
+    keys = np.empty(p_n, dtype=np.int64)
+    inv_cell = 1.0 / cell_m
+    for t in range(px.shape[0]):
+        _summarize_pair(t, obs[t], tgt[t], px, py, w, move, speed, directions, kernel_floor,
+                        inv_cell, nx, mean, vel, cov, point, parts, weights, mass, sx, sy,
+                        keys)
     for i in range(own_xy.shape[0]):
         mean[i, i, 0] = own_xy[i, 0]
         mean[i, i, 1] = own_xy[i, 1]
+        point[i, i, 0] = own_xy[i, 0]
+        point[i, i, 1] = own_xy[i, 1]
         vel[i, i, 0] = own_v[i, 0]
         vel[i, i, 1] = own_v[i, 1]
         cov[i, i, 0, 0] = 1e-12
@@ -502,67 +708,49 @@ def _beliefs_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor, 
             weights[i, i, k] = 1.0 / p_n
 
 
-#: How a pair restarts (`_restart_kernel`).
-FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS = 0, 1, 2
-
-
 @njit(cache=True)
-def _unit48(word: int) -> float:
-    """Bits 16–63 of a raw word (as an int64) as a uniform in (0, 1)."""
-    return (float((word >> 16) & 0xFFFFFFFFFFFF) + 0.5) * (1.0 / 281474976710656.0)
-
-
-@njit(cache=True)
-def _restart_kernel(pairs, modes, raw, obs_xy, z_d, z_b, sigma0, sigma_per_m, sigma_b, starts,
-                    n_starts, centres, nearest_flat, neighbours, cell_m, nx, ny, top_speed, px,
-                    py, move, cell, speed, w):  # pragma: no cover - compiled
-    """Draw the particles of the listed pairs afresh (see `restart_pair_reference`)."""
-    inv_cell = 1.0 / cell_m
-    half = 0.5 * cell_m - 1e-6
+def _update_kernel(px, py, move, cell, speed, w, stream, miss_log, min_nis, total, restart,
+                   obs, tgt, top_speed, starts, n_starts, own_xy, own_v, status, range_m,
+                   bearing_rad, consts, visibility, log_seen, nearest_flat, neighbours,
+                   centres, directions, cell_m, nx, ny, mean, vel, cov, point, parts,
+                   weights):  # pragma: no cover - compiled
+    """One update of every pair: weigh (`_weigh_pair`); restart where that says so
+    (`_restart_pair`; a pair restarted from every free cell is weighed again by this step's
+    miss, and gets equal weights if even that leaves none); resample (`_resample_pair`);
+    then the beliefs (`_summarize_kernel`). `restart[t]` gets each pair's restart mode."""
     p_n = px.shape[1]
-    n_free = centres.shape[0]
-    for q in range(pairs.shape[0]):
-        t = pairs[q]
-        for k in range(p_n):
-            u_move, _, z0 = _draws(raw[q, k, 0])
-            u_speed, _, z1 = _draws(raw[q, k, 1])
-            u_pick = _unit48(raw[q, k, 2])
-            v = u_speed * top_speed[t]
-            if modes[q] == 0:
-                r = max(z_d[t] + (sigma0 + sigma_per_m * abs(z_d[t])) * z0, 0.0)
-                th = z_b[t] + sigma_b * z1
-                x = obs_xy[t, 0] + r * math.cos(th)
-                y = obs_xy[t, 1] + r * math.sin(th)
-            elif modes[q] == 1:
-                f = min(int(u_pick * n_free), n_free - 1)
-                x = centres[f, 0]
-                y = centres[f, 1]
-            else:
-                s = min(int(u_pick * n_starts[t]), n_starts[t] - 1)
-                x = starts[t, s, 0]
-                y = starts[t, s, 1]
-                v = 0.0  # robots start at rest
-            c = _cell_at(x, y, nearest_flat, inv_cell, nx, ny)
-            x = min(max(x, centres[c, 0] - half), centres[c, 0] + half)
-            y = min(max(y, centres[c, 1] - half), centres[c, 1] + half)
-            count = 0
-            for m in range(1, 5):
-                if neighbours[c, m] >= 0:
-                    count += 1
-            pick = min(int(u_move * count), count - 1)
-            chosen = 0
-            for m in range(1, 5):
-                if neighbours[c, m] >= 0:
-                    if pick == 0:
-                        chosen = m
-                        break
-                    pick -= 1
-            px[t, k] = x
-            py[t, k] = y
-            move[t, k] = chosen
-            cell[t, k] = c
-            speed[t, k] = v
-            w[t, k] = 1.0 / p_n
+    ll = np.empty(p_n)
+    idx = np.empty(p_n, dtype=np.int64)
+    bx = np.empty(p_n)
+    by = np.empty(p_n)
+    bm = np.empty(p_n, dtype=move.dtype)
+    bc = np.empty(p_n, dtype=cell.dtype)
+    bs = np.empty(p_n)
+    for t in range(px.shape[0]):
+        i = obs[t]
+        j = tgt[t]
+        ox = own_xy[i, 0]
+        oy = own_xy[i, 1]
+        seen = status[i, j] == 0
+        zd = range_m[i, j]
+        zb = bearing_rad[i, j]
+        mode = _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
+                           nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll)
+        restart[t] = mode
+        if mode >= 0:
+            _restart_pair(t, mode, stream, ox, oy, zd if seen else 0.0, zb if seen else 0.0,
+                          consts, starts, n_starts, centres, nearest_flat, neighbours, cell_m,
+                          nx, ny, top_speed[t], px, py, move, cell, speed, w)
+            if mode == FROM_FREE_CELLS:  # weigh the fresh spread by what was not seen
+                _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
+                            nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll)
+                if not total[t] > 0.0:
+                    for k in range(p_n):
+                        w[t, k] = 1.0 / p_n
+        _resample_pair(t, px, py, move, cell, speed, w, stream, consts[_RESAMPLE], idx, bx,
+                       by, bm, bc, bs)
+    _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, consts[_KERNEL_FLOOR],
+                      cell_m, nx, ny, own_xy, own_v, mean, vel, cov, point, parts, weights)
 
 
 # -- the per-pair references ------------------------------------------------------------
@@ -570,7 +758,8 @@ def _restart_kernel(pairs, modes, raw, obs_xy, z_d, z_b, sigma0, sigma_per_m, si
 
 def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y: np.ndarray,
                            move: np.ndarray, cell: np.ndarray, speed: np.ndarray,
-                           top_speed_mps: float, dt_s: float, raw: np.ndarray) -> None:
+                           top_speed_mps: float, dt_s: float, raw: np.ndarray,
+                           role: str = "pursuer") -> None:
     """One pair's particles, one at a time, moved in place (the reference for `predict`).
 
     Args:
@@ -578,9 +767,11 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
         x, y: (P,) positions; move: (P,) `Move`; cell: (P,) cell of the last choice;
             speed: (P,) speeds (m/s).
         top_speed_mps: the target's top speed; dt_s: the step.
-        raw: (P,) uint64 raw words of the generator, one per particle (`draws_reference`).
+        raw: (P,) uint64 words of the pair's stream, one per particle (`draws_reference`).
+        role: the target's role (its choice weights, `LaneModel.choice_weights`).
     """
     decay = model.speed_decay(dt_s)
+    turn, back = model.choice_weights(role)
     inv_cell = 1.0 / pmap.cell_m  # multiplied, as the robots' own law does
 
     def free(px: float, py: float) -> bool:
@@ -599,7 +790,7 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
         m = int(move[k])
         if here != cell[k] or m == Move.STAY:
             legal = [mv for mv in (1, 2, 3, 4) if pmap.neighbours[here, mv] >= 0]
-            weights = [_reference_weight(mv, m, model) for mv in legal]
+            weights = [_reference_weight(mv, m, turn, back) for mv in legal]
             if sum(weights) <= 0:  # a dead end for these weights: any legal move
                 weights = [1.0] * len(legal)
             total = sum(weights)
@@ -639,7 +830,7 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
 
 
 def draws_reference(word: int) -> tuple[float, float, float]:
-    """What a particle draws from one raw 64-bit word of the generator: uniforms in (0, 1)
+    """What a particle draws from one 64-bit word of its pair's stream: uniforms in (0, 1)
     for its choice (bits 0–15) and for a jump (bits 16–31), and a unit-variance noise for
     its speed, the centred sum of two 16-bit uniforms (bits 32–63: triangular, bounded by
     ±√6 — a near-Gaussian that costs no transcendental function)."""
@@ -650,10 +841,27 @@ def draws_reference(word: int) -> tuple[float, float, float]:
     return unit(word & 0xFFFF), unit((word >> 16) & 0xFFFF), SQRT6 * (a + b - 1.0)
 
 
-def _reference_weight(m: int, current: int, model: LaneModel) -> float:
+def stream_words_reference(state: int, count: int) -> tuple[np.ndarray, int]:
+    """`count` words of a pair's SplitMix64 stream from `state` (the reference for
+    `_next_word`).
+
+    Returns:
+        ((count,) uint64 words, the stream's state after them).
+    """
+    mask = (1 << 64) - 1
+    out = np.empty(count, dtype=np.uint64)
+    for k in range(count):
+        state = (state + 0x9E3779B97F4A7C15) & mask
+        z = ((state ^ (state >> 30)) * 0xBF58476D1CE4E5B9) & mask
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+        out[k] = z ^ (z >> 31)
+    return out, state
+
+
+def _reference_weight(m: int, current: int, turn: float, back: float) -> float:
     if current == Move.STAY or m == current:
         return 1.0
-    return model.reverse_weight if m == REVERSE[current] else model.turn_weight
+    return back if m == REVERSE[current] else turn
 
 
 def weigh_pair_reference(pmap: ParticleMap, world: World, x: np.ndarray, y: np.ndarray,
@@ -732,7 +940,8 @@ def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.n
         mode: `FROM_MEASUREMENT` (around the measurement z_d, z_b seen from `observer_m`),
             `FROM_FREE_CELLS` (a free-cell centre) or `FROM_STARTS` (one of `starts_m`,
             at rest).
-        raw: (P, 3) uint64 raw words: move and first noise, speed and second noise, pick.
+        raw: (P, 3) uint64 words (the pair's stream, in order): move and first noise, speed
+            and second noise, pick.
 
     Returns:
         (x, y, move, cell, speed, w), each (P,). Each particle is moved inside the square
@@ -775,7 +984,8 @@ def lane_model(world: World) -> LaneModel:
     est = world.params["estimation"]
     return LaneModel(est["particle_speed_tau_s"], est["particle_speed_sigma_mps2"],
                      est["particle_turn_weight"], est["particle_reverse_weight"],
-                     est["particle_jump_prob"])
+                     est["particle_jump_prob"], est["particle_evader_turn_weight"],
+                     est["particle_evader_reverse_weight"])
 
 
 class ParticleEstimator:
@@ -783,13 +993,17 @@ class ParticleEstimator:
 
     Args:
         world: the world (arena, sensor model, `[estimation]` particle settings).
-        rng: the estimator's generator (the only source of its randomness).
+        rng: the estimator's generator (the only source of its randomness: each `reset`
+            seeds the pairs' streams from it).
         n_particles: particles per pair, default the world's ``particle_count``.
         model: the motion model, default the world's (`lane_model`).
 
     Attributes:
         x, y, move, cell, speed, w: (T, P) particle states and weights of the T pairs
             (observer `obs[t]`, target `tgt[t]`).
+        stream: (T,) uint64 state of each pair's SplitMix64 stream (`stream_words_reference`).
+        restarts: (T,) how each pair restarted in the last update (`FROM_MEASUREMENT`,
+            `FROM_FREE_CELLS`, or -1).
     """
 
     name = "particle"
@@ -808,6 +1022,8 @@ class ParticleEstimator:
         self.n = n
         self.obs, self.tgt = (a.ravel() for a in np.nonzero(~np.eye(n, dtype=bool)))
         self.top_speed_mps = np.array([world.robots[j].max_speed_mps for j in self.tgt])
+        self._choice = np.array([self.model.choice_weights(world.robots[j].role)
+                                 for j in self.tgt]).reshape(-1, 2)
         shape = (len(self.obs), self.n_particles)
         self.x = np.zeros(shape)
         self.y = np.zeros(shape)
@@ -815,11 +1031,25 @@ class ParticleEstimator:
         self.cell = np.full(shape, -1, dtype=np.int64)
         self.speed = np.zeros(shape)
         self.w = np.full(shape, 1.0 / self.n_particles)
+        self.stream = np.zeros(len(self.obs), dtype=np.uint64)
+        self.restarts = np.full(len(self.obs), -1, dtype=np.int64)
         self._own: OwnState | None = None
+        self._beliefs: Beliefs | None = None
         self._starts, self._n_starts = self._start_positions()
         self._min_nis = np.full(len(self.obs), np.nan)
         self._total = np.zeros(len(self.obs))
         self._miss_log = np.zeros(len(self.obs))
+        self._motion: tuple[float, np.ndarray] | None = None
+        spec = world.sensor
+        consts = np.empty(11)
+        consts[[_OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE]] = (
+            spec.own_position_sigma_m ** 2, spec.range_sigma_m, spec.range_sigma_per_m,
+            spec.bearing_sigma_rad, spec.dropout_prob, spec.max_range_m)
+        consts[[_LOG_FLOOR, _GATE_NIS, _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR]] = (
+            math.log(SEEN_FLOOR), self.gate_nis, math.log(LOST_EVIDENCE), RESAMPLE_ESS,
+            PARTICLE_KERNEL_FLOOR_M ** 2)
+        self._consts = consts
+        self._log_seen = self.map.log_seen(spec.dropout_prob)
 
     def _start_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """(T, S, 2) start positions of each pair's target's role (padded) and (T,) counts:
@@ -839,86 +1069,97 @@ class ParticleEstimator:
 
     def reset(self, own: OwnState) -> None:
         self._own = own
+        self._beliefs = None
+        self.stream[:] = self.rng.bit_generator.random_raw(len(self.obs))
         mode = FROM_STARTS if self.prior == "starts" else FROM_FREE_CELLS
         pairs = np.arange(len(self.obs))
         self._miss_log[:] = 0.0
         self._restart(pairs, np.full(len(pairs), mode), own, None)
 
+    def _motion_params(self, dt_s: float) -> np.ndarray:
+        """(dt, φ, σ·dt, p_jump, lane gain) for `_predict_kernel`."""
+        if self._motion is None or self._motion[0] != dt_s:
+            m = self.model
+            self._motion = (dt_s, np.array([dt_s, m.speed_decay(dt_s), m.speed_sigma_mps2 * dt_s,
+                                            m.jump_prob, LANE_GAIN]))
+        return self._motion[1]
+
     def predict(self, own: OwnState, dt_s: float) -> None:
         self._own = own
-        m, pm = self.model, self.map
-        raw = self.rng.bit_generator.random_raw(self.x.size).view(np.int64).reshape(
-            self.x.shape)
+        self._beliefs = None
+        pm = self.map
         _predict_kernel(self.x, self.y, self.move, self.cell, self.speed, self.top_speed_mps,
-                        dt_s, m.speed_decay(dt_s), m.speed_sigma_mps2 * dt_s, m.turn_weight,
-                        m.reverse_weight, m.jump_prob, raw, pm.free_flat, pm.nearest_flat,
-                        pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny, LANE_GAIN,
+                        self._choice, self.stream, self._motion_params(dt_s), pm.free_flat,
+                        pm.nearest_flat, pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny,
                         MOVE_DIRECTIONS, REVERSE)
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
-        restart = self._weigh(np.arange(len(self.obs)), own, measurements)
-        todo = np.flatnonzero(restart >= 0)
-        if todo.size:
-            self._restart(todo, restart[todo], own, measurements)
-            lost = todo[restart[todo] == FROM_FREE_CELLS]
-            if lost.size:  # weigh the fresh spread by what was not seen this step
-                self._weigh(lost, own, measurements)
-                self.w[lost[~(self._total[lost] > 0)]] = 1.0 / self.n_particles
-        _resample_kernel(self.x, self.y, self.move, self.cell, self.speed, self.w,
-                         self.rng.random(len(self.obs)), RESAMPLE_ESS)
-
-    def beliefs(self) -> Beliefs:
-        own = self._own
-        assert own is not None, "reset() first"
+        pm = self.map
         n, p = self.n, self.n_particles
         mean, vel, cov = np.empty((n, n, 2)), np.empty((n, n, 2)), np.empty((n, n, 2, 2))
-        parts, weights = np.empty((n, n, p, 2)), np.empty((n, n, p))
-        _beliefs_kernel(self.obs, self.tgt, self.x, self.y, self.w, self.move, self.speed,
-                        MOVE_DIRECTIONS, PARTICLE_KERNEL_FLOOR_M ** 2,
-                        np.ascontiguousarray(own.position_m, dtype=np.float64),
-                        np.ascontiguousarray(own.velocity_mps, dtype=np.float64), mean, vel,
-                        cov, parts, weights)
-        return Beliefs(mean, vel, cov, cell_m=self.map.cell_m, particles_m=parts,
-                       particle_weights=weights)
+        point, parts, weights = np.empty((n, n, 2)), np.empty((n, n, p, 2)), np.empty((n, n, p))
+        _update_kernel(self.x, self.y, self.move, self.cell, self.speed, self.w, self.stream,
+                       self._miss_log, self._min_nis, self._total, self.restarts, self.obs,
+                       self.tgt, self.top_speed_mps, self._starts, self._n_starts,
+                       own.position_m, own.velocity_mps, measurements.status,
+                       measurements.range_m, measurements.bearing_rad, self._consts,
+                       pm.visibility, self._log_seen, pm.nearest_flat, pm.neighbours,
+                       pm.centres_m, MOVE_DIRECTIONS, pm.cell_m, pm.nx, pm.ny, mean, vel, cov,
+                       point, parts, weights)
+        self._beliefs = Beliefs(mean, vel, cov, cell_m=pm.cell_m, particles_m=parts,
+                                particle_weights=weights, points_m=point)
 
-    # -- weighing and restarts ----------------------------------------------------------
+    def beliefs(self) -> Beliefs:
+        """The beliefs as of the last `update` (computed now after a `reset` or `predict`,
+        or after the particle arrays were changed by hand without one)."""
+        if self._beliefs is not None:
+            return self._beliefs
+        own = self._own
+        assert own is not None, "reset() first"
+        pm = self.map
+        n, p = self.n, self.n_particles
+        mean, vel, cov = np.empty((n, n, 2)), np.empty((n, n, 2)), np.empty((n, n, 2, 2))
+        point, parts, weights = np.empty((n, n, 2)), np.empty((n, n, p, 2)), np.empty((n, n, p))
+        _summarize_kernel(self.obs, self.tgt, self.x, self.y, self.w, self.move, self.speed,
+                          MOVE_DIRECTIONS, PARTICLE_KERNEL_FLOOR_M ** 2, pm.cell_m, pm.nx,
+                          pm.ny, np.ascontiguousarray(own.position_m, dtype=np.float64),
+                          np.ascontiguousarray(own.velocity_mps, dtype=np.float64), mean, vel,
+                          cov, point, parts, weights)
+        return Beliefs(mean, vel, cov, cell_m=pm.cell_m, particles_m=parts,
+                       particle_weights=weights, points_m=point)
+
+    # -- the stages on their own (resets; tests hold each to its reference) ------------
 
     def _weigh(self, pairs: np.ndarray, own: OwnState, measurements: Measurements
                ) -> np.ndarray:
         """Bayes' rule on `pairs`. Leaves the smallest NIS and the weight left before
         normalizing in `_min_nis` and `_total`; returns the (T,) restart modes (-1: none)."""
-        spec, pm = self.world.sensor, self.map
+        pm = self.map
         restart = np.full(len(self.obs), -1, dtype=np.int64)
         _weigh_kernel(pairs.astype(np.int64), self.x, self.y, self.w,
                       np.ascontiguousarray(own.position_m, dtype=np.float64), self.obs,
                       self.tgt, measurements.status, measurements.range_m,
-                      measurements.bearing_rad, spec.own_position_sigma_m ** 2,
-                      spec.range_sigma_m, spec.range_sigma_per_m, spec.bearing_sigma_rad,
-                      spec.dropout_prob, spec.max_range_m, pm.visibility,
-                      pm.log_seen(spec.dropout_prob), pm.nearest_flat, pm.cell_m, pm.nx, pm.ny,
-                      math.log(SEEN_FLOOR), self.gate_nis, math.log(LOST_EVIDENCE),
-                      self._min_nis, self._total, self._miss_log, restart)
+                      measurements.bearing_rad, self._consts, pm.visibility, self._log_seen,
+                      pm.nearest_flat, pm.cell_m, pm.nx, pm.ny, self._min_nis, self._total,
+                      self._miss_log, restart)
         return restart
 
     def _restart(self, pairs: np.ndarray, modes: np.ndarray, own: OwnState,
                  measurements: Measurements | None) -> None:
-        """Draw the particles of `pairs` afresh (three raw words per particle)."""
-        spec, pm = self.world.sensor, self.map
-        raw = self.rng.bit_generator.random_raw(len(pairs) * self.n_particles * 3).view(
-            np.int64)
+        """Draw the particles of `pairs` afresh (three words per particle)."""
+        pm = self.map
         obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
         if measurements is None:
             z_d = z_b = np.zeros(len(self.obs))
         else:
             z_d = np.nan_to_num(measurements.range_m[self.obs, self.tgt])
             z_b = np.nan_to_num(measurements.bearing_rad[self.obs, self.tgt])
-        _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64),
-                        raw.reshape(len(pairs), self.n_particles, 3), obs_xy, z_d, z_b,
-                        spec.range_sigma_m, spec.range_sigma_per_m, spec.bearing_sigma_rad,
-                        self._starts, self._n_starts, pm.centres_m, pm.nearest_flat,
-                        pm.neighbours, pm.cell_m, pm.nx, pm.ny, self.top_speed_mps, self.x,
-                        self.y, self.move, self.cell, self.speed, self.w)
+        _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64), self.stream, obs_xy,
+                        z_d, z_b, self._consts, self._starts, self._n_starts, pm.centres_m,
+                        pm.nearest_flat, pm.neighbours, pm.cell_m, pm.nx, pm.ny,
+                        self.top_speed_mps, self.x, self.y, self.move, self.cell, self.speed,
+                        self.w)
 
 
 __all__ = [
@@ -938,5 +1179,6 @@ __all__ = [
     "predict_pair_reference",
     "resample_pair_reference",
     "restart_pair_reference",
+    "stream_words_reference",
     "weigh_pair_reference",
 ]
