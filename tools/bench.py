@@ -1,6 +1,7 @@
 """One side-by-side table of robopursuit's speed on this machine, from one run.
 
     python tools/bench.py [--seconds 3] [--repeats 3] [--mpe2-python PATH]
+    python tools/bench.py --only ukf,particle     # just those loop rows (a quick A/B)
 
 Rows: control steps per second on `classic` with baseline robots (no estimation, `ukf`,
 `grid`) and with learning pursuers (features, behavior selection and TD updates included);
@@ -203,6 +204,21 @@ def print_env_rows(envs: dict[str, float], mpe2: tuple[str, float] | None) -> No
           f"{envs['vec_async'] / envs['vec_sync']:.2f}× sync |")
 
 
+def only_rows(name: str, estimators: list[str], seconds: float, repeats: int) -> None:
+    """`--only`: the loop rows of these estimators, baselines and learning pursuers, each
+    pair of rows measured alternately (so a load change hits both alike)."""
+    base = load_world(name)
+    learning = base.with_overrides(pursuers={"controller": "learning"})
+    print(f"robopursuit loop rows on {base.name} (median of {repeats} runs of >= {seconds:g} s)"
+          "\n\n| configuration | estimator | steps/s | µs/step |\n|---|---|---|---|")
+    for est in estimators:
+        for label, world in (("baselines", base), ("learning pursuers (features + selection "
+                                                   "+ TD)", learning)):
+            rate = steps_per_second(lambda w=world, e=est: Simulation(w, estimator=e),
+                                    seconds, repeats)
+            print(f"| {base.name}, {label} | {est} | {rate:,.0f} | {1e6 / rate:,.0f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default="classic")
@@ -215,7 +231,13 @@ def main() -> None:
                         help="leave out the filterpy comparison (it takes about a minute)")
     parser.add_argument("--envs-only", action="store_true",
                         help="only the env rows and MPE2 (skip the loop and UKF rows)")
+    parser.add_argument("--only", metavar="E1,E2", default=None,
+                        help="only the world's loop rows (baselines and learning pursuers) "
+                             "with these estimators, e.g. ukf,particle: a quick A/B")
     args = parser.parse_args()
+    if args.only:
+        only_rows(args.world, args.only.split(","), args.seconds, args.repeats)
+        return
     if args.envs_only:
         world = load_world(args.world)
         result = mpe2_steps_per_second(args.mpe2_python, args.seconds, args.repeats)
