@@ -258,19 +258,12 @@ SCHEMA: dict[str, dict[str, Param]] = {
         "particle_speed_sigma_mps2": Param(5.29, "particle: σ of the speed's noise per "
                                            "second (fit: `robopursuit calibrate`)", "float",
                                            0.0, 1e4),
-        "particle_turn_weight": Param(0.815, "particle: choice weight of a pursuer target "
-                                      "turning on entering a cell, relative to going "
-                                      "straight on (fit on pursuers' cell entries)", "float",
-                                      0.0, 1e6),
-        "particle_reverse_weight": Param(1.18, "particle: choice weight of a pursuer target "
-                                         "turning back on entering a cell, relative to going "
-                                         "straight on (fit on pursuers' cell entries)",
-                                         "float", 0.0, 1e6),
-        "particle_evader_turn_weight": Param(1.3, "particle: the same of an evader target "
-                                             "(fit on the evader's cell entries)", "float",
-                                             0.0, 1e6),
-        "particle_evader_reverse_weight": Param(0.101, "particle: the same of an evader "
-                                                "target turning back", "float", 0.0, 1e6),
+        "particle_turn_weight": Param(0.744, "particle: choice weight of turning on entering "
+                                      "a cell, relative to going straight on (fit: "
+                                      "`robopursuit calibrate`)", "float", 0.0, 1e6),
+        "particle_reverse_weight": Param(0.764, "particle: choice weight of turning back on "
+                                         "entering a cell, relative to going straight on "
+                                         "(fit: `robopursuit calibrate`)", "float", 0.0, 1e6),
         "particle_jump_prob": Param(0.002, "particle: chance per step that a particle "
                                     "moves to a uniformly drawn free cell (a target the "
                                     "model cannot follow: respawns, pushes; keeps mass "

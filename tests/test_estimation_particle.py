@@ -4,8 +4,6 @@ random runs (hypothesis), particle beliefs' queries, and the lane model's calibr
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -79,8 +77,6 @@ def _random_measurements(world: World, seed: int) -> tuple[OwnState, Measurement
 def test_predict_kernel_matches_the_per_pair_reference(worlds, which) -> None:
     world = worlds[which]
     est = _scrambled(world, 3)
-    est.model = replace(est.model, evader_turn_weight=1.3, evader_reverse_weight=0.1)
-    est._choice = np.array([est.model.choice_weights(world.robots[j].role) for j in est.tgt])
     ref = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed)]
     states = [int(s) for s in est.stream]
     for _ in range(5):
@@ -88,8 +84,7 @@ def test_predict_kernel_matches_the_per_pair_reference(worlds, which) -> None:
         for t in range(len(est.obs)):
             raw, states[t] = stream_words_reference(states[t], est.n_particles)
             predict_pair_reference(est.map, est.model, *(a[t] for a in ref),
-                                   est.top_speed_mps[t], DT, raw,
-                                   world.robots[est.tgt[t]].role)
+                                   est.top_speed_mps[t], DT, raw)
     assert [int(s) for s in est.stream] == states
     np.testing.assert_array_equal(est.move, ref[2])
     np.testing.assert_array_equal(est.cell, ref[3])

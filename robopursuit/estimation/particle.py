@@ -105,10 +105,6 @@ class LaneModel:
         turn_weight: choice weight of a turn, relative to going straight on (1).
         reverse_weight: choice weight of turning back.
         jump_prob: chance per step that a particle moves to a uniformly drawn free cell.
-        evader_turn_weight, evader_reverse_weight: the choice weights of an evader target
-            (None: the same as a pursuer's, `turn_weight` and `reverse_weight`). The roles
-            move differently: on `classic` pursuers turn back about as often as they go
-            straight on, the evader hardly ever.
     """
 
     speed_tau_s: float
@@ -116,17 +112,6 @@ class LaneModel:
     turn_weight: float
     reverse_weight: float
     jump_prob: float = 0.0
-    evader_turn_weight: float | None = None
-    evader_reverse_weight: float | None = None
-
-    def choice_weights(self, role: str) -> tuple[float, float]:
-        """(w_turn, w_reverse) of a target of this role."""
-        if role == "evader":
-            return (self.turn_weight if self.evader_turn_weight is None
-                    else self.evader_turn_weight,
-                    self.reverse_weight if self.evader_reverse_weight is None
-                    else self.evader_reverse_weight)
-        return self.turn_weight, self.reverse_weight
 
     def speed_decay(self, dt_s: float) -> float:
         """φ = exp(−dt/τ): the share of the speed deficit kept over one step."""
@@ -365,15 +350,15 @@ def _predict_pair(t, px, py, move, cell, speed, top, stream, dt, decay, speed_st
 
 
 @njit(cache=True)
-def _predict_kernel(px, py, move, cell, speed, top_speed, choice, stream, motion, free_flat,
+def _predict_kernel(px, py, move, cell, speed, top_speed, stream, motion, free_flat,
                     nearest_flat, neighbours, centres, cell_m, nx, ny, directions,
                     reverse):  # pragma: no cover - compiled
-    """`_predict_pair` for every pair; `choice` (T, 2): each pair's (w_turn, w_reverse);
-    `motion` = (dt, φ, σ·dt, p_jump, lane gain)."""
+    """`_predict_pair` for every pair; `motion` = (dt, φ, σ·dt, w_turn, w_reverse, p_jump,
+    lane gain)."""
     for t in range(px.shape[0]):
         _predict_pair(t, px, py, move, cell, speed, top_speed[t], stream, motion[0],
-                      motion[1], motion[2], choice[t, 0], choice[t, 1], motion[3], free_flat,
-                      nearest_flat, neighbours, centres, cell_m, nx, ny, motion[4],
+                      motion[1], motion[2], motion[3], motion[4], motion[5], free_flat,
+                      nearest_flat, neighbours, centres, cell_m, nx, ny, motion[6],
                       directions, reverse)
 
 
@@ -758,8 +743,7 @@ def _update_kernel(px, py, move, cell, speed, w, stream, miss_log, min_nis, tota
 
 def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y: np.ndarray,
                            move: np.ndarray, cell: np.ndarray, speed: np.ndarray,
-                           top_speed_mps: float, dt_s: float, raw: np.ndarray,
-                           role: str = "pursuer") -> None:
+                           top_speed_mps: float, dt_s: float, raw: np.ndarray) -> None:
     """One pair's particles, one at a time, moved in place (the reference for `predict`).
 
     Args:
@@ -768,10 +752,9 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
             speed: (P,) speeds (m/s).
         top_speed_mps: the target's top speed; dt_s: the step.
         raw: (P,) uint64 words of the pair's stream, one per particle (`draws_reference`).
-        role: the target's role (its choice weights, `LaneModel.choice_weights`).
     """
     decay = model.speed_decay(dt_s)
-    turn, back = model.choice_weights(role)
+    turn, back = model.turn_weight, model.reverse_weight
     inv_cell = 1.0 / pmap.cell_m  # multiplied, as the robots' own law does
 
     def free(px: float, py: float) -> bool:
@@ -984,8 +967,7 @@ def lane_model(world: World) -> LaneModel:
     est = world.params["estimation"]
     return LaneModel(est["particle_speed_tau_s"], est["particle_speed_sigma_mps2"],
                      est["particle_turn_weight"], est["particle_reverse_weight"],
-                     est["particle_jump_prob"], est["particle_evader_turn_weight"],
-                     est["particle_evader_reverse_weight"])
+                     est["particle_jump_prob"])
 
 
 class ParticleEstimator:
@@ -1022,8 +1004,6 @@ class ParticleEstimator:
         self.n = n
         self.obs, self.tgt = (a.ravel() for a in np.nonzero(~np.eye(n, dtype=bool)))
         self.top_speed_mps = np.array([world.robots[j].max_speed_mps for j in self.tgt])
-        self._choice = np.array([self.model.choice_weights(world.robots[j].role)
-                                 for j in self.tgt]).reshape(-1, 2)
         shape = (len(self.obs), self.n_particles)
         self.x = np.zeros(shape)
         self.y = np.zeros(shape)
@@ -1077,11 +1057,12 @@ class ParticleEstimator:
         self._restart(pairs, np.full(len(pairs), mode), own, None)
 
     def _motion_params(self, dt_s: float) -> np.ndarray:
-        """(dt, φ, σ·dt, p_jump, lane gain) for `_predict_kernel`."""
+        """(dt, φ, σ·dt, w_turn, w_reverse, p_jump, lane gain) for `_predict_kernel`."""
         if self._motion is None or self._motion[0] != dt_s:
             m = self.model
             self._motion = (dt_s, np.array([dt_s, m.speed_decay(dt_s), m.speed_sigma_mps2 * dt_s,
-                                            m.jump_prob, LANE_GAIN]))
+                                            m.turn_weight, m.reverse_weight, m.jump_prob,
+                                            LANE_GAIN]))
         return self._motion[1]
 
     def predict(self, own: OwnState, dt_s: float) -> None:
@@ -1089,9 +1070,9 @@ class ParticleEstimator:
         self._beliefs = None
         pm = self.map
         _predict_kernel(self.x, self.y, self.move, self.cell, self.speed, self.top_speed_mps,
-                        self._choice, self.stream, self._motion_params(dt_s), pm.free_flat,
-                        pm.nearest_flat, pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny,
-                        MOVE_DIRECTIONS, REVERSE)
+                        self.stream, self._motion_params(dt_s), pm.free_flat, pm.nearest_flat,
+                        pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny, MOVE_DIRECTIONS,
+                        REVERSE)
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
