@@ -205,18 +205,31 @@ def print_env_rows(envs: dict[str, float], mpe2: tuple[str, float] | None) -> No
 
 
 def only_rows(name: str, estimators: list[str], seconds: float, repeats: int) -> None:
-    """`--only`: the loop rows of these estimators, baselines and learning pursuers, each
-    pair of rows measured alternately (so a load change hits both alike)."""
+    """`--only`: the loop rows of these estimators, baselines and learning pursuers, with
+    steps per second of wall time and of this process's CPU time (on a shared machine the
+    CPU rate moves less with the other processes' load; read the ratios either way)."""
     base = load_world(name)
     learning = base.with_overrides(pursuers={"controller": "learning"})
     print(f"robopursuit loop rows on {base.name} (median of {repeats} runs of >= {seconds:g} s)"
-          "\n\n| configuration | estimator | steps/s | µs/step |\n|---|---|---|---|")
+          "\n\n| configuration | estimator | steps/s | µs/step | steps per CPU-s |"
+          "\n|---|---|---|---|---|")
     for est in estimators:
         for label, world in (("baselines", base), ("learning pursuers (features + selection "
                                                    "+ TD)", learning)):
-            rate = steps_per_second(lambda w=world, e=est: Simulation(w, estimator=e),
-                                    seconds, repeats)
-            print(f"| {base.name}, {label} | {est} | {rate:,.0f} | {1e6 / rate:,.0f} |")
+            walls, cpus = [], []
+            for r in range(repeats):
+                sim = Simulation(world, estimator=est)
+                sim.run_episode(seed=10_000 + r)  # warm up: caches, compiled kernels
+                n, seed = 0, r * 1000
+                start, cpu = time.perf_counter(), time.process_time()
+                while time.perf_counter() - start < seconds:
+                    n += sim.run_episode(seed=seed).steps
+                    seed += 1
+                walls.append(n / (time.perf_counter() - start))
+                cpus.append(n / (time.process_time() - cpu))
+            rate, cpu_rate = statistics.median(walls), statistics.median(cpus)
+            print(f"| {base.name}, {label} | {est} | {rate:,.0f} | {1e6 / rate:,.0f} "
+                  f"| {cpu_rate:,.0f} |")
 
 
 def main() -> None:

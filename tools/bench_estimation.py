@@ -8,6 +8,12 @@ filterpy's time over the batched one's. Also prints the full `ukf` estimator ste
 update, beliefs) for a 5-robot world (20 pairs), which is what the control loop pays.
 
     python tools/bench_estimation.py [--repeats 5]
+    python tools/bench_estimation.py --replay classic [--estimator particle] [--episodes 3]
+
+`--replay WORLD` instead times each estimator's step on recorded baseline episodes of a
+world (what `robopursuit estimate` replays): µs of CPU time per control step of `predict`,
+of `update` and of `beliefs()` with its `point_m`, the best of `--repeats` passes. CPU time
+(of this process) moves less with other processes' load than wall time does.
 """
 
 from __future__ import annotations
@@ -113,10 +119,61 @@ def ukf_rows(repeats: int, sizes: tuple[int, ...] = (20, 200, 2000)
     return rows
 
 
+def replay_step_us(world_name: str, estimators: list[str], episodes: int, repeats: int
+                   ) -> dict[str, tuple[float, float, float]]:
+    """Per estimator, µs of CPU time per control step (predict, update, beliefs + point_m)
+    over `episodes` recorded baseline episodes of a world, best of `repeats` passes."""
+    from robopursuit import load_world
+    from robopursuit.estimation import make_estimator
+    from robopursuit.estimation.evaluation import record_episodes
+
+    world = load_world(world_name)
+    traces = record_episodes(world, episodes)
+    out = {}
+    for name in estimators:
+        best = (np.inf, np.inf, np.inf)
+        for _ in range(repeats + 1):  # the first pass also compiles or loads the kernels
+            spent = np.zeros(3)
+            steps = 0
+            for tr in traces:
+                est = make_estimator(name, world, np.random.default_rng(tr.seed))
+                est.reset(tr.own[0])
+                est.update(tr.own[0], tr.measurements[0])
+                for k in range(1, len(tr.own)):
+                    a = time.process_time()
+                    est.predict(tr.own[k], tr.dt_s)
+                    b = time.process_time()
+                    est.update(tr.own[k], tr.measurements[k])
+                    c = time.process_time()
+                    est.beliefs().point_m  # noqa: B018 - what behaviors read, timed
+                    spent += (b - a, c - b, time.process_time() - c)
+                    steps += 1
+            us = tuple(1e6 * spent / steps)
+            if sum(us) < sum(best):
+                best = us
+        out[name] = best
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="best of this many runs")
+    parser.add_argument("--replay", metavar="WORLD", default=None,
+                        help="time each estimator's step on recorded episodes of WORLD")
+    parser.add_argument("--estimator", action="append", default=None,
+                        help="with --replay: estimator to time (repeatable; default ukf "
+                             "and particle)")
+    parser.add_argument("--episodes", type=int, default=3, help="with --replay: episodes")
     args = parser.parse_args()
+    if args.replay:
+        names = args.estimator or ["ukf", "particle"]
+        print(f"estimator step on recorded {args.replay} episodes ({args.episodes}), µs of "
+              f"CPU time per control step, best of {args.repeats}\n\n| estimator | predict "
+              "| update | beliefs + point_m | total |\n|---|---|---|---|---|")
+        for name, (p, u, b) in replay_step_us(args.replay, names, args.episodes,
+                                              args.repeats).items():
+            print(f"| {name} | {p:.1f} | {u:.1f} | {b:.1f} | {p + u + b:.1f} |")
+        return
     batched = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
     print(f"UKF, 4-D state, range/bearing, µs per track per step (predict + update); "
           f"best of {args.repeats}; numba {'on' if HAVE_NUMBA else 'not installed'}")
