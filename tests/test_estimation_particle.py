@@ -168,11 +168,11 @@ def test_one_update_call_is_the_stages_in_turn(worlds, which) -> None:
     import copy
 
     from robopursuit.estimation.belief import particle_modes
-    from robopursuit.estimation.particle import RESAMPLE_ESS, _resample_kernel
+    from robopursuit.estimation.particle import _GATE_NIS, RESAMPLE_ESS, _resample_kernel
 
     world = worlds[which].with_overrides(sensor={"dropout_prob": 0.2})
     est = _scrambled(world, 12)
-    est.gate_nis = est._consts[7] = 3.0  # some measured pairs restart from the measurement
+    est._consts[_GATE_NIS] = 3.0  # some measured pairs restart from the measurement
     own, meas = _random_measurements(world, 13)
     stages = copy.deepcopy(est)
     stages._miss_log[:] = est._miss_log[:] = np.log(LOST_EVIDENCE) + 1e-9  # about lost
