@@ -21,14 +21,13 @@ from typing import TYPE_CHECKING
 
 from robopursuit import __version__
 from robopursuit.jobs import JobError, deferred_interrupts
-from robopursuit.registry import (
+from robopursuit.registry import (  # the standard library only: cheap to import
     Registry,
     SpecError,
     estimators,
     evader_controllers,
     pursuer_controllers,
 )
-from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci, strict_json
 from robopursuit.world import (
     NON_FINITE,
@@ -40,8 +39,9 @@ from robopursuit.world import (
     load_world,
 )
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the commands import what they use (`robopursuit worlds` stays quick)
     from robopursuit.recording import Recorder
+    from robopursuit.simulation import EpisodeResult, Simulation
 
 DEFAULT_WORLD = "classic"
 
@@ -156,6 +156,7 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, object]:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from robopursuit.scenario import is_scenario_path
+    from robopursuit.simulation import Simulation
 
     check_code_options(args)
     if is_scenario_path(args.world):
@@ -298,7 +299,7 @@ def _add_view(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from robopursuit import recording  # rerun is imported only when viewing
+    from robopursuit import viewer as recording  # the viewer as a process: rerun not imported
 
     try:
         path = recording.check_recording(args.file)
@@ -702,7 +703,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-# -- calibrate / estimate (logic in robopursuit.estimation.calibration / .evaluation) -----
+# -- calibrate / estimate (logic in robopursuit.calibration / robopursuit.estimator_quality)
 
 
 def _add_calibrate(sub: argparse._SubParsersAction) -> None:
@@ -719,7 +720,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from robopursuit.estimation.calibration import calibrate_report
+    from robopursuit.calibration import calibrate_report
 
     print(calibrate_report(_world_with_options(args), args.episodes, args.seed, args.json))
     return 0
@@ -742,7 +743,7 @@ def _add_estimate(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    from robopursuit.estimation.evaluation import estimate_report
+    from robopursuit.estimator_quality import estimate_report
 
     chosen = args.estimator or ["all"]
     names = list(SCORED_ESTIMATORS) if "all" in chosen else list(dict.fromkeys(chosen))

@@ -21,9 +21,10 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from numba import njit
 
-from robopursuit.geometry import crosses_any, segment_crosses_reference, wrap_angle
+from robopursuit.compiling import njit
+from robopursuit.geometry import wrap_angle
+from robopursuit.sight import crosses_any, segment_crosses_reference
 from robopursuit.world import SensorSpec
 
 
@@ -78,12 +79,6 @@ class OwnState:
 def range_sigma(spec: SensorSpec, range_m: np.ndarray | float) -> np.ndarray | float:
     """Range noise σ in metres at a given range."""
     return spec.range_sigma_m + spec.range_sigma_per_m * np.abs(range_m)
-
-
-def true_range_bearing(positions_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Noise-free range (N, N) and bearing (N, N) from every robot to every other."""
-    delta = positions_m[None, :, :] - positions_m[:, None, :]  # [obs, tgt] = tgt - obs
-    return np.hypot(delta[..., 0], delta[..., 1]), np.arctan2(delta[..., 1], delta[..., 0])
 
 
 class Sensor:
