@@ -10,8 +10,8 @@ API (stable; the gymnasium/PettingZoo adapters build on it):
 * ``BEHAVIORS[role][name]``: the registry, a factory ``(BehaviorContext) -> Behavior``;
   its names are `world.PURSUER_BEHAVIORS` / `world.EVADER_BEHAVIORS`.
 
-Behaviors are procedural: each reads the robot's beliefs (``obs.beliefs``, row
-``obs.index``) and the map, and scores the cells the legal moves lead to (lower is
+Behaviors are procedural: each reads the robot's beliefs (``obs.beliefs``, its own
+`contract.BeliefRow`) and the map, and scores the cells the legal moves lead to (lower is
 better). `BehaviorSet` moves like the grid baselines of `controllers`: it re-decides on
 entering a new cell, when the behavior changes, or after two move-times without a new
 cell, and otherwise keeps its move; ties are broken with the episode's generator.
@@ -48,7 +48,7 @@ from typing import Protocol
 import numpy as np
 from numba import njit
 
-from robopursuit.controllers import Command, Observation
+from robopursuit.contract import Command, Observation
 from robopursuit.features import MapTables, antithetic_samples, heading_move, map_tables
 from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.world import Role, World
@@ -288,7 +288,7 @@ class _Base:
 
     def believed_cell(self, obs: Observation, target: int) -> int:
         """Cell where this robot believes `target` is (`Beliefs.point_m`)."""
-        x, y = obs.beliefs.point_m[obs.index, target].tolist()
+        x, y = obs.beliefs.point_m[target].tolist()
         return self.nav.cell_at(x, y)
 
     def toward(self, options: list[int], target: int) -> list[float]:
@@ -340,7 +340,7 @@ class _Searcher(_Base):
     def stale(self, obs: Observation) -> bool:
         """Whether the evader was last measured more than `search_after_s` ago (or never):
         its belief is then a distribution to search, not a point to head for."""
-        return obs.beliefs.age_of(obs.index, self.ctx.evader) > self.search_after_s
+        return obs.beliefs.age_of(self.ctx.evader) > self.search_after_s
 
     def search_target(self, obs: Observation, here: int) -> int:
         """Where to search for the evader: the goal `assign_search_goals` gives me, with
@@ -373,8 +373,8 @@ class _Searcher(_Base):
         """The evader's belief as (F,) cell weights, the time of its last measurement, and
         the searchers' cells (mine first)."""
         e = self.ctx.evader
-        w = self.t.cell_weights(obs.beliefs, obs.index, self._evader, self.ctx.samples)[0]
-        since = obs.time_s - obs.beliefs.age_of(obs.index, e)
+        w = self.t.cell_weights(obs.beliefs, self._evader, self.ctx.samples)[0]
+        since = obs.time_s - obs.beliefs.age_of(e)
         cells = np.array([here, *(self.believed_cell(obs, j) for j in self.ctx.mates)],
                          dtype=np.int64)
         return w, since, cells
@@ -455,7 +455,7 @@ class Intercept(_Searcher):
         if self.stale(obs):
             return self.search_target(obs, here)
         e_cell = self.believed_cell(obs, self.ctx.evader)
-        vx, vy = obs.beliefs.velocity_mps[obs.index, self.ctx.evader].tolist()
+        vx, vy = obs.beliefs.velocity_mps[self.ctx.evader].tolist()
         speed = math.hypot(vx, vy)
         if speed < 0.25 * self.cell_m:
             return e_cell
@@ -519,7 +519,7 @@ class CutOff(_Searcher):
         if self.stale(obs):
             return self.search_target(obs, here)
         e_cell = self.believed_cell(obs, self.ctx.evader)
-        vx, vy = obs.beliefs.velocity_mps[obs.index, self.ctx.evader].tolist()
+        vx, vy = obs.beliefs.velocity_mps[self.ctx.evader].tolist()
         if vx * vx + vy * vy < (0.25 * self.cell_m) ** 2:
             return e_cell
         nxt = self.walk(e_cell, heading_move(vx, vy), 1)
@@ -598,7 +598,7 @@ class _EvaderBase(_Base):
         active = self.pursuers[obs.scared_s[self.pursuers] <= 0]
         if active.size == 0:
             return np.zeros((0, self.t.n_cells))
-        return self.t.cell_weights(obs.beliefs, obs.index, active, self.ctx.samples)
+        return self.t.cell_weights(obs.beliefs, active, self.ctx.samples)
 
     def contact_penalty(self, w: np.ndarray, options: list[int]) -> list[float]:
         """Penalty for each option cell: P(an active pursuer within one cell of it)."""

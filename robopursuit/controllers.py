@@ -22,98 +22,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 from numba import njit
 
-from robopursuit.estimation import Beliefs
-from robopursuit.navigation import Move, NavigationGrid
-from robopursuit.world import Role, World
-
-#: A command is a `Move` or a desired velocity (2,) in m/s.
-Command = int | np.ndarray
+# The contract's names, re-exported: code written against this module keeps working.
+from robopursuit.contract import Command as Command
+from robopursuit.contract import Controller as Controller
+from robopursuit.contract import ControllerContext as ControllerContext
+from robopursuit.contract import ControllerProtocol as ControllerProtocol
+from robopursuit.contract import Decision as Decision
+from robopursuit.contract import Observation as Observation
+from robopursuit.navigation import Move
+from robopursuit.world import World
 
 _MOVING_LIST = [int(Move.NORTH), int(Move.SOUTH), int(Move.EAST), int(Move.WEST)]
 
 
-@dataclass(frozen=True, eq=False)
-class Observation:
-    """What one robot knows when it decides.
-
-    Attributes:
-        index: the robot's index in `World.robots`.
-        role: "pursuer" or "evader".
-        position_m: (2,) own position (odometry).
-        velocity_mps: (2,) own velocity (odometry).
-        beliefs: every robot's beliefs; this robot's are row `index`.
-        pellets_left: (P,) bool, which pellets are still there (visible on the board).
-        power_left: (Q,) bool, which power pellets are still there.
-        scared_s: (N,) seconds each pursuer stays scared (visible, as in Pac-Man).
-        max_speed_mps: own top speed now.
-        time_s: time since the episode started.
-        terminated: the episode ended here by a capture or a cleared board (the game's
-            verdict, which every player sees; a time-limit end is not a termination);
-            None for an observation the simulation did not build.
-    """
-
-    index: int
-    role: Role
-    position_m: np.ndarray
-    velocity_mps: np.ndarray
-    beliefs: Beliefs
-    pellets_left: np.ndarray
-    power_left: np.ndarray
-    scared_s: np.ndarray
-    max_speed_mps: float
-    time_s: float
-    terminated: bool | None = None
-
-    def believed_position(self, target: int) -> np.ndarray:
-        """(2,) where this robot believes `target` is."""
-        return self.beliefs.point_m[self.index, target]
-
-
-class Controller(Protocol):
-    """Maps a robot's observation to a command.
-
-    Attributes:
-        uses_truth: the simulation feeds this controller true states instead of beliefs.
-        learns: False promises that `feedback` ignores its arguments, so the simulation
-            may skip building the post-step observation (controllers without the
-            attribute are treated as learners).
-    """
-
-    uses_truth: bool
-
-    def reset(self, rng: np.random.Generator) -> None:
-        """Start of an episode; `rng` is this controller's generator for the episode."""
-
-    def decide(self, obs: Observation) -> Command:
-        """The command for this control step."""
-
-    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
-        """The reward for the last command and the observation it led to (learners learn)."""
-
-
-@dataclass(frozen=True)
-class ControllerContext:
-    """What a controller is built with."""
-
-    world: World
-    navigation: NavigationGrid
-    index: int
-
-
-class GridMover:
+class GridMover(Controller):
     """Shared machinery of grid agents: re-decide on entering a new cell, else keep going.
 
     Decisions run once per cell, on plain Python ints and floats: they are in the control
     loop of every step, where NumPy's per-call overhead would dominate.
     """
 
-    uses_truth = False
     learns = False
 
     def __init__(self, ctx: ControllerContext) -> None:
@@ -157,7 +89,7 @@ class GridMover:
 
     def cell_of_belief(self, obs: Observation, target: int) -> int:
         """Cell where this robot believes `target` is."""
-        p = obs.beliefs.point_m[obs.index, target]
+        p = obs.beliefs.point_m[target]
         return self.nav.cell_at(float(p[0]), float(p[1]))
 
 
@@ -227,7 +159,7 @@ class GreedyEvader(GridMover):
         x, y = obs.position_m.tolist()
         row = self.nav.distance_m[self.nav.cell_at(x, y)]
         scared = obs.scared_s.tolist()
-        means = obs.beliefs.point_m[obs.index].tolist()
+        means = obs.beliefs.point_m.tolist()
         threats = []
         for p in self.pursuers:
             if scared[p] > 0:

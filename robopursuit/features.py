@@ -8,8 +8,9 @@ API (stable; the gymnasium/PettingZoo adapters build on it):
 * ``MapTables`` / ``map_tables(world, navigation)``: the per-world tables that features and
   behaviors share (finite path distances, cell-to-cell line of sight, junctions, pellet
   cells), built once per `NavigationGrid` and cached.
-* ``MapTables.cell_weights(beliefs, observer, targets, samples)``: each target's belief
-  as a probability distribution over the free cells, (T, F_cells).
+* ``MapTables.cell_weights(beliefs, targets, samples)``: each target's belief (in one
+  robot's `contract.BeliefRow`) as a probability distribution over the free cells,
+  (T, F_cells).
 
 Every feature is a probability computed from the observer's beliefs, or a normalized
 quantity. Probabilities about *where a target is* are answered on the navigation grid: a
@@ -78,8 +79,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from robopursuit.controllers import Observation
-from robopursuit.estimation import Beliefs
+from robopursuit.contract import BeliefRow, Observation
 from robopursuit.estimation.belief import STANDARD_SAMPLES
 from robopursuit.geometry import segments_cross
 from robopursuit.navigation import Move, NavigationGrid
@@ -187,13 +187,12 @@ class MapTables:
             self._predicates[radii_m] = table
         return table
 
-    def cell_weights(self, beliefs: Beliefs, observer: int, targets: np.ndarray,
+    def cell_weights(self, beliefs: BeliefRow, targets: np.ndarray,
                      samples: np.ndarray) -> np.ndarray:
         """Each target's belief as a distribution over the free cells.
 
         Args:
-            beliefs: the beliefs batch.
-            observer: whose beliefs.
+            beliefs: one robot's beliefs (an observation's).
             targets: (T,) int64 robot indices.
             samples: (S, 2) standard-normal draws used for Gaussian beliefs.
 
@@ -201,13 +200,12 @@ class MapTables:
             (T, F) float64, rows summing to 1.
         """
         if beliefs.particles_m is not None and beliefs.particle_weights is not None:
-            return _particle_weights(beliefs.particles_m[observer],
-                                     beliefs.particle_weights[observer],
+            return _particle_weights(beliefs.particles_m, beliefs.particle_weights,
                                      np.asarray(targets, dtype=np.int64), self.inv_cell,
                                      self.nearest_flat, self.ny, self.nx, self.n_cells)
         if not self.uses_cell_mass(beliefs):
-            return self._gaussian(beliefs, observer, targets, samples)
-        w = beliefs.cell_mass[observer, targets][:, self.free_iy, self.free_ix].astype(  # type: ignore[index]
+            return self._gaussian(beliefs, targets, samples)
+        w = beliefs.cell_mass[targets][:, self.free_iy, self.free_ix].astype(  # type: ignore[index]
             np.float64)
         total = w.sum(axis=1, keepdims=True)
         ok = total[:, 0] > 0
@@ -215,27 +213,27 @@ class MapTables:
             return w / total
         # A grid belief with no mass on free cells: fall back to its Gaussian moments.
         w[ok] /= total[ok]
-        w[~ok] = self._gaussian(beliefs, observer, targets[~ok], samples)
+        w[~ok] = self._gaussian(beliefs, targets[~ok], samples)
         return w
 
-    def uses_cell_mass(self, beliefs: Beliefs) -> bool:
+    def uses_cell_mass(self, beliefs: BeliefRow) -> bool:
         """True when `beliefs` carry grid cell masses on this map (they are used as is)."""
         mass = beliefs.cell_mass
         return mass is not None and mass.shape[-2:] == self._shape
 
-    def _gaussian(self, beliefs: Beliefs, observer: int, targets: np.ndarray,
+    def _gaussian(self, beliefs: BeliefRow, targets: np.ndarray,
                   samples: np.ndarray) -> np.ndarray:
-        return _gaussian_weights(beliefs.mean_m[observer], beliefs.cov_m2[observer],
+        return _gaussian_weights(beliefs.mean_m, beliefs.cov_m2,
                                  np.asarray(targets, dtype=np.int64), samples, self.inv_cell,
                                  self.nearest_flat, self.ny, self.nx,
                                  self.n_cells)
 
-    def gaussian_reference(self, beliefs: Beliefs, observer: int, targets: np.ndarray,
+    def gaussian_reference(self, beliefs: BeliefRow, targets: np.ndarray,
                            samples: np.ndarray) -> np.ndarray:
         """The NumPy formulation of the Gaussian `cell_weights` (tests hold the kernel to
         it bit for bit)."""
-        mean = beliefs.mean_m[observer, targets]  # (T, 2)
-        cov = beliefs.cov_m2[observer, targets].reshape(-1, 4)  # (T, [xx, xy, yx, yy])
+        mean = beliefs.mean_m[targets]  # (T, 2)
+        cov = beliefs.cov_m2[targets].reshape(-1, 4)  # (T, [xx, xy, yx, yy])
         # Closed-form Cholesky of 2×2 covariances (jittered: truth beliefs are ~0).
         l11 = np.sqrt(np.maximum(cov[:, 0], 1e-12))
         l21 = cov[:, 2] / l11
@@ -325,7 +323,8 @@ _TABLES: weakref.WeakKeyDictionary[NavigationGrid, MapTables] = weakref.WeakKeyD
 
 
 def map_tables(world: World, navigation: NavigationGrid) -> MapTables:
-    """The `MapTables` of a navigation grid, built on first use and cached with it."""
+    """The `MapTables` of a navigation grid, built on first use and cached with it (so
+    once per arena content for the shared grids of `navigation.navigation_grid`)."""
     tables = _TABLES.get(navigation)
     if tables is None:
         tables = MapTables(world, navigation)
@@ -393,10 +392,10 @@ class FeatureMap:
         t, i, b = self.tables, self.index, obs.beliefs
         x, y = obs.position_m.tolist()
         here = self.nav.cell_at(x, y)
-        w = t.cell_weights(b, i, self._pursuer_targets, self.samples)
+        w = t.cell_weights(b, self._pursuer_targets, self.samples)
         vals = self._predicates[:, here] @ w.T  # the one NumPy product, as in `reference`
         out = np.empty(len(self.names))
-        _pursuer_features(out, w, vals, here, b.point_m[i], b.velocity_mps[i, self.evader],
+        _pursuer_features(out, w, vals, here, b.point_m, b.velocity_mps[self.evader],
                           self.mates, self.evader, t.distance_m, t.neighbours,
                           t.power_cells, obs.power_left, obs.pellets_left, self.radii.near_m,
                           self._min_speed2, float(obs.scared_s[i]) / self.scared_time_s,
@@ -404,10 +403,10 @@ class FeatureMap:
         return out
 
     def _evader_fast(self, obs: Observation) -> np.ndarray:
-        t, i = self.tables, self.index
+        t = self.tables
         x, y = obs.position_m.tolist()
         here = self.nav.cell_at(x, y)
-        w = t.cell_weights(obs.beliefs, i, self.pursuers, self.samples)
+        w = t.cell_weights(obs.beliefs, self.pursuers, self.samples)
         vals = self._predicates[:, here] @ w.T
         out = np.empty(len(self.names))
         _evader_features(out, w, vals, here, self.pursuers, obs.scared_s,
@@ -423,11 +422,11 @@ class FeatureMap:
         t = self.tables
         i = self.index
         here = self.nav.cell_at(float(obs.position_m[0]), float(obs.position_m[1]))
-        w = t.cell_weights(obs.beliefs, i, self._pursuer_targets, self.samples)  # (1+M, F)
+        w = t.cell_weights(obs.beliefs, self._pursuer_targets, self.samples)  # (1+M, F)
         we = w[0]
         # near, reach, normalized distance, line of sight; for the evader and every mate.
         vals = self._predicates[:, here] @ w.T  # (4, 1+M)
-        means = obs.beliefs.point_m[i].tolist()
+        means = obs.beliefs.point_m.tolist()
         if len(self.mates):
             mate_cells = [self.nav.cell_at(*means[j]) for j in self.mates]
             nearer = t.distance_m[mate_cells] < t.distance_m[here]  # (M, F)
@@ -452,7 +451,7 @@ class FeatureMap:
                          _fraction(obs.pellets_left), 1.0])
 
     def _approaching(self, obs: Observation, here: int, e_cell: int) -> float:
-        vx, vy = obs.beliefs.velocity_mps[self.index, self.evader].tolist()
+        vx, vy = obs.beliefs.velocity_mps[self.evader].tolist()
         if vx * vx + vy * vy < self._min_speed2:
             return 0.0
         nxt = self.tables.neighbour_rows[e_cell][heading_move(vx, vy)]
@@ -465,9 +464,8 @@ class FeatureMap:
 
     def _evader(self, obs: Observation) -> np.ndarray:
         t = self.tables
-        i = self.index
         here = self.nav.cell_at(float(obs.position_m[0]), float(obs.position_m[1]))
-        w = t.cell_weights(obs.beliefs, i, self.pursuers, self.samples)  # (J, F)
+        w = t.cell_weights(obs.beliefs, self.pursuers, self.samples)  # (J, F)
         active = obs.scared_s[self.pursuers] <= 0
         vals = self._predicates[:, here] @ w.T  # (4, J): near, reach, distance, sight
         p_reach = vals[1]

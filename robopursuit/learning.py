@@ -7,14 +7,16 @@ API (stable; the gymnasium/PettingZoo adapters and the experiments build on it):
   (B, F); ``q(phi)``, ``select(q, rng, epsilon)`` (ε-greedy, random tie-break),
   ``update(phi, b, target) -> δ``, ``td_target(reward, phi_next, discount, terminal)``,
   schedules ``epsilon`` / ``alpha`` (from ``episodes``, the episodes it has finished).
-* ``LearningController(ctx, learner, learning=True)``: a controller (``controllers``'
-  protocol) with a learner inside: features → LinearQ → BehaviorSet → command.
+* ``LearningController(ctx, learner, learning=True, uses_truth=False)``: a `Controller`
+  (`contract`) with a learner inside: features → LinearQ → BehaviorSet → command.
   ``feedback(reward, obs, done, truncated=None)`` does the TD update; ``last_decision``
-  is ``{"behavior", "q", "td_error", "epsilon"}``; ``learning=False`` freezes it (ε = 0).
+  is a `contract.Decision` (behavior, q, td_error, epsilon); ``learning=False`` freezes
+  it (ε = 0); ``uses_truth=True`` feeds it the true state (the truth-fed ablation).
 * ``BehaviorController(ctx, choice)``: a fixed behavior (``choice`` a name) or a uniformly
   random one every k steps (``choice=None``): the baselines of phase 2.
 * ``LearnerTeam(world, role)``: the learners of one role (one shared θ or one per robot),
-  its controllers, and self-describing weights files: ``save(path)``,
+  its controllers (``controllers(navigation, learning=True, uses_truth=False)``), and
+  self-describing weights files: ``save(path)``,
   ``LearnerTeam.load(path, world, role)`` (``WeightsError`` when the file does not match).
 
 The TD update (eq. 25–27), per decision: δ = G + γᵏ·max_b' Q(s', b') − Q(s, b), where G is
@@ -33,16 +35,15 @@ import json
 import math
 import os
 import secrets
-import weakref
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from robopursuit.behaviors import BehaviorSet
-from robopursuit.controllers import Command, ControllerContext, Observation
+from robopursuit.contract import Command, Controller, ControllerContext, Decision, Observation
 from robopursuit.features import FEATURE_NAMES, FeatureMap
 from robopursuit.navigation import NavigationGrid
 from robopursuit.stats import strict_json
@@ -242,7 +243,7 @@ def _terminal(obs: Observation, reward: float, world: World) -> bool:
     return (reward * math.copysign(1.0, captured_reward)) >= 0.5 * swing
 
 
-class LearningController:
+class LearningController(Controller):
     """A controller with a learner inside: features → LinearQ → BehaviorSet → command.
 
     Every `persistence_steps` control steps it computes φ(s), updates θ for the previous
@@ -254,13 +255,15 @@ class LearningController:
         learner: the `LinearQ` (shared between pursuers when parameters are shared).
         learning: False freezes θ and makes the choice greedy (ε = 0), for evaluation.
         features, behaviors: prebuilt ones (default: built from the world).
+        uses_truth: observe the true state of every robot instead of beliefs
+            (`Controller.uses_truth`; the experiments' truth-fed learners).
     """
-
-    uses_truth = False
 
     def __init__(self, ctx: ControllerContext, learner: LinearQ, learning: bool = True,
                  features: FeatureMap | None = None,
-                 behaviors: BehaviorSet | None = None) -> None:
+                 behaviors: BehaviorSet | None = None, uses_truth: bool = False) -> None:
+        self.ctx = ctx
+        self.uses_truth = uses_truth
         self.world = ctx.world
         self.index = ctx.index
         self.features = features or FeatureMap(ctx.world, ctx.navigation, ctx.index)
@@ -278,7 +281,7 @@ class LearningController:
         self.k = params.persistence_steps
         self.gamma = params.gamma
         self.scale = params.reward_scale
-        self.last_decision: dict[str, object] = {}
+        self.last_decision: Decision | None = None
         self.decisions = np.zeros(len(self.behaviors), dtype=np.int64)
         self.td_abs_sum = 0.0
         self.td_count = 0
@@ -298,7 +301,7 @@ class LearningController:
         self._held = 0
         self._return = 0.0
         self._discount = 1.0
-        self.last_decision = {}
+        self.last_decision = None
         self.decisions[:] = 0
         self.td_abs_sum = 0.0
         self.td_count = 0
@@ -319,10 +322,9 @@ class LearningController:
             self._return, self._discount = 0.0, 1.0
             self.decisions[b] += 1
             names = self.behaviors.names
-            self.last_decision = {
-                "behavior": names[b],
-                "q": dict(zip(names, (q / self.scale).tolist(), strict=True)),
-                "td_error": td, "epsilon": epsilon}
+            self.last_decision = Decision(
+                names[b], dict(zip(names, (q / self.scale).tolist(), strict=True)), td,
+                epsilon)
         self._held += 1
         return self.behaviors.command(self._b, obs)
 
@@ -363,12 +365,13 @@ class LearningController:
         if not terminal:
             target += self._discount * float(self.learner.q(self.features(obs)).max())
         td = self._update(target)
-        self.last_decision = {**self.last_decision, "td_error": td}
+        if self.last_decision is not None:
+            self.last_decision = replace(self.last_decision, td_error=td)
         self._phi = None
         self.learner.end_episode(self)
 
 
-class BehaviorController:
+class BehaviorController(Controller):
     """Scripted behavior selection: always one behavior, or a uniformly random one every
     `persistence_steps` steps. The baselines that show what learning to select adds.
 
@@ -378,17 +381,17 @@ class BehaviorController:
         behaviors: a prebuilt set (default: the world's list for the role).
     """
 
-    uses_truth = False
     learns = False
 
     def __init__(self, ctx: ControllerContext, choice: str | None,
                  behaviors: BehaviorSet | None = None) -> None:
+        self.ctx = ctx
         self.behaviors = behaviors or BehaviorSet(ctx.world, ctx.navigation, ctx.index)
         if choice is not None and choice not in self.behaviors.names:
             raise ValueError(f"behavior {choice!r} is not among {list(self.behaviors.names)}")
         self.choice = None if choice is None else self.behaviors.names.index(choice)
         self.k = ctx.world.params["learning"]["persistence_steps"]
-        self.last_decision: dict[str, object] = {}
+        self.last_decision: Decision | None = None
         self.reset(np.random.default_rng(0))
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -404,8 +407,7 @@ class BehaviorController:
             self._b = (self.choice if self.choice is not None
                        else int(self.rng.integers(len(self.behaviors))))
             self._held = 0
-            self.last_decision = {"behavior": self.behaviors.names[self._b], "q": {},
-                                  "td_error": None, "epsilon": 0.0}
+            self.last_decision = Decision(self.behaviors.names[self._b], {}, None, 0.0)
         self._held += 1
         return self.behaviors.command(self._b, obs)
 
@@ -451,18 +453,20 @@ class LearnerTeam:
         """Episodes the team has learned from."""
         return self.learners[0].episodes
 
-    def controllers(self, navigation: NavigationGrid, learning: bool = True
-                    ) -> dict[int, LearningController]:
+    def controllers(self, navigation: NavigationGrid, learning: bool = True,
+                    uses_truth: bool = False) -> dict[int, LearningController]:
         """A fresh `LearningController` for every robot of the role, by index.
 
         Build them once per simulation: each registers with its learner, which counts an
-        episode once all its controllers have finished it.
+        episode once all its controllers have finished it. `uses_truth` feeds them the
+        true state instead of beliefs.
         """
         for q in self.learners:
             q._members.clear()
             q._finished.clear()
         return {i: LearningController(ControllerContext(self.world, navigation, i),
-                                      self.learner_of(i), learning=learning)
+                                      self.learner_of(i), learning=learning,
+                                      uses_truth=uses_truth)
                 for i in self.indices}
 
     # -- weights files -----------------------------------------------------------------
@@ -584,21 +588,15 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
 # The "learning" entry of the controller registries
 # ----------------------------------------------------------------------------------------
 
-_SHARED: weakref.WeakKeyDictionary[NavigationGrid, dict[str, LinearQ]] = (
-    weakref.WeakKeyDictionary())
-
-
 def make_learning_controller(ctx: ControllerContext) -> LearningController:
     """A learning controller starting from θ = 0 and learning online (the registry's
-    ``learning``). Pursuers of one simulation share a learner when the world says so."""
+    ``learning``). Pursuers of one simulation share a learner when the world says so:
+    the one kept in the context's `contract.Shared` (one per simulation)."""
     role = ctx.world.robots[ctx.index].role
     params = LearningParams.from_world(ctx.world)
     names = FEATURE_NAMES[role], tuple(ctx.world.params["behaviors"][role])
     if role == "pursuer" and params.share_pursuers:
-        shared = _SHARED.setdefault(ctx.navigation, {})
-        learner = shared.get(role)
-        if learner is None:
-            learner = shared[role] = LinearQ(*names, params)
+        learner = ctx.shared.get(("learning.LinearQ", role), lambda: LinearQ(*names, params))
     else:
         learner = LinearQ(*names, params)
     return LearningController(ctx, learner)

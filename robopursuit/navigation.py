@@ -1,13 +1,17 @@
 """The map as robots use it: grid cells, shortest-path distances, and the five moves.
 
 Shared by the baselines, the behaviors and the grid filter. Path distances are computed
-once per world with scipy's graph shortest paths over the 4-connected free cells (the
-five moves go North, South, East, West or nowhere, so 4-connectivity is the move graph).
+once per arena with scipy's graph shortest paths over the 4-connected free cells (the
+five moves go North, South, East, West or nowhere, so 4-connectivity is the move graph):
+`navigation_grid` builds one `NavigationGrid` per arena content and hands the same one to
+the simulation, its controllers, features, behaviors and estimators.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
+from collections import OrderedDict
 from enum import IntEnum
 
 import numpy as np
@@ -181,3 +185,42 @@ class NavigationGrid:
             vx, vy = dx, correction
         scale = speed_mps / math.hypot(vx, vy)
         return vx * scale, vy * scale
+
+
+#: Arena contents whose grids are kept (the worlds of one process are few).
+_GRIDS_KEPT = 16
+_GRIDS: OrderedDict[tuple, NavigationGrid] = OrderedDict()
+_GRID_OF: weakref.WeakKeyDictionary[Arena, NavigationGrid] = weakref.WeakKeyDictionary()
+
+
+def arena_key(arena: Arena) -> tuple:
+    """What identifies an arena's content for the tables built from it: its extent, grid
+    and occupancy, the edges that block sight, and the pellets (two arenas with equal
+    keys get the same `navigation_grid`, and so the same tables keyed by it)."""
+    return (arena.width_m, arena.height_m, arena.cell_m, arena.blocked.shape,
+            arena.blocked.tobytes(), arena.sight_edges_m.tobytes(),
+            arena.pellets_m.tobytes(), arena.power_pellets_m.tobytes())
+
+
+def navigation_grid(arena: Arena) -> NavigationGrid:
+    """The `NavigationGrid` of an arena, built once per arena content and shared.
+
+    Worlds are immutable and every `World.with_overrides` builds a new `Arena`, so the
+    grid (all-pairs path distances) is looked up by content (`arena_key`): a simulation,
+    an env, an experiment's configurations and the grid filter of one map share one. Do
+    not modify it.
+    """
+    grid = _GRID_OF.get(arena)
+    if grid is not None:
+        return grid
+    key = arena_key(arena)
+    grid = _GRIDS.get(key)
+    if grid is None:
+        grid = NavigationGrid(arena)
+        _GRIDS[key] = grid
+        while len(_GRIDS) > _GRIDS_KEPT:
+            _GRIDS.popitem(last=False)
+    else:
+        _GRIDS.move_to_end(key)
+    _GRID_OF[arena] = grid
+    return grid

@@ -481,23 +481,21 @@ class Recorder:
         behaviors: list[str | None] = []
         logged = self._decisions_logged
         for i, decision in enumerate(record.decisions):
-            behavior = decision.get("behavior") if decision else None
+            behavior = decision.behavior if decision is not None else None
             behaviors.append(None if behavior is None else str(behavior))
-            # A learner holds a decision (the same mapping) for several steps: its Q-values
-            # and TD error are logged once, at the step it was made (a held behavior is
-            # not re-evaluated, and logging it again would only repeat the numbers).
-            if not decision or decision is logged[i]:
+            # A learner holds a decision (the same `Decision`) for several steps: its
+            # Q-values and TD error are logged once, at the step it was made (a held
+            # behavior is not re-evaluated, and logging it again would only repeat them).
+            if decision is None or decision is logged[i]:
                 continue
             logged[i] = decision
             name = self.names[i]
-            q = decision.get("q")
-            if isinstance(q, dict):
-                for bname, value in q.items():
-                    self._series(f"metrics/q/{name}/{bname}", row, value, str(bname),
-                                 f"Q {name} {bname}")
-            self._series(f"metrics/td_error/{name}", row, decision.get("td_error"),
+            for bname, value in (decision.q or {}).items():
+                self._series(f"metrics/q/{name}/{bname}", row, value, str(bname),
+                             f"Q {name} {bname}")
+            self._series(f"metrics/td_error/{name}", row, decision.td_error,
                          None, f"TD error {name}")
-            self._series(f"metrics/epsilon/{name}", row, decision.get("epsilon"),
+            self._series(f"metrics/epsilon/{name}", row, decision.epsilon,
                          None, f"epsilon {name}")
         b.behaviors.append(tuple(behaviors))
 

@@ -29,16 +29,21 @@ from pathlib import Path
 
 import numpy as np
 
-from robopursuit.controllers import (
+from robopursuit.contract import (
+    BeliefRow,
     Command,
     Controller,
     ControllerContext,
+    ControllerProtocol,
+    Decision,
     Observation,
-    make_controller,
+    Shared,
+    check_controller,
 )
+from robopursuit.controllers import make_controller
 from robopursuit.estimation import Beliefs, Estimator, make_estimator, truth_beliefs
 from robopursuit.game import Game, GameStep, Outcome
-from robopursuit.navigation import Move, NavigationGrid
+from robopursuit.navigation import Move, navigation_grid
 from robopursuit.physics import Physics
 from robopursuit.sensors import Measurements, OwnState, Sensor
 from robopursuit.world import World, WorldError, load_world
@@ -142,8 +147,9 @@ class StepRecord:
         rewards: (N,) rewards of this step.
         pellets_left, power_left: board after the step.
         scared_s: (N,) remaining scared time.
-        decisions: per robot, what its controller reports of its decision (behavior,
-            Q-values, TD error, ...); empty mappings for baselines.
+        decisions: per robot, the `Decision` its controller reports (behavior, Q-values,
+            TD error, ε; `Controller.last_decision`), None for controllers that report
+            none.
     """
 
     step: int
@@ -159,7 +165,7 @@ class StepRecord:
     pellets_left: np.ndarray
     power_left: np.ndarray
     scared_s: np.ndarray
-    decisions: tuple[Mapping[str, object], ...]
+    decisions: tuple[Decision | None, ...]
 
     @property
     def done(self) -> bool:
@@ -193,30 +199,45 @@ class Simulation:
         seed: seed of the first episode (default: the world's).
         estimator: estimator name overriding the world's `[estimation] method`.
         controllers: robots (by index) whose controller the caller supplies instead of
-            the world's; e.g. a learning controller shared across episodes.
+            the world's: a controller (a `Controller`, or any object following
+            `contract.ControllerProtocol`; e.g. a learning controller kept across
+            episodes), or a `Controller` subclass, which is built with the robot's
+            `ControllerContext`.
+
+    Raises:
+        TypeError: for a supplied controller that does not follow the contract (naming
+            the robot and what is missing).
     """
 
     def __init__(self, world: World, seed: int | None = None, estimator: str | None = None,
-                 controllers: Mapping[int, Controller] | None = None) -> None:
+                 controllers: Mapping[int, ControllerProtocol | type[Controller]] | None = None
+                 ) -> None:
         self.world = world
-        self.navigation = NavigationGrid(world.arena)
+        #: The arena's grid, shared with every other user of the same arena.
+        self.navigation = navigation_grid(world.arena)
+        #: What this simulation's controllers share (`contract.Shared`).
+        self.shared = Shared()
         self.physics = Physics(world)
         self.game = Game(world)
         self.roles = tuple(r.role for r in world.robots)
         self.estimator_name = estimator or world.params["estimation"]["method"]
         self._estimator: Estimator | None = None
-        self.controllers: list[Controller] = []
+        self.controllers: list[ControllerProtocol] = []
         for i, robot in enumerate(world.robots):
+            ctx = ControllerContext(world, self.navigation, i, self.shared)
             if controllers and i in controllers:
-                self.controllers.append(controllers[i])
+                given = controllers[i]
+                if isinstance(given, type) and issubclass(given, Controller):
+                    given = given(ctx)
+                self.controllers.append(check_controller(given, f"robot {i} ({robot.name})"))
                 continue
             try:
-                ctx = ControllerContext(world, self.navigation, i)
                 self.controllers.append(make_controller(robot.controller, ctx))
             except KeyError as exc:
                 table = "evader" if robot.role == "evader" else "pursuers"
                 raise WorldError(world.source, f"{table}.controller", exc.args[0]) from None
-        self._needs_truth = any(c.uses_truth for c in self.controllers)
+        #: Which robots are fed the truth (`Controller.uses_truth`, read once, here).
+        self.fed_truth: tuple[bool, ...] = tuple(bool(c.uses_truth) for c in self.controllers)
         self.seed = world.seed if seed is None else seed
         self.record: StepRecord | None = None
         self.reset(self.seed)
@@ -262,7 +283,7 @@ class Simulation:
         self.record = StepRecord(
             0, 0.0, positions, velocities, np.zeros((n, 2)), np.full(n, -1), measurements,
             beliefs, None, np.zeros(n), self.game.pellets_left.copy(),
-            self.game.power_left.copy(), self.game.scared_s.copy(), tuple({} for _ in range(n)))
+            self.game.power_left.copy(), self.game.scared_s.copy(), (None,) * n)
         return self.record
 
     def _estimate(self, own: OwnState, measurements: Measurements, positions: np.ndarray,
@@ -297,9 +318,8 @@ class Simulation:
         obs = self._observations[index]
         if obs is not None:
             return obs
-        beliefs = rec.beliefs
-        if self.controllers[index].uses_truth:
-            beliefs = self._truth()
+        batch = self._truth() if self.fed_truth[index] else rec.beliefs
+        beliefs = BeliefRow.from_beliefs(batch, index)  # its own row only
         obs = Observation(index, self.roles[index], self.own.position_m[index],
                           self.own.velocity_mps[index], beliefs, rec.pellets_left,
                           rec.power_left, rec.scared_s, self._speeds[index], rec.time_s,
@@ -380,11 +400,11 @@ class Simulation:
             rec.step + 1, self.game.time_s, positions, velocities, desired, moves, measurements,
             beliefs, outcome, rewards, self.game.pellets_left.copy(),
             self.game.power_left.copy(), self.game.scared_s.copy(),
-            tuple(getattr(c, "last_decision", {}) for c in self.controllers))
+            tuple(c.last_decision for c in self.controllers))
         done = self.record.done
         for i in range(n):
             controller = self.controllers[i]
-            if observations[i] is not None and getattr(controller, "learns", True):
+            if observations[i] is not None and controller.learns:
                 controller.feedback(float(rewards[i]), self.observation(i), done)
         return self.record
 

@@ -334,8 +334,9 @@ def test_search_kernel_matches_its_numpy_reference(worlds, name) -> None:
         n = world.n_robots
         cov = np.tile(np.eye(2) * rng.uniform(0.1, 30.0), (n, n, 1, 1))
         age = np.where(np.eye(n, dtype=bool), 0.0, rng.uniform(0.0, 20.0))
-        b = obs.beliefs
-        beliefs = Beliefs(b.mean_m, b.velocity_mps, cov, age_s=age)
+        b = obs.beliefs  # the pursuer's own row, given to every observer
+        beliefs = Beliefs(np.broadcast_to(b.mean_m, (n, n, 2)),
+                          np.broadcast_to(b.velocity_mps, (n, n, 2)), cov, age_s=age)
         obs = Observation(p, "pursuer", obs.position_m, obs.velocity_mps, beliefs,
                           obs.pellets_left, obs.power_left, obs.scared_s, 2.0, 20.0)
         bs.memory.reset()

@@ -97,7 +97,7 @@ def test_omniscient_pursuers_see_the_truth(worlds) -> None:
     sim = Simulation(world, seed=0)
     sim.step()
     obs = sim.observation(0)
-    np.testing.assert_array_equal(obs.beliefs.mean_m[0, world.evader_index],
+    np.testing.assert_array_equal(obs.beliefs.mean_m[world.evader_index],
                                   sim.record.positions_m[world.evader_index])
     # With every measurement dropped, the directional ghosts' raw belief stays the prior,
     # but omniscient ones still catch the evader more often than blind directional ones.

@@ -13,6 +13,7 @@ from gymnasium.utils.env_checker import check_env
 
 import robopursuit
 from robopursuit.behaviors import BehaviorSet
+from robopursuit.contract import Controller, Decision
 from robopursuit.envs import ENV_IDS
 from robopursuit.features import FeatureMap
 from robopursuit.navigation import Move, NavigationGrid
@@ -298,10 +299,8 @@ def test_rgb_array_frames_follow_the_arena_shape() -> None:
         assert plain.render() is None
 
 
-class _Scripted:
+class _Scripted(Controller):
     """A controller that replays a list of moves (to drive a bare `Simulation`)."""
-
-    uses_truth = False
 
     def __init__(self, moves: list[int]) -> None:
         self.moves = moves
@@ -401,15 +400,13 @@ def test_the_chosen_behavior_is_reported_and_recorded() -> None:
     env.reset(seed=0)
     _, _, _, _, info = env.step(1)
     assert info["behavior"] == "collect"
-    assert env.unwrapped.sim.record.decisions[env.unwrapped.index] == {"behavior": "collect"}
+    assert env.unwrapped.sim.record.decisions[env.unwrapped.index] == Decision("collect")
     with pytest.raises(ValueError, match="unknown evader behavior"):
         gym.make("robopursuit/Evader-v0", world="small", behaviors=["chase"])
 
 
-class _FixedBehavior:
+class _FixedBehavior(Controller):
     """One behavior all the time, as a controller of a bare `Simulation`."""
-
-    uses_truth = False
 
     def __init__(self, behaviors: BehaviorSet, b: int, seed: int) -> None:
         self.behaviors, self.b, self.seed = behaviors, b, seed

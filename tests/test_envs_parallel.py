@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from robopursuit.contract import Decision
 from robopursuit.envs import (
     BehaviorParallelEnv,
     MotionParallelEnv,
@@ -197,7 +198,7 @@ def test_behavior_agents_choose_from_their_role_list(worlds) -> None:
     _, _, _, _, infos = env.step({"pursuer_0": 0, "pursuer_1": 1, "evader_0": 1})
     assert [infos[a]["behavior"] for a in env.possible_agents] == ["chase", "intercept",
                                                                     "collect"]
-    assert env.sim.record.decisions[2] == {"behavior": "collect"}
+    assert env.sim.record.decisions[2] == Decision("collect")
     with pytest.raises(ValueError, match="roles"):
         BehaviorParallelEnv("small", behaviors={"ghost": ["chase"]})
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from robopursuit.controllers import Observation
+from robopursuit.contract import BeliefRow, Observation
 from robopursuit.estimation import Beliefs, truth_beliefs
 from robopursuit.features import FEATURE_NAMES, FeatureMap, antithetic_samples, map_tables
 from robopursuit.navigation import NavigationGrid
@@ -87,7 +87,7 @@ def test_cell_weights_match_the_per_sample_reference(worlds, nav_by_world) -> No
     samples = antithetic_samples(64)
     tables = map_tables(world, nav)
     targets = np.array([0, 2, 4])
-    fast = tables.cell_weights(beliefs, 1, targets, samples)
+    fast = tables.cell_weights(BeliefRow.from_beliefs(beliefs, 1), targets, samples)
     ref = _reference_cell_weights(nav, beliefs, 1, targets, samples)
     # A sample exactly on a cell border may land either side between the two Choleskys.
     assert np.abs(fast - ref).sum(axis=1).max() <= 2.0 / len(samples) + 1e-12
@@ -110,8 +110,9 @@ def test_compiled_features_equal_the_numpy_formulation_bit_for_bit(worlds, nav_b
         obs = Observation(i, robot.role, pos[i], rng.normal(size=2), beliefs, pellets, power,
                           scared, robot.max_speed_mps, 1.0)
         assert np.array_equal(fm(obs), fm.reference(obs)), robot.role
-        assert np.array_equal(tables.cell_weights(beliefs, i, everyone, fm.samples),
-                              tables.gaussian_reference(beliefs, i, everyone, fm.samples))
+        row = BeliefRow.from_beliefs(beliefs, i)
+        assert np.array_equal(tables.cell_weights(row, everyone, fm.samples),
+                              tables.gaussian_reference(row, everyone, fm.samples))
 
 
 def test_compiled_features_equal_the_numpy_formulation_along_an_episode(worlds) -> None:
@@ -140,7 +141,8 @@ def test_grid_beliefs_are_summed_exactly(worlds, nav_by_world) -> None:
     rng = np.random.default_rng(3)
     _, beliefs, *_ = _random_state(world, nav, rng, grid=True)
     tables = map_tables(world, nav)
-    w = tables.cell_weights(beliefs, 0, np.array([1]), antithetic_samples(64))[0]
+    w = tables.cell_weights(BeliefRow.from_beliefs(beliefs, 0), np.array([1]),
+                            antithetic_samples(64))[0]
     mass = beliefs.cell_mass[0, 1]
     free = mass[nav.free_cells[:, 0], nav.free_cells[:, 1]]
     if free.sum() > 0:

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from robopursuit.controllers import ControllerContext, Observation
+from robopursuit.contract import ControllerContext, Decision, Observation
 from robopursuit.estimation import truth_beliefs
 from robopursuit.learning import (
     LearnerTeam,
@@ -134,7 +134,7 @@ def test_persistence_accumulates_discounted_rewards_into_one_smdp_update(small) 
     c, q = _controller(small, [phi0, phi2], k=2, gamma=0.5)
     i = c.index
     c.decide(_obs(small, i, 0.0))  # Q(φ0) = [1, 0.5] → x
-    assert c.last_decision["behavior"] == "x" and c.last_decision["td_error"] is None
+    assert c.last_decision.behavior == "x" and c.last_decision.td_error is None
     c.feedback(1.0, _obs(small, i, 0.1), False)
     c.decide(_obs(small, i, 0.1))  # held: no new decision, no update
     assert q.updates == 0
@@ -142,7 +142,7 @@ def test_persistence_accumulates_discounted_rewards_into_one_smdp_update(small) 
     c.decide(_obs(small, i, 0.2))
     # G = 1 + 0.5·2 = 2; γ² max Q(φ2) = 0.25 · max(0, 0.5); δ = 2.125 − Q(φ0, x) = 1.125.
     assert q.updates == 1
-    assert c.last_decision["td_error"] == pytest.approx(1.125)
+    assert c.last_decision.td_error == pytest.approx(1.125)
     np.testing.assert_allclose(q.theta[0], [1.0 + 1.125, 0.0 + 1.125])
 
 
@@ -154,7 +154,7 @@ def test_terminal_does_not_bootstrap_but_truncation_does(small, truncated) -> No
     c.decide(_obs(small, i, 0.0))  # x, Q = 1
     c.feedback(4.0, _obs(small, i, 0.1), True, truncated=truncated)
     # terminal: δ = 4 − 1 = 3; truncated: δ = 4 + 0.5 · max(0, 0.5) − 1 = 3.25.
-    assert c.last_decision["td_error"] == pytest.approx(3.25 if truncated else 3.0)
+    assert c.last_decision.td_error == pytest.approx(3.25 if truncated else 3.0)
     assert q.episodes == 1
 
 
@@ -165,13 +165,13 @@ def test_truncation_is_inferred_from_the_time_limit(small) -> None:
     limit = small.game.time_limit_s
     c.decide(_obs(small, i, limit - 0.1))
     c.feedback(0.2, _obs(small, i, limit), True)  # at the limit, no capture: bootstraps
-    assert c.last_decision["td_error"] == pytest.approx(0.2 + 0.25 - 1.0)
+    assert c.last_decision.td_error == pytest.approx(0.2 + 0.25 - 1.0)
     c.reset(np.random.default_rng(0))
     c.decide(_obs(small, i, limit - 0.1))
-    q_before = c.last_decision["q"][c.last_decision["behavior"]]
+    q_before = c.last_decision.q[c.last_decision.behavior]
     capture = -small.game.capture_points
     c.feedback(capture, _obs(small, i, limit), True)  # a capture on the last step: terminal
-    assert c.last_decision["td_error"] == pytest.approx(capture - q_before)
+    assert c.last_decision.td_error == pytest.approx(capture - q_before)
     assert len(c.features.vectors) == 1  # no features computed for a terminal state
 
 
@@ -184,10 +184,10 @@ def test_the_games_verdict_beats_the_inference(small) -> None:
     i = c.index
     limit = small.game.time_limit_s
     c.decide(_obs(small, i, limit - 0.1))
-    q_before = c.last_decision["q"][c.last_decision["behavior"]]
+    q_before = c.last_decision.q[c.last_decision.behavior]
     big = -small.game.capture_points
     c.feedback(big, dataclasses.replace(_obs(small, i, limit), terminated=False), True)
-    assert c.last_decision["td_error"] == pytest.approx(big + 0.5 * 0.5 - q_before)  # γ·max Q(φ′)
+    assert c.last_decision.td_error == pytest.approx(big + 0.5 * 0.5 - q_before)  # γ·max Q(φ′)
 
 
 def test_simulation_observations_carry_the_games_verdict(small) -> None:
@@ -225,8 +225,8 @@ def test_learning_controllers_learn_in_a_simulation_and_freeze(small) -> None:
         rec = sim.step()
         for i in team.indices:
             d = rec.decisions[i]
-            assert set(d) == {"behavior", "q", "td_error", "epsilon"}
-            assert d["behavior"] in team.behavior_names
+            assert isinstance(d, Decision) and set(d.q) == set(team.behavior_names)
+            assert d.behavior in team.behavior_names
     assert team.episodes == 1  # shared by both pursuers, counted once
     assert team.learners[0].updates > 0
     before = team.learners[0].theta.copy()
@@ -234,7 +234,7 @@ def test_learning_controllers_learn_in_a_simulation_and_freeze(small) -> None:
     rec = frozen.reset(4)
     while not rec.done:
         rec = frozen.step()
-        assert all(rec.decisions[i]["epsilon"] == 0.0 for i in team.indices)
+        assert all(rec.decisions[i].epsilon == 0.0 for i in team.indices)
     np.testing.assert_array_equal(team.learners[0].theta, before)
 
 

@@ -25,7 +25,8 @@ import rerun as rr
 from rerun.chunk import RrdReader
 
 from robopursuit import cli
-from robopursuit.controllers import Controller, ControllerContext, make_controller
+from robopursuit.contract import Controller, ControllerContext, Decision
+from robopursuit.controllers import make_controller
 from robopursuit.estimation import Beliefs
 from robopursuit.recording import Recorder, RecordingError, check_recording, rerun_command
 from robopursuit.sensors import Status
@@ -216,15 +217,13 @@ def test_blueprint_is_in_the_file_and_rerun_verifies_it(recorded) -> None:
     assert "verified without error" in done.stdout + done.stderr
 
 
-class ScriptedLearner:
+class ScriptedLearner(Controller):
     """A stand-in for a learning pursuer: drives like `directional` and reports decisions."""
 
-    uses_truth = False
     BEHAVIORS = ("chase", "intercept")
 
     def __init__(self, inner: Controller) -> None:
         self.inner = inner
-        self.last_decision: dict[str, object] = {}
         self.t = 0
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -234,10 +233,9 @@ class ScriptedLearner:
     def decide(self, obs):
         self.t += 1
         chosen = self.BEHAVIORS[(self.t // 7) % 2]
-        self.last_decision = {"behavior": chosen, "q": {"chase": 0.1 * self.t,
-                                                        "intercept": -0.05 * self.t},
-                              "td_error": None if self.t == 1 else 1.0 / self.t,
-                              "epsilon": 0.3}
+        self.last_decision = Decision(chosen, {"chase": 0.1 * self.t,
+                                               "intercept": -0.05 * self.t},
+                                      None if self.t == 1 else 1.0 / self.t, 0.3)
         return self.inner.decide(obs)
 
     def feedback(self, reward, obs, done) -> None:
@@ -252,15 +250,15 @@ def test_behaviors_q_values_and_td_errors(short: World, tmp_path: Path) -> None:
     (records,) = record_episodes(short, path, seeds=(5,), controllers={0: learner})
     store = Store(path)
     name = short.robots[0].name
-    decided = [r for r in records if r.decisions[0]]
+    decided = [r for r in records if r.decisions[0] is not None]
     labels = [x[0] for x in store.column(f"/world/robots/{name}/behavior", "Ellipses2D:labels")]
-    assert labels == [r.decisions[0]["behavior"] for r in decided]
+    assert labels == [r.decisions[0].behavior for r in decided]
     for behavior in ScriptedLearner.BEHAVIORS:
         q = np.ravel(store.column(f"/metrics/q/{name}/{behavior}", "Scalars:scalars"))
-        np.testing.assert_allclose(q, [r.decisions[0]["q"][behavior] for r in decided])
+        np.testing.assert_allclose(q, [r.decisions[0].q[behavior] for r in decided])
     td = np.ravel(store.column(f"/metrics/td_error/{name}", "Scalars:scalars"))
-    np.testing.assert_allclose(td, [r.decisions[0]["td_error"] for r in decided
-                                    if r.decisions[0]["td_error"] is not None])
+    np.testing.assert_allclose(td, [r.decisions[0].td_error for r in decided
+                                    if r.decisions[0].td_error is not None])
     assert f"/metrics/epsilon/{name}" in store.paths
     # Baseline robots report no decision, so they get no behavior ring.
     assert f"/world/robots/{short.robots[1].name}/behavior" not in store.rows

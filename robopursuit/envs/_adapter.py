@@ -18,14 +18,16 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
-from robopursuit.controllers import (
+from robopursuit.contract import (
     Command,
     Controller,
     ControllerContext,
+    Decision,
     Observation,
-    make_controller,
+    Shared,
 )
-from robopursuit.navigation import Move, NavigationGrid
+from robopursuit.controllers import make_controller
+from robopursuit.navigation import Move, navigation_grid
 from robopursuit.simulation import Simulation, StepRecord
 from robopursuit.world import (
     World,
@@ -191,7 +193,7 @@ def _names(world: World, role: str) -> str:
     return ", ".join(repr(r.name) for r in world.robots if r.role == role)
 
 
-class DrivenByCaller:
+class DrivenByCaller(Controller):
     """The controller slot of a robot an env's caller drives.
 
     The simulation never asks it for a decision (the env passes the robot's command to
@@ -199,17 +201,17 @@ class DrivenByCaller:
     controller the world names for it (an ``omniscient`` one would otherwise see truth).
     """
 
-    uses_truth = False
+    learns = False
 
     def __init__(self, name: str) -> None:
         self.name = name
         #: What the caller chose, copied by the simulation into `StepRecord.decisions`
-        #: (e.g. ``{"behavior": "chase"}``), so recordings show it.
-        self.last_decision: dict[str, object] = {}
+        #: (e.g. ``Decision("chase")``), so recordings show it.
+        self.last_decision: Decision | None = None
 
     def reset(self, rng: np.random.Generator) -> None:
         del rng  # nothing to randomize: the caller decides
-        self.last_decision = {}
+        self.last_decision = None
 
     def decide(self, obs: Observation) -> Command:
         raise RuntimeError(f"{self.name} is driven by the env's caller; pass its command to "
@@ -219,10 +221,10 @@ class DrivenByCaller:
         del reward, obs, done  # the caller's learner gets the reward from the env
 
 
-class PolicyController:
+class PolicyController(Controller):
     """A `Policy` callable as a `Controller` (it sees beliefs, and does not learn here)."""
 
-    uses_truth = False
+    learns = False
 
     def __init__(self, policy: Policy) -> None:
         self.policy = policy
@@ -253,15 +255,14 @@ def build_simulation(world: World, driven: Iterable[int], opponents: Opponents =
     controllers: dict[int, Controller] = {
         i: DrivenByCaller(world.robots[i].name) for i in driven}
     chosen = _assign_opponents(world, driven, opponents)
-    navigation = NavigationGrid(world.arena) if any(isinstance(o, str)
-                                                    for o in chosen.values()) else None
+    navigation = navigation_grid(world.arena)
+    shared = Shared()  # what the opponents share (e.g. one learner of pursuers)
     for i, opponent in chosen.items():
         robot = world.robots[i]
         if isinstance(opponent, str):
-            assert navigation is not None
             try:
                 controllers[i] = make_controller(
-                    opponent, ControllerContext(world, navigation, i))
+                    opponent, ControllerContext(world, navigation, i, shared))
             except KeyError as exc:
                 raise WorldError(world.source, f"opponents.{robot.name}", exc.args[0]) from None
         elif _is_controller(opponent):
@@ -455,8 +456,8 @@ class MotionObservation:
         """
         b, board = obs.beliefs, self._board
         return _motion_vector(
-            obs.position_m, obs.velocity_mps, b.mean_m[self.index], b.velocity_mps[self.index],
-            b.cov_m2[self.index], self.index, self.others, self.size_m, self.speed_mps,
+            obs.position_m, obs.velocity_mps, b.mean_m, b.velocity_mps, b.cov_m2, self.index,
+            self.others, self.size_m, self.speed_mps,
             obs.scared_s, board.pursuers, board.scared_time_s, float(obs.time_s),
             board.time_limit_s, obs.pellets_left, obs.power_left, self.low, self.high)
 
@@ -465,9 +466,9 @@ class MotionObservation:
         b = obs.beliefs
         i, others = self.index, self.others
         own = np.concatenate([obs.position_m / self.size_m, obs.velocity_mps / self.speed_mps[i]])
-        mean = b.mean_m[i, others] / self.size_m                       # (K, 2)
-        vel = b.velocity_mps[i, others] / self.speed_mps[others, None]  # (K, 2)
-        cov = b.cov_m2[i, others]                                      # (K, 2, 2)
+        mean = b.mean_m[others] / self.size_m                       # (K, 2)
+        vel = b.velocity_mps[others] / self.speed_mps[others, None]  # (K, 2)
+        cov = b.cov_m2[others]                                      # (K, 2, 2)
         var = np.maximum(np.stack([cov[:, 0, 0], cov[:, 1, 1]], axis=1), 0.0)
         std = np.sqrt(var)
         denom = std[:, 0] * std[:, 1]

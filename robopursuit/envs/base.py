@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
-from robopursuit.controllers import Command, Observation
+from robopursuit.contract import Command, Observation
 from robopursuit.envs._adapter import (
     FRAME_SIZE_PX,
     SEED_BOUND,

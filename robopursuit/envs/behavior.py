@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from robopursuit.behaviors import BehaviorSet
-from robopursuit.controllers import Command, Observation
+from robopursuit.contract import Command, Decision, Observation
 from robopursuit.envs._adapter import Opponents, WorldArg, action_index, check_hold_steps
 from robopursuit.envs.base import SingleRobotEnv
 from robopursuit.features import FeatureMap
@@ -146,7 +146,7 @@ class BehaviorEnv(SingleRobotEnv):
                              f"0..{len(self.behavior_names) - 1} "
                              f"({', '.join(self.behavior_names)}); got {action!r}")
         self._behavior = self.behavior_names[b]
-        self.sim.controllers[self.index].last_decision = {"behavior": self._behavior}
+        self.sim.controllers[self.index].last_decision = Decision(self._behavior)
         return self.behaviors.command(b, obs)
 
     def _extra_info(self) -> dict[str, object]:

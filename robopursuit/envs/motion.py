@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from robopursuit.controllers import Command, Observation
+from robopursuit.contract import Command, Observation
 from robopursuit.envs._adapter import (
     ActionType,
     MotionObservation,

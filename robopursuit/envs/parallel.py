@@ -29,7 +29,7 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from robopursuit.behaviors import BehaviorSet
-from robopursuit.controllers import Command, Observation
+from robopursuit.contract import Command, Decision, Observation
 from robopursuit.envs._adapter import (
     SEED_BOUND,
     ActionType,
@@ -486,7 +486,7 @@ class BehaviorParallelEnv(RobotsParallelEnv):
             raise ValueError(f"{self.possible_agents[index]}: a behavior action is an index in "
                              f"0..{len(names) - 1} ({', '.join(names)}); got {action!r}")
         self._chosen[index] = names[b]
-        self.sim.controllers[index].last_decision = {"behavior": names[b]}
+        self.sim.controllers[index].last_decision = Decision(names[b])
         return self._behaviors[index].command(b, obs)
 
     def _agent_info(self, index: int) -> dict[str, object]:

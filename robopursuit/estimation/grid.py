@@ -37,7 +37,6 @@ their first two moments (plus the within-cell variance v). The model has no velo
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -46,7 +45,7 @@ from scipy.special import ndtr
 
 from robopursuit.estimation.belief import Beliefs
 from robopursuit.geometry import segments_cross, wrap_angle
-from robopursuit.navigation import NavigationGrid
+from robopursuit.navigation import arena_key, navigation_grid
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.world import Arena, World
 
@@ -92,7 +91,7 @@ class GridModel:
 
     def __init__(self, arena: Arena) -> None:
         self.arena = arena
-        self.nav = NavigationGrid(arena)
+        self.nav = navigation_grid(arena)
         self.centres_m = self.nav.free_centres_m
         self.shape = arena.shape
         self.flat_index = np.ravel_multi_index(
@@ -166,10 +165,22 @@ class GridModel:
         return m
 
 
-@functools.lru_cache(maxsize=8)
+#: Arena contents whose `GridModel` is kept.
+_MODELS_KEPT = 8
+_MODELS: dict[tuple, GridModel] = {}
+
+
 def grid_model(arena: Arena) -> GridModel:
-    """The (cached) `GridModel` of an arena: built once per world, shared by episodes."""
-    return GridModel(arena)
+    """The (cached) `GridModel` of an arena: built once per arena content
+    (`navigation.arena_key`), shared by episodes, simulations and the worlds an
+    experiment derives from one file (each `World.with_overrides` has a new `Arena`)."""
+    key = arena_key(arena)
+    model = _MODELS.get(key)
+    if model is None:
+        if len(_MODELS) >= _MODELS_KEPT:
+            del _MODELS[next(iter(_MODELS))]
+        model = _MODELS[key] = GridModel(arena)
+    return model
 
 
 class GridEstimator:

@@ -1,0 +1,372 @@
+"""The controller contract: what a controller is given, what it returns, what it reports.
+
+This is the module to read before writing a controller. It sits below every stage that
+decides (features, behaviors, learning, the baselines in `controllers`, the envs), which
+all import these names from here; it imports only the beliefs' types.
+
+A controller turns what its robot knows (an `Observation`) into a `Command` once per
+control step. Write one by subclassing `Controller` and defining `decide`::
+
+    import numpy as np
+    from robopursuit import Controller, Observation, Simulation
+
+    class TowardsEvader(Controller):  # heads for where it believes the evader is
+
+        def decide(self, obs: Observation) -> np.ndarray:
+            evader = self.ctx.world.evader_index
+            return 2.0 * (obs.beliefs.point_m[evader] - obs.position_m)  # m/s
+
+    sim = Simulation.from_world("small", controllers={0: TowardsEvader})
+    print(sim.run_episode(seed=1).score)
+
+Given a `Controller` class, the simulation builds it with the robot's `ControllerContext`
+(kept as ``self.ctx`` by the base ``__init__``); an instance is used as it is.
+
+What the loop uses, and the defaults `Controller` gives (so a subclass defines only what
+it changes):
+
+=====================  ===========================================================
+``decide(obs)``        required: the command for this step (a `Move` int 0..4 or a
+                       velocity (vx, vy) in m/s)
+``reset(rng)``         start of an episode; default: keep `rng` as ``self.rng`` (the
+                       robot's own generator, seeded from the episode's seed)
+``feedback(r, obs,     after the step: its reward, the observation it led to, whether
+done)``                the episode ended; default: nothing
+``learns``             whether `feedback` does anything; False lets the loop skip it.
+                       Default: True exactly when the class overrides `feedback`
+``uses_truth``         the robot is fed the true state of every robot instead of its
+                       beliefs (the omniscient bound); default False. Fixed when the
+                       controller is built: the simulation reads it once
+``last_decision``      a `Decision` (what was chosen, Q-values, TD error, ε) that the
+                       recorder logs and `StepRecord.decisions` keeps, or None
+                       (default) when there is nothing to report
+=====================  ===========================================================
+
+A controller need not subclass `Controller`: any object with all of the above (the
+`ControllerProtocol`) is accepted, and one without them is refused when the simulation
+is built (`check_controller`), naming what is missing.
+
+An observation carries the robot's own row of beliefs (`BeliefRow`): what *it* believes
+of every robot. Other robots' beliefs are not in it; what is shared (the arena's
+navigation grid, with its path distances) comes from the `ControllerContext` the
+controller is built with, one per arena.
+"""
+
+from __future__ import annotations
+
+import abc
+import functools
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
+
+import numpy as np
+
+from robopursuit.estimation.belief import Belief, Beliefs
+
+if TYPE_CHECKING:
+    from robopursuit.navigation import NavigationGrid
+    from robopursuit.world import Role, World
+
+#: A command is a `Move` (an int 0..4: stay, north, south, east, west) or a desired
+#: velocity (2,) in m/s.
+Command = int | np.ndarray
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True, eq=False)
+class BeliefRow:
+    """What one robot believes of every robot: row `observer` of a `Beliefs` batch.
+
+    The same questions as `Beliefs`, without the observer axis: every array has the
+    targets on axis 0 (entry `observer` is the robot's own state). The arrays are the
+    robot's own: copies, so nothing in a row leads to another robot's beliefs.
+
+    Attributes:
+        observer: whose beliefs these are (the robot's index).
+        mean_m: (N, 2) believed position of each robot.
+        velocity_mps: (N, 2) believed velocity (zeros for estimators without one).
+        cov_m2: (N, 2, 2) position covariance.
+        point_m: (N, 2) the single point where each robot is believed to be
+            (`Beliefs.point_m`: the mean, or the mode of a grid or particle belief).
+        cell_mass: (N, ny, nx) grid belief, or None.
+        cell_m: cell edge of `cell_mass`.
+        particles_m: (N, P, 2) particles of a particle belief, or None.
+        particle_weights: (N, P) their weights, or None.
+        age_s: (N,) seconds since the robot last measured each robot (``inf``: never,
+            or not since it respawned), or None when not kept (counts as fresh).
+    """
+
+    observer: int
+    mean_m: np.ndarray
+    velocity_mps: np.ndarray
+    cov_m2: np.ndarray
+    point_m: np.ndarray
+    cell_mass: np.ndarray | None = None
+    cell_m: float = 1.0
+    particles_m: np.ndarray | None = None
+    particle_weights: np.ndarray | None = None
+    age_s: np.ndarray | None = None
+
+    @classmethod
+    def from_beliefs(cls, beliefs: Beliefs, observer: int) -> BeliefRow:
+        """Row `observer` of a batch (copied)."""
+        i = observer
+        return cls(i, beliefs.mean_m[i].copy(), beliefs.velocity_mps[i].copy(),
+                   beliefs.cov_m2[i].copy(), beliefs.point_m[i].copy(),
+                   None if beliefs.cell_mass is None else beliefs.cell_mass[i].copy(),
+                   beliefs.cell_m,
+                   None if beliefs.particles_m is None else beliefs.particles_m[i].copy(),
+                   None if beliefs.particle_weights is None
+                   else beliefs.particle_weights[i].copy(),
+                   None if beliefs.age_s is None else beliefs.age_s[i].copy())
+
+    @property
+    def n(self) -> int:
+        """Number of robots (targets)."""
+        return self.mean_m.shape[0]
+
+    @functools.cached_property
+    def batch(self) -> Beliefs:
+        """This row as a one-observer `Beliefs` batch (observer 0), for code written
+        against the batched API; it holds nothing but this row."""
+        def lift(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[None]
+
+        return Beliefs(self.mean_m[None], self.velocity_mps[None], self.cov_m2[None],
+                       lift(self.cell_mass), self.cell_m, lift(self.particles_m),
+                       lift(self.particle_weights), lift(self.age_s))
+
+    def age_of(self, target: int) -> float:
+        """Seconds since this robot last measured `target` (0 when ages are not kept)."""
+        return 0.0 if self.age_s is None else float(self.age_s[target])
+
+    def of(self, target: int) -> Belief:
+        """The belief about one target."""
+        return self.batch.of(0, target)
+
+    def prob_within(self, point_m: np.ndarray, radius_m: float | np.ndarray) -> np.ndarray:
+        """(N,) P(‖target − point‖ < radius) for every target (`Beliefs.prob_within`)."""
+        return self.batch.prob_within(0, point_m, radius_m)
+
+    def prob_nearer(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
+        """(N,) P(target nearer to a than to b) for every target."""
+        return self.batch.prob_nearer(0, a_m, b_m)
+
+    def prob_in_cells(self, cells: np.ndarray) -> np.ndarray:
+        """(N,) P(target in the cells of a (ny, nx) bool mask) for every target."""
+        return self.batch.prob_in_cells(0, cells)
+
+    def samples(self, n_samples: int = 256, rng: np.random.Generator | None = None
+                ) -> np.ndarray:
+        """(N, S, 2) position samples of every target (deterministic unless `rng`)."""
+        return self.batch.samples(0, n_samples, rng)
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What one robot knows when it decides.
+
+    Attributes:
+        index: the robot's index in `World.robots`.
+        role: "pursuer" or "evader".
+        position_m: (2,) own position (odometry).
+        velocity_mps: (2,) own velocity (odometry).
+        beliefs: the robot's own beliefs of every robot (`BeliefRow`); a `Beliefs` batch
+            given here is cut to its row `index`, so an observation never holds what
+            other robots believe.
+        pellets_left: (P,) bool, which pellets are still there (visible on the board).
+        power_left: (Q,) bool, which power pellets are still there.
+        scared_s: (N,) seconds each pursuer stays scared (visible, as in Pac-Man).
+        max_speed_mps: own top speed now.
+        time_s: time since the episode started.
+        terminated: the episode ended here by a capture or a cleared board (the game's
+            verdict, which every player sees; a time-limit end is not a termination);
+            None for an observation the simulation did not build.
+    """
+
+    index: int
+    role: Role
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    beliefs: BeliefRow
+    pellets_left: np.ndarray
+    power_left: np.ndarray
+    scared_s: np.ndarray
+    max_speed_mps: float
+    time_s: float
+    terminated: bool | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.beliefs, Beliefs):
+            object.__setattr__(self, "beliefs", BeliefRow.from_beliefs(self.beliefs, self.index))
+
+    def believed_position(self, target: int) -> np.ndarray:
+        """(2,) where this robot believes `target` is."""
+        return self.beliefs.point_m[target]
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a controller reports of a decision (`Controller.last_decision`).
+
+    The recorder logs it (behavior ring and label, ``metrics/q``, ``metrics/td_error``,
+    ``metrics/epsilon``) and `StepRecord.decisions` keeps it. A controller holding one
+    decision for several steps keeps reporting the same object: the recorder logs its
+    numbers once, at the step where a new object first appears.
+
+    Attributes:
+        behavior: name of the behavior chosen, or None.
+        q: Q-value of each behavior (score points), or None.
+        td_error: the TD error of the update made at this decision (score points), or
+            None when none was made.
+        epsilon: the exploration rate the choice was made with, or None.
+    """
+
+    behavior: str | None = None
+    q: Mapping[str, float] | None = None
+    td_error: float | None = None
+    epsilon: float | None = None
+
+
+class Shared:
+    """Objects the controllers of one simulation share, by key: e.g. the one `LinearQ`
+    of pursuers that share parameters. The simulation makes one and hands it to every
+    controller's context; sharing is explicit, never through a module's global state."""
+
+    def __init__(self) -> None:
+        self._items: dict[object, Any] = {}
+
+    def get(self, key: object, build: Callable[[], T]) -> T:
+        """The object kept under `key`, built by `build()` on first request."""
+        if key not in self._items:
+            self._items[key] = build()
+        return self._items[key]
+
+
+@dataclass(frozen=True)
+class ControllerContext:
+    """What a controller is built with.
+
+    Attributes:
+        world: the world.
+        navigation: the arena's navigation grid (free cells, path distances, moves);
+            one per arena content (`navigation.navigation_grid`), shared by everyone.
+        index: the robot's index in `World.robots`.
+        shared: what the controllers of one simulation share (`Shared`); contexts built
+            for one simulation must be given the same one.
+    """
+
+    world: World
+    navigation: NavigationGrid
+    index: int
+    shared: Shared = field(default_factory=Shared, compare=False)
+
+
+class Controller(abc.ABC):
+    """Base class of controllers: subclass it and define `decide` (see the module
+    docstring for the whole contract and its defaults). A subclass without `decide`
+    cannot be instantiated (`TypeError` naming it).
+
+    Args:
+        ctx: the robot's context, kept as ``self.ctx`` (a subclass with an ``__init__``
+            of its own need not call this one).
+
+    Attributes:
+        uses_truth: fed the true state instead of beliefs (a class attribute, or set in
+            ``__init__``: the simulation reads it once, when it is built).
+        learns: `feedback` does something (default: whether the class overrides it).
+        last_decision: the latest `Decision`, or None.
+        rng: the episode's generator, set by the default `reset`.
+    """
+
+    uses_truth: bool = False
+    learns: bool = False
+    last_decision: Decision | None = None
+    rng: np.random.Generator
+
+    def __init__(self, ctx: ControllerContext | None = None) -> None:
+        self.ctx = ctx
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if not any("learns" in vars(c) for c in cls.__mro__ if c not in (Controller, object)):
+            cls.learns = cls.feedback is not Controller.feedback
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start of an episode: keep `rng` (this robot's generator) as ``self.rng``."""
+        self.rng = rng
+
+    @abc.abstractmethod
+    def decide(self, obs: Observation) -> Command:
+        """The command for this control step: a `Move` (int 0..4) or a velocity (2,) in
+        m/s (limited to the robot's top speed by its motors)."""
+
+    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
+        """The reward for the last command and the observation it led to (learners
+        learn; by default nothing happens)."""
+        del reward, obs, done
+
+
+@runtime_checkable
+class ControllerProtocol(Protocol):
+    """What the simulation uses of a controller (`Controller` provides the defaults)."""
+
+    uses_truth: bool
+    learns: bool
+    last_decision: Decision | None
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start of an episode."""
+
+    def decide(self, obs: Observation) -> Command:
+        """The command for this control step."""
+
+    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
+        """The step's reward and the observation it led to."""
+
+
+#: The members of the contract, and what each is.
+CONTRACT_MEMBERS: dict[str, str] = {
+    "decide": "a method decide(obs) -> command",
+    "reset": "a method reset(rng)",
+    "feedback": "a method feedback(reward, obs, done)",
+    "uses_truth": "an attribute uses_truth (bool)",
+    "learns": "an attribute learns (bool)",
+    "last_decision": "an attribute last_decision (a Decision or None)",
+}
+
+
+def check_controller(controller: object, where: str) -> ControllerProtocol:
+    """`controller` if it follows the contract, else a `TypeError` naming what is missing.
+
+    Args:
+        controller: a `Controller`, or any object with all of `ControllerProtocol`.
+        where: what it is for, for the message (e.g. ``"robot 1 (pursuer_1)"``).
+    """
+    if isinstance(controller, Controller):
+        return controller
+    missing = [what for name, what in CONTRACT_MEMBERS.items()
+               if not hasattr(controller, name)
+               or (name in ("decide", "reset", "feedback")
+                   and not callable(getattr(controller, name)))]
+    if missing:
+        raise TypeError(f"{where}: the controller {type(controller).__qualname__} lacks "
+                        f"{'; '.join(missing)}. Subclass robopursuit.Controller (it gives "
+                        "defaults for everything but decide) or add them.")
+    return controller  # type: ignore[return-value]
+
+
+__all__ = [
+    "CONTRACT_MEMBERS",
+    "BeliefRow",
+    "Command",
+    "Controller",
+    "ControllerContext",
+    "ControllerProtocol",
+    "Decision",
+    "Observation",
+    "Shared",
+    "check_controller",
+]
