@@ -291,8 +291,13 @@ class Controller(abc.ABC):
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
-        if not any("learns" in vars(c) for c in cls.__mro__ if c not in (Controller, object)):
+        # `learns` declared in a class body (this one's or a base's) stands; else it is
+        # derived: whether the class overrides `feedback`.
+        declared = any("learns" in vars(c) and not vars(c).get("_learns_derived", False)
+                       for c in cls.__mro__ if c not in (Controller, object))
+        if not declared:
             cls.learns = cls.feedback is not Controller.feedback
+            cls._learns_derived = True
 
     def reset(self, rng: np.random.Generator) -> None:
         """Start of an episode: keep `rng` (this robot's generator) as ``self.rng``."""

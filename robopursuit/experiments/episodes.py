@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from robopursuit.controllers import Controller, ControllerContext
+from robopursuit.contract import Controller, ControllerContext
 from robopursuit.experiments.configs import EVAL_SEED_OFFSET, _indices
 from robopursuit.learning import BehaviorController, LearnerTeam, LearningController
-from robopursuit.navigation import NavigationGrid
+from robopursuit.navigation import NavigationGrid, navigation_grid
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci
 from robopursuit.world import Role, World
@@ -27,11 +27,8 @@ def _controllers(world: World, nav: NavigationGrid, specs: Mapping[Role, str],
     for role, spec in specs.items():
         if spec == "learning":
             team = teams[role]
-            ctrls = team.controllers(nav, learning=learning)
-            if role in truth_fed:
-                for c in ctrls.values():
-                    c.uses_truth = True  # this learner's observations carry the true state
-            out.update(ctrls)
+            # Truth-fed learners observe the true state (a constructor choice).
+            out.update(team.controllers(nav, learning=learning, uses_truth=role in truth_fed))
         elif spec.startswith("behavior:"):
             choice = spec.split(":", 1)[1]
             for i in _indices(world, role):
@@ -52,7 +49,7 @@ def _world_for(world: World, specs: Mapping[Role, str]) -> World:
 def _simulation(world: World, specs: Mapping[Role, str], teams: Mapping[Role, LearnerTeam],
                 learning: bool, truth_fed: Sequence[Role] = ()) -> Simulation:
     w = _world_for(world, specs)
-    nav = NavigationGrid(w.arena)
+    nav = navigation_grid(w.arena)  # the simulation's own: one per arena content
     return Simulation(w, seed=w.seed, controllers=_controllers(w, nav, specs, teams, learning,
                                                                truth_fed))
 
