@@ -8,7 +8,8 @@ A controller turns what its robot knows (an `Observation`) into a `Command` once
 control step. Write one by subclassing `Controller` and defining `decide`::
 
     import numpy as np
-    from robopursuit import Controller, Observation, Simulation
+    from robopursuit import Simulation
+    from robopursuit.contract import Controller, Observation
 
     class TowardsEvader(Controller):  # heads for where it believes the evader is
 
@@ -113,14 +114,20 @@ class BeliefRow:
     def from_beliefs(cls, beliefs: Beliefs, observer: int) -> BeliefRow:
         """Row `observer` of a batch (copied)."""
         i = observer
-        return cls(i, beliefs.mean_m[i].copy(), beliefs.velocity_mps[i].copy(),
-                   beliefs.cov_m2[i].copy(), beliefs.point_m[i].copy(),
-                   None if beliefs.cell_mass is None else beliefs.cell_mass[i].copy(),
-                   beliefs.cell_m,
-                   None if beliefs.particles_m is None else beliefs.particles_m[i].copy(),
-                   None if beliefs.particle_weights is None
-                   else beliefs.particle_weights[i].copy(),
-                   None if beliefs.age_s is None else beliefs.age_s[i].copy())
+        mass, parts, weights = beliefs.cell_mass, beliefs.particles_m, beliefs.particle_weights
+        age = beliefs.age_s
+        row = object.__new__(cls)
+        # Filled in place of the frozen dataclass's __init__ (one call per robot and
+        # step, in the control loop): several times cheaper, the same frozen object.
+        row.__dict__.update(
+            observer=i, mean_m=beliefs.mean_m[i].copy(),
+            velocity_mps=beliefs.velocity_mps[i].copy(), cov_m2=beliefs.cov_m2[i].copy(),
+            point_m=beliefs.point_m[i].copy(),
+            cell_mass=None if mass is None else mass[i].copy(), cell_m=beliefs.cell_m,
+            particles_m=None if parts is None else parts[i].copy(),
+            particle_weights=None if weights is None else weights[i].copy(),
+            age_s=None if age is None else age[i].copy())
+        return row
 
     @property
     def n(self) -> int:
@@ -205,6 +212,21 @@ class Observation:
     def believed_position(self, target: int) -> np.ndarray:
         """(2,) where this robot believes `target` is."""
         return self.beliefs.point_m[target]
+
+    @classmethod
+    def of_row(cls, index: int, role: Role, position_m: np.ndarray,
+               velocity_mps: np.ndarray, beliefs: BeliefRow, pellets_left: np.ndarray,
+               power_left: np.ndarray, scared_s: np.ndarray, max_speed_mps: float,
+               time_s: float, terminated: bool | None = None) -> Observation:
+        """The observation, from a `BeliefRow` (the simulation's fast path: one per robot
+        and step, filled without the frozen dataclass's per-field __init__)."""
+        obs = object.__new__(cls)
+        obs.__dict__.update(index=index, role=role, position_m=position_m,
+                            velocity_mps=velocity_mps, beliefs=beliefs,
+                            pellets_left=pellets_left, power_left=power_left,
+                            scared_s=scared_s, max_speed_mps=max_speed_mps, time_s=time_s,
+                            terminated=terminated)
+        return obs
 
 
 @dataclass(frozen=True)

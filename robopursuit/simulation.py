@@ -320,10 +320,10 @@ class Simulation:
             return obs
         batch = self._truth() if self.fed_truth[index] else rec.beliefs
         beliefs = BeliefRow.from_beliefs(batch, index)  # its own row only
-        obs = Observation(index, self.roles[index], self.own.position_m[index],
-                          self.own.velocity_mps[index], beliefs, rec.pellets_left,
-                          rec.power_left, rec.scared_s, self._speeds[index], rec.time_s,
-                          rec.game is not None and rec.game.terminated)
+        obs = Observation.of_row(index, self.roles[index], self.own.position_m[index],
+                                 self.own.velocity_mps[index], beliefs, rec.pellets_left,
+                                 rec.power_left, rec.scared_s, self._speeds[index],
+                                 rec.time_s, rec.game is not None and rec.game.terminated)
         self._observations[index] = obs
         return obs
 

@@ -26,3 +26,11 @@ def test_the_recording_readback_example_runs(tmp_path: Path) -> None:
     assert "error_m" in out.stdout and "sigma_x_m" in out.stdout
     assert (tmp_path / "evader.rrd").stat().st_size > 0
     assert (tmp_path / "evader_error.png").stat().st_size > 0
+
+
+def test_the_controller_example_runs(tmp_path: Path) -> None:
+    code = readme_block("controller")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() in {"captured", "cleared", "timeout"}
