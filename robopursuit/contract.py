@@ -81,8 +81,11 @@ class BeliefRow:
     """What one robot believes of every robot: row `observer` of a `Beliefs` batch.
 
     The same questions as `Beliefs`, without the observer axis: every array has the
-    targets on axis 0 (entry `observer` is the robot's own state). The arrays are the
-    robot's own: copies, so nothing in a row leads to another robot's beliefs.
+    targets on axis 0 (entry `observer` is the robot's own state). Nothing in a row (or
+    in the `Observation` that carries it) is another robot's belief. The arrays are
+    read-only by contract: they are NumPy views of the step's estimate, not copies
+    (copying them for every robot at every step made the whole loop about 7 % slower;
+    Python cannot hide memory from code that goes looking through a view's ``.base``).
 
     Attributes:
         observer: whose beliefs these are (the robot's index).
@@ -112,7 +115,7 @@ class BeliefRow:
 
     @classmethod
     def from_beliefs(cls, beliefs: Beliefs, observer: int) -> BeliefRow:
-        """Row `observer` of a batch (copied)."""
+        """Row `observer` of a batch (views of its arrays, see the class docstring)."""
         i = observer
         mass, parts, weights = beliefs.cell_mass, beliefs.particles_m, beliefs.particle_weights
         age = beliefs.age_s
@@ -120,13 +123,12 @@ class BeliefRow:
         # Filled in place of the frozen dataclass's __init__ (one call per robot and
         # step, in the control loop): several times cheaper, the same frozen object.
         row.__dict__.update(
-            observer=i, mean_m=beliefs.mean_m[i].copy(),
-            velocity_mps=beliefs.velocity_mps[i].copy(), cov_m2=beliefs.cov_m2[i].copy(),
-            point_m=beliefs.point_m[i].copy(),
-            cell_mass=None if mass is None else mass[i].copy(), cell_m=beliefs.cell_m,
-            particles_m=None if parts is None else parts[i].copy(),
-            particle_weights=None if weights is None else weights[i].copy(),
-            age_s=None if age is None else age[i].copy())
+            observer=i, mean_m=beliefs.mean_m[i], velocity_mps=beliefs.velocity_mps[i],
+            cov_m2=beliefs.cov_m2[i], point_m=beliefs.point_m[i],
+            cell_mass=None if mass is None else mass[i], cell_m=beliefs.cell_m,
+            particles_m=None if parts is None else parts[i],
+            particle_weights=None if weights is None else weights[i],
+            age_s=None if age is None else age[i])
         return row
 
     @property

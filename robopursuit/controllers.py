@@ -1,5 +1,9 @@
 """Controllers: an `Observation` (a robot's own state and beliefs) → a command.
 
+The contract every controller follows (`Controller`, `Observation`, `Decision`,
+`ControllerContext`) lives in `robopursuit.contract`; its names are importable from
+here too. This module holds the baselines and their registry.
+
 The baselines are the Berkeley Pac-Man simulator's agents in continuous space:
 
 * ``random``: a uniformly random legal move.

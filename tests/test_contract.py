@@ -130,14 +130,19 @@ def test_an_observation_holds_its_robots_row_only(small: World, estimator: str) 
         np.testing.assert_array_equal(row.cov_m2, batch.cov_m2[i])
         np.testing.assert_array_equal(row.point_m, batch.point_m[i])
         np.testing.assert_array_equal(row.age_s, batch.age_s[i])
-        # Nothing in the observation reaches the batch (no views of it): other robots'
-        # beliefs are out of reach.
+        # Nothing in the observation is another robot's belief: no batch, and every
+        # belief array is this robot's row (targets first, no observer axis).
         for value in (*vars(obs).values(), *vars(row).values()):
-            if isinstance(value, np.ndarray):
-                for whole in (batch.mean_m, batch.velocity_mps, batch.cov_m2, batch.age_s,
-                              batch.cell_mass, batch.particles_m, batch.particle_weights):
-                    assert whole is None or not np.shares_memory(value, whole)
             assert not isinstance(value, Beliefs)
+        for name, whole in [("mean_m", batch.mean_m), ("velocity_mps", batch.velocity_mps),
+                            ("cov_m2", batch.cov_m2), ("age_s", batch.age_s),
+                            ("cell_mass", batch.cell_mass), ("particles_m", batch.particles_m),
+                            ("particle_weights", batch.particle_weights)]:
+            mine = getattr(row, name)
+            assert (mine is None) == (whole is None)
+            if whole is not None:
+                assert mine.shape == whole.shape[1:]
+                np.testing.assert_array_equal(mine, whole[i])
         # The row answers the batch's questions for its observer, to the bit.
         point = obs.position_m
         np.testing.assert_array_equal(row.prob_within(point, 2.0),
