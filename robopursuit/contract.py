@@ -56,10 +56,9 @@ controller is built with, one per arena.
 from __future__ import annotations
 
 import abc
-import functools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -76,16 +75,18 @@ Command = int | np.ndarray
 T = TypeVar("T")
 
 
-@dataclass(frozen=True, eq=False)
-class BeliefRow:
+class BeliefRow(NamedTuple):
     """What one robot believes of every robot: row `observer` of a `Beliefs` batch.
 
     The same questions as `Beliefs`, without the observer axis: every array has the
     targets on axis 0 (entry `observer` is the robot's own state). Nothing in a row (or
-    in the `Observation` that carries it) is another robot's belief. The arrays are
-    read-only by contract: they are NumPy views of the step's estimate, not copies
-    (copying them for every robot at every step made the whole loop about 7 % slower;
-    Python cannot hide memory from code that goes looking through a view's ``.base``).
+    in the `Observation` that carries it) is another robot's belief.
+
+    Immutable and cheap to build (a named tuple: the loop makes one per robot and
+    step). The arrays are read-only by contract: they are NumPy views of the
+    step's estimate, not copies (copying them for every robot at every step made the
+    whole loop about 7 % slower; Python cannot hide memory from code that goes looking
+    through a view's ``.base``).
 
     Attributes:
         observer: whose beliefs these are (the robot's index).
@@ -119,27 +120,23 @@ class BeliefRow:
         i = observer
         mass, parts, weights = beliefs.cell_mass, beliefs.particles_m, beliefs.particle_weights
         age = beliefs.age_s
-        row = object.__new__(cls)
-        # Filled in place of the frozen dataclass's __init__ (one call per robot and
-        # step, in the control loop): several times cheaper, the same frozen object.
-        row.__dict__.update(
-            observer=i, mean_m=beliefs.mean_m[i], velocity_mps=beliefs.velocity_mps[i],
-            cov_m2=beliefs.cov_m2[i], point_m=beliefs.point_m[i],
-            cell_mass=None if mass is None else mass[i], cell_m=beliefs.cell_m,
-            particles_m=None if parts is None else parts[i],
-            particle_weights=None if weights is None else weights[i],
-            age_s=None if age is None else age[i])
-        return row
+        # tuple.__new__ directly: the loop builds one row per robot and step, and the
+        # named tuple's own __new__ (a Python function) would double the cost.
+        return tuple.__new__(cls, (
+            i, beliefs.mean_m[i], beliefs.velocity_mps[i], beliefs.cov_m2[i],
+            beliefs.point_m[i], None if mass is None else mass[i], beliefs.cell_m,
+            None if parts is None else parts[i], None if weights is None else weights[i],
+            None if age is None else age[i]))
 
     @property
     def n(self) -> int:
         """Number of robots (targets)."""
         return self.mean_m.shape[0]
 
-    @functools.cached_property
+    @property
     def batch(self) -> Beliefs:
         """This row as a one-observer `Beliefs` batch (observer 0), for code written
-        against the batched API; it holds nothing but this row."""
+        against the batched API; it holds nothing but this row (built on each use)."""
         def lift(a: np.ndarray | None) -> np.ndarray | None:
             return None if a is None else a[None]
 

@@ -132,7 +132,7 @@ def test_an_observation_holds_its_robots_row_only(small: World, estimator: str) 
         np.testing.assert_array_equal(row.age_s, batch.age_s[i])
         # Nothing in the observation is another robot's belief: no batch, and every
         # belief array is this robot's row (targets first, no observer axis).
-        for value in (*vars(obs).values(), *vars(row).values()):
+        for value in (*vars(obs).values(), *row):
             assert not isinstance(value, Beliefs)
         for name, whole in [("mean_m", batch.mean_m), ("velocity_mps", batch.velocity_mps),
                             ("cov_m2", batch.cov_m2), ("age_s", batch.age_s),

@@ -96,7 +96,7 @@ def test_recorded_training_learns_the_same_and_logs_q_values(tmp_path: Path) -> 
         assert f"/metrics/td_error/{robot.name}" in store.paths
         assert f"/world/robots/{robot.name}/behavior" in store.paths
     for i, robot in enumerate(world.robots):
-        # The decisions made: a learner holds one (the same mapping) for several steps.
+        # The decisions made: a learner holds one (the same Decision) for several steps.
         made, last = [], None
         for step, d in recorder.seen:
             if d[i] and d[i] is not last:
@@ -108,10 +108,10 @@ def test_recorded_training_learns_the_same_and_logs_q_values(tmp_path: Path) -> 
             entity = f"/metrics/q/{robot.name}/{b}"
             got = dict(zip(store.column(entity, "step"),
                            [v[0] for v in store.column(entity, "Scalars:scalars")], strict=True))
-            assert got == pytest.approx({step: d["q"][b] for step, d in made})
+            assert got == pytest.approx({step: d.q[b] for step, d in made})
         steps_of[robot.name] = store.column(entity, "step")
         td = [v[0] for v in store.column(f"/metrics/td_error/{robot.name}", "Scalars:scalars")]
-        want = [d["td_error"] for _, d in made if d.get("td_error") is not None]
+        want = [d.td_error for _, d in made if d.td_error is not None]
         assert len(td) == len(want) > 0 and td == pytest.approx(want)
         eps = store.column(f"/metrics/epsilon/{robot.name}", "Scalars:scalars")
         ep_of_row = dict(zip(store.column("/metrics/score", "step"), episodes, strict=True))
