@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING
 
 from robopursuit import __version__
 from robopursuit.jobs import JobError, deferred_interrupts
-from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci, strict_json
 from robopursuit.world import (
     ESTIMATORS,
@@ -36,8 +35,9 @@ from robopursuit.world import (
     load_world,
 )
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the commands import what they use (`robopursuit worlds` stays quick)
     from robopursuit.recording import Recorder
+    from robopursuit.simulation import EpisodeResult, Simulation
 
 DEFAULT_WORLD = "classic"
 
@@ -109,6 +109,8 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, object]:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from robopursuit.simulation import Simulation
+
     world = _world_with_options(args)
     base = world.seed if args.seed is None else args.seed
     sim = Simulation(world, seed=base)
@@ -229,7 +231,7 @@ def _add_view(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from robopursuit import recording  # rerun is imported only when viewing
+    from robopursuit import viewer as recording  # the viewer as a process: rerun not imported
 
     try:
         path = recording.check_recording(args.file)
@@ -617,7 +619,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-# -- calibrate / estimate (logic in robopursuit.estimation.calibration / .evaluation) -----
+# -- calibrate / estimate (logic in robopursuit.calibration / robopursuit.estimator_quality)
 
 
 def _add_calibrate(sub: argparse._SubParsersAction) -> None:
@@ -634,7 +636,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from robopursuit.estimation.calibration import calibrate_report
+    from robopursuit.calibration import calibrate_report
 
     print(calibrate_report(_world_with_options(args), args.episodes, args.seed, args.json))
     return 0
@@ -656,7 +658,7 @@ def _add_estimate(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_estimate(args: argparse.Namespace) -> int:
-    from robopursuit.estimation.evaluation import estimate_report
+    from robopursuit.estimator_quality import estimate_report
 
     chosen = args.estimator or ["all"]
     names = list(SCORED_ESTIMATORS) if "all" in chosen else list(dict.fromkeys(chosen))

@@ -28,7 +28,8 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from numba import njit
+
+from robopursuit.compiling import njit
 
 # The contract's names, re-exported: code written against this module keeps working.
 from robopursuit.contract import Command as Command

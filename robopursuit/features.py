@@ -77,12 +77,12 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from robopursuit.compiling import njit
 from robopursuit.contract import BeliefRow, Observation
 from robopursuit.estimation.belief import STANDARD_SAMPLES
-from robopursuit.geometry import segments_cross
 from robopursuit.navigation import Move, NavigationGrid
+from robopursuit.sight import segments_cross
 from robopursuit.world import Role, World
 
 PURSUER_FEATURES = (

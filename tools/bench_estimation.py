@@ -8,6 +8,12 @@ filterpy's time over the batched one's. Also prints the full `ukf` estimator ste
 update, beliefs) for a 5-robot world (20 pairs), which is what the control loop pays.
 
     python tools/bench_estimation.py [--repeats 5]
+    python tools/bench_estimation.py --replay classic [--estimator particle] [--episodes 3]
+
+`--replay WORLD` instead times each estimator's step on recorded baseline episodes of a
+world (what `robopursuit estimate` replays): µs of CPU time per control step of `predict`,
+of `update` and of `beliefs()` with its `point_m`, the best of `--repeats` passes. CPU time
+(of this process) moves less with other processes' load than wall time does.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ import time
 
 import numpy as np
 
-from robopursuit.estimation.ukf import HAVE_NUMBA, BatchedUKF, FilterpyUKFBank, UKFParams
+from robopursuit.estimation.ukf import BatchedUKF, FilterpyUKFBank, UKFParams
 from robopursuit.geometry import wrap_angle
 
 DT_S = 0.1
@@ -70,13 +76,13 @@ def time_bank(bank: BatchedUKF | FilterpyUKFBank, sc: dict[str, np.ndarray],
 def estimator_step_us(repeats: int) -> dict[str, float]:
     """µs per full `ukf` estimator step on the 5-robot classic world (20 pairs)."""
     from robopursuit.estimation import make_estimator
-    from robopursuit.estimation.evaluation import record_episodes
+    from robopursuit.estimator_quality import record_episodes
     from robopursuit.world import load_world
 
     world = load_world("classic").with_overrides(game={"time_limit_s": 20.0})
     trace = record_episodes(world, 1)[0]
     out = {}
-    backends = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+    backends = ["numpy", "numba"]
     for backend in backends:
         w = world.with_overrides(estimation={"ukf_backend": backend})
         est = make_estimator("ukf", w, np.random.default_rng(0))
@@ -97,7 +103,7 @@ def estimator_step_us(repeats: int) -> dict[str, float]:
 def ukf_rows(repeats: int, sizes: tuple[int, ...] = (20, 200, 2000)
              ) -> list[tuple[int, float, dict[str, float]]]:
     """(tracks, filterpy µs/track, {batched backend: µs/track}) for each size."""
-    batched = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+    batched = ["numpy", "numba"]
     rows = []
     for n in sizes:
         steps_fp = max(3, 2000 // n)
@@ -113,13 +119,64 @@ def ukf_rows(repeats: int, sizes: tuple[int, ...] = (20, 200, 2000)
     return rows
 
 
+def replay_step_us(world_name: str, estimators: list[str], episodes: int, repeats: int
+                   ) -> dict[str, tuple[float, float, float]]:
+    """Per estimator, µs of CPU time per control step (predict, update, beliefs + point_m)
+    over `episodes` recorded baseline episodes of a world, best of `repeats` passes."""
+    from robopursuit import load_world
+    from robopursuit.estimation import make_estimator
+    from robopursuit.estimator_quality import record_episodes
+
+    world = load_world(world_name)
+    traces = record_episodes(world, episodes)
+    out = {}
+    for name in estimators:
+        best = (np.inf, np.inf, np.inf)
+        for _ in range(repeats + 1):  # the first pass also compiles or loads the kernels
+            spent = np.zeros(3)
+            steps = 0
+            for tr in traces:
+                est = make_estimator(name, world, np.random.default_rng(tr.seed))
+                est.reset(tr.own[0])
+                est.update(tr.own[0], tr.measurements[0])
+                for k in range(1, len(tr.own)):
+                    a = time.process_time()
+                    est.predict(tr.own[k], tr.dt_s)
+                    b = time.process_time()
+                    est.update(tr.own[k], tr.measurements[k])
+                    c = time.process_time()
+                    est.beliefs().point_m  # noqa: B018 - what behaviors read, timed
+                    spent += (b - a, c - b, time.process_time() - c)
+                    steps += 1
+            us = tuple(1e6 * spent / steps)
+            if sum(us) < sum(best):
+                best = us
+        out[name] = best
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="best of this many runs")
+    parser.add_argument("--replay", metavar="WORLD", default=None,
+                        help="time each estimator's step on recorded episodes of WORLD")
+    parser.add_argument("--estimator", action="append", default=None,
+                        help="with --replay: estimator to time (repeatable; default ukf "
+                             "and particle)")
+    parser.add_argument("--episodes", type=int, default=3, help="with --replay: episodes")
     args = parser.parse_args()
-    batched = ["numpy", *(["numba"] if HAVE_NUMBA else [])]
+    if args.replay:
+        names = args.estimator or ["ukf", "particle"]
+        print(f"estimator step on recorded {args.replay} episodes ({args.episodes}), µs of "
+              f"CPU time per control step, best of {args.repeats}\n\n| estimator | predict "
+              "| update | beliefs + point_m | total |\n|---|---|---|---|---|")
+        for name, (p, u, b) in replay_step_us(args.replay, names, args.episodes,
+                                              args.repeats).items():
+            print(f"| {name} | {p:.1f} | {u:.1f} | {b:.1f} | {p + u + b:.1f} |")
+        return
+    batched = ["numpy", "numba"]
     print(f"UKF, 4-D state, range/bearing, µs per track per step (predict + update); "
-          f"best of {args.repeats}; numba {'on' if HAVE_NUMBA else 'not installed'}")
+          f"best of {args.repeats}")
     header = f"{'tracks':>7} {'filterpy':>10}" + "".join(
         f" {b:>9} {'ratio':>7}" for b in batched)
     print(header)
