@@ -24,13 +24,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "robopursuit"
 
 #: Import cycles that exist today, each as the set of modules of one strongly connected
-#: component. Stages 4–6 import in a circle (controllers -> learning -> behaviors ->
-#: controllers, with features); removing it is other work of issue 13. Emptied once it is
-#: gone: a cycle found must lie inside one of these.
-KNOWN_CYCLES: list[frozenset[str]] = [
-    frozenset({"robopursuit.behaviors", "robopursuit.controllers", "robopursuit.features",
-               "robopursuit.learning"}),
-]
+#: component; a cycle found must lie inside one of these. None since stages 4–6 import
+#: the controller contract from `robopursuit.contract` instead of `controllers`.
+KNOWN_CYCLES: list[frozenset[str]] = []
 
 #: What ``import robopursuit`` and ``import robopursuit.world`` must not load.
 HEAVY = ("gymnasium", "pettingzoo", "pymunk", "numba", "scipy", "rerun")

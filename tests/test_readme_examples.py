@@ -34,3 +34,11 @@ def test_the_registry_example_runs(tmp_path: Path) -> None:
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("EpisodeResult(seed=0")
+
+
+def test_the_controller_example_runs(tmp_path: Path) -> None:
+    code = readme_block("controller")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() in {"captured", "cleared", "timeout"}
