@@ -3,18 +3,18 @@
     robopursuit run examples/ambush.py --episodes 3 --record ambush.rrd
 
 Every second each pursuer asks its beliefs how likely the evader is near each junction of
-the maze (`Beliefs.prob_in_cells`: the probability mass in the cells within
+the maze (`BeliefRow.prob_in_cells`: the probability mass in the cells within
 `CATCHMENT_M` of path of the junction) and goes to wait at the most likely one that no
 teammate has taken: the best junction to the first pursuer, the next best to the second,
-... When it believes the evader is close (`Beliefs.prob_within`), it leaves its post and
-chases the point its belief steers by (`obs.believed_position`: `Beliefs.point_m`). With
+... When it believes the evader is close (`BeliefRow.prob_within`), it leaves its post and
+chases the point its belief steers by (`obs.believed_position`: `BeliefRow.point_m`). With
 the `particle` or `grid` estimator (``--estimator particle``) the mass flows along the
 corridors while the evader is out of sight.
 """
 
 import numpy as np
 
-from robopursuit.controllers import ControllerContext, Observation
+from robopursuit.contract import ControllerContext, Observation
 from robopursuit.navigation import Move
 
 #: Path radius (m) of the cells a junction watches.
@@ -49,14 +49,14 @@ class Ambusher:
     def decide(self, obs: Observation) -> int:
         beliefs, me = obs.beliefs, obs.index
         here = self.nav.cell_at(*obs.position_m)
-        close = beliefs.prob_within(me, obs.position_m, CHASE_RADIUS_M)[self.evader]
+        close = beliefs.prob_within(obs.position_m, CHASE_RADIUS_M)[self.evader]
         if close >= CHASE_PROB or obs.scared_s[me] > 0 or not len(self.junctions):
             goal = self.nav.cell_at(*obs.believed_position(self.evader))
             if obs.scared_s[me] > 0:  # scared: keep away instead
                 return self.step(here, goal, away=True)
             return self.step(here, goal)
         if obs.time_s - self.planned_s >= REPLAN_S:
-            mass = np.array([beliefs.prob_in_cells(me, m)[self.evader] for m in self.masks])
+            mass = np.array([beliefs.prob_in_cells(m)[self.evader] for m in self.masks])
             ranked = self.junctions[np.argsort(-mass, kind="stable")]
             self.post = int(ranked[min(self.rank, len(ranked) - 1)])
             self.planned_s = obs.time_s

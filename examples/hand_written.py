@@ -13,7 +13,7 @@ left on the board.
 
 import numpy as np
 
-from robopursuit.controllers import ControllerContext, Observation
+from robopursuit.contract import ControllerContext, Observation
 from robopursuit.navigation import Move
 
 #: A pursuer believed within this path distance (metres) is a danger.

@@ -14,7 +14,7 @@ import os
 
 from hand_written import Scaredy
 
-from robopursuit.controllers import ControllerContext
+from robopursuit.contract import ControllerContext
 from robopursuit.experiments import load_run
 from robopursuit.learning import LearningController
 

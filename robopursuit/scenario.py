@@ -30,8 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from robopursuit import registry
-from robopursuit.controllers import Controller, ControllerContext
-from robopursuit.navigation import NavigationGrid
+from robopursuit.contract import Controller, ControllerContext, Shared
+from robopursuit.navigation import navigation_grid
 from robopursuit.registry import SpecError
 from robopursuit.simulation import Simulation
 from robopursuit.usercode import controller_factory
@@ -64,8 +64,9 @@ class Scenario:
 
     def simulation(self, seed: int | None = None) -> Simulation:
         """A simulation of the world with the scenario's controllers."""
-        navigation = NavigationGrid(self.world.arena)
-        built = {i: f(ControllerContext(self.world, navigation, i))
+        navigation = navigation_grid(self.world.arena)
+        shared = Shared()  # one simulation's controllers share it (e.g. a learner team)
+        built = {i: f(ControllerContext(self.world, navigation, i, shared))
                  for i, f in self.factories.items()}
         return Simulation(self.world, seed=seed, controllers=built)
 

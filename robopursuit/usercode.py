@@ -6,7 +6,8 @@ A controller a world file, a command, an env's ``opponents=`` or a scenario scri
 
 * a **class** with ``decide(obs) -> command`` (and, if it needs them, ``reset(rng)`` at
   the start of an episode, ``feedback(reward, obs, done)`` after each step, and the
-  attributes ``uses_truth`` and ``learns`` of `controllers.Controller`); it is built
+  attributes ``uses_truth``, ``learns`` and ``last_decision`` of
+  `robopursuit.contract.Controller`, which it may subclass); it is built
   once per robot as ``Class(ctx)`` with the robot's `ControllerContext`;
 * a **factory** function ``ctx -> controller``: a function whose first parameter is
   annotated `ControllerContext` or named ``ctx`` or ``context``;
@@ -31,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from robopursuit.controllers import Command, Controller, ControllerContext, Observation
+from robopursuit.contract import Command, Controller, ControllerContext, Decision, Observation
 from robopursuit.registry import SpecError
 from robopursuit.simulation import CommandError, check_command
 from robopursuit.world import World
@@ -41,10 +42,11 @@ _CONTROLLER_NEEDS = ("decide",)
 _ESTIMATOR_NEEDS = ("reset", "predict", "update", "beliefs")
 
 
-class CheckedController:
+class CheckedController(Controller):
     """A user's controller as the loop runs it: its commands checked, the optional parts
-    of the `Controller` contract filled in (no ``reset``: nothing to reset; no
-    ``feedback``: it does not learn).
+    of the contract (`robopursuit.contract.Controller`) taken from it once, here, or
+    defaulted (no ``reset``: nothing to reset; no ``feedback``: it does not learn; no
+    ``last_decision``: it reports none).
 
     Args:
         inner: the user's controller (has ``decide``).
@@ -53,6 +55,7 @@ class CheckedController:
     """
 
     def __init__(self, inner: Any, label: str, ctx: ControllerContext) -> None:
+        super().__init__(ctx)
         self.inner, self.label = inner, label
         self.world: World = ctx.world
         self.index = ctx.index
@@ -60,13 +63,16 @@ class CheckedController:
         self._feedback = getattr(inner, "feedback", None)
         self.learns = self._feedback is not None and bool(getattr(inner, "learns", True))
         self._reset = getattr(inner, "reset", None)
+        self._reports = hasattr(inner, "last_decision")
 
-    @property
-    def last_decision(self) -> Any:
-        """What the user's controller reports about its last decision (for the recorder)."""
-        return getattr(self.inner, "last_decision", {})
+    @property  # type: ignore[override]
+    def last_decision(self) -> Decision | None:
+        """The user's controller's latest `Decision` (for recordings), or None."""
+        decision = self.inner.last_decision if self._reports else None
+        return decision if isinstance(decision, Decision) else None
 
     def reset(self, rng: np.random.Generator) -> None:
+        self.rng = rng
         if self._reset is not None:
             self._reset(rng)
 
@@ -78,34 +84,27 @@ class CheckedController:
             self._feedback(reward, obs, done)
 
 
-class FunctionController:
+class FunctionController(Controller):
     """A plain function ``Observation -> command`` as a controller (no state, no learning;
-    its commands checked).
+    its commands checked). Also what an env's ``opponents=`` makes of a callable.
 
     Args:
         policy: the function.
-        label: the spec or registered name it came from.
+        label: the spec or registered name it came from, or the function's name.
         ctx: the robot's context.
     """
 
-    uses_truth = False
     learns = False
 
     def __init__(self, policy: Callable[[Observation], Any], label: str,
                  ctx: ControllerContext) -> None:
+        super().__init__(ctx)
         self.policy, self.label = policy, label
         self.world: World = ctx.world
         self.index = ctx.index
-        self.last_decision: dict[str, object] = {}
-
-    def reset(self, rng: np.random.Generator) -> None:
-        del rng  # a plain function owns no episode randomness
 
     def decide(self, obs: Observation) -> Command:
         return checked_command(self.world, self.index, self.policy(obs), self.label)
-
-    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
-        del reward, obs, done
 
 
 def checked_command(world: World, index: int, command: object, label: str) -> Command:

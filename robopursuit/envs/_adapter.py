@@ -22,6 +22,7 @@ from robopursuit.contract import (
     Command,
     Controller,
     ControllerContext,
+    ControllerProtocol,
     Decision,
     Observation,
     Shared,
@@ -29,6 +30,7 @@ from robopursuit.contract import (
 from robopursuit.controllers import make_controller
 from robopursuit.navigation import Move, navigation_grid
 from robopursuit.simulation import Simulation, StepRecord
+from robopursuit.usercode import FunctionController
 from robopursuit.world import (
     World,
     WorldError,
@@ -222,26 +224,9 @@ class DrivenByCaller(Controller):
         del reward, obs, done  # the caller's learner gets the reward from the env
 
 
-class PolicyController(Controller):
-    """A `Policy` callable as a `Controller` (it sees beliefs, and does not learn here)."""
-
-    learns = False
-
-    def __init__(self, policy: Policy) -> None:
-        self.policy = policy
-
-    def reset(self, rng: np.random.Generator) -> None:
-        del rng  # a plain callable owns no episode randomness
-
-    def decide(self, obs: Observation) -> Command:
-        return self.policy(obs)
-
-    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
-        del reward, obs, done
-
-
 def _is_controller(x: object) -> bool:
-    return all(hasattr(x, a) for a in ("decide", "reset", "feedback", "uses_truth"))
+    """Whether an opponent is a controller object (rather than a name or a policy)."""
+    return isinstance(x, (Controller, ControllerProtocol))
 
 
 def build_simulation(world: World, driven: Iterable[int], opponents: Opponents = None
@@ -269,7 +254,9 @@ def build_simulation(world: World, driven: Iterable[int], opponents: Opponents =
         elif _is_controller(opponent):
             controllers[i] = opponent  # type: ignore[assignment]
         elif callable(opponent):
-            controllers[i] = PolicyController(opponent)
+            controllers[i] = FunctionController(  # its commands checked, as a spec's
+                opponent, getattr(opponent, "__name__", type(opponent).__name__),
+                ControllerContext(world, navigation, i, shared))
         else:
             raise ValueError(f"opponent for {robot.name} must be a baseline name, a "
                              f"Controller or a callable Observation -> command; got "
