@@ -24,7 +24,11 @@ __version__ = "0.1.0"
 #: The public names, by the module each comes from (imported when first used).
 _PUBLIC = {
     "CommandError": "robopursuit.simulation",
+    "Controller": "robopursuit.contract",
+    "ControllerContext": "robopursuit.contract",
+    "Decision": "robopursuit.contract",
     "EpisodeResult": "robopursuit.simulation",
+    "Observation": "robopursuit.contract",
     "Simulation": "robopursuit.simulation",
     "StepRecord": "robopursuit.simulation",
     "World": "robopursuit.world",
@@ -55,5 +59,6 @@ def __dir__() -> list[str]:
 if "gymnasium" in sys.modules:
     import robopursuit.envs  # noqa: F401
 
-__all__ = ["CommandError", "EpisodeResult", "Simulation", "StepRecord", "World", "WorldError",
-           "__version__", "load_world"]
+__all__ = ["CommandError", "Controller", "ControllerContext", "Decision", "EpisodeResult",
+           "Observation", "Simulation", "StepRecord", "World", "WorldError", "__version__",
+           "load_world"]

@@ -40,7 +40,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from robopursuit.estimator_quality import EpisodeTrace, record_episodes
-from robopursuit.navigation import MOVE_OFFSETS, NavigationGrid
+from robopursuit.navigation import MOVE_OFFSETS, NavigationGrid, navigation_grid
 from robopursuit.stats import strict_json
 from robopursuit.world import World
 
@@ -179,7 +179,7 @@ def cell_entry_choices(world: World, traces: Sequence[EpisodeTrace]
         the move into the next different cell, when that is a 4-neighbour again (and no
         respawn came between).
     """
-    nav = NavigationGrid(world.arena)
+    nav = navigation_grid(world.arena)
     offsets = {(int(dy), int(dx)): m for m, (dy, dx) in enumerate(MOVE_OFFSETS) if m}
     reverse = {1: 2, 2: 1, 3: 4, 4: 3}
     available, chosen = [], []

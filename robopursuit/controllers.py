@@ -40,7 +40,6 @@ from robopursuit.contract import ControllerProtocol as ControllerProtocol
 from robopursuit.contract import Decision as Decision
 from robopursuit.contract import Observation as Observation
 from robopursuit.navigation import Move
-from robopursuit.world import World
 
 _MOVING_LIST = [int(Move.NORTH), int(Move.SOUTH), int(Move.EAST), int(Move.WEST)]
 

@@ -456,6 +456,8 @@ def test_an_env_records_every_control_step_and_the_chosen_behavior(tmp_path: Pat
     the behavior the caller chose on the driven robot."""
     import gymnasium as gym
 
+    import robopursuit.envs  # noqa: F401  (registers the gymnasium ids)
+
     path = tmp_path / "env.rrd"
     env = gym.make("robopursuit/Pursuer-v0", world="small", hold_steps=3, record=str(path))
     env.action_space.seed(0)

@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_estimation
 
 from robopursuit import Simulation, load_world
-from robopursuit.navigation import NavigationGrid
+from robopursuit.navigation import navigation_grid
 from robopursuit.world import World
 
 MPE2_SNIPPET = r"""
@@ -73,7 +73,7 @@ print(json.dumps({"version": name, "steps_per_s": sorted(rates)[len(rates) // 2]
 
 def crowd(world: World, pursuers: int) -> World:
     """`world` with `pursuers` pursuers on free cells spread away from the evader."""
-    nav = NavigationGrid(world.arena)
+    nav = navigation_grid(world.arena)
     evader = np.asarray(world.robots[world.evader_index].start_m)
     far = nav.distance_m[nav.cell_of(evader)] >= 4 * world.arena.cell_m
     cells = nav.free_centres_m[far]

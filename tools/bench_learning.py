@@ -22,12 +22,12 @@ from bench_sim import episodes_rate
 from robopursuit import Simulation, load_world
 from robopursuit.features import FeatureMap
 from robopursuit.learning import LearnerTeam
-from robopursuit.navigation import NavigationGrid
+from robopursuit.navigation import navigation_grid
 
 
 def steps_per_second(world, estimator, roles, learning: bool, steps: int) -> float:
     """Whole episodes until at least `steps` control steps; steps/s."""
-    nav = NavigationGrid(world.arena)
+    nav = navigation_grid(world.arena)
     controllers = {}
     for role in roles:
         controllers.update(LearnerTeam(world, role).controllers(nav, learning=learning))
@@ -65,7 +65,7 @@ def main() -> None:
         print(f"  {label:<28s} {statistics.median(rates):8.0f} steps/s "
               f"(min {min(rates):.0f}, max {max(rates):.0f})")
 
-    nav = NavigationGrid(world.arena)
+    nav = navigation_grid(world.arena)
     team = LearnerTeam(world, "pursuer")
     ctrls = team.controllers(nav)
     sim = Simulation(world, seed=0, estimator=est, controllers=ctrls)

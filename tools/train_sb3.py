@@ -36,7 +36,7 @@ import robopursuit.envs  # registers the robopursuit/... gymnasium ids
 from robopursuit.controllers import ControllerContext
 from robopursuit.features import FEATURE_NAMES
 from robopursuit.learning import LearningController, LearningParams, LinearQ
-from robopursuit.navigation import NavigationGrid
+from robopursuit.navigation import navigation_grid
 from robopursuit.simulation import Simulation
 from robopursuit.stats import mean_ci
 from robopursuit.world import World, WorldError, load_world
@@ -113,7 +113,7 @@ def evaluate_sim(sim: Simulation, sim_seeds: list[int]) -> list[dict]:
 
 def train_linear_q(world: World, index: int, episodes: int, seed: int) -> LinearQ:
     """The project's LinearQ for robot `index`, trained in the project's own loop."""
-    nav = NavigationGrid(world.arena)
+    nav = navigation_grid(world.arena)
     learner = LinearQ(FEATURE_NAMES["pursuer"], tuple(world.params["behaviors"]["pursuer"]),
                       LearningParams.from_world(world))
     controller = LearningController(ControllerContext(world, nav, index), learner)
@@ -189,7 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     learner = train_linear_q(world, index, args.linearq_episodes, args.seed)
-    frozen = LearningController(ControllerContext(world, NavigationGrid(world.arena), index),
+    frozen = LearningController(ControllerContext(world, navigation_grid(world.arena), index),
                                 learner, learning=False)
     linear = evaluate_sim(Simulation(world, controllers={index: frozen}), sim_seeds)
     rows.insert(1, summarize(f"LinearQ ({args.linearq_episodes} episodes)", linear,
