@@ -538,6 +538,9 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
                        "evaluation.json and evaluation.csv in the run directory.")
     p.add_argument("run", help="a run directory written by `robopursuit train`")
     p.add_argument("--episodes", type=_positive_int, default=50, help="episodes (default 50)")
+    _add_controller_options(p, "the pursuers a run's learned evader plays (default: the "
+                            "run's)", "the evader a run's learned pursuers play (default: "
+                            "the run's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_recording_arguments(p)
     _add_record_every(p, "evaluation")
@@ -554,7 +557,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     )
 
     _check_record_every(args)
+    check_code_options(args)
+    opponents = {role: spec for role, spec in (("pursuer", args.pursuers),
+                                               ("evader", args.evader)) if spec is not None}
     loaded = _experiment_call(lambda: load_run(args.run))  # bad runs: refused before recording
+    for role in opponents:
+        if role in loaded.teams:  # type: ignore[attr-defined]
+            flag = "--pursuers" if role == "pursuer" else "--evader"
+            raise UsageError(f"{flag}: the run's {role}s learned; {flag} names the opponent "
+                             "of the side that learned")
     done = [n for n in ("evaluation.json", "evaluation.csv")
             if os.path.exists(os.path.join(args.run, n))]
     if done and not args.force:
@@ -567,7 +578,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             _say_recorded(args, "evaluation", every, args.episodes)
         summary = _experiment_call(lambda: evaluate_run(
             args.run, args.episodes, progress=not args.no_progress, recorder=recorder,
-            record_every=every))
+            record_every=every, opponents=opponents))
     print(json.dumps(strict_json(summary), allow_nan=False))
     return 0
 

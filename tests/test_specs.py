@@ -165,7 +165,28 @@ def test_train_and_evaluate_play_against_a_users_evader(tactics: str,
                  "--no-progress"]) == 0
     assert json.loads(Path("run/config.json").read_text())["evader"] == spec
     assert main(["evaluate", "run", "--episodes", "1", "--no-progress"]) == 0
-    assert json.loads(capsys.readouterr().out.splitlines()[-1])["episodes"] == 1
+    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert summary["episodes"] == 1 and summary["evader"] == spec
+
+
+def test_evaluate_plays_a_runs_learners_against_another_opponent(
+        tactics: str, capsys: pytest.CaptureFixture) -> None:
+    assert main(["train", "small", "--episodes", "2", "--out", "run", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", "run", "--episodes", "1", "--evader", f"{tactics}:Stay",
+                 "--no-progress"]) == 0
+    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert summary["evader"] == f"{tactics}:Stay"
+    assert json.loads(Path("run/evaluation.json").read_text())["evader"] == f"{tactics}:Stay"
+    # The side that learned is not replaced; a spec that does not import is refused.
+    for option, spec, message in (
+            ("--pursuers", "random", "--pursuers: the run's pursuers learned"),
+            ("--evader", "nowhere_module:f", "--evader: evader controller "
+                                             "'nowhere_module:f': no module named")):
+        assert main(["evaluate", "run", "--episodes", "1", "--force", option, spec,
+                     "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err, err
 
 
 def test_env_opponents_take_specs(tactics: str) -> None:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from robopursuit.experiments.configs import ExperimentError
 from robopursuit.experiments.episodes import (
     _eval_episode,
     _eval_seed,
@@ -23,8 +25,8 @@ if TYPE_CHECKING:  # rerun is imported only by a caller that records
 
 
 def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
-                 recorder: Recorder | None = None, record_every: int | None = None
-                 ) -> dict[str, Any]:
+                 recorder: Recorder | None = None, record_every: int | None = None,
+                 opponents: Mapping[Role, str] | None = None) -> dict[str, Any]:
     """Evaluate a training run's weights with ε = 0 on held-out seeds.
 
     Writes ``evaluation.json`` (summary) and ``evaluation.csv`` (episodes) in the run
@@ -36,15 +38,25 @@ def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
         progress: show a tqdm bar on stderr.
         recorder, record_every: record the episodes `is_recorded` picks, as in
             `train_run` (None: nothing recording-related runs; the results are the same).
+        opponents: per role that did not learn, a controller (name or ``module:attr``
+            spec) to play the run's learners against instead of the one it trained with;
+            the summary names what each side played.
 
     Raises:
-        ExperimentError: not a run directory, or weights that do not fit its world.
+        ExperimentError: not a run directory, weights that do not fit its world, or an
+            opponent for a role that learned.
     """
     from tqdm import tqdm
 
     loaded = load_run(run_dir)
     run, config, world, teams = loaded.path, loaded.config, loaded.world, loaded.teams
     specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
+    for role, spec in (opponents or {}).items():
+        if role in teams:
+            flag = "--pursuers" if role == "pursuer" else "--evader"
+            raise ExperimentError(f"{run}: its {role}s learned, so {flag} has nothing to "
+                                  "replace; it names the opponent of the side that learned")
+        specs[role] = spec
     sim = _simulation(world, specs, teams, learning=False)
     every = record_every or default_record_every(episodes)
     rows = []
@@ -59,6 +71,7 @@ def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
             result = sim.run_episode(seed)
         rows.append(_eval_episode(result))
     summary = {"run": str(run), "episodes": episodes,
+               "pursuers": specs["pursuer"], "evader": specs["evader"],
                **summarize_episodes(rows),
                "trained_episodes": {r: t.episodes for r, t in teams.items()}}
     _write_csv(run / "evaluation.csv", rows)
