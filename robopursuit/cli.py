@@ -541,6 +541,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     _add_controller_options(p, "the pursuers a run's learned evader plays (default: the "
                             "run's)", "the evader a run's learned pursuers play (default: "
                             "the run's)")
+    _add_estimator_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_recording_arguments(p)
     _add_record_every(p, "evaluation")
@@ -578,7 +579,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             _say_recorded(args, "evaluation", every, args.episodes)
         summary = _experiment_call(lambda: evaluate_run(
             args.run, args.episodes, progress=not args.no_progress, recorder=recorder,
-            record_every=every, opponents=opponents))
+            record_every=every, opponents=opponents, estimator=args.estimator))
     print(json.dumps(strict_json(summary), allow_nan=False))
     return 0
 

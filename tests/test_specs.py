@@ -178,6 +178,10 @@ def test_evaluate_plays_a_runs_learners_against_another_opponent(
     summary = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert summary["evader"] == f"{tactics}:Stay"
     assert json.loads(Path("run/evaluation.json").read_text())["evader"] == f"{tactics}:Stay"
+    assert main(["evaluate", "run", "--episodes", "1", "--estimator", "particle", "--force",
+                 "--no-progress"]) == 0
+    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert summary["estimator"] == "particle" and summary["evader"] == "greedy"
     # The side that learned is not replaced; a spec that does not import is refused.
     for option, spec, message in (
             ("--pursuers", "random", "--pursuers: the run's pursuers learned"),

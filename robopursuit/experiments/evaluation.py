@@ -26,7 +26,8 @@ if TYPE_CHECKING:  # rerun is imported only by a caller that records
 
 def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
                  recorder: Recorder | None = None, record_every: int | None = None,
-                 opponents: Mapping[Role, str] | None = None) -> dict[str, Any]:
+                 opponents: Mapping[Role, str] | None = None, estimator: str | None = None
+                 ) -> dict[str, Any]:
     """Evaluate a training run's weights with ε = 0 on held-out seeds.
 
     Writes ``evaluation.json`` (summary) and ``evaluation.csv`` (episodes) in the run
@@ -41,6 +42,8 @@ def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
         opponents: per role that did not learn, a controller (name or ``module:attr``
             spec) to play the run's learners against instead of the one it trained with;
             the summary names what each side played.
+        estimator: the state estimator every robot uses instead of the run's (a name or
+            a ``module:attr`` spec; the summary names the one used).
 
     Raises:
         ExperimentError: not a run directory, weights that do not fit its world, or an
@@ -50,6 +53,8 @@ def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
 
     loaded = load_run(run_dir)
     run, config, world, teams = loaded.path, loaded.config, loaded.world, loaded.teams
+    if estimator is not None:
+        world = world.with_overrides(source="--estimator", estimation={"method": estimator})
     specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
     for role, spec in (opponents or {}).items():
         if role in teams:
@@ -72,6 +77,7 @@ def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
         rows.append(_eval_episode(result))
     summary = {"run": str(run), "episodes": episodes,
                "pursuers": specs["pursuer"], "evader": specs["evader"],
+               "estimator": world.params["estimation"]["method"],
                **summarize_episodes(rows),
                "trained_episodes": {r: t.episodes for r, t in teams.items()}}
     _write_csv(run / "evaluation.csv", rows)
