@@ -292,8 +292,6 @@ def calibrate_traces(world: World, traces: Sequence[EpisodeTrace]) -> Calibratio
                        sigma_rw, sigma_rw, m, turn, back, len(chosen), speed_tau, speed_sigma)
 
 
-
-
 def calibrate_report(world: World, episodes: int, seed: int | None = None,
                      as_json: bool = False) -> str:
     """What ``robopursuit calibrate`` prints: the fitted values and the TOML to paste.

@@ -52,5 +52,4 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
         raise
 
 
-
 __all__ = ["read_json_object", "write_json_atomic"]

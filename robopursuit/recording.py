@@ -116,7 +116,6 @@ _ELLIPSE_SEGMENTS = 24
 _SOLID_MAX_PX = 512
 
 
-
 def _strips(points_m: np.ndarray) -> pa.Array:
     """Equal-length line strips (S, K, 2) as the Arrow array ``LineStrips2D`` stores.
 

@@ -35,13 +35,11 @@ def segments_cross(
     return out
 
 
-
 @njit(cache=True)
 def _segments_cross_kernel(start_m: np.ndarray, end_m: np.ndarray, edges_m: np.ndarray,
                            out: np.ndarray) -> None:
     for k in range(start_m.shape[0]):
         out[k] = crosses_any(start_m[k, 0], start_m[k, 1], end_m[k, 0], end_m[k, 1], edges_m)
-
 
 
 @njit(cache=True)
@@ -62,7 +60,6 @@ def crosses_any(px: float, py: float, qx: float, qy: float, edges_m: np.ndarray)
     return False
 
 
-
 def segment_crosses_reference(
     start: tuple[float, float], end: tuple[float, float], edge: tuple[float, float, float, float]
 ) -> bool:
@@ -77,7 +74,6 @@ def segment_crosses_reference(
     t = ((ax - px) * sy - (ay - py) * sx) / denom
     u = ((ax - px) * ry - (ay - py) * rx) / denom
     return 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0
-
 
 
 __all__ = ["crosses_any", "segment_crosses_reference", "segments_cross"]

@@ -33,14 +33,11 @@ LEARNERS = {"pursuers": ("pursuer",), "evader": ("evader",), "both": ("pursuer",
 EXPERIMENTS = ("phase1", "phase2", "phase3", "ablation")
 
 
-
 #: Sensor noise multipliers of the ablation.
 ABLATION_NOISE = (1.0, 4.0)
 
 
-
 ABLATION_ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid", "particle")
-
 
 
 #: Episodes a recorded ``train``/``evaluate`` records by default, spread over the run: a
@@ -49,10 +46,8 @@ ABLATION_ESTIMATORS = ("truth", "raw", "polar", "ukf", "grid", "particle")
 RECORDED_EPISODES = 20
 
 
-
 class ExperimentError(ValueError):
     """A run directory or request that cannot be used (CLI exit status 2)."""
-
 
 
 def job_config(name: str, world: str, *, pursuers: str = "directional", evader: str = "greedy",
@@ -90,7 +85,6 @@ def job_config(name: str, world: str, *, pursuers: str = "directional", evader: 
             "out": out}
 
 
-
 def build_world(config: Mapping[str, Any], source: str | None = None) -> World:
     """The config's world with its overrides (and estimator) applied.
 
@@ -113,7 +107,6 @@ def build_world(config: Mapping[str, Any], source: str | None = None) -> World:
     return world.with_overrides(source=source, **overrides) if overrides else world
 
 
-
 def portable_config(config: Mapping[str, Any]) -> dict[str, Any]:
     """`config` with its world file's content in it (``world_text``, with the file's name
     as ``world_source`` and ``world_name``): a job that runs on another machine (a Ray
@@ -130,16 +123,13 @@ def portable_config(config: Mapping[str, Any]) -> dict[str, Any]:
     return {**config, "world_text": text, "world_source": str(path), "world_name": path.stem}
 
 
-
 def learning_roles(config: Mapping[str, Any]) -> tuple[Role, ...]:
     """Roles the config trains."""
     return tuple(r for r in ROLES if config[_spec_key(r)] == "learning")
 
 
-
 def _spec_key(role: Role) -> str:
     return "pursuers" if role == "pursuer" else "evader"
-
 
 
 def _indices(world: World, role: Role) -> tuple[int, ...]:

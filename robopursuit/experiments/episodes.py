@@ -37,13 +37,11 @@ def _controllers(world: World, nav: NavigationGrid, specs: Mapping[Role, str],
     return out
 
 
-
 def _world_for(world: World, specs: Mapping[Role, str]) -> World:
     """The world with plain registered controller names applied."""
     tables = {("pursuers" if r == "pursuer" else "evader"): {"controller": s}
               for r, s in specs.items() if s != "learning" and not s.startswith("behavior:")}
     return world.with_overrides(**tables) if tables else world
-
 
 
 def _simulation(world: World, specs: Mapping[Role, str], teams: Mapping[Role, LearnerTeam],
@@ -54,11 +52,9 @@ def _simulation(world: World, specs: Mapping[Role, str], teams: Mapping[Role, Le
                                                                truth_fed))
 
 
-
 def _hyper(teams: Mapping[Role, LearnerTeam]) -> dict[Role, tuple[float, float]]:
     """(ε, α) each team uses in the episode about to start."""
     return {r: (t.learners[0].epsilon, t.learners[0].alpha) for r, t in teams.items()}
-
 
 
 def episode_row(episode: int, result: EpisodeResult, sim: Simulation,
@@ -88,22 +84,18 @@ def episode_row(episode: int, result: EpisodeResult, sim: Simulation,
     return row
 
 
-
 def _eval_episode(result: EpisodeResult) -> dict[str, Any]:
     return {"seed": result.seed, "outcome": result.outcome, "score": result.score,
             "steps": result.steps, "time_s": round(result.time_s, 6),
             "pellets_eaten": result.pellets_eaten, "captured": int(result.captured)}
 
 
-
 def _train_seed(base: int, k: int) -> int:
     return base + k
 
 
-
 def _eval_seed(base: int, k: int) -> int:
     return base + EVAL_SEED_OFFSET + k
-
 
 
 def evaluate_pairing(world: World, specs: Mapping[Role, str],
@@ -118,7 +110,6 @@ def evaluate_pairing(world: World, specs: Mapping[Role, str],
             frozen[role] = copy
     sim = _simulation(world, specs, frozen, learning=False, truth_fed=truth_fed)
     return [_eval_episode(sim.run_episode(_eval_seed(base_seed, k))) for k in range(episodes)]
-
 
 
 def summarize_episodes(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:

@@ -73,7 +73,6 @@ def run_job(config: dict, seed: int) -> dict:
     return out
 
 
-
 def _probe(world: World, teams: Mapping[Role, LearnerTeam], episode: int, episodes: int,
            base: int) -> list[dict[str, Any]]:
     """Evaluate each learning role against its fixed phase-1/2 opponent."""
@@ -86,7 +85,6 @@ def _probe(world: World, teams: Mapping[Role, LearnerTeam], episode: int, episod
         rows.append({"episode": episode, "role": role, "score": float(np.mean(scores)),
                      "capture_rate": float(np.mean([e["captured"] for e in eps]))})
     return rows
-
 
 
 def write_job_files(path: Path, config: Mapping[str, Any], result: Mapping[str, Any]) -> None:
@@ -103,7 +101,6 @@ def write_job_files(path: Path, config: Mapping[str, Any], result: Mapping[str, 
         _write_csv(path / "evaluation.csv", rows)
 
 
-
 def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
@@ -114,12 +111,10 @@ def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
     os.replace(tmp, path)
 
 
-
 def job_file_config(config: Mapping[str, Any]) -> dict[str, Any]:
     """A job's config as its ``config.json`` shows it (without the world file's text)."""
     return {k: v for k, v in config.items()
             if k not in ("world_text", "world_source", "world_name", "out")}
-
 
 
 def slug(name: str) -> str:

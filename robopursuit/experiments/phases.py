@@ -133,7 +133,6 @@ def opponents_for(kind: str, pursuers: str | None = None, evader: str | None = N
     return given
 
 
-
 def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: str | Path,
                    workers: int = 2, eval_episodes: int = 20, first_seed: int = 0,
                    overrides: Mapping[str, Mapping[str, Any]] | None = None,
@@ -187,7 +186,6 @@ def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: st
             (out / "results.md").write_text(results_markdown(summary), encoding="utf-8")
             plot_learning_curves(summary, results, out)
     return summary
-
 
 
 #: Keys of experiment.json that a resumed experiment must share with the interrupted one.

@@ -26,7 +26,6 @@ def _curve(values: Sequence[Sequence[float]], block: int) -> tuple[np.ndarray, n
     return x, mean, np.nan_to_num(half)
 
 
-
 def plot_learning_curves(summary: Mapping[str, Any], results: Sequence[Mapping[str, Any]],
                          out: Path) -> list[Path]:
     """Learning curves (training-episode score, block means; mean and 95 % CI band over
@@ -104,7 +103,6 @@ def plot_learning_curves(summary: Mapping[str, Any], results: Sequence[Mapping[s
     if summary["kind"] == "ablation" and trained:
         written.append(_plot_ablation(summary, trained, out, plt))
     return written
-
 
 
 def _plot_ablation(summary: Mapping[str, Any], trained: Mapping[str, Sequence[Mapping]],

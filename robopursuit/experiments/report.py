@@ -67,14 +67,12 @@ def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, A
                                     for c in configs]})
 
 
-
 def _welch(a: Sequence[float], b: Sequence[float]) -> float | None:
     if len(a) < 2 or len(b) < 2:
         return None
     if np.std(a) == 0 and np.std(b) == 0:
         return 0.0 if np.mean(a) != np.mean(b) else 1.0
     return welch_test(a, b)
-
 
 
 def _ci_apart(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
@@ -85,12 +83,10 @@ def _ci_apart(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
             or b["score_mean"] + hb < a["score_mean"] - ha)
 
 
-
 def _truth_label(rows: Mapping[str, Any], noise: str) -> str:
     """The truth-fed learners' row for a noise level (true beliefs ignore the noise)."""
     label = f"truth ×{noise}"
     return label if label in rows else "truth ×1"
-
 
 
 def _ablation_markdown(summary: Mapping[str, Any]) -> list[str]:
@@ -124,7 +120,6 @@ def _ablation_markdown(summary: Mapping[str, Any]) -> list[str]:
               "score| at the same noise; positive = worse for the pursuers; p: Welch over "
               "episodes."]
     return lines
-
 
 
 def results_markdown(summary: Mapping[str, Any]) -> str:
@@ -165,11 +160,9 @@ def results_markdown(summary: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-
 def _fmt(x: float | None) -> str | None:
     """`x` to one decimal; None when there is no value (a CI of one sample)."""
     return None if x is None or not math.isfinite(x) else f"{x:.1f}"
-
 
 
 def _fmtp(p: float | None) -> str:

@@ -23,7 +23,6 @@ RUN_CONFIG_KEYS = ("world", "learners", "seed", "episodes", "estimator", "overri
                    "pursuers", "evader")
 
 
-
 def read_run_json(path: Path, what: str, keys: Sequence[str] = ()) -> dict[str, Any]:
     """A JSON object of a run directory, with `keys` present.
 
@@ -41,11 +40,9 @@ def read_run_json(path: Path, what: str, keys: Sequence[str] = ()) -> dict[str, 
     return data
 
 
-
 #: Files `train_run` and `evaluate_run` write in a run directory (``--force`` replaces them).
 RUN_FILES = ("config.json", "metrics.csv", "checkpoint.json", "weights_pursuer.json",
              "weights_evader.json", "evaluation.json", "evaluation.csv")
-
 
 
 def check_train_dir(config: Mapping[str, Any], out_dir: str | Path, resume: bool,
@@ -86,7 +83,6 @@ def check_train_dir(config: Mapping[str, Any], out_dir: str | Path, resume: bool
                               "--force to replace it, or choose another --out")
 
 
-
 def prepare_run_dir(out_dir: str | Path, clear: bool = False) -> bool:
     """Create a run directory (and its parents) and check it can be written, before work.
 
@@ -119,12 +115,10 @@ def prepare_run_dir(out_dir: str | Path, clear: bool = False) -> bool:
     return created
 
 
-
 def remove_if_empty(directory: str | Path) -> None:
     """Remove `directory` if it holds nothing (a failed command's untouched output)."""
     with contextlib.suppress(OSError):
         Path(directory).rmdir()  # fails, as meant, on a directory with files in it
-
 
 
 def saved_world(saved: Mapping[str, Any], path: Path) -> World:
@@ -146,7 +140,6 @@ def saved_world(saved: Mapping[str, Any], path: Path) -> World:
             else (" (this run predates run directories that keep their world, so its world "
                   "file must be loadable from here)")
         raise ExperimentError(f"{path}: cannot rebuild the run's world{older}: {exc}") from None
-
 
 
 def _check_progress(done: int, episodes: int, metrics_path: Path, checkpoint_path: Path
@@ -176,14 +169,12 @@ def _check_progress(done: int, episodes: int, metrics_path: Path, checkpoint_pat
                               "(--force starts it afresh)")
 
 
-
 def _metric_scores(metrics_path: Path) -> list[float]:
     """The scores in a metrics.csv, in episode order."""
     if not metrics_path.exists():
         return []
     with metrics_path.open(encoding="utf-8", newline="") as f:
         return [float(r["score"]) for r in csv.DictReader(f)]
-
 
 
 def _truncate_csv(path: Path, rows: int) -> None:
@@ -197,7 +188,6 @@ def _truncate_csv(path: Path, rows: int) -> None:
     os.replace(tmp, path)
 
 
-
 @dataclass(frozen=True)
 class TrainedRun:
     """A training run directory, loaded: its config, world and learner teams."""
@@ -206,7 +196,6 @@ class TrainedRun:
     config: dict[str, Any]
     world: World
     teams: dict[Role, LearnerTeam]
-
 
 
 def load_run(run_dir: str | Path) -> TrainedRun:
@@ -229,7 +218,6 @@ def load_run(run_dir: str | Path) -> TrainedRun:
         except WeightsError as exc:
             raise ExperimentError(str(exc)) from None
     return TrainedRun(run, config, world, teams)
-
 
 
 def run_name(world: str, experiment: str, seed: int) -> str:

@@ -46,7 +46,6 @@ def default_record_every(episodes: int) -> int:
     return max(1, math.ceil(episodes / RECORDED_EPISODES))
 
 
-
 def is_recorded(k: int, episodes: int, every: int) -> bool:
     """Whether episode `k` (of `episodes`) is recorded with ``--record-every every``.
 
@@ -57,14 +56,12 @@ def is_recorded(k: int, episodes: int, every: int) -> bool:
     return k % every == 0 or k == episodes - 1
 
 
-
 def _play(sim: Simulation, seed: int, recorder: Recorder | None, k: int, note: str
           ) -> EpisodeResult:
     """Episode `k`, through `recorder` when one is given (else exactly `run_episode`)."""
     if recorder is None:
         return sim.run_episode(seed)
     return recorder.record_episode(sim, seed, index=k, note=note)
-
 
 
 def train_config(world: str, learners: str, episodes: int, seed: int,
@@ -83,7 +80,6 @@ def train_config(world: str, learners: str, episodes: int, seed: int,
             "pursuers": "learning" if "pursuer" in roles else pursuers,
             "evader": "learning" if "evader" in roles else evader,
             "package_version": __version__}
-
 
 
 def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = False,
@@ -226,7 +222,6 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
     return summary
 
 
-
 def train_world(config: Mapping[str, Any], out_dir: str | Path, resume: bool,
                 source: str | None = None) -> World:
     """The world a ``train`` run plays: the config's for a fresh run (`source` labels its
@@ -238,14 +233,12 @@ def train_world(config: Mapping[str, Any], out_dir: str | Path, resume: bool,
     return saved_world(read_run_json(path, "run configuration", RUN_CONFIG_KEYS), path)
 
 
-
 def _check_finite(teams: Mapping[Role, LearnerTeam], world: World, episode: int,
                   checkpoint_path: Path) -> None:
     """Stop before a non-finite θ reaches a metrics row or the checkpoint."""
     for team in teams.values():
         if not all(np.isfinite(q.theta).all() for q in team.learners):
             raise ExperimentError(_diverged(world, episode, checkpoint_path))
-
 
 
 def _diverged(world: World, episode: int, checkpoint_path: Path) -> str:
