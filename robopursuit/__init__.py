@@ -18,8 +18,7 @@ from typing import Any
 
 # First: a Ctrl-C while the command line is still importing exits 130 without a traceback.
 import robopursuit._startup
-
-__version__ = "0.1.0"
+from robopursuit.version import __version__
 
 #: The public names, by the module each comes from (imported when first used).
 _PUBLIC = {

@@ -19,7 +19,6 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
-from robopursuit import __version__
 from robopursuit.jobs import JobError, deferred_interrupts
 from robopursuit.registry import (  # the standard library only: cheap to import
     Registry,
@@ -29,6 +28,7 @@ from robopursuit.registry import (  # the standard library only: cheap to import
     pursuer_controllers,
 )
 from robopursuit.stats import mean_ci, strict_json
+from robopursuit.version import __version__
 from robopursuit.world import (
     NON_FINITE,
     SCHEMA,

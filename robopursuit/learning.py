@@ -471,7 +471,7 @@ class LearnerTeam:
 
     def to_dict(self) -> dict[str, Any]:
         """Self-describing weights: what they are for, how they were learned, and θ."""
-        from robopursuit import __version__
+        from robopursuit.version import __version__
 
         return {
             "format": WEIGHTS_FORMAT, "format_version": WEIGHTS_VERSION,

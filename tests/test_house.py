@@ -190,3 +190,12 @@ def test_ci_runs_the_readmes_test_command() -> None:
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()[-1]
     assert ci == command.group(1).strip()
     assert "ruff check" in ci
+
+
+def test_the_version_is_pyprojects() -> None:
+    import tomllib
+
+    from robopursuit.version import __version__
+
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert __version__ == pyproject["project"]["version"]

@@ -69,7 +69,7 @@ def train_config(world: str, learners: str, episodes: int, seed: int,
                  estimator: str | None = None, pursuers: str = "directional",
                  evader: str = "greedy") -> dict[str, Any]:
     """The config snapshot of a ``train`` run."""
-    from robopursuit import __version__
+    from robopursuit.version import __version__
 
     if learners not in LEARNERS:
         raise ExperimentError(f"--learners must be one of {', '.join(LEARNERS)}")
