@@ -1,8 +1,14 @@
 """The map as robots use it: grid cells, shortest-path distances, and the five moves.
 
 Shared by the baselines, the behaviors and the grid filter. Path distances are computed
-once per world with scipy's graph shortest paths over the 4-connected free cells (the
-five moves go North, South, East, West or nowhere, so 4-connectivity is the move graph).
+once per world by a breadth-first search from every free cell over the 4-connected free
+cells (the five moves go North, South, East, West or nowhere, so 4-connectivity is the
+move graph), and the nearest free cell of each blocked cell by the exact Euclidean feature
+transform. Both give what scipy's `shortest_path` (Dijkstra) and
+`ndimage.distance_transform_edt(..., return_indices=True)` give, bit for bit and ties
+included (tests/test_navigation.py checks every bundled world and random grids), without
+importing scipy.sparse and scipy.ndimage, which cost ≈ 0.1 s CPU at each start of a command
+(they pull in scipy.special and scipy.linalg).
 """
 
 from __future__ import annotations
@@ -11,10 +17,8 @@ import math
 from enum import IntEnum
 
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import shortest_path
 
+from robopursuit.compiling import njit
 from robopursuit.world import Arena
 
 
@@ -76,17 +80,11 @@ class NavigationGrid:
             neighbours[:, move] = target
         self.neighbours = neighbours
 
-        src = np.repeat(np.arange(n), 4)
-        dst = neighbours[:, 1:].ravel()
-        keep = dst >= 0
-        graph = coo_matrix((np.full(int(keep.sum()), self.cell_m), (src[keep], dst[keep])),
-                           shape=(n, n)).tocsr()
-        self.distance_m = shortest_path(graph, method="D", directed=False,
-                                        unweighted=False).astype(np.float32)
+        self.distance_m = path_distances_m(neighbours, self.cell_m)
 
         # A robot centre can sit in a cell marked blocked (within its radius of a wall in an
         # open arena); it then navigates from the nearest free cell.
-        _, (ny_idx, nx_idx) = ndimage.distance_transform_edt(arena.blocked, return_indices=True)
+        ny_idx, nx_idx = nearest_free_cells(arena.blocked)
         self._nearest_free = self.free_index[ny_idx, nx_idx]
         # Plain-Python copies for the scalar queries controllers make every step: indexing
         # a list is several times cheaper than indexing an ndarray with Python ints.
@@ -181,3 +179,144 @@ class NavigationGrid:
             vx, vy = dx, correction
         scale = speed_mps / math.hypot(vx, vy)
         return vx * scale, vy * scale
+
+
+@njit(cache=True)
+def _hop_counts(neighbours: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """(F, F) int32 moves on a shortest path from cell i to cell j (-1: unreachable).
+
+    One breadth-first search per source over `neighbours` ((F, M) free-cell index reached
+    by each move, -1 where blocked; column 0, STAY, is skipped).
+    """
+    n = neighbours.shape[0]
+    hops = np.full((n, n), -1, dtype=np.int32)
+    queue = np.empty(max(n, 1), dtype=np.int64)
+    for source in range(n):
+        row = hops[source]
+        row[source] = 0
+        queue[0] = source
+        head, tail = 0, 1
+        while head < tail:
+            cell = queue[head]
+            head += 1
+            reached = row[cell] + 1
+            for move in range(1, neighbours.shape[1]):
+                to = neighbours[cell, move]
+                if to >= 0 and row[to] < 0:
+                    row[to] = reached
+                    queue[tail] = to
+                    tail += 1
+    return hops
+
+
+def path_distances_m(neighbours: np.ndarray, cell_m: float) -> np.ndarray:
+    """All-pairs path distances in metres over the move graph, as scipy's Dijkstra gives them.
+
+    Every move costs `cell_m`, so a path of k moves is k cells long; Dijkstra reaches its end
+    by adding `cell_m` k times in double precision (d(v) = d(u) + w), which is what the table
+    of lengths below holds, entry by entry, rather than k · `cell_m` (in double precision they
+    differ in the last bit for most k when `cell_m` is not a power of two).
+
+    Args:
+        neighbours: (F, 5) free-cell index reached by each `Move`, -1 where blocked.
+        cell_m: cell edge in metres.
+
+    Returns:
+        (F, F) float32 distances, inf between cells that do not connect.
+    """
+    hops = _hop_counts(np.ascontiguousarray(neighbours, dtype=np.int64))
+    longest = int(hops.max()) if hops.size else 0
+    lengths = [0.0]
+    for _ in range(longest):
+        lengths.append(lengths[-1] + cell_m)
+    lengths.append(math.inf)  # hops of -1: unreachable
+    return np.array(lengths, dtype=np.float64).astype(np.float32)[hops]
+
+
+def _voronoi_line(rows: list[int], cols: list[int], axis: int, fixed: int
+                  ) -> tuple[list[int], list[int]] | None:
+    """One line of the Euclidean feature transform (Maurer, Qi and Raghavan 2003).
+
+    A statement-for-statement port of `_VoronoiFT` in scipy's ``ni_morphology.c`` for two
+    dimensions: the same tests in the same order, so ties go the same way. The coordinates
+    are small integers, exact in Python as in the C code's doubles.
+
+    Args:
+        rows, cols: the feature (nearest free cell found so far) of each cell on the line;
+            a row below 0 means none.
+        axis: 0 for a column (the line runs over rows), 1 for a row.
+        fixed: the line's coordinate on the other axis.
+
+    Returns:
+        The new (rows, cols) of the line's cells, or None when no cell had a feature.
+    """
+    along, across = (rows, cols) if axis == 0 else (cols, rows)
+    hull: list[int] = []
+    for i in range(len(rows)):
+        if rows[i] < 0:
+            continue
+        w = across[i] - fixed
+        w2 = w * w
+        while len(hull) >= 2:
+            i1, i2 = hull[-1], hull[-2]
+            a = along[i1] - along[i2]
+            b = along[i] - along[i1]
+            c = a + b
+            u = across[i2] - fixed
+            v = across[i1] - fixed
+            if c * (v * v) - b * (u * u) - a * w2 - a * b * c <= 0:
+                break
+            hull.pop()
+        hull.append(i)
+    if not hull:
+        return None
+    new_rows, new_cols = [], []
+    last = len(hull) - 1
+    k = 0
+    for i in range(len(rows)):
+        j = hull[k]
+        t, s = along[j] - i, across[j] - fixed
+        delta1 = t * t + s * s
+        while k < last:
+            j = hull[k + 1]
+            t, s = along[j] - i, across[j] - fixed
+            delta2 = t * t + s * s
+            if delta1 <= delta2:
+                break
+            delta1 = delta2
+            k += 1
+        j = hull[k]
+        new_rows.append(rows[j])
+        new_cols.append(cols[j])
+    return new_rows, new_cols
+
+
+def nearest_free_cells(blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(row, column) of the free cell nearest to each cell (itself when free), in Euclidean
+    distance between cell indices; ties go as in scipy's
+    ``ndimage.distance_transform_edt(blocked, return_indices=True)``.
+
+    Args:
+        blocked: (ny, nx) bool occupancy grid.
+
+    Returns:
+        Two (ny, nx) int arrays of row and column indices.
+    """
+    ny, nx = blocked.shape
+    free = (~np.asarray(blocked, dtype=bool)).tolist()
+    # scipy's first pass: along each column (axis 0), features start at the free cells.
+    rows = [[-1] * nx for _ in range(ny)]
+    cols = [[0] * nx for _ in range(ny)]
+    for x in range(nx):
+        line = _voronoi_line([y if free[y][x] else -1 for y in range(ny)],
+                             [x if free[y][x] else 0 for y in range(ny)], 0, x)
+        if line is not None:
+            for y in range(ny):
+                rows[y][x], cols[y][x] = line[0][y], line[1][y]
+    # The second pass: along each row (axis 1), from the columns' features.
+    for y in range(ny):
+        line = _voronoi_line(rows[y], cols[y], 1, y)
+        if line is not None:
+            rows[y], cols[y] = line
+    return np.array(rows, dtype=np.int64).reshape(ny, nx), \
+        np.array(cols, dtype=np.int64).reshape(ny, nx)

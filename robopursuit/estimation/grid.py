@@ -39,10 +39,9 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import sparse
-from scipy.special import ndtr
 
 from robopursuit.estimation.belief import Beliefs
 from robopursuit.geometry import wrap_angle
@@ -50,6 +49,9 @@ from robopursuit.navigation import NavigationGrid
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.sight import segments_cross
 from robopursuit.world import Arena, World
+
+if TYPE_CHECKING:
+    from scipy import sparse
 
 #: Probability of a step smaller than this is dropped from the transition matrix.
 _STEP_CUTOFF = 1e-12
@@ -66,6 +68,10 @@ def axis_step_probabilities(s_cells: float) -> np.ndarray:
     Returns:
         (2K + 1,) probabilities summing to 1, index K being k = 0.
     """
+    # Imported here, not at the top (scipy.sparse likewise, in `GridModel.transition`):
+    # ≈ 0.15 s to import, which `run` with another estimator need not pay.
+    from scipy.special import ndtr
+
     if s_cells <= 0:
         return np.ones(1)
     k_max = max(1, math.ceil(8 * s_cells) + 1)
@@ -134,6 +140,8 @@ class GridModel:
         Column c holds where mass at free cell c goes; moves through walls are removed and
         the column renormalized.
         """
+        from scipy import sparse
+
         key = round(step_sigma_m, 12)
         if key in self._transitions:
             return self._transitions[key]

@@ -17,12 +17,16 @@ jitter in the features a learner sees).
   integrating the conditional normal CDF of y over x after the substitution u = Φ(x), so
   narrow and wide Gaussians alike are integrated on the part of each column that carries
   their mass.
+
+scipy.special (the normal CDF `ndtr` and its inverse) is imported inside the functions
+that use it: importing it costs ≈ 0.15 s CPU, and `robopursuit run` with the baseline
+controllers and the UKF never calls these functions. numpy has no `ndtr` whose values
+agree to the last bit (an ``erfc`` of its own would differ), so scipy stays.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import ndtr, ndtri
 
 #: Gauss–Legendre nodes on [-1, 1] for the outer integral of `gaussian_prob_within`.
 _DISK_NODES, _DISK_WEIGHTS = np.polynomial.legendre.leggauss(48)
@@ -36,6 +40,8 @@ _VAR_FLOOR = 1e-24
 
 def _ndtr_diff(hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
     """Φ(hi) − Φ(lo) for hi ≥ lo without cancellation in the upper tail."""
+    from scipy.special import ndtr
+
     upper = lo > 0
     return np.where(upper, ndtr(-lo) - ndtr(-hi), ndtr(hi) - ndtr(lo))
 
@@ -118,6 +124,8 @@ def gaussian_prob_halfplane(mean_m: np.ndarray, cov_m2: np.ndarray, normal: np.n
     cov = np.asarray(cov_m2, dtype=float)
     var = (n[..., 0] ** 2 * cov[..., 0, 0] + n[..., 1] ** 2 * cov[..., 1, 1]
            + n[..., 0] * n[..., 1] * (cov[..., 0, 1] + cov[..., 1, 0]))
+    from scipy.special import ndtr
+
     offset = np.asarray(offset, dtype=float)
     sd = np.sqrt(np.maximum(var, _VAR_FLOOR))
     degenerate = (n[..., 0] == 0) & (n[..., 1] == 0)
@@ -152,6 +160,8 @@ def gaussian_cell_masses(mean_m: np.ndarray, cov_m2: np.ndarray, x_edges_m: np.n
         (K, ny, nx) masses, indexed [k, iy, ix]; the sum is the probability of the grid's
         bounding box (less than 1 when the Gaussian reaches outside it).
     """
+    from scipy.special import ndtr, ndtri
+
     mean = np.asarray(mean_m, dtype=float).reshape(-1, 2)
     cov = np.asarray(cov_m2, dtype=float).reshape(-1, 2, 2)
     xe = np.asarray(x_edges_m, dtype=float)
