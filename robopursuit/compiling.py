@@ -11,8 +11,22 @@ one line, and at exit how many kernels it compiled and how long that took. A run
 warm cache prints nothing.
 
 Every module with kernels takes `njit` from here (``from robopursuit.compiling import
-njit``: numba's own), so the listener is installed before any kernel can compile, while
-``import robopursuit`` alone loads no numba.
+njit``), so the listener is installed before any kernel can compile, while ``import
+robopursuit`` alone loads no numba.
+
+This `njit` is numba's, with one change to how a cached kernel loads. Before loading
+anything from its cache, numba refreshes its compiler's registries: it imports every
+implementation module it has (``numba.np.arraymath`` among them, whose check for a BLAS
+imports all of scipy.linalg) and installs their typing and lowering tables, ≈ 0.3–0.4 s of
+CPU, once per process, at the first call of any kernel. A kernel loaded from the cache is
+machine code that is neither typed nor lowered again, so it needs none of that: only
+numba's runtime (NRT, which arrays made inside a kernel are allocated with) and the
+hash-secret symbols that ``numba.cpython.hashing`` gives the linker. `QuickLoadCache` loads
+with just those; when the cache misses, numba compiles as always, and its compiler does the
+full refresh first. The machine code, and so every result, is the same either way. The
+change applies only to robopursuit's kernels, and only while numba's
+``Cache.load_overload`` is the method it replaces (checked by the names it uses); with
+any other numba the kernels load as numba loads them.
 """
 
 from __future__ import annotations
@@ -21,9 +35,13 @@ import atexit
 import contextlib
 import sys
 import time
+from collections.abc import Callable
+from typing import Any
 
-from numba import njit
+import numba
 from numba.core import event
+from numba.core.caching import Cache, FunctionCache
+from numba.core.dispatcher import Dispatcher
 
 _PACKAGE = "robopursuit"
 
@@ -75,4 +93,47 @@ NOTICE = CompileNotice()
 event.register("numba:compile", NOTICE)
 atexit.register(NOTICE.report)
 
-__all__ = ["NOTICE", "CompileNotice", "njit"]
+
+class QuickLoadCache(FunctionCache):
+    """numba's on-disk cache of one kernel, loading without the compiler's set-up.
+
+    numba's `Cache.load_overload` is ``target_context.refresh()`` followed by this method's
+    body; the refresh is what a compile needs, and a compile (a cache miss) still does it.
+    """
+
+    def load_overload(self, sig: Any, target_context: Any) -> Any:
+        """Load the cached kernel of signature `sig` (None when the cache has none)."""
+        from numba.core.runtime import rtsys
+
+        rtsys.initialize(target_context)  # once per process; what the machine code calls
+        import numba.cpython.hashing  # noqa: F401  (adds its hash-secret linker symbols)
+
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+
+
+#: numba's method that `QuickLoadCache` replaces, recognised by the names it uses.
+_KNOWN_LOAD = (Cache.load_overload.__code__.co_names
+               == ("refresh", "_guard_against_spurious_io_errors", "_load_overload"))
+
+
+def _load_quickly(dispatcher: Dispatcher) -> Dispatcher:
+    """Give a cached kernel the `QuickLoadCache` (its cache object keeps its state)."""
+    if _KNOWN_LOAD and type(getattr(dispatcher, "_cache", None)) is FunctionCache:
+        dispatcher._cache.__class__ = QuickLoadCache
+    return dispatcher
+
+
+def njit(*args: Any, **kwargs: Any) -> Any:
+    """numba's `numba.njit` (same arguments), whose cached kernels load quickly."""
+    made = numba.njit(*args, **kwargs)
+    if isinstance(made, Dispatcher):  # @njit without arguments
+        return _load_quickly(made)
+
+    def decorate(func: Callable[..., Any]) -> Dispatcher:
+        return _load_quickly(made(func))
+
+    return decorate
+
+
+__all__ = ["NOTICE", "CompileNotice", "QuickLoadCache", "njit"]

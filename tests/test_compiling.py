@@ -36,3 +36,63 @@ def test_a_compile_of_a_robopursuit_kernel_is_announced_then_reported(capsys) ->
 def test_nothing_compiled_nothing_said(capsys) -> None:
     CompileNotice().report()
     assert capsys.readouterr().err == ""
+
+
+def test_robopursuits_kernels_load_from_the_cache_without_numbas_compiler_set_up() -> None:
+    from robopursuit.compiling import _KNOWN_LOAD, QuickLoadCache
+    from robopursuit.navigation import _hop_counts
+
+    assert _KNOWN_LOAD, "numba's Cache.load_overload changed: check QuickLoadCache against it"
+    assert type(_hop_counts._cache) is QuickLoadCache
+
+
+KERNEL_MODULE = '''
+import math
+
+import numpy as np
+from robopursuit.compiling import njit
+
+@njit(cache=True)
+def arrays(n):
+    a = np.empty(n)  # an array made in the kernel: numba's runtime (NRT)
+    for i in range(n):
+        a[i] = math.sqrt(0.5 * i)
+    total = 0.0
+    for i in range(n):
+        total += a[i]
+    return total
+
+@njit(cache=True)
+def typed_dict(n):
+    d = {}  # hashing, with its hash-secret linker symbols
+    for i in range(n):
+        d[i] = 2.0 * i
+    return len(d) + d[n - 1]
+'''
+
+# Whether numba's registries were refreshed is read after the array kernel, which is made
+# like robopursuit's kernels (loops over arrays). Loading some kernels imports part of
+# numba's implementation modules anyway, whatever the cache class: the cached types name
+# them (a typed dict, NumPy's ufuncs or methods such as ``a.sum()``).
+PROBE = ("import sys; import quick_kernel as m; print(repr(m.arrays(10))); "
+         "print('numba.np.arraymath' in sys.modules); print(repr(m.typed_dict(10)))")
+
+
+def test_a_warm_cache_loads_without_the_set_up_and_gives_the_same_results(tmp_path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "quick_kernel.py").write_text(KERNEL_MODULE, encoding="utf-8")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+           "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+
+    def probe() -> list[str]:
+        done = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True,
+                              text=True, timeout=300, check=True)
+        return done.stdout.split()
+
+    cold, warm = probe(), probe()
+    assert cold[1] == "True"  # compiled: numba's compiler refreshed its registries first
+    assert warm[1] == "False"  # loaded from the cache: no refresh
+    assert warm[0] == cold[0] and warm[2] == cold[2] == "28.0"  # the same values, every bit
