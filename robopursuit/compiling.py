@@ -36,6 +36,7 @@ import contextlib
 import sys
 import time
 from collections.abc import Callable
+from types import FunctionType
 from typing import Any
 
 import numba
@@ -127,7 +128,7 @@ def _load_quickly(dispatcher: Dispatcher) -> Dispatcher:
 def njit(*args: Any, **kwargs: Any) -> Any:
     """numba's `numba.njit` (same arguments), whose cached kernels load quickly."""
     made = numba.njit(*args, **kwargs)
-    if isinstance(made, Dispatcher):  # @njit without arguments
+    if args and isinstance(args[0], FunctionType):  # @njit without arguments, or njit(f)
         return _load_quickly(made)
 
     def decorate(func: Callable[..., Any]) -> Dispatcher:
