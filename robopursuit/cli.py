@@ -21,12 +21,16 @@ from typing import TYPE_CHECKING
 
 from robopursuit import __version__
 from robopursuit.jobs import JobError, deferred_interrupts
+from robopursuit.registry import (  # the standard library only: cheap to import
+    Registry,
+    SpecError,
+    estimators,
+    evader_controllers,
+    pursuer_controllers,
+)
 from robopursuit.stats import mean_ci, strict_json
 from robopursuit.world import (
-    ESTIMATORS,
-    EVADER_CONTROLLERS,
     NON_FINITE,
-    PURSUER_CONTROLLERS,
     SCHEMA,
     World,
     WorldError,
@@ -48,26 +52,69 @@ class UsageError(Exception):
 
 def _world_with_options(args: argparse.Namespace, controllers: bool = True) -> World:
     """Load WORLD and apply ``--set`` and (with `controllers`) the controller and
-    estimator options shared by several commands."""
-    world = load_world(args.world)
+    estimator options shared by several commands, each labelled with its flag in errors."""
+    from robopursuit.scenario import is_scenario_path
+
+    if is_scenario_path(args.world):
+        raise UsageError(f"{args.world} is a scenario script: scenario scripts run with "
+                         "`robopursuit run SCRIPT.py`; this command takes a world")
+    return _apply_options(load_world(args.world), args, controllers)
+
+
+def _apply_options(world: World, args: argparse.Namespace, controllers: bool = True
+                   ) -> World:
+    """`world` with ``--set`` and (with `controllers`) the code-naming options applied."""
     overrides = _parse_overrides(getattr(args, "overrides", None) or [])
-    if controllers and getattr(args, "pursuers", None):
-        overrides.setdefault("pursuers", {})["controller"] = args.pursuers
-    if controllers and getattr(args, "evader", None):
-        overrides.setdefault("evader", {})["controller"] = args.evader
-    if controllers and getattr(args, "estimator", None):
-        overrides.setdefault("estimation", {})["method"] = args.estimator
-    return world.with_overrides(source=SET_SOURCE, **overrides) if overrides else world
+    if overrides:
+        world = world.with_overrides(source=SET_SOURCE, **overrides)
+    if controllers:
+        for flag, value, reg in _code_options(args):
+            world = world.with_overrides(source=flag, **{reg.table: {reg.key: value}})
+    return world
 
 
-#: How errors name a value given with ``--set`` (or --pursuers, --evader, --estimator).
+#: How errors name a value given with ``--set``.
 SET_SOURCE = "--set"
 
+#: The options that name code, by the argparse attribute: (flag, registry).
+CODE_OPTIONS: dict[str, tuple[str, Registry]] = {
+    "pursuers": ("--pursuers", pursuer_controllers),
+    "evader": ("--evader", evader_controllers),
+    "estimator": ("--estimator", estimators),
+}
 
-def _add_world_argument(p: argparse.ArgumentParser) -> None:
+
+def _code_options(args: argparse.Namespace) -> list[tuple[str, str, Registry]]:
+    """(flag, value, registry) of every code-naming option given."""
+    return [(flag, value, reg) for dest, (flag, reg) in CODE_OPTIONS.items()
+            if isinstance(value := getattr(args, dest, None), str)]
+
+
+def check_code_options(args: argparse.Namespace) -> None:
+    """Refuse, before any work, a ``--pursuers`` / ``--evader`` / ``--estimator`` that is
+    neither a registered name nor a ``module:attr`` spec that imports.
+
+    Raises:
+        UsageError: naming the flag and the spec.
+    """
+    for flag, value, reg in _code_options(args):
+        try:
+            reg.check(value)
+        except SpecError as exc:
+            raise UsageError(f"{flag}: {exc}") from None
+
+
+def _code_help(what: str, reg: Registry) -> str:
+    return (f"{what}: {', '.join(reg.names())}, or a module:attr spec naming your own "
+            "(see README, Your own code)")
+
+
+def _add_world_argument(p: argparse.ArgumentParser, scripts: bool = False) -> None:
+    script = (", or a scenario script SCRIPT.py (a Python file setting `world` and "
+              "`controllers`; see README, Scenario scripts)") if scripts else ""
     p.add_argument("world", nargs="?", default=DEFAULT_WORLD,
-                   help=f"bundled world name or path to a TOML file (default: {DEFAULT_WORLD}); "
-                        "`robopursuit worlds` lists the bundled ones")
+                   help=f"bundled world name or path to a TOML file (default: {DEFAULT_WORLD}; "
+                        f"`robopursuit worlds` lists the bundled ones){script}")
 
 
 # -- run ---------------------------------------------------------------------------------
@@ -76,13 +123,12 @@ def _add_world_argument(p: argparse.ArgumentParser) -> None:
 def _add_run(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="play episodes with the world's robots and print scores",
                        description="Play episodes and print one line each, then a summary.")
-    _add_world_argument(p)
+    _add_world_argument(p, scripts=True)
     p.add_argument("--episodes", type=_positive_int, default=10, help="episodes (default 10)")
     p.add_argument("--seed", type=_natural_int, default=None,
                    help="seed of the first episode (default: the world's); episode k uses seed+k")
-    p.add_argument("--pursuers", choices=PURSUER_CONTROLLERS, help="controller for every pursuer")
-    p.add_argument("--evader", choices=EVADER_CONTROLLERS, help="controller for the evader")
-    p.add_argument("--estimator", choices=ESTIMATORS, help="state estimator of every robot")
+    _add_controller_options(p, "controller of every pursuer", "controller of the evader")
+    _add_estimator_option(p)
     _add_set(p)
     p.add_argument("--json", action="store_true",
                    help="one JSON object per episode, then a summary object; nothing else")
@@ -109,11 +155,16 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, object]:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from robopursuit.scenario import is_scenario_path
     from robopursuit.simulation import Simulation
 
-    world = _world_with_options(args)
+    check_code_options(args)
+    if is_scenario_path(args.world):
+        world, sim = _scenario_simulation(args)
+    else:
+        world = _world_with_options(args)
+        sim = Simulation(world, seed=world.seed if args.seed is None else args.seed)
     base = world.seed if args.seed is None else args.seed
-    sim = Simulation(world, seed=base)
     results: list[EpisodeResult] = []
     interrupted = False
     try:
@@ -144,6 +195,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if interrupted:
         raise KeyboardInterrupt
     return 0
+
+
+def _scenario_simulation(args: argparse.Namespace) -> tuple[World, Simulation]:
+    """The world and simulation of a scenario script (`robopursuit.scenario`), with the
+    command line's options: ``--set`` and ``--estimator`` change its world, ``--pursuers``
+    and ``--evader`` replace its controllers of that role."""
+    from robopursuit.scenario import ScenarioError, load_scenario
+
+    replaced = tuple(role for role, dest in (("pursuer", "pursuers"), ("evader", "evader"))
+                     if getattr(args, dest, None))
+    try:
+        scenario = load_scenario(args.world, without=replaced)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    world = _apply_options(scenario.world, args)
+    return world, scenario.with_world(world).simulation(
+        seed=world.seed if args.seed is None else args.seed)
 
 
 # -- recording (shared by run, train, evaluate) and view ---------------------------------
@@ -316,7 +384,19 @@ def _add_set(p: argparse.ArgumentParser) -> None:
 
 def _add_overrides(p: argparse.ArgumentParser) -> None:
     _add_set(p)
-    p.add_argument("--estimator", choices=ESTIMATORS, help="state estimator of every robot")
+    _add_estimator_option(p)
+
+
+def _add_controller_options(p: argparse.ArgumentParser, pursuers: str, evader: str) -> None:
+    p.add_argument("--pursuers", metavar="NAME|MODULE:ATTR",
+                   help=_code_help(pursuers, pursuer_controllers))
+    p.add_argument("--evader", metavar="NAME|MODULE:ATTR",
+                   help=_code_help(evader, evader_controllers))
+
+
+def _add_estimator_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--estimator", metavar="NAME|MODULE:ATTR",
+                   help=_code_help("state estimator of every robot", estimators))
 
 
 def _parse_overrides(items: Sequence[str]) -> dict[str, dict[str, object]]:
@@ -365,10 +445,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                    "{seed}__{time})")
     p.add_argument("--resume", action="store_true",
                    help="continue the interrupted run in --out (same metrics as uninterrupted)")
-    p.add_argument("--pursuers", choices=PURSUER_CONTROLLERS,
-                   help="controller of non-learning pursuers")
-    p.add_argument("--evader", choices=EVADER_CONTROLLERS, help="controller of a non-learning "
-                   "evader")
+    _add_controller_options(p, "controller of non-learning pursuers",
+                            "controller of a non-learning evader")
     p.add_argument("--checkpoint-every", type=_positive_int, default=1,
                    help="episodes between checkpoints (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -423,6 +501,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.resume and not args.out:
         raise UsageError("--resume needs the --out directory of the run to continue")
     _check_record_every(args)
+    check_code_options(args)
     kw = {k: v for k, v in (("pursuers", args.pursuers), ("evader", args.evader)) if v}
     config = train_config(args.world, args.learners, args.episodes, args.seed,
                           _parse_overrides(args.overrides), args.estimator, **kw)
@@ -511,6 +590,9 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--first-seed", type=_natural_int, default=0, help="first job seed")
     p.add_argument("--out", help="output directory (default runs/{world}__{kind}__{seed}__"
                    "{time})")
+    _add_controller_options(p, "phase1: the pursuers the evader learns against (default "
+                            "directional)", "phase2 and ablation: the evader the pursuers "
+                            "learn against (default greedy)")
     _add_runner_options(p)
     _add_overrides(p)
 
@@ -570,13 +652,15 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     from robopursuit.experiments import run_experiment, run_name
 
     _check_runner_options(args)
+    check_code_options(args)
     out = args.out or f"runs/{run_name(args.world, args.kind, args.first_seed)}"
     summary = _experiment_call(lambda: run_experiment(
         args.kind, args.world, args.seeds, args.episodes, out, workers=args.workers,
         eval_episodes=args.eval_episodes, first_seed=args.first_seed,
         overrides=_parse_overrides(args.overrides), estimator=args.estimator,
         progress=not args.no_progress, command=recorded_command(sys.argv[1:]),
-        backend=args.backend, address=args.address, resume=args.resume, force=args.force))
+        backend=args.backend, address=args.address, resume=args.resume, force=args.force,
+        pursuers=args.pursuers, evader=args.evader))
     print(f"{out}/results.md")
     rows = {k: {"score_mean": v["score_mean"], "ci95_seeds": v["score_ci95_seeds"],
                 "capture_rate": v["capture_rate"]}
@@ -648,8 +732,9 @@ def _add_estimate(sub: argparse._SubParsersAction) -> None:
                        "estimator on the same measurements; report position RMSE, mean "
                        "NEES and NIS with their 95 % chi-square bounds.")
     _add_world_argument(p)
-    p.add_argument("--estimator", action="append", choices=[*SCORED_ESTIMATORS, "all"],
-                   help="estimator to score; repeat for several, or 'all' (default: all)")
+    p.add_argument("--estimator", action="append", metavar="NAME|MODULE:ATTR",
+                   help=f"estimator to score: {', '.join(SCORED_ESTIMATORS)}, 'all' (the "
+                        "default) or a module:attr spec naming your own; repeat for several")
     p.add_argument("--episodes", type=_positive_int, default=10, help="episodes (default 10)")
     p.add_argument("--seed", type=_natural_int, default=None,
                    help="seed of the first episode (default: the world's)")
@@ -662,13 +747,21 @@ def _cmd_estimate(args: argparse.Namespace) -> int:
 
     chosen = args.estimator or ["all"]
     names = list(SCORED_ESTIMATORS) if "all" in chosen else list(dict.fromkeys(chosen))
+    for name in names:
+        if name == "truth":
+            raise UsageError("--estimator: truth has no error to score; choose from "
+                             f"{', '.join(SCORED_ESTIMATORS)}, all, or a module:attr spec")
+        try:
+            estimators.check(name)
+        except SpecError as exc:
+            raise UsageError(f"--estimator: {exc}") from None
     world = _world_with_options(args, controllers=False)  # --estimator picks what to score
     print(estimate_report(world, names, args.episodes, args.seed, args.json))
     return 0
 
 
 #: Estimators `estimate` can score (``truth`` has no error to score).
-SCORED_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "truth")
+SCORED_ESTIMATORS = tuple(e for e in estimators.builtin_names() if e != "truth")
 
 
 # -- plumbing ----------------------------------------------------------------------------
@@ -758,7 +851,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         command = f"robopursuit {args.command}"
         with world_warnings_as_lines(command):
             return COMMANDS[args.command][1](args)
-    except (WorldError, UsageError) as exc:
+    except (WorldError, UsageError, SpecError) as exc:
+        # SpecError: user code named by a spec that failed while running (a bad command).
         print(f"{command}: error: {exc}", file=sys.stderr)
         return 2
     except JobError as exc:
