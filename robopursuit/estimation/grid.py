@@ -38,10 +38,9 @@ their first two moments (plus the within-cell variance v). The model has no velo
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import sparse
-from scipy.special import ndtr
 
 from robopursuit.estimation.belief import Beliefs
 from robopursuit.geometry import wrap_angle
@@ -49,6 +48,9 @@ from robopursuit.navigation import arena_key, navigation_grid
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.sight import segments_cross
 from robopursuit.world import Arena, World
+
+if TYPE_CHECKING:
+    from scipy import sparse
 
 #: Probability of a step smaller than this is dropped from the transition matrix.
 _STEP_CUTOFF = 1e-12
@@ -65,6 +67,10 @@ def axis_step_probabilities(s_cells: float) -> np.ndarray:
     Returns:
         (2K + 1,) probabilities summing to 1, index K being k = 0.
     """
+    # Imported here, not at the top (scipy.sparse likewise, in `GridModel.transition`):
+    # ≈ 0.15 s to import, which `run` with another estimator need not pay.
+    from scipy.special import ndtr
+
     if s_cells <= 0:
         return np.ones(1)
     k_max = max(1, math.ceil(8 * s_cells) + 1)
@@ -133,6 +139,8 @@ class GridModel:
         Column c holds where mass at free cell c goes; moves through walls are removed and
         the column renormalized.
         """
+        from scipy import sparse
+
         key = round(step_sigma_m, 12)
         if key in self._transitions:
             return self._transitions[key]
