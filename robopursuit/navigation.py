@@ -15,15 +15,20 @@ controllers, features, behaviors and estimators.
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 from collections import OrderedDict
+from collections.abc import Callable
 from enum import IntEnum
+from typing import TypeVar
 
 import numpy as np
 
 from robopursuit.compiling import njit
 from robopursuit.world import Arena
+
+T = TypeVar("T")
 
 
 class Move(IntEnum):
@@ -185,12 +190,6 @@ class NavigationGrid:
         return vx * scale, vy * scale
 
 
-#: Arena contents whose grids are kept (the worlds of one process are few).
-_GRIDS_KEPT = 16
-_GRIDS: OrderedDict[tuple, NavigationGrid] = OrderedDict()
-_GRID_OF: weakref.WeakKeyDictionary[Arena, NavigationGrid] = weakref.WeakKeyDictionary()
-
-
 def arena_key(arena: Arena) -> tuple:
     """What identifies an arena's content for the tables built from it: its extent, grid
     and occupancy, the edges that block sight, and the pellets (two arenas with equal
@@ -200,28 +199,45 @@ def arena_key(arena: Arena) -> tuple:
             arena.pellets_m.tobytes(), arena.power_pellets_m.tobytes())
 
 
-def navigation_grid(arena: Arena) -> NavigationGrid:
-    """The `NavigationGrid` of an arena, built once per arena content and shared.
+def per_arena_content(kept: int) -> Callable[[Callable[[Arena], T]], Callable[[Arena], T]]:
+    """Decorator: `build(arena)` runs once per arena content (`arena_key`), and its tables
+    are shared by every `Arena` with that content.
 
-    Worlds are immutable and every `World.with_overrides` builds a new `Arena`, so the
-    grid (all-pairs path distances) is looked up by content (`arena_key`): a simulation,
-    an env, an experiment's configurations and the grid filter of one map share one. Do
-    not modify it.
+    Worlds are immutable and every `World.with_overrides` builds a new `Arena`, so tables
+    built from a map (path distances, transition matrices, lane tables) are looked up by
+    content: a simulation, an env, an experiment's configurations and the estimators of
+    one map share them. The `kept` most recently used contents are kept.
     """
-    grid = _GRID_OF.get(arena)
-    if grid is not None:
-        return grid
-    key = arena_key(arena)
-    grid = _GRIDS.get(key)
-    if grid is None:
-        grid = NavigationGrid(arena)
-        _GRIDS[key] = grid
-        while len(_GRIDS) > _GRIDS_KEPT:
-            _GRIDS.popitem(last=False)
-    else:
-        _GRIDS.move_to_end(key)
-    _GRID_OF[arena] = grid
-    return grid
+    def decorate(build: Callable[[Arena], T]) -> Callable[[Arena], T]:
+        tables: OrderedDict[tuple, T] = OrderedDict()
+        of_arena: weakref.WeakKeyDictionary[Arena, T] = weakref.WeakKeyDictionary()
+
+        @functools.wraps(build)
+        def shared(arena: Arena) -> T:
+            made = of_arena.get(arena)  # the same Arena again: no key to compute
+            if made is not None:
+                return made
+            key = arena_key(arena)
+            made = tables.get(key)
+            if made is None:
+                made = tables[key] = build(arena)
+                while len(tables) > kept:
+                    tables.popitem(last=False)
+            else:
+                tables.move_to_end(key)
+            of_arena[arena] = made
+            return made
+
+        return shared
+
+    return decorate
+
+
+@per_arena_content(kept=16)
+def navigation_grid(arena: Arena) -> NavigationGrid:
+    """The `NavigationGrid` of an arena, built once per arena content and shared
+    (`per_arena_content`). Do not modify it."""
+    return NavigationGrid(arena)
 
 
 @njit(cache=True)

@@ -44,7 +44,7 @@ import numpy as np
 
 from robopursuit.estimation.belief import Beliefs
 from robopursuit.geometry import wrap_angle
-from robopursuit.navigation import arena_key, navigation_grid
+from robopursuit.navigation import navigation_grid, per_arena_content
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.sight import segments_cross
 from robopursuit.world import Arena, World
@@ -174,22 +174,11 @@ class GridModel:
         return m
 
 
-#: Arena contents whose `GridModel` is kept.
-_MODELS_KEPT = 8
-_MODELS: dict[tuple, GridModel] = {}
-
-
+@per_arena_content(kept=8)
 def grid_model(arena: Arena) -> GridModel:
-    """The (cached) `GridModel` of an arena: built once per arena content
-    (`navigation.arena_key`), shared by episodes, simulations and the worlds an
-    experiment derives from one file (each `World.with_overrides` has a new `Arena`)."""
-    key = arena_key(arena)
-    model = _MODELS.get(key)
-    if model is None:
-        if len(_MODELS) >= _MODELS_KEPT:
-            del _MODELS[next(iter(_MODELS))]
-        model = _MODELS[key] = GridModel(arena)
-    return model
+    """The (cached) `GridModel` of an arena: built once per arena content, shared by
+    episodes, simulations and the worlds an experiment derives from one file."""
+    return GridModel(arena)
 
 
 class GridEstimator:

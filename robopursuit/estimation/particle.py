@@ -72,7 +72,7 @@ import numpy as np
 from robopursuit.compiling import njit
 from robopursuit.estimation.belief import PARTICLE_KERNEL_FLOOR_M, Beliefs
 from robopursuit.estimation.grid import grid_model
-from robopursuit.navigation import LANE_GAIN, MOVE_DIRECTIONS, Move, arena_key
+from robopursuit.navigation import LANE_GAIN, MOVE_DIRECTIONS, Move, per_arena_content
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.world import Arena, World
 
@@ -164,21 +164,11 @@ class ParticleMap:
         return self.nearest_flat[iy * self.nx + ix]
 
 
-_MAPS: dict[tuple, ParticleMap] = {}
-_MAPS_KEPT = 8
-
-
+@per_arena_content(kept=8)
 def particle_map(arena: Arena) -> ParticleMap:
-    """The (cached) `ParticleMap` of an arena: built once per arena content
-    (`navigation.arena_key`), so the worlds an experiment derives from one map
-    (`World.with_overrides` makes a new `Arena`) share it."""
-    key = arena_key(arena)
-    tables = _MAPS.get(key)
-    if tables is None:
-        if len(_MAPS) >= _MAPS_KEPT:
-            del _MAPS[next(iter(_MAPS))]
-        tables = _MAPS[key] = ParticleMap(arena)
-    return tables
+    """The (cached) `ParticleMap` of an arena: built once per arena content, so the
+    worlds an experiment derives from one map share it."""
+    return ParticleMap(arena)
 
 
 # -- the compiled kernels -----------------------------------------------------------------
