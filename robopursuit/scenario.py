@@ -100,7 +100,7 @@ def load_scenario(path: str | Path, without: tuple[str, ...] = ()) -> Scenario:
     world = _world(path, module.world)
     chosen = getattr(module, "controllers", {})
     if not isinstance(chosen, Mapping):
-        raise ScenarioError(f"{path}: `controllers` is a {type(chosen).__name__}; expected a "
+        raise ScenarioError(f"{path}: `controllers` is of type {type(chosen).__name__}; expected a "
                             "dict {robot name, index or role: controller}")
     factories: dict[int, ControllerFactory] = {}
     for i in _robots(path, world, chosen, without):
@@ -144,7 +144,7 @@ def _world(path: Path, value: object) -> World:
             return load_world(target)
         except WorldError as exc:
             raise ScenarioError(f"{path}: `world`: {exc}") from None
-    raise ScenarioError(f"{path}: `world` is a {type(value).__name__}; expected a bundled "
+    raise ScenarioError(f"{path}: `world` is of type {type(value).__name__}; expected a bundled "
                         "world's name, a TOML path or a World")
 
 

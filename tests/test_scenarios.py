@@ -109,9 +109,9 @@ def test_a_scenario_records(capsys: pytest.CaptureFixture) -> None:
     ('controllers = {}\n', "s.py: defines no `world`; a scenario sets `world = ...`"),
     ('x = 1\nworld = 1 / 0\n', "s.py:2: the scenario raised ZeroDivisionError: division by zero"),
     ('world = "small"\nif True\n', "s.py:2: the scenario raised SyntaxError"),
-    ('world = 3\n', "s.py: `world` is a int; expected a bundled world's name"),
+    ('world = 3\n', "s.py: `world` is of type int; expected a bundled world's name"),
     ('world = "no-such-world"\n', "s.py: `world`: no-such-world: no such file and no bundled"),
-    ('world = "small"\ncontrollers = ["stay"]\n', "s.py: `controllers` is a list"),
+    ('world = "small"\ncontrollers = ["stay"]\n', "s.py: `controllers` is of type list"),
     ('world = "small"\ncontrollers = {"ghost_9": "random"}\n',
      "s.py: controllers['ghost_9']: world 'small' has no such robot; keys are robot names "
      "(pursuer_0, pursuer_1, evader)"),
