@@ -185,11 +185,14 @@ def test_ctrl_c_in_a_recorded_training_leaves_a_valid_file_and_a_resumable_run(
                              "--episodes", "1000", "--record", str(path), "--record-every", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=_subprocess_env(), cwd=Path(__file__).parents[1])
-    metrics = run / "metrics.csv"
+    metrics, checkpoint = run / "metrics.csv", run / "checkpoint.json"
     try:
+        # Wait for the third episode's checkpoint (written atomically, after its metrics
+        # row: waiting for the row alone raced a Ctrl-C landing between the two).
         deadline = time.monotonic() + 120
         while proc.poll() is None and time.monotonic() < deadline:
-            if metrics.exists() and len(metrics.read_text().splitlines()) >= 4:
+            if (checkpoint.exists()
+                    and json.loads(checkpoint.read_text())["episodes_done"] >= 3):
                 break
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
@@ -202,7 +205,7 @@ def test_ctrl_c_in_a_recorded_training_leaves_a_valid_file_and_a_resumable_run(
     verify = subprocess.run([*rerun_command(), "rrd", "verify", str(path)],
                             capture_output=True, text=True, timeout=120)
     assert verify.returncode == 0, verify.stderr
-    done = json.loads((run / "checkpoint.json").read_text())["episodes_done"]
+    done = json.loads(checkpoint.read_text())["episodes_done"]
     store = Store(path)
     episodes = np.bincount(store.column("/metrics/score", "episode"))
     assert len(episodes) >= done >= 3  # every finished episode, and what was played of the next
