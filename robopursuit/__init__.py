@@ -11,13 +11,11 @@ robopursuit.envs`` registers the gymnasium ids).
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import sys
-from typing import Any
 
 # First: a Ctrl-C while the command line is still importing exits 130 without a traceback.
 import robopursuit._startup
+from robopursuit.lazy import lazy_names
 from robopursuit.version import __version__
 
 #: The public names, by the module each comes from (imported when first used).
@@ -36,19 +34,7 @@ _PUBLIC = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _PUBLIC:
-        value = getattr(importlib.import_module(_PUBLIC[name]), name)
-        globals()[name] = value  # later lookups do not come here again
-        return value
-    # A submodule not imported yet (``robopursuit.envs`` after ``import robopursuit``).
-    if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}"):
-        return importlib.import_module(f"{__name__}.{name}")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_PUBLIC})
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, submodules=True)
 
 
 # gymnasium ids: `robopursuit.envs` registers them (``import robopursuit.envs``, or

@@ -20,9 +20,9 @@ their PettingZoo-style modules ``robopursuit.envs.pursuit_v0`` and
 
 from __future__ import annotations
 
-from typing import Any
-
 import gymnasium as gym
+
+from robopursuit.lazy import lazy_names
 
 #: The registered gymnasium ids: entry point and the arguments each one fixes (the role
 #: it drives; LonePursuer-v0: one pursuer only, so the driven one decides the game).
@@ -54,13 +54,8 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    # Lazy, so `import robopursuit` costs gymnasium's import only (not pettingzoo's).
-    if name in _LAZY:
-        import importlib
-
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# Lazy, so `import robopursuit.envs` costs gymnasium's import only (not pettingzoo's).
+__getattr__, __dir__ = lazy_names(__name__, _LAZY)
 
 
 __all__ = ["ENV_IDS", "BehaviorEnv", "BehaviorParallelEnv", "MotionEnv", "MotionParallelEnv",

@@ -41,8 +41,7 @@ the CLI reads `EXPERIMENTS` without the simulation).
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from robopursuit.lazy import lazy_names
 
 #: Each public name, by the room (module of this package) that holds it.
 _ROOMS = {
@@ -91,16 +90,8 @@ _ROOMS = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _ROOMS:
-        value = getattr(importlib.import_module(f"{__name__}.{_ROOMS[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_ROOMS})
+__getattr__, __dir__ = lazy_names(
+    __name__, {name: f".{room}" for name, room in _ROOMS.items()})
 
 
 __all__ = [
