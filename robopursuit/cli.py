@@ -554,6 +554,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         default_record_every,
         evaluate_run,
         load_run,
+        matchup,
         prepare_run_dir,
     )
 
@@ -562,11 +563,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     opponents = {role: spec for role, spec in (("pursuer", args.pursuers),
                                                ("evader", args.evader)) if spec is not None}
     loaded = _experiment_call(lambda: load_run(args.run))  # bad runs: refused before recording
-    for role in opponents:
-        if role in loaded.teams:  # type: ignore[attr-defined]
-            flag = "--pursuers" if role == "pursuer" else "--evader"
-            raise UsageError(f"{flag}: the run's {role}s learned; {flag} names the opponent "
-                             "of the side that learned")
+    _experiment_call(lambda: matchup(loaded, opponents))  # type: ignore[arg-type]
     done = [n for n in ("evaluation.json", "evaluation.csv")
             if os.path.exists(os.path.join(args.run, n))]
     if done and not args.force:

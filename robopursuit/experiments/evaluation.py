@@ -15,13 +15,32 @@ from robopursuit.experiments.episodes import (
     summarize_episodes,
 )
 from robopursuit.experiments.job import _write_csv
-from robopursuit.experiments.run_directory import load_run
+from robopursuit.experiments.run_directory import TrainedRun, load_run
 from robopursuit.experiments.training import _play, default_record_every, is_recorded
 from robopursuit.files import write_json_atomic
 from robopursuit.world import Role
 
 if TYPE_CHECKING:  # rerun is imported only by a caller that records
     from robopursuit.recording import Recorder
+
+
+def matchup(loaded: TrainedRun, opponents: Mapping[Role, str] | None = None
+            ) -> dict[Role, str]:
+    """The controller each side plays in an evaluation of `loaded`: the run's own, but for
+    `opponents` (per role that did not learn: a name or ``module:attr`` spec).
+
+    Raises:
+        ExperimentError: an opponent for a role that learned (named by its CLI flag).
+    """
+    specs: dict[Role, str] = {"pursuer": loaded.config["pursuers"],
+                              "evader": loaded.config["evader"]}
+    for role, spec in (opponents or {}).items():
+        if role in loaded.teams:
+            flag = "--pursuers" if role == "pursuer" else "--evader"
+            raise ExperimentError(f"{flag}: the run's {role}s learned; {flag} names the "
+                                  "opponent of the side that learned")
+        specs[role] = spec
+    return specs
 
 
 def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
@@ -55,13 +74,7 @@ def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
     run, config, world, teams = loaded.path, loaded.config, loaded.world, loaded.teams
     if estimator is not None:
         world = world.with_overrides(source="--estimator", estimation={"method": estimator})
-    specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
-    for role, spec in (opponents or {}).items():
-        if role in teams:
-            flag = "--pursuers" if role == "pursuer" else "--evader"
-            raise ExperimentError(f"{run}: its {role}s learned, so {flag} has nothing to "
-                                  "replace; it names the opponent of the side that learned")
-        specs[role] = spec
+    specs = matchup(loaded, opponents)
     sim = _simulation(world, specs, teams, learning=False)
     every = record_every or default_record_every(episodes)
     rows = []
