@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
+from robopursuit import interrupts
 from robopursuit.jobs import JobError, deferred_interrupts
 from robopursuit.registry import (  # the standard library only: cheap to import
     Registry,
@@ -853,6 +854,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if threading.current_thread() is threading.main_thread():
             # From here on Ctrl-C is a KeyboardInterrupt (see robopursuit/__init__.py).
             signal.signal(signal.SIGINT, signal.default_int_handler)
+            interrupts.catch_lost_interrupts()  # one landing in a finalizer is not dropped
         parser = build_parser()
         args = parser.parse_args(argv)
         if args.command is None:

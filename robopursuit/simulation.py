@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from robopursuit import interrupts
 from robopursuit.contract import (
     BeliefRow,
     Command,
@@ -353,7 +354,9 @@ class Simulation:
 
         Raises:
             CommandError: a command no robot can carry out (nothing has moved then).
+            KeyboardInterrupt: a Ctrl-C that a finalizer swallowed (see `interrupts`).
         """
+        interrupts.raise_if_lost()
         rec = self.record
         if rec is None or rec.done:
             raise RuntimeError("the episode is over; call reset() first")

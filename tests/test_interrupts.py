@@ -124,6 +124,58 @@ def test_an_interrupted_run_prints_the_summary_of_its_episodes(tmp_path: Path) -
     assert f"{len(played)} episodes, score" in lines[-1]
 
 
+class _Finalized:
+    """An object whose finalizer is where Ctrl-C lands, as it can in pymunk's (which frees
+    a space from an ffi.gc callback): Python prints the interrupt and drops it."""
+
+    def __del__(self) -> None:
+        signal.raise_signal(signal.SIGINT)
+
+
+@pytest.fixture
+def lost_interrupts_caught():
+    """The command line's hook for the test's length, then pytest's own again."""
+    from robopursuit import interrupts
+
+    previous = sys.unraisablehook
+    interrupts.catch_lost_interrupts()
+    try:
+        yield interrupts
+    finally:
+        sys.unraisablehook = interrupts._previous_hook = previous
+        interrupts._lost = False
+
+
+def test_a_ctrl_c_dropped_by_a_finalizer_is_raised_at_the_next_step(
+        lost_interrupts_caught) -> None:
+    from robopursuit import Simulation
+
+    sim = Simulation.from_world("small", seed=1)
+    sim.reset()
+    sim.step()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    _Finalized()  # dies at once; its KeyboardInterrupt cannot propagate from there
+    assert lost_interrupts_caught._lost
+    with pytest.raises(KeyboardInterrupt):
+        sim.step()
+    assert not lost_interrupts_caught._lost  # raised once, not at every step after
+    sim.step()
+
+
+def test_other_ignored_exceptions_still_reach_the_previous_hook(
+        lost_interrupts_caught) -> None:
+    seen = []
+    lost_interrupts_caught._previous_hook = seen.append
+
+    class Failing:
+        def __del__(self) -> None:
+            raise ValueError("in a finalizer")
+
+    Failing()
+    assert [u.exc_type for u in seen] == [ValueError]
+    assert not lost_interrupts_caught._lost
+
+
 EXPERIMENT = ["experiment", "phase2", "small", "--seeds", "3", "--episodes", "3",
               "--eval-episodes", "3", "--workers", "2", "--no-progress"]
 
