@@ -19,6 +19,13 @@ code is checked (`simulation.check_command`): a bad one stops the run with one
 `SpecError` naming the spec and the robot. The built-in controllers are not wrapped, so
 their hot path pays nothing.
 
+A behavior spec names a factory ``(BehaviorContext) -> behavior`` (a class taking the
+context is one); what it builds must have ``costs(obs, here, options)``, one cost per
+option cell (a number, lower is better; ``inf`` rules a cell out), and may have ``reset()``,
+``acts_on_something(obs, here)``, ``every_step`` and ``may_stay`` (`behaviors.Behavior`).
+What its ``costs`` returns is checked every time: a wrong count or a NaN is one `SpecError`
+naming the spec.
+
 An estimator spec names a factory ``(world, rng) -> Estimator`` (a class taking those
 two arguments is one); what it builds must have ``reset``, ``predict``, ``update`` and
 ``beliefs``.
@@ -27,7 +34,8 @@ two arguments is one); what it builds must have ``reset``, ``predict``, ``update
 from __future__ import annotations
 
 import inspect
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -178,6 +186,82 @@ def controller_factory(target: Any, label: str, params_table: str | None = None
             return CheckedController(made, label, ctx)  # type: ignore[return-value]
         return build
     return lambda ctx: FunctionController(target, label, ctx)  # type: ignore[return-value]
+
+
+class CheckedBehavior:
+    """A user's behavior as a learning robot runs it: what its ``costs`` returns checked,
+    its optional parts (`behaviors.Behavior`) taken from it once, here, or defaulted (no
+    ``reset``: nothing to forget; no ``acts_on_something``: it always has something to
+    act on; ``every_step`` and ``may_stay`` False).
+
+    Args:
+        inner: the user's behavior (has ``costs``).
+        label: the spec or registered name it came from (named by errors).
+    """
+
+    def __init__(self, inner: Any, label: str) -> None:
+        self.inner, self.label = inner, label
+        self.name = label
+        self.every_step = bool(getattr(inner, "every_step", False))
+        self.may_stay = bool(getattr(inner, "may_stay", False))
+        self._reset = getattr(inner, "reset", None)
+        self._acts = getattr(inner, "acts_on_something", None)
+
+    def reset(self) -> None:
+        if self._reset is not None:
+            self._reset()
+
+    def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
+        return checked_costs(self.inner.costs(obs, here, options), len(options), self.label)
+
+    def acts_on_something(self, obs: Observation, here: int) -> bool:
+        return True if self._acts is None else bool(self._acts(obs, here))
+
+
+def checked_costs(costs: object, count: int, label: str) -> list[float]:
+    """`costs` of user behavior `label` for `count` option cells, as floats; `SpecError`
+    unless it is `count` numbers, none NaN."""
+    if not isinstance(costs, Sequence | np.ndarray) or isinstance(costs, str | bytes):
+        raise SpecError(f"behavior {label!r}: costs() returned {type(costs).__name__}; "
+                        f"expected a list of {count} numbers, one per option cell")
+    try:
+        values = [float(c) for c in costs]  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise SpecError(f"behavior {label!r}: costs() returned a non-number among "
+                        f"{list(costs)!r}; expected one number per option cell") from None
+    if len(values) != count:
+        raise SpecError(f"behavior {label!r}: costs() returned {len(values)} costs for "
+                        f"{count} option cells; expected one per option cell")
+    if any(math.isnan(v) for v in values):
+        raise SpecError(f"behavior {label!r}: costs() returned NaN among {values!r}; "
+                        "use inf to rule a cell out")
+    return values
+
+
+def behavior_factory(target: Any, label: str, params_table: str | None = None
+                     ) -> Callable[[Any], CheckedBehavior]:
+    """The registries' adapter for user behaviors: ``(BehaviorContext) -> behavior``,
+    with what it builds checked for ``costs`` and what that returns checked each call.
+
+    Raises:
+        SpecError: `target` is not callable (when adapted) or builds something without
+            ``costs`` (when built).
+    """
+    del params_table  # a behavior reads its keys from ctx.params ([behaviors])
+    if not callable(target):
+        raise SpecError(f"behavior {label!r}: {type(target).__name__} is not callable; "
+                        "expected a factory (BehaviorContext) -> behavior")
+    if isinstance(target, type) and not callable(getattr(target, "costs", None)):
+        raise SpecError(f"behavior {label!r}: class {target.__name__} has no "
+                        "costs(obs, here, options) method")
+
+    def build(ctx: Any) -> CheckedBehavior:
+        made = target(ctx)
+        if not callable(getattr(made, "costs", None)):
+            raise SpecError(f"behavior {label!r} built a {type(made).__name__} without "
+                            "costs(obs, here, options)")
+        return CheckedBehavior(made, label)
+    return build
 
 
 def estimator_factory(target: Any, label: str, params_table: str | None = None

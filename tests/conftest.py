@@ -1,6 +1,11 @@
-"""Shared fixtures: the bundled worlds and a place for scratch world files."""
+"""Shared fixtures: the bundled worlds, a place for scratch world files, and the command
+line run in this process (`robopursuit`)."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
@@ -24,3 +29,35 @@ def no_windows(monkeypatch: pytest.MonkeyPatch) -> None:
     """Tests never open a window, display or not: pygame draws with SDL's dummy driver
     (tests of the headless path unset it themselves)."""
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+
+
+@dataclass
+class Ran:
+    """How a command ended, as a shell would see it."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+Robopursuit = Callable[..., Ran]
+
+
+@pytest.fixture
+def robopursuit(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> Robopursuit:
+    """``robopursuit ARGS`` (optionally in `cwd`): its exit status, stdout and stderr."""
+
+    def run(*args: str, cwd: Path | None = None) -> Ran:
+        if cwd is not None:
+            monkeypatch.chdir(cwd)
+        capsys.readouterr()  # only this command's output
+        try:
+            from robopursuit.cli import main
+
+            code = main(list(args))
+        except SystemExit as exc:  # argparse: bad arguments (2), --help (0)
+            code = exc.code if isinstance(exc.code, int) else 1
+        out = capsys.readouterr()
+        return Ran(code, out.out, out.err)
+
+    return run

@@ -11,43 +11,11 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
-from robopursuit.cli import main
-
-
-@dataclass
-class Ran:
-    """How a command ended, as a shell would see it."""
-
-    returncode: int
-    stdout: str
-    stderr: str
-
-
-Robopursuit = Callable[..., Ran]
-
-
-@pytest.fixture
-def robopursuit(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> Robopursuit:
-    """``robopursuit ARGS`` (optionally in `cwd`): its exit status, stdout and stderr."""
-
-    def run(*args: str, cwd: Path | None = None) -> Ran:
-        if cwd is not None:
-            monkeypatch.chdir(cwd)
-        capsys.readouterr()  # only this command's output
-        try:
-            code = main(list(args))
-        except SystemExit as exc:  # argparse: bad arguments (2), --help (0)
-            code = exc.code if isinstance(exc.code, int) else 1
-        out = capsys.readouterr()
-        return Ran(code, out.out, out.err)
-
-    return run
+from tests.conftest import Robopursuit
 
 
 def test_run_prints_episodes_and_a_summary(tmp_path: Path, robopursuit: Robopursuit) -> None:

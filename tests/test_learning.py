@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -279,18 +277,15 @@ def test_loading_weights_that_do_not_match_is_one_clear_error(small, worlds, tmp
         LearnerTeam.load(tmp_path / "junk.json", small, "pursuer")
 
 
-def test_cli_evaluate_exits_2_on_mismatched_weights(tmp_path) -> None:
+def test_cli_evaluate_exits_2_on_mismatched_weights(tmp_path, robopursuit) -> None:
     run = tmp_path / "run"
-    cli = [sys.executable, "-m", "robopursuit.cli"]
-    done = subprocess.run([*cli, "train", "small", "--episodes", "1", "--out", str(run),
-                           "--no-progress"], capture_output=True, text=True, timeout=120)
+    done = robopursuit("train", "small", "--episodes", "1", "--out", str(run), "--no-progress")
     assert done.returncode == 0, done.stderr
     weights = run / "weights_pursuer.json"
     data = json.loads(weights.read_text())
     data["feature_names"][0] = "something_else"
     weights.write_text(json.dumps(data))
-    bad = subprocess.run([*cli, "evaluate", str(run), "--episodes", "1", "--no-progress"],
-                         capture_output=True, text=True, timeout=120)
+    bad = robopursuit("evaluate", str(run), "--episodes", "1", "--no-progress")
     assert bad.returncode == 2
     assert "feature names" in bad.stderr and "Traceback" not in bad.stderr
 
@@ -304,18 +299,17 @@ def test_cli_evaluate_exits_2_on_mismatched_weights(tmp_path) -> None:
     ("checkpoint.json", '{"episodes_done": 1, "teams": {"pursuer": []}}', "resume",
      "not a robopursuit weights file"),
 ])
-def test_cli_exits_2_on_a_damaged_run_directory(tmp_path, name, text, command,
+def test_cli_exits_2_on_a_damaged_run_directory(tmp_path, robopursuit, name, text, command,
                                                 message) -> None:
     """A run file edited by hand or cut short: one error naming it, no traceback."""
     run = tmp_path / "run"
-    cli = [sys.executable, "-m", "robopursuit.cli"]
-    train = [*cli, "train", "small", "--episodes", "1", "--out", str(run), "--no-progress"]
-    done = subprocess.run(train, capture_output=True, text=True, timeout=120)
+    train = ["train", "small", "--episodes", "1", "--out", str(run), "--no-progress"]
+    done = robopursuit(*train)
     assert done.returncode == 0, done.stderr
     (run / name).write_text(text)
-    args = ([*cli, "evaluate", str(run), "--episodes", "1", "--no-progress"]
+    args = (["evaluate", str(run), "--episodes", "1", "--no-progress"]
             if command == "evaluate" else [*train, "--resume"])
-    bad = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    bad = robopursuit(*args)
     assert bad.returncode == 2, bad.stderr
     assert message in bad.stderr and str(run / name) in bad.stderr
     assert "Traceback" not in bad.stderr

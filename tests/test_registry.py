@@ -164,6 +164,69 @@ def test_a_behavior_spec_joins_a_learners_choices(tmp_path: Path,
         parse_world(text.replace(spec, "sprint"), "w.toml")
 
 
+USER_BEHAVIORS = """
+    import math
+
+    class Keen:
+        \"\"\"the lowest-numbered cell: all a behavior needs is costs()\"\"\"
+
+        def __init__(self, ctx):
+            pass
+
+        def costs(self, obs, here, options):
+            return list(options)
+
+    class Short(Keen):
+        def costs(self, obs, here, options):
+            return [0.0]
+
+    class NotANumber(Keen):
+        def costs(self, obs, here, options):
+            return [math.nan] * len(options)
+
+    class Words(Keen):
+        def costs(self, obs, here, options):
+            return "north"
+
+    class NoCosts:
+        def __init__(self, ctx):
+            pass
+    """
+
+
+def test_a_user_behavior_needs_only_costs_and_what_it_returns_is_checked(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    module = write_module(tmp_path, monkeypatch, USER_BEHAVIORS)
+
+    def simulation(name: str) -> Simulation:
+        extra = f'\n[behaviors]\npursuer = ["{module}:{name}"]\n'
+        return Simulation(parse_world(small_with("learning", extra=extra), "w.toml"), seed=0)
+
+    assert simulation("Keen").run_episode(seed=0).steps > 0  # defaults for the rest
+    for name, why in (("Short", r"returned 1 costs for \d option cells"),
+                      ("NotANumber", "returned NaN"),
+                      ("Words", "returned str; expected a list of")):
+        with pytest.raises(SpecError, match=rf"behavior '{module}:{name}': costs\(\) {why}"):
+            simulation(name).run_episode(seed=0)
+    with pytest.raises(WorldError, match=r"w.toml:\d+: \[behaviors\] pursuer: .*class NoCosts "
+                       "has no costs\\(obs, here, options\\) method"):
+        simulation("NoCosts")
+
+
+def test_a_bad_user_behavior_is_one_line_and_status_2(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    from robopursuit.cli import main
+
+    module = write_module(tmp_path, monkeypatch, USER_BEHAVIORS)
+    world = tmp_path / "w.toml"
+    world.write_text(small_with("learning",
+                                extra=f'\n[behaviors]\npursuer = ["{module}:Short"]\n'))
+    assert main(["run", str(world), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"behavior '{module}:Short': costs() returned 1 costs" in err
+
+
 def test_an_estimator_spec_is_built_and_checked(tmp_path: Path,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     module = write_module(tmp_path, monkeypatch, """

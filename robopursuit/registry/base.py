@@ -181,12 +181,16 @@ class Registry:
             targets are used as they are).
         keyword_params: an entry's target is called with its keys as keyword arguments
             after the context: ``target(ctx, **world.params[table])`` (controllers).
+        class_needs: the methods a user's class must have, as signatures
+            (``"decide(obs)"``): a spec naming a class without them is refused by `check`,
+            that is with the world file.
     """
 
     def __init__(self, kind: str, *, table: str, key: str, selector: Param,
                  params_table: str, adapter: str | None = None,
-                 keyword_params: bool = False) -> None:
+                 keyword_params: bool = False, class_needs: tuple[str, ...] = ()) -> None:
         self.kind, self.table, self.key = kind, table, key
+        self.class_needs = class_needs
         self._selector = selector
         self.params_table = params_table
         self._adapter = adapter
@@ -346,6 +350,11 @@ class Registry:
         if not callable(target):
             raise SpecError(f"{self.kind} {value!r}: {type(target).__name__} is not "
                             "callable; expected a class or a function")
+        missing = [m for m in self.class_needs
+                   if not callable(getattr(target, m.split("(")[0], None))]
+        if isinstance(target, type) and missing:
+            raise SpecError(f"{self.kind} {value!r}: class {target.__name__} has no "
+                            f"{' or '.join(missing)} method")
 
     def factory(self, value: str) -> Callable[..., Any]:
         """The factory behind a registered name or a ``module:attr`` spec.

@@ -11,14 +11,19 @@ from __future__ import annotations
 
 from robopursuit.registry.base import Param, Registry
 
+#: User behaviors are built through this adapter, which checks what their costs return.
+ADAPTER = "robopursuit.usercode:behavior_factory"
+
 pursuer_behaviors = Registry(
     "pursuer behavior", table="behaviors", key="pursuer",
     selector=Param(None, "behaviors a learning pursuer chooses from", "names"),
-    params_table="behaviors")
+    params_table="behaviors", adapter=ADAPTER,
+    class_needs=("costs(obs, here, options)",))
 evader_behaviors = Registry(
     "evader behavior", table="behaviors", key="evader",
     selector=Param(None, "behaviors a learning evader chooses from", "names"),
-    params_table="behaviors")
+    params_table="behaviors", adapter=ADAPTER,
+    class_needs=("costs(obs, here, options)",))
 
 _B = "robopursuit.behaviors:"
 

@@ -18,11 +18,13 @@ ADAPTER = "robopursuit.usercode:controller_factory"
 pursuer_controllers = Registry(
     "pursuer controller", table="pursuers", key="controller",
     selector=Param("directional", "who drives it", "choice"),
-    params_table="controllers.{name}", adapter=ADAPTER, keyword_params=True)
+    params_table="controllers.{name}", adapter=ADAPTER, keyword_params=True,
+    class_needs=("decide(obs)",))
 evader_controllers = Registry(
     "evader controller", table="evader", key="controller",
     selector=Param("greedy", "who drives it", "choice"),
-    params_table="controllers.{name}", adapter=ADAPTER, keyword_params=True)
+    params_table="controllers.{name}", adapter=ADAPTER, keyword_params=True,
+    class_needs=("decide(obs)",))
 
 pursuer_controllers.builtin("random", "robopursuit.controllers:RandomMover",
                             doc="a uniformly random legal move")

@@ -16,7 +16,9 @@ from robopursuit.registry.base import Param, Registry
 estimators = Registry(
     "estimator", table="estimation", key="method",
     selector=Param("ukf", "state estimator used by every robot", "choice"),
-    params_table="estimation", adapter="robopursuit.usercode:estimator_factory")
+    params_table="estimation", adapter="robopursuit.usercode:estimator_factory",
+    class_needs=("reset(own)", "predict(own, dt_s)", "update(own, measurements)",
+                 "beliefs()"))
 
 _E = "robopursuit.estimation:"
 
@@ -41,8 +43,9 @@ estimators.builtin("ukf", _E + "ukf_estimator", doc="unscented Kalman filter on 
     "ukf_beta": Param(2.0, "ukf: prior-knowledge β (2 is optimal for Gaussians)", "float",
                       0.0, 100.0),
     "ukf_kappa": Param(0.0, "ukf: secondary scaling κ", "float", -3.0, 100.0),
-    "ukf_backend": Param("auto", "ukf: batched implementation (auto: numba when "
-                         "installed, else numpy; filterpy: the slow per-track reference)",
+    "ukf_backend": Param("auto", "ukf: batched implementation (auto, numba: "
+                         "compiled; numpy: the same algebra in numpy; filterpy: the slow "
+                         "per-track reference)",
                          "choice", choices=("auto", "numpy", "numba", "filterpy")),
 })
 # polar's key after ukf's: the order the world-file reference has always listed them in.
