@@ -34,6 +34,11 @@ or particles with the within-cell variance cell²/12):
   steer by (`Beliefs.point_m`: the mean of a Gaussian, the most probable cell otherwise);
 * ``mean_log_likelihood``: mean over samples of log f(x), the belief's density (1/m²) at
   the true position (a proper scoring rule; larger is better);
+  ``mean_log_likelihood_ci95``: the half-width of its 95 % interval with the episodes as
+  the independent units (`stats.pooled_mean_ci`: the steps of an episode are not
+  independent, and a few samples far out in a belief's tail can carry much of the sum);
+* ``median_log_likelihood``: the median of log f(x), a location that those few samples do
+  not move (not a proper score: it does not reward a belief for its tails);
 * ``hpd50_coverage``, ``hpd90_coverage``: the fraction of samples whose true position lies
   in the belief's 50 % and 90 % highest-density regions (calibrated: 0.5 and 0.9).
 """
@@ -50,7 +55,7 @@ from robopursuit.estimation import make_estimator
 from robopursuit.estimation.base import ReportsInnovations
 from robopursuit.estimation.scores import belief_scores
 from robopursuit.sensors import Measurements, OwnState
-from robopursuit.stats import strict_json
+from robopursuit.stats import pooled_mean_ci, strict_json
 from robopursuit.world import World
 
 #: Probability content of the consistency intervals.
@@ -113,6 +118,8 @@ class EstimatorReport:
     nis_in_bound: float
     point_rmse_m: float
     mean_log_likelihood: float
+    mean_log_likelihood_ci95: float
+    median_log_likelihood: float
     hpd50_coverage: float
     hpd90_coverage: float
 
@@ -238,7 +245,7 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
     reports = []
     for name in estimators:
         err2, err2_seen, nees_all, nis_all, step_ok = [], [], [], [], []
-        point2, log_fs, levels = [], [], []
+        point2, log_fs, levels, log_f_sums, log_f_counts = [], [], [], [], []
         for tr in traces:
             seen = tr.seen
             ever = np.logical_or.accumulate(seen, axis=0) & off
@@ -247,6 +254,8 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
             ep = rep.point_m - tr.positions_m[:, None, :, :]
             point2.append((ep * ep).sum(-1)[ever])
             log_fs.append(rep.log_density[ever])
+            log_f_sums.append(float(log_fs[-1].sum()))
+            log_f_counts.append(log_fs[-1].size)
             levels.append(rep.hpd_level[ever])
             e = mean - tr.positions_m[:, None, :, :]
             sq = (e * e).sum(-1)
@@ -281,6 +290,8 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
             nis_bound=(lo, hi), nis_in_bound=frac_in(s),
             point_rmse_m=float(np.sqrt(mean(np.concatenate(point2)))),
             mean_log_likelihood=mean(lf),
+            mean_log_likelihood_ci95=pooled_mean_ci(log_f_sums, log_f_counts).half_width,
+            median_log_likelihood=float(np.median(lf)) if lf.size else float("nan"),
             hpd50_coverage=mean((level < HPD_LEVELS[0]).astype(float)),
             hpd90_coverage=mean((level < HPD_LEVELS[1]).astype(float))))
     return reports
@@ -296,14 +307,19 @@ def format_table(reports: Sequence[EstimatorReport]) -> str:
     def pct(v: float) -> str:
         return f"{100 * v:.1f} %" if np.isfinite(v) else "n/a"
 
+    def ci(v: float, half: float) -> str:
+        return f(v, ".2f") + (f" ± {half:.2f}" if np.isfinite(v) and np.isfinite(half) else "")
+
     lines = [f"| world | estimator | samples | RMSE m | RMSE seen m | RMSE point m | mean "
-             f"log-lik | in 50 % HPD | in 90 % HPD | mean NEES | NEES in "
-             f"[{lo:.3f}, {hi:.2f}] | step-mean NEES in bound | mean NIS | NIS in bound |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             f"log-lik (95 % CI) | median log-lik | in 50 % HPD | in 90 % HPD | mean NEES | "
+             f"NEES in [{lo:.3f}, {hi:.2f}] | step-mean NEES in bound | mean NIS | NIS in "
+             "bound |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in reports:
         lines.append(f"| {r.world} | {r.estimator} | {r.samples} | {f(r.rmse_m)} | "
                      f"{f(r.rmse_seen_m)} | {f(r.point_rmse_m)} | "
-                     f"{f(r.mean_log_likelihood, '.2f')} | {pct(r.hpd50_coverage)} | "
+                     f"{ci(r.mean_log_likelihood, r.mean_log_likelihood_ci95)} | "
+                     f"{f(r.median_log_likelihood, '.2f')} | {pct(r.hpd50_coverage)} | "
                      f"{pct(r.hpd90_coverage)} | {f(r.nees_mean, '.2f')} | "
                      f"{pct(r.nees_in_bound)} | {pct(r.step_nees_in_bound)} | "
                      f"{f(r.nis_mean, '.2f')} | {pct(r.nis_in_bound)} |")

@@ -49,6 +49,32 @@ def mean_ci(values: Sequence[float] | np.ndarray, level: float = 0.95) -> MeanCI
     return MeanCI(float(x.mean()), float(stats.t.ppf(0.5 + level / 2, n - 1) * sem), n, level)
 
 
+def pooled_mean_ci(sums: Sequence[float] | np.ndarray, counts: Sequence[int] | np.ndarray,
+                   level: float = 0.95) -> MeanCI:
+    """The mean over every sample of several groups (e.g. the steps of an episode, which
+    are not independent of each other) and its Student-t half-width with the groups as
+    the independent units: the cluster-robust variance of a ratio estimator,
+    G/(G−1) · Σ_g (S_g − x̄ n_g)² / (Σ_g n_g)², with G − 1 degrees of freedom. With groups of
+    equal size it is `mean_ci` of the group means.
+
+    Args:
+        sums: per group, the sum S_g of its samples; counts: their number n_g.
+    """
+    s, n = np.asarray(sums, dtype=float), np.asarray(counts, dtype=float)
+    s, n = s[n > 0], n[n > 0]
+    groups, total = s.size, n.sum()
+    if groups == 0:
+        return MeanCI(float("nan"), float("nan"), 0, level)
+    mean = float(s.sum() / total)
+    if groups < 2:
+        return MeanCI(mean, float("nan"), 1, level)
+    from scipy import stats
+
+    variance = groups / (groups - 1) * float(((s - mean * n) ** 2).sum()) / total ** 2
+    half = float(stats.t.ppf(0.5 + level / 2, groups - 1) * math.sqrt(variance))
+    return MeanCI(mean, half, groups, level)
+
+
 def welch_test(a: Sequence[float], b: Sequence[float]) -> float:
     """Two-sided p-value of Welch's t-test that the means of `a` and `b` differ."""
     from scipy import stats

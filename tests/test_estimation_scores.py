@@ -112,5 +112,7 @@ def test_estimate_reports_the_proper_scores_for_every_estimator(small, capsys) -
                  "particle", "--json"]) == 0
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert line["estimator"] == "particle" and line["nis_mean"] is None
-    for key in ("point_rmse_m", "mean_log_likelihood", "hpd50_coverage", "hpd90_coverage"):
+    for key in ("point_rmse_m", "mean_log_likelihood", "median_log_likelihood",
+                "hpd50_coverage", "hpd90_coverage"):
         assert isinstance(line[key], float)
+    assert line["mean_log_likelihood_ci95"] is None  # one episode: no interval
