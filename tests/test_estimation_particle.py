@@ -62,6 +62,18 @@ def _scrambled(world: World, seed: int, n_particles: int = 16) -> ParticleEstima
     return est
 
 
+def _partly_active(est: ParticleEstimator, seed: int) -> ParticleEstimator:
+    """`est` with some pairs down to fewer active particles (weights renormalized over
+    them, 0 beyond), as after measurements."""
+    rng = np.random.default_rng(seed)
+    p = est.n_particles
+    est.active[:] = rng.choice([p, p // 2, max(p // 4, 1)], len(est.obs))
+    for t, n in enumerate(est.active):
+        est.w[t, n:] = 0.0
+        est.w[t, :n] /= est.w[t, :n].sum()
+    return est
+
+
 def _random_measurements(world: World, seed: int) -> tuple[OwnState, Measurements]:
     rng = np.random.default_rng(seed)
     nav = NavigationGrid(world.arena)
@@ -76,14 +88,14 @@ def _random_measurements(world: World, seed: int) -> tuple[OwnState, Measurement
 @pytest.mark.parametrize("which", ["small", "classic", "open"])
 def test_predict_kernel_matches_the_per_pair_reference(worlds, which) -> None:
     world = worlds[which]
-    est = _scrambled(world, 3)
+    est = _partly_active(_scrambled(world, 3), 4)
     ref = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed)]
     states = [int(s) for s in est.stream]
     for _ in range(5):
         est.predict(_own(world), DT)
-        for t in range(len(est.obs)):
-            raw, states[t] = stream_words_reference(states[t], est.n_particles)
-            predict_pair_reference(est.map, est.model, *(a[t] for a in ref),
+        for t, n in enumerate(est.active):  # the active particles move, the others stay
+            raw, states[t] = stream_words_reference(states[t], int(n))
+            predict_pair_reference(est.map, est.model, *(a[t, :n] for a in ref),
                                    est.top_speed_mps[t], DT, raw)
     assert [int(s) for s in est.stream] == states
     np.testing.assert_array_equal(est.move, ref[2])
@@ -97,7 +109,7 @@ def test_predict_kernel_matches_the_per_pair_reference(worlds, which) -> None:
 def test_weighing_matches_the_per_pair_reference(worlds, which) -> None:
     world = worlds[which].with_overrides(sensor={"dropout_prob": 0.2,
                                                  "own_position_sigma_m": 0.05})
-    est = _scrambled(world, 5)
+    est = _partly_active(_scrambled(world, 5), 6)
     own, meas = _random_measurements(world, 6)
     seen = meas.seen[est.obs, est.tgt]
     assert seen.any() and not seen.all()
@@ -109,35 +121,51 @@ def test_weighing_matches_the_per_pair_reference(worlds, which) -> None:
     low, total = est._min_nis, est._total
     np.testing.assert_array_equal(restart >= 0, (seen & ((low > est.gate_nis) | ~(total > 0)))
                                   | (~seen & (total < 1e-3)))
-    for t in range(len(est.obs)):
-        lo, tot = weigh_pair_reference(est.map, world, est.x[t], est.y[t], w_ref[t],
-                                       obs_xy[t], bool(seen[t]), z_d[t], z_b[t])
+    for t, n in enumerate(est.active):
+        lo, tot = weigh_pair_reference(est.map, world, est.x[t, :n], est.y[t, :n],
+                                       w_ref[t, :n], obs_xy[t], bool(seen[t]), z_d[t], z_b[t])
         np.testing.assert_allclose([low[t], total[t]], [lo, tot], rtol=1e-12)
     np.testing.assert_allclose(est.w, w_ref, rtol=1e-12, atol=1e-300)
 
 
 def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
     world = worlds["classic"]
-    est = _scrambled(world, 7)
+    est = _partly_active(_scrambled(world, 7, n_particles=64), 8)
+    for t in range(0, len(est.obs), 4):  # even weights: the ESS rule keeps these
+        est.w[t, :est.active[t]] = 1.0 / est.active[t]
     before = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed, est.w)]
+    n_before = est.active.copy()
     from robopursuit.estimation.particle import RESAMPLE_ESS, _resample_kernel
 
+    # Every other pair keeps its count (resampled by the ESS rule), the others shrink or
+    # grow (always resampled).
+    p = est.n_particles
+    n_out = np.where(np.arange(len(est.obs)) % 2 == 0, n_before,
+                     np.where(n_before == p, p // 4, p))
     states = [int(s) for s in est.stream]
-    _resample_kernel(est.x, est.y, est.move, est.cell, est.speed, est.w, est.stream,
-                     RESAMPLE_ESS)
-    resampled = 0
-    for t in range(len(est.obs)):
-        ref = [a[t].copy() for a in before]
+    _resample_kernel(est.active, n_out, est.x, est.y, est.move, est.cell, est.speed, est.w,
+                     est.stream, RESAMPLE_ESS)
+    resampled = kept = 0
+    for t, n in enumerate(n_before):
         # A pair draws its one uniform (bits 16–63 of a word) only when it resamples.
         word, after = stream_words_reference(states[t], 1)
-        resample_pair_reference(*ref, (float(int(word[0]) >> 16) + 0.5) / 2.0 ** 48)
-        changed = not np.array_equal(ref[5], before[5][t])
-        resampled += changed
-        assert int(est.stream[t]) == (after if changed else states[t])
-        for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), ref,
+        got = resample_pair_reference(*(a[t, :n] for a in before),
+                                      (float(int(word[0]) >> 16) + 0.5) / 2.0 ** 48,
+                                      int(n_out[t]))
+        if got is None:
+            kept += 1
+            assert int(est.stream[t]) == states[t] and est.active[t] == n
+            for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), before,
+                            strict=True):
+                np.testing.assert_array_equal(a[t], b[t])
+            continue
+        resampled += n_out[t] == n
+        assert int(est.stream[t]) == after and est.active[t] == n_out[t]
+        for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), got,
                         strict=True):
-            np.testing.assert_array_equal(a[t], b)
-    assert 0 < resampled < len(est.obs)  # the ESS test is exercised both ways
+            np.testing.assert_array_equal(a[t, :n_out[t]], b)
+        assert (est.w[t, n_out[t]:] == 0).all()
+    assert kept > 0 and resampled > 0  # the ESS test is exercised both ways
 
     pairs = np.array([0, 5, 9])
     modes = np.array([FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS])
@@ -150,14 +178,18 @@ def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
     states = [int(s) for s in est.stream]
     est._restart(pairs, modes, own, meas)
     for t, mode in zip(pairs, modes, strict=True):
-        raw, after = stream_words_reference(states[t], est.n_particles * 3)
+        # From a measurement a pair draws `n_seen` particles (32 of 64), else all of them.
+        n = est.n_seen if mode == FROM_MEASUREMENT else est.n_particles
+        assert est.active[t] == n
+        raw, after = stream_words_reference(states[t], n * 3)
         assert int(est.stream[t]) == after
         starts = est._starts[t, :est._n_starts[t]]
         got = restart_pair_reference(est.map, world, int(mode), raw.reshape(-1, 3), obs_xy[t],
                                      z_d[t], z_b[t], starts, est.top_speed_mps[t])
         for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), got,
                         strict=True):
-            np.testing.assert_allclose(a[t], b, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(a[t, :n], b, rtol=0, atol=1e-12)
+        assert (est.w[t, n:] == 0).all()
 
 
 @pytest.mark.parametrize("which", ["small", "classic"])
@@ -171,7 +203,7 @@ def test_one_update_call_is_the_stages_in_turn(worlds, which) -> None:
     from robopursuit.estimation.particle import _GATE_NIS, RESAMPLE_ESS, _resample_kernel
 
     world = worlds[which].with_overrides(sensor={"dropout_prob": 0.2})
-    est = _scrambled(world, 12)
+    est = _partly_active(_scrambled(world, 12, n_particles=64), 14)
     est._consts[_GATE_NIS] = 3.0  # some measured pairs restart from the measurement
     own, meas = _random_measurements(world, 13)
     stages = copy.deepcopy(est)
@@ -183,11 +215,12 @@ def test_one_update_call_is_the_stages_in_turn(worlds, which) -> None:
     stages._restart(todo, restart[todo], own, meas)
     lost = todo[restart[todo] == FROM_FREE_CELLS]
     stages._weigh(lost, own, meas)
-    _resample_kernel(stages.x, stages.y, stages.move, stages.cell, stages.speed, stages.w,
-                     stages.stream, RESAMPLE_ESS)
+    _resample_kernel(stages.active, stages.target_counts(meas), stages.x, stages.y,
+                     stages.move, stages.cell, stages.speed, stages.w, stages.stream,
+                     RESAMPLE_ESS)
     stages._own = own  # the state the update saw (a robot's belief of itself)
     np.testing.assert_array_equal(est.restarts, restart)
-    for name in ("x", "y", "move", "cell", "speed", "w", "stream", "_miss_log"):
+    for name in ("x", "y", "move", "cell", "speed", "w", "stream", "_miss_log", "active"):
         np.testing.assert_array_equal(getattr(est, name), getattr(stages, name), err_msg=name)
     b, ref = est.beliefs(), stages.beliefs()
     for name in ("mean_m", "velocity_mps", "cov_m2", "particles_m", "particle_weights",
@@ -274,6 +307,34 @@ def test_a_measurement_no_particle_explains_restarts_the_pair_from_it(worlds) ->
     b = est.beliefs()
     assert np.linalg.norm(b.mean_m[3, 0] - fix) < 0.2
     assert np.linalg.norm(b.point_m[3, 0] - fix) < 0.3
+
+
+def test_a_measured_pair_keeps_fewer_particles_and_grows_back_out_of_sight(worlds) -> None:
+    world = worlds["open"]
+    est = ParticleEstimator(world, np.random.default_rng(0))
+    assert (est.n_particles, est.n_seen) == (128, 32)
+    own = _own(world)
+    est.reset(own)
+    n = world.n_robots
+    nan = np.full((n, n), np.nan)
+    status = np.full((n, n), 2, dtype=np.int8)
+    np.fill_diagonal(status, 1)
+    seen = status.copy()
+    seen[3, 0] = 0
+    fix = own.position_m[0] - own.position_m[3]
+    rng_m, bearing = nan.copy(), nan.copy()
+    rng_m[3, 0], bearing[3, 0] = np.hypot(*fix), np.arctan2(fix[1], fix[0])
+    t = int(np.flatnonzero((est.obs == 3) & (est.tgt == 0))[0])
+    est.update(own, Measurements(rng_m, bearing, np.full((n, n), 0.2), 0.05, seen))
+    assert est.active[t] == 32 and (np.delete(est.active, t) == 128).all()
+    b = est.beliefs()
+    assert (b.particle_weights[3, 0, 32:] == 0).all()
+    np.testing.assert_allclose(b.particle_weights[3, 0].sum(), 1.0)
+    np.testing.assert_array_equal(b.particles_m[3, 0, 32:64], b.particles_m[3, 0, :32])
+    est.predict(own, DT)
+    est.update(own, Measurements(nan, nan, nan, 0.05, status))
+    assert est.active[t] == 128  # out of sight: all particles again, from those 32
+    assert np.linalg.norm(est.beliefs().mean_m[3, 0] - own.position_m[0]) < 0.3
 
 
 @settings(max_examples=3, deadline=None)

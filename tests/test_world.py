@@ -168,6 +168,8 @@ BAD_FILES = [
     ("point of wrong length", GOOD_MAP + "pellets = [[1, 2, 3]]\n", r"\[arena\] pellets"),
     ("too few particles", GOOD_MAP + "[estimation]\nparticle_count = 4\n",
      r"\[estimation\] particle_count: expected an integer in \[8, 65536\]"),
+    ("no particles in sight", GOOD_MAP + "[estimation]\nparticle_count_seen = 0\n",
+     r"\[estimation\] particle_count_seen: expected an integer in \[1, 65536\]"),
     ("unknown particle prior", GOOD_MAP + "[estimation]\nparticle_prior = 'nowhere'\n",
      r"\[estimation\] particle_prior: expected one of 'starts', 'free'"),
 ]

@@ -1,8 +1,12 @@
 """The ``particle`` estimator: a particle filter on the maze's lanes, for every pair at once.
 
-Each (observer, target) pair holds P weighted particles (``particle_count``); a particle is
-a target as the grid movers are (`controllers.GridMover`): a position, the move it is
-making, the cell in which it chose that move, and its speed.
+Each (observer, target) pair holds up to P weighted particles (``particle_count``); a
+particle is a target as the grid movers are (`controllers.GridMover`): a position, the move
+it is making, the cell in which it chose that move, and its speed. A pair whose target is
+measured keeps only ``particle_count_seen`` of them (a measurement holds the cloud within a
+few decimetres, where a few particles describe it as well as many); on losing sight it
+resamples back to all P, whose copies part at the next cells' choices and by their speed
+noise (*Particle counts*, below).
 
 *Prior* (``particle_prior``): ``"starts"`` puts the particles on the start positions of
 the target's role (every pursuer start for a pursuer, the evader's start for the evader),
@@ -48,13 +52,22 @@ weight. Weights are never NaN. A small share of particles also jumps each step t
 free cell (``particle_jump_prob``), so mass stays where nobody has looked.
 
 *Resampling*: systematic, with one uniform per pair, when the effective sample size
-1/Σw² falls below `RESAMPLE_ESS` of P.
+1/Σw² falls below `RESAMPLE_ESS` of the pair's active count n.
+
+*Particle counts*: the particles of pair t are the first n_t = `active`[t] of its row (the
+rest have weight 0, and a belief repeats the active ones in those slots with weight 0, so
+every belief keeps P particles). An update weighs the n_t it has, then resamples to
+``particle_count_seen`` when the target was measured and to P when it was not, whenever
+that differs from n_t (else by the ESS rule); a restart draws ``particle_count_seen`` from
+a measurement, P from the free cells or the starts. Prediction and weighing cost per active
+particle, so the pairs in sight (about half the pair-steps on `classic`) cost a quarter.
 
 Randomness comes only from the estimator's generator: each `reset` draws one word per
 pair from it to seed that pair's SplitMix64 stream (`stream_words_reference`), from which
-the pair then draws, in order, one word per particle to predict, three per particle when it
-restarts and one when it resamples. Per-pair streams keep a pair's draws independent of
-the other pairs' restarts and resamplings, and cost the kernels no call out to NumPy.
+the pair then draws, in order, one word per active particle to predict, three per particle
+drawn when it restarts and one when it resamples. Per-pair streams keep a pair's draws
+independent of the other pairs' restarts and resamplings, and cost the kernels no call out
+to NumPy.
 `ParticleEstimator` runs a step as two compiled calls over all pairs (predict; then
 weigh, restart, resample and the beliefs' summaries, `point_m` included);
 `predict_pair_reference`, `weigh_pair_reference`, `resample_pair_reference` and
@@ -305,14 +318,15 @@ def _unit48(word: np.uint64) -> float:
 
 
 @njit(cache=True)
-def _predict_pair(t, px, py, move, cell, speed, top, stream, dt, decay, speed_step, turn_w,
-                  reverse_w, jump_prob, free_flat, nearest_flat, neighbours, centres, cell_m,
-                  nx, ny, lane_gain, directions, reverse):  # pragma: no cover - compiled
-    """Move pair `t`'s particles one step (see `predict_pair_reference`): one word each."""
+def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay, speed_step,
+                  turn_w, reverse_w, jump_prob, free_flat, nearest_flat, neighbours, centres,
+                  cell_m, nx, ny, lane_gain, directions, reverse):  # pragma: no cover
+    """Move pair `t`'s `n_active` particles one step (see `predict_pair_reference`): one
+    word each."""
     inv_cell = 1.0 / cell_m
     n_free = centres.shape[0]
     state = stream[t]  # kept in a register: the words of `_next_word`, in order
-    for k in range(px.shape[1]):
+    for k in range(n_active):
         state += _GOLDEN
         u, u_jump, z = _draws(_mix(state))
         if u_jump < jump_prob:  # somewhere the model cannot follow: any free cell
@@ -350,13 +364,13 @@ def _predict_pair(t, px, py, move, cell, speed, top, stream, dt, decay, speed_st
 
 
 @njit(cache=True)
-def _predict_kernel(px, py, move, cell, speed, top_speed, stream, motion, free_flat,
+def _predict_kernel(active, px, py, move, cell, speed, top_speed, stream, motion, free_flat,
                     nearest_flat, neighbours, centres, cell_m, nx, ny, directions,
                     reverse):  # pragma: no cover - compiled
-    """`_predict_pair` for every pair; `motion` = (dt, φ, σ·dt, w_turn, w_reverse, p_jump,
-    lane gain)."""
+    """`_predict_pair` for every pair (its `active[t]` particles); `motion` = (dt, φ, σ·dt,
+    w_turn, w_reverse, p_jump, lane gain)."""
     for t in range(px.shape[0]):
-        _predict_pair(t, px, py, move, cell, speed, top_speed[t], stream, motion[0],
+        _predict_pair(t, active[t], px, py, move, cell, speed, top_speed[t], stream, motion[0],
                       motion[1], motion[2], motion[3], motion[4], motion[5], free_flat,
                       nearest_flat, neighbours, centres, cell_m, nx, ny, motion[6],
                       directions, reverse)
@@ -378,15 +392,15 @@ _OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE, _LOG_FLOOR, _GA
 
 
 @njit(cache=True)
-def _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
+def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
                 nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
                 ll):  # pragma: no cover - compiled
-    """Bayes' rule on pair `t` (see `weigh_pair_reference`); weights normalized where any
+    """Bayes' rule on pair `t`'s `p_n` active particles (see `weigh_pair_reference`);
+    weights normalized where any
     is left; the smallest NIS, the weight before normalizing and the log probability of
     the misses since the last sighting (`miss_log`, updated) are kept. Returns how the
     pair must restart (`FROM_MEASUREMENT`, `FROM_FREE_CELLS`, or -1: it need not)."""
     inv_cell = 1.0 / cell_m
-    p_n = px.shape[1]
     own_var = consts[_OWN_VAR]
     max_range = consts[_MAX_RANGE]
     oc = _cell_at(ox, oy, nearest_flat, inv_cell, nx, ny)
@@ -455,7 +469,7 @@ def _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen
 
 
 @njit(cache=True)
-def _weigh_kernel(pairs, px, py, w, own_xy, obs, tgt, status, range_m, bearing_rad, consts,
+def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, bearing_rad, consts,
                   visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis, total,
                   miss_log, restart):  # pragma: no cover - compiled
     """`_weigh_pair` on the listed pairs; `restart[t]` gets each one's restart mode."""
@@ -464,51 +478,56 @@ def _weigh_kernel(pairs, px, py, w, own_xy, obs, tgt, status, range_m, bearing_r
         t = pairs[q]
         i = obs[t]
         j = tgt[t]
-        restart[t] = _weigh_pair(t, px, py, w, own_xy[i, 0], own_xy[i, 1], status[i, j] == 0,
-                                 range_m[i, j], bearing_rad[i, j], consts, visibility,
-                                 log_seen, nearest_flat, cell_m, nx, ny, min_nis, total,
-                                 miss_log, ll)
+        restart[t] = _weigh_pair(t, active[t], px, py, w, own_xy[i, 0], own_xy[i, 1],
+                                 status[i, j] == 0, range_m[i, j], bearing_rad[i, j], consts,
+                                 visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis,
+                                 total, miss_log, ll)
 
 
 @njit(cache=True)
-def _resample_pair(t, px, py, move, cell, speed, w, stream, threshold, idx, bx, by, bm, bc,
-                   bs):  # pragma: no cover - compiled
-    """Systematic resampling of pair `t` when its effective sample size is below
-    `threshold`·P (see `resample_pair_reference`); draws one word only then."""
-    p_n = px.shape[1]
+def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, threshold, idx, bx,
+                   by, bm, bc, bs):  # pragma: no cover - compiled
+    """Systematic resampling of pair `t`'s `active[t]` particles to `n_out` (see
+    `resample_pair_reference`): always when the count changes, else when the effective
+    sample size is below `threshold`·n; draws one word only when it resamples. The slots
+    from `n_out` on get weight 0."""
+    p_n = active[t]
     sq = 0.0
     for k in range(p_n):
         sq += w[t, k] * w[t, k]
-    if sq * threshold * p_n <= 1.0:
+    if n_out == p_n and sq * threshold * p_n <= 1.0:
         return
     u = _unit48(_next_word(stream, t))
     acc = w[t, 0]
     j = 0
-    for k in range(p_n):
-        pos = (u + k) / p_n
+    for k in range(n_out):
+        pos = (u + k) / n_out
         while pos >= acc and j < p_n - 1:
             j += 1
             acc += w[t, j]
         idx[k] = j
-    for k in range(p_n):
+    for k in range(n_out):
         bx[k] = px[t, idx[k]]
         by[k] = py[t, idx[k]]
         bm[k] = move[t, idx[k]]
         bc[k] = cell[t, idx[k]]
         bs[k] = speed[t, idx[k]]
-    for k in range(p_n):
+    for k in range(n_out):
         px[t, k] = bx[k]
         py[t, k] = by[k]
         move[t, k] = bm[k]
         cell[t, k] = bc[k]
         speed[t, k] = bs[k]
-        w[t, k] = 1.0 / p_n
+        w[t, k] = 1.0 / n_out
+    for k in range(n_out, px.shape[1]):
+        w[t, k] = 0.0
+    active[t] = n_out
 
 
 @njit(cache=True)
-def _resample_kernel(px, py, move, cell, speed, w, stream,
+def _resample_kernel(active, n_out, px, py, move, cell, speed, w, stream,
                      threshold):  # pragma: no cover - compiled
-    """`_resample_pair` for every pair."""
+    """`_resample_pair` for every pair, pair `t` to `n_out[t]` particles."""
     p_n = px.shape[1]
     idx = np.empty(p_n, dtype=np.int64)
     bx = np.empty(p_n)
@@ -517,8 +536,8 @@ def _resample_kernel(px, py, move, cell, speed, w, stream,
     bc = np.empty(p_n, dtype=cell.dtype)
     bs = np.empty(p_n)
     for t in range(px.shape[0]):
-        _resample_pair(t, px, py, move, cell, speed, w, stream, threshold, idx, bx, by, bm,
-                       bc, bs)
+        _resample_pair(t, active, n_out[t], px, py, move, cell, speed, w, stream, threshold,
+                       idx, bx, by, bm, bc, bs)
 
 
 #: How a pair restarts (`_restart_pair`).
@@ -526,13 +545,13 @@ FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS = 0, 1, 2
 
 
 @njit(cache=True)
-def _restart_pair(t, mode, stream, ox, oy, zd, zb, consts, starts, n_starts, centres,
-                  nearest_flat, neighbours, cell_m, nx, ny, top, px, py, move, cell, speed,
-                  w):  # pragma: no cover - compiled
-    """Draw pair `t`'s particles afresh, three words each (see `restart_pair_reference`)."""
+def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts, centres,
+                  nearest_flat, neighbours, cell_m, nx, ny, top, active, px, py, move, cell,
+                  speed, w):  # pragma: no cover - compiled
+    """Draw `p_n` particles of pair `t` afresh, three words each (see
+    `restart_pair_reference`); the slots from `p_n` on get weight 0."""
     inv_cell = 1.0 / cell_m
     half = 0.5 * cell_m - 1e-6
-    p_n = px.shape[1]
     n_free = centres.shape[0]
     sigma0 = consts[_SIGMA0]
     sigma_per_m = consts[_SIGMA_PER_M]
@@ -577,28 +596,33 @@ def _restart_pair(t, mode, stream, ox, oy, zd, zb, consts, starts, n_starts, cen
         cell[t, k] = c
         speed[t, k] = v
         w[t, k] = 1.0 / p_n
+    for k in range(p_n, px.shape[1]):
+        w[t, k] = 0.0
+    active[t] = p_n
 
 
 @njit(cache=True)
-def _restart_kernel(pairs, modes, stream, obs_xy, z_d, z_b, consts, starts, n_starts,
-                    centres, nearest_flat, neighbours, cell_m, nx, ny, top_speed, px, py, move,
-                    cell, speed, w):  # pragma: no cover - compiled
-    """`_restart_pair` on the listed pairs (`obs_xy`, `z_d`, `z_b`: (T, ...) per pair)."""
+def _restart_kernel(pairs, modes, counts, stream, obs_xy, z_d, z_b, consts, starts, n_starts,
+                    centres, nearest_flat, neighbours, cell_m, nx, ny, top_speed, active, px,
+                    py, move, cell, speed, w):  # pragma: no cover - compiled
+    """`_restart_pair` on the listed pairs, `counts[q]` particles each (`obs_xy`, `z_d`,
+    `z_b`: (T, ...) per pair)."""
     for q in range(pairs.shape[0]):
         t = pairs[q]
-        _restart_pair(t, modes[q], stream, obs_xy[t, 0], obs_xy[t, 1], z_d[t], z_b[t], consts,
-                      starts, n_starts, centres, nearest_flat, neighbours, cell_m, nx, ny,
-                      top_speed[t], px, py, move, cell, speed, w)
+        _restart_pair(t, modes[q], counts[q], stream, obs_xy[t, 0], obs_xy[t, 1], z_d[t],
+                      z_b[t], consts, starts, n_starts, centres, nearest_flat, neighbours,
+                      cell_m, nx, ny, top_speed[t], active, px, py, move, cell, speed, w)
 
 
 @njit(cache=True)
-def _summarize_pair(t, i, j, px, py, w, move, speed, directions, kernel_floor, inv_cell, nx,
-                    mean, vel, cov, point, parts, weights, mass, sx, sy,
+def _summarize_pair(t, p_n, i, j, px, py, w, move, speed, directions, kernel_floor, inv_cell,
+                    nx, mean, vel, cov, point, parts, weights, mass, sx, sy,
                     keys):  # pragma: no cover - compiled
-    """Pair `t`'s belief at [i, j]: its particles, their weighted mean, covariance plus the
-    kernel (`belief.particle_kernel_variance`), velocity (each particle's speed along its
-    move) and point (`belief.particle_modes`, the same sums in the same order)."""
-    p_n = px.shape[1]
+    """Pair `t`'s belief at [i, j] from its `p_n` active particles: the particles, their
+    weighted mean, covariance plus the kernel (`belief.particle_kernel_variance`), velocity
+    (each particle's speed along its move) and point (`belief.particle_modes`, the same
+    sums in the same order). The belief's slots from `p_n` on repeat the active particles
+    with weight 0 (a belief's arrays keep the full count)."""
     mx = 0.0
     my = 0.0
     vx = 0.0
@@ -619,6 +643,10 @@ def _summarize_pair(t, i, j, px, py, w, move, speed, directions, kernel_floor, i
         mass[c] += wk
         sx[c] += wk * x
         sy[c] += wk * y
+    for k in range(p_n, parts.shape[2]):
+        parts[i, j, k, 0] = px[t, k % p_n]
+        parts[i, j, k, 1] = py[t, k % p_n]
+        weights[i, j, k] = 0.0
     sxx = 0.0
     sxy = 0.0
     syy = 0.0
@@ -661,8 +689,8 @@ def _summarize_pair(t, i, j, px, py, w, move, speed, directions, kernel_floor, i
 
 
 @njit(cache=True)
-def _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor, cell_m, nx,
-                      ny, own_xy, own_v, mean, vel, cov, point, parts,
+def _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions, kernel_floor,
+                      cell_m, nx, ny, own_xy, own_v, mean, vel, cov, point, parts,
                       weights):  # pragma: no cover - compiled
     """Fill the (N, N, ...) belief arrays (`_summarize_pair`); a robot's belief of itself is
     its own state (`Beliefs.with_self`)."""
@@ -673,9 +701,9 @@ def _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor
     keys = np.empty(p_n, dtype=np.int64)
     inv_cell = 1.0 / cell_m
     for t in range(px.shape[0]):
-        _summarize_pair(t, obs[t], tgt[t], px, py, w, move, speed, directions, kernel_floor,
-                        inv_cell, nx, mean, vel, cov, point, parts, weights, mass, sx, sy,
-                        keys)
+        _summarize_pair(t, active[t], obs[t], tgt[t], px, py, w, move, speed, directions,
+                        kernel_floor, inv_cell, nx, mean, vel, cov, point, parts, weights, mass, sx,
+                        sy, keys)
     for i in range(own_xy.shape[0]):
         mean[i, i, 0] = own_xy[i, 0]
         mean[i, i, 1] = own_xy[i, 1]
@@ -694,15 +722,17 @@ def _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor
 
 
 @njit(cache=True)
-def _update_kernel(px, py, move, cell, speed, w, stream, miss_log, min_nis, total, restart,
-                   obs, tgt, top_speed, starts, n_starts, own_xy, own_v, status, range_m,
-                   bearing_rad, consts, visibility, log_seen, nearest_flat, neighbours,
-                   centres, directions, cell_m, nx, ny, mean, vel, cov, point, parts,
-                   weights):  # pragma: no cover - compiled
+def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_log, min_nis,
+                   total, restart, obs, tgt, top_speed, starts, n_starts, own_xy, own_v, status,
+                   range_m, bearing_rad, consts, visibility, log_seen, nearest_flat,
+                   neighbours, centres, directions, cell_m, nx, ny, mean, vel, cov, point,
+                   parts, weights):  # pragma: no cover - compiled
     """One update of every pair: weigh (`_weigh_pair`); restart where that says so
-    (`_restart_pair`; a pair restarted from every free cell is weighed again by this step's
-    miss, and gets equal weights if even that leaves none); resample (`_resample_pair`);
-    then the beliefs (`_summarize_kernel`). `restart[t]` gets each pair's restart mode."""
+    (`_restart_pair`, with `n_seen` particles from a measurement, all P from the free
+    cells; a pair restarted from every free cell is weighed again by this step's miss, and
+    gets equal weights if even that leaves none); resample (`_resample_pair`) to `n_seen`
+    particles when measured, to all P when not (`target_counts`); then the beliefs
+    (`_summarize_kernel`). `restart[t]` gets each pair's restart mode."""
     p_n = px.shape[1]
     ll = np.empty(p_n)
     idx = np.empty(p_n, dtype=np.int64)
@@ -719,23 +749,28 @@ def _update_kernel(px, py, move, cell, speed, w, stream, miss_log, min_nis, tota
         seen = status[i, j] == 0
         zd = range_m[i, j]
         zb = bearing_rad[i, j]
-        mode = _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
-                           nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll)
+        mode = _weigh_pair(t, active[t], px, py, w, ox, oy, seen, zd, zb, consts, visibility,
+                           log_seen, nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
+                           ll)
         restart[t] = mode
         if mode >= 0:
-            _restart_pair(t, mode, stream, ox, oy, zd if seen else 0.0, zb if seen else 0.0,
-                          consts, starts, n_starts, centres, nearest_flat, neighbours, cell_m,
-                          nx, ny, top_speed[t], px, py, move, cell, speed, w)
+            _restart_pair(t, mode, n_seen if seen else p_n, stream, ox, oy, zd if seen else 0.0,
+                          zb if seen else 0.0, consts, starts, n_starts, centres, nearest_flat,
+                          neighbours, cell_m, nx, ny, top_speed[t], active, px, py, move, cell,
+                          speed, w)
             if mode == FROM_FREE_CELLS:  # weigh the fresh spread by what was not seen
-                _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
-                            nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll)
+                _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility,
+                            log_seen, nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
+                            ll)
                 if not total[t] > 0.0:
                     for k in range(p_n):
                         w[t, k] = 1.0 / p_n
-        _resample_pair(t, px, py, move, cell, speed, w, stream, consts[_RESAMPLE], idx, bx,
-                       by, bm, bc, bs)
-    _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, consts[_KERNEL_FLOOR],
-                      cell_m, nx, ny, own_xy, own_v, mean, vel, cov, point, parts, weights)
+        n_out = n_seen if seen else p_n
+        _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream,
+                       consts[_RESAMPLE], idx, bx, by, bm, bc, bs)
+    _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions,
+                      consts[_KERNEL_FLOOR], cell_m, nx, ny, own_xy, own_v, mean, vel, cov,
+                      point, parts, weights)
 
 
 # -- the per-pair references ------------------------------------------------------------
@@ -899,18 +934,28 @@ def weigh_pair_reference(pmap: ParticleMap, world: World, x: np.ndarray, y: np.n
 
 
 def resample_pair_reference(x: np.ndarray, y: np.ndarray, move: np.ndarray, cell: np.ndarray,
-                            speed: np.ndarray, w: np.ndarray, u: float) -> None:
-    """Systematic resampling of one pair in place when its effective sample size is below
-    `RESAMPLE_ESS`·P (the reference for the kernel)."""
+                            speed: np.ndarray, w: np.ndarray, u: float, n_out: int | None = None
+                            ) -> tuple[np.ndarray, ...] | None:
+    """Systematic resampling of one pair's n active particles to `n_out` (default n): always
+    when the count changes, else only when the effective sample size is below
+    `RESAMPLE_ESS`·n (the reference for the kernel).
+
+    Args:
+        x, y, move, cell, speed, w: (n,) the active particles and their weights.
+        u: the uniform in (0, 1) of the systematic comb.
+
+    Returns:
+        (x, y, move, cell, speed, w), each (n_out,), or None when the pair keeps its
+        particles.
+    """
     p = len(w)
-    if (w * w).sum() * RESAMPLE_ESS * p <= 1.0:
-        return
+    n_out = p if n_out is None else n_out
+    if n_out == p and (w * w).sum() * RESAMPLE_ESS * p <= 1.0:
+        return None
     cdf = np.cumsum(w)
-    positions = (u + np.arange(p)) / p
+    positions = (u + np.arange(n_out)) / n_out
     idx = np.minimum(np.searchsorted(cdf, positions, side="right"), p - 1)
-    for a in (x, y, move, cell, speed):
-        a[:] = a[idx]
-    w[:] = 1.0 / p
+    return (*(a[idx] for a in (x, y, move, cell, speed)), np.full(n_out, 1.0 / n_out))
 
 
 def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.ndarray,
@@ -982,7 +1027,10 @@ class ParticleEstimator:
 
     Attributes:
         x, y, move, cell, speed, w: (T, P) particle states and weights of the T pairs
-            (observer `obs[t]`, target `tgt[t]`).
+            (observer `obs[t]`, target `tgt[t]`); only the first `active[t]` of row t are
+            particles (the others have weight 0).
+        active: (T,) each pair's active particle count (``particle_count_seen`` or P).
+        n_seen: the count of a measured pair (``particle_count_seen``, at most P).
         stream: (T,) uint64 state of each pair's SplitMix64 stream (`stream_words_reference`).
         restarts: (T,) how each pair restarted in the last update (`FROM_MEASUREMENT`,
             `FROM_FREE_CELLS`, or -1).
@@ -996,6 +1044,7 @@ class ParticleEstimator:
         self.rng = rng
         est = world.params["estimation"]
         self.n_particles = est["particle_count"] if n_particles is None else n_particles
+        self.n_seen = min(est["particle_count_seen"], self.n_particles)
         self.model = lane_model(world) if model is None else model
         self.prior = est["particle_prior"]
         self.gate_nis = est["particle_gate_nis"]
@@ -1011,6 +1060,7 @@ class ParticleEstimator:
         self.cell = np.full(shape, -1, dtype=np.int64)
         self.speed = np.zeros(shape)
         self.w = np.full(shape, 1.0 / self.n_particles)
+        self.active = np.full(len(self.obs), self.n_particles, dtype=np.int64)
         self.stream = np.zeros(len(self.obs), dtype=np.uint64)
         self.restarts = np.full(len(self.obs), -1, dtype=np.int64)
         self._own: OwnState | None = None
@@ -1069,10 +1119,10 @@ class ParticleEstimator:
         self._own = own
         self._beliefs = None
         pm = self.map
-        _predict_kernel(self.x, self.y, self.move, self.cell, self.speed, self.top_speed_mps,
-                        self.stream, self._motion_params(dt_s), pm.free_flat, pm.nearest_flat,
-                        pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny, MOVE_DIRECTIONS,
-                        REVERSE)
+        _predict_kernel(self.active, self.x, self.y, self.move, self.cell, self.speed,
+                        self.top_speed_mps, self.stream, self._motion_params(dt_s), pm.free_flat,
+                        pm.nearest_flat, pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny,
+                        MOVE_DIRECTIONS, REVERSE)
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
@@ -1080,8 +1130,9 @@ class ParticleEstimator:
         n, p = self.n, self.n_particles
         mean, vel, cov = np.empty((n, n, 2)), np.empty((n, n, 2)), np.empty((n, n, 2, 2))
         point, parts, weights = np.empty((n, n, 2)), np.empty((n, n, p, 2)), np.empty((n, n, p))
-        _update_kernel(self.x, self.y, self.move, self.cell, self.speed, self.w, self.stream,
-                       self._miss_log, self._min_nis, self._total, self.restarts, self.obs,
+        _update_kernel(self.active, self.n_seen, self.x, self.y, self.move, self.cell,
+                       self.speed, self.w, self.stream, self._miss_log, self._min_nis,
+                       self._total, self.restarts, self.obs,
                        self.tgt, self.top_speed_mps, self._starts, self._n_starts,
                        own.position_m, own.velocity_mps, measurements.status,
                        measurements.range_m, measurements.bearing_rad, self._consts,
@@ -1102,11 +1153,11 @@ class ParticleEstimator:
         n, p = self.n, self.n_particles
         mean, vel, cov = np.empty((n, n, 2)), np.empty((n, n, 2)), np.empty((n, n, 2, 2))
         point, parts, weights = np.empty((n, n, 2)), np.empty((n, n, p, 2)), np.empty((n, n, p))
-        _summarize_kernel(self.obs, self.tgt, self.x, self.y, self.w, self.move, self.speed,
-                          MOVE_DIRECTIONS, PARTICLE_KERNEL_FLOOR_M ** 2, pm.cell_m, pm.nx,
-                          pm.ny, np.ascontiguousarray(own.position_m, dtype=np.float64),
-                          np.ascontiguousarray(own.velocity_mps, dtype=np.float64), mean, vel,
-                          cov, point, parts, weights)
+        _summarize_kernel(self.obs, self.tgt, self.active, self.x, self.y, self.w, self.move,
+                          self.speed, MOVE_DIRECTIONS, PARTICLE_KERNEL_FLOOR_M ** 2, pm.cell_m,
+                          pm.nx, pm.ny, np.ascontiguousarray(own.position_m, dtype=np.float64),
+                          np.ascontiguousarray(own.velocity_mps, dtype=np.float64), mean, vel, cov,
+                          point, parts, weights)
         return Beliefs(mean, vel, cov, cell_m=pm.cell_m, particles_m=parts,
                        particle_weights=weights, points_m=point)
 
@@ -1118,7 +1169,7 @@ class ParticleEstimator:
         normalizing in `_min_nis` and `_total`; returns the (T,) restart modes (-1: none)."""
         pm = self.map
         restart = np.full(len(self.obs), -1, dtype=np.int64)
-        _weigh_kernel(pairs.astype(np.int64), self.x, self.y, self.w,
+        _weigh_kernel(pairs.astype(np.int64), self.active, self.x, self.y, self.w,
                       np.ascontiguousarray(own.position_m, dtype=np.float64), self.obs,
                       self.tgt, measurements.status, measurements.range_m,
                       measurements.bearing_rad, self._consts, pm.visibility, self._log_seen,
@@ -1128,7 +1179,8 @@ class ParticleEstimator:
 
     def _restart(self, pairs: np.ndarray, modes: np.ndarray, own: OwnState,
                  measurements: Measurements | None) -> None:
-        """Draw the particles of `pairs` afresh (three words per particle)."""
+        """Draw the particles of `pairs` afresh (three words per particle): `n_seen` from a
+        measurement, all P otherwise (`target_counts`)."""
         pm = self.map
         obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
         if measurements is None:
@@ -1136,11 +1188,18 @@ class ParticleEstimator:
         else:
             z_d = np.nan_to_num(measurements.range_m[self.obs, self.tgt])
             z_b = np.nan_to_num(measurements.bearing_rad[self.obs, self.tgt])
-        _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64), self.stream, obs_xy,
-                        z_d, z_b, self._consts, self._starts, self._n_starts, pm.centres_m,
-                        pm.nearest_flat, pm.neighbours, pm.cell_m, pm.nx, pm.ny,
-                        self.top_speed_mps, self.x, self.y, self.move, self.cell, self.speed,
-                        self.w)
+        counts = np.where(modes == FROM_MEASUREMENT, self.n_seen, self.n_particles)
+        _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64), counts.astype(np.int64),
+                        self.stream, obs_xy, z_d, z_b, self._consts, self._starts,
+                        self._n_starts, pm.centres_m, pm.nearest_flat, pm.neighbours, pm.cell_m,
+                        pm.nx, pm.ny, self.top_speed_mps, self.active, self.x, self.y,
+                        self.move, self.cell, self.speed, self.w)
+
+    def target_counts(self, measurements: Measurements) -> np.ndarray:
+        """(T,) the particle count each pair resamples to in an update: ``n_seen`` for a
+        measured pair, all P for the others."""
+        seen = measurements.status[self.obs, self.tgt] == 0
+        return np.where(seen, self.n_seen, self.n_particles).astype(np.int64)
 
 
 __all__ = [

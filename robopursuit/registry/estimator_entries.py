@@ -62,6 +62,10 @@ estimators.builtin("particle", _E + "particle_estimator",
                    doc="particle filter on the maze's lanes", params={
     "particle_count": Param(128, "particle: particles per (observer, target) pair", "int",
                             8, 65536),
+    "particle_count_seen": Param(32, "particle: particles per pair while its target is "
+                                 "measured (a measurement keeps the cloud tight; on losing "
+                                 "sight the pair resamples back to particle_count; at most "
+                                 "particle_count)", "int", 1, 65536),
     "particle_prior": Param("starts", "particle: belief before the first sighting — "
                             "'starts': on the start positions of the target's role; "
                             "'free': spread over every free cell", "choice",
