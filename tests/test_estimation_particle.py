@@ -167,8 +167,8 @@ def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
         assert (est.w[t, n_out[t]:] == 0).all()
     assert kept > 0 and resampled > 0  # the ESS test is exercised both ways
 
-    pairs = np.array([0, 5, 9])
-    modes = np.array([FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS])
+    pairs = np.array([0, 5, 9, 3])  # pair 5 is about a pursuer, pair 3 about the evader
+    modes = np.array([FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS, FROM_FREE_CELLS])
     own = _own(world)
     obs_xy = np.ascontiguousarray(own.position_m[est.obs])
     n = world.n_robots
@@ -184,8 +184,9 @@ def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
         raw, after = stream_words_reference(states[t], n * 3)
         assert int(est.stream[t]) == after
         starts = est._starts[t, :est._n_starts[t]]
+        respawn = None if np.isnan(est._respawn[t, 0]) else est._respawn[t]
         got = restart_pair_reference(est.map, world, int(mode), raw.reshape(-1, 3), obs_xy[t],
-                                     z_d[t], z_b[t], starts, est.top_speed_mps[t])
+                                     z_d[t], z_b[t], starts, est.top_speed_mps[t], respawn)
         for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), got,
                         strict=True):
             np.testing.assert_allclose(a[t, :n], b, rtol=0, atol=1e-12)
@@ -378,6 +379,14 @@ def test_a_belief_emptied_by_negative_information_restarts_from_the_free_cells(w
     assert np.isfinite(est.w).all()
     np.testing.assert_allclose(est.w.sum(axis=1), 1.0)
     assert len(np.unique(est.x)) > 10  # spread out again, not the start positions
+    # A lost pursuer's restart puts about half of its particles where the game respawns it
+    # (the update above weighed them away again: in plain view, unseen), an evader's none.
+    est._restart(np.arange(len(est.obs)), np.full(len(est.obs), FROM_FREE_CELLS), own, None)
+    start = np.array([world.robots[j].start_m for j in est.tgt])
+    at_start = (np.hypot(est.x - start[:, :1], est.y - start[:, 1:]) < 1e-5).mean(axis=1)
+    pursuer = est.tgt != world.evader_index
+    assert ((at_start[pursuer] > 0.2) & (at_start[pursuer] < 0.8)).all()  # 16 particles
+    assert (at_start[~pursuer] < 0.1).all()
 
 
 # -- particle beliefs ---------------------------------------------------------------------

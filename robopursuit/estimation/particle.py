@@ -46,10 +46,12 @@ Normalizing alone cannot tell that the target is gone: a respawned pursuer misse
 it was eaten loses the dropout share of every particle alike. So each pair keeps the
 probability its belief gave to the misses since its last sighting (the products of the
 weight left before normalizing); when it falls below `LOST_EVIDENCE` — or no weight is
-left at all — the pair restarts from a uniform spread over all free cells and weighs it
-by this step's miss again; if even that leaves no weight every particle gets the same
-weight. Weights are never NaN. A small share of particles also jumps each step to any
-free cell (``particle_jump_prob``), so mass stays where nobody has looked.
+left at all — the pair restarts from a uniform spread over all free cells (for a pursuer,
+`RESPAWN_SHARE` of the particles at its own start instead, where the game respawns an
+eaten pursuer) and weighs it by this step's miss again; if even that leaves no weight
+every particle gets the same weight. Weights are never NaN. A small share of particles
+also jumps each step to any free cell (``particle_jump_prob``), so mass stays where nobody
+has looked.
 
 *Resampling*: systematic, with one uniform per pair, when the effective sample size
 1/Σw² falls below `RESAMPLE_ESS` of the pair's active count n.
@@ -101,6 +103,9 @@ SEEN_FLOOR = 1e-3
 #: `classic` (10 episodes, README "Estimation"): 1e-3 gives the best log-likelihood but
 #: spreads beliefs that were nearly right (RMSE 1.85 m), 1e-6 and 1e-12 agree (1.79 m).
 LOST_EVIDENCE = 1e-6
+#: Share of a lost pursuer's particles restarted at its own start, where the game respawns an
+#: eaten pursuer (the rest over every free cell). Measured on `classic`: see README.
+RESPAWN_SHARE = 0.5
 #: √6: scales the centred sum of two uniforms (variance 1/6) to unit variance.
 SQRT6 = math.sqrt(6.0)
 #: The move that turns back, indexed by `Move` (STAY stays).
@@ -388,7 +393,7 @@ def _wrap(angle: float) -> float:
 
 #: Indices into the estimator's constants (`ParticleEstimator._consts`).
 _OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE, _LOG_FLOOR, _GATE_NIS, \
-    _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR = range(11)
+    _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR, _RESPAWN_SHARE = range(12)
 
 
 @njit(cache=True)
@@ -545,7 +550,8 @@ FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS = 0, 1, 2
 
 
 @njit(cache=True)
-def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts, centres,
+def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts, respawn,
+                  centres,
                   nearest_flat, neighbours, cell_m, nx, ny, top, active, px, py, move, cell,
                   speed, w):  # pragma: no cover - compiled
     """Draw `p_n` particles of pair `t` afresh, three words each (see
@@ -557,7 +563,7 @@ def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts
     sigma_per_m = consts[_SIGMA_PER_M]
     sigma_b = consts[_SIGMA_B]
     for k in range(p_n):
-        u_move, _, z0 = _draws(_next_word(stream, t))
+        u_move, u_respawn, z0 = _draws(_next_word(stream, t))
         u_speed, _, z1 = _draws(_next_word(stream, t))
         u_pick = _unit48(_next_word(stream, t))
         v = u_speed * top
@@ -566,6 +572,11 @@ def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts
             th = zb + sigma_b * z1
             x = ox + r * math.cos(th)
             y = oy + r * math.sin(th)
+        elif mode == FROM_FREE_CELLS and u_respawn < consts[_RESPAWN_SHARE] and not math.isnan(
+                respawn[t, 0]):  # where a lost pursuer respawns when it was eaten
+            x = respawn[t, 0]
+            y = respawn[t, 1]
+            v = 0.0
         elif mode == FROM_FREE_CELLS:
             f = min(int(u_pick * n_free), n_free - 1)
             x = centres[f, 0]
@@ -603,15 +614,16 @@ def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts
 
 @njit(cache=True)
 def _restart_kernel(pairs, modes, counts, stream, obs_xy, z_d, z_b, consts, starts, n_starts,
-                    centres, nearest_flat, neighbours, cell_m, nx, ny, top_speed, active, px,
-                    py, move, cell, speed, w):  # pragma: no cover - compiled
+                    respawn, centres, nearest_flat, neighbours, cell_m, nx, ny, top_speed,
+                    active, px, py, move, cell, speed, w):  # pragma: no cover - compiled
     """`_restart_pair` on the listed pairs, `counts[q]` particles each (`obs_xy`, `z_d`,
     `z_b`: (T, ...) per pair)."""
     for q in range(pairs.shape[0]):
         t = pairs[q]
         _restart_pair(t, modes[q], counts[q], stream, obs_xy[t, 0], obs_xy[t, 1], z_d[t],
-                      z_b[t], consts, starts, n_starts, centres, nearest_flat, neighbours,
-                      cell_m, nx, ny, top_speed[t], active, px, py, move, cell, speed, w)
+                      z_b[t], consts, starts, n_starts, respawn, centres, nearest_flat,
+                      neighbours, cell_m, nx, ny, top_speed[t], active, px, py, move, cell,
+                      speed, w)
 
 
 @njit(cache=True)
@@ -723,10 +735,10 @@ def _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions, kern
 
 @njit(cache=True)
 def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_log, min_nis,
-                   total, restart, obs, tgt, top_speed, starts, n_starts, own_xy, own_v, status,
-                   range_m, bearing_rad, consts, visibility, log_seen, nearest_flat,
-                   neighbours, centres, directions, cell_m, nx, ny, mean, vel, cov, point,
-                   parts, weights):  # pragma: no cover - compiled
+                   total, restart, obs, tgt, top_speed, starts, n_starts, respawn, own_xy,
+                   own_v, status, range_m, bearing_rad, consts, visibility, log_seen,
+                   nearest_flat, neighbours, centres, directions, cell_m, nx, ny, mean, vel, cov,
+                   point, parts, weights):  # pragma: no cover - compiled
     """One update of every pair: weigh (`_weigh_pair`); restart where that says so
     (`_restart_pair`, with `n_seen` particles from a measurement, all P from the free
     cells; a pair restarted from every free cell is weighed again by this step's miss, and
@@ -755,9 +767,9 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
         restart[t] = mode
         if mode >= 0:
             _restart_pair(t, mode, n_seen if seen else p_n, stream, ox, oy, zd if seen else 0.0,
-                          zb if seen else 0.0, consts, starts, n_starts, centres, nearest_flat,
-                          neighbours, cell_m, nx, ny, top_speed[t], active, px, py, move, cell,
-                          speed, w)
+                          zb if seen else 0.0, consts, starts, n_starts, respawn, centres,
+                          nearest_flat, neighbours, cell_m, nx, ny, top_speed[t], active, px, py,
+                          move, cell, speed, w)
             if mode == FROM_FREE_CELLS:  # weigh the fresh spread by what was not seen
                 _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility,
                             log_seen, nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
@@ -960,13 +972,15 @@ def resample_pair_reference(x: np.ndarray, y: np.ndarray, move: np.ndarray, cell
 
 def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.ndarray,
                            observer_m: np.ndarray, z_d: float, z_b: float,
-                           starts_m: np.ndarray, top_speed_mps: float
-                           ) -> tuple[np.ndarray, ...]:
+                           starts_m: np.ndarray, top_speed_mps: float,
+                           respawn_m: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """One pair's particles drawn afresh, one at a time (the reference for the restarts).
 
     Args:
         mode: `FROM_MEASUREMENT` (around the measurement z_d, z_b seen from `observer_m`),
-            `FROM_FREE_CELLS` (a free-cell centre) or `FROM_STARTS` (one of `starts_m`,
+            `FROM_FREE_CELLS` (a free-cell centre; with probability `RESPAWN_SHARE` instead
+            `respawn_m`, at rest, when given: where a pursuer respawns) or `FROM_STARTS` (one
+            of `starts_m`,
             at rest).
         raw: (P, 3) uint64 words (the pair's stream, in order): move and first noise, speed
             and second noise, pick.
@@ -981,7 +995,7 @@ def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.n
            np.empty(p), np.full(p, 1.0 / p)]
     half = 0.5 * pmap.cell_m - 1e-6
     for k in range(p):
-        u_move, _, z0 = draws_reference(int(raw[k, 0]))
+        u_move, u_respawn, z0 = draws_reference(int(raw[k, 0]))
         u_speed, _, z1 = draws_reference(int(raw[k, 1]))
         u_pick = (float((int(raw[k, 2]) >> 16) & 0xFFFFFFFFFFFF) + 0.5) * (1.0 / 2.0 ** 48)
         v = u_speed * top_speed_mps
@@ -989,6 +1003,9 @@ def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.n
             r = max(z_d + (spec.range_sigma_m + spec.range_sigma_per_m * abs(z_d)) * z0, 0.0)
             th = z_b + spec.bearing_sigma_rad * z1
             x, y = observer_m[0] + r * math.cos(th), observer_m[1] + r * math.sin(th)
+        elif mode == FROM_FREE_CELLS and respawn_m is not None and u_respawn < RESPAWN_SHARE:
+            x, y = respawn_m
+            v = 0.0
         elif mode == FROM_FREE_CELLS:
             x, y = pmap.centres_m[min(int(u_pick * pmap.n_free), pmap.n_free - 1)]
         else:
@@ -1066,18 +1083,23 @@ class ParticleEstimator:
         self._own: OwnState | None = None
         self._beliefs: Beliefs | None = None
         self._starts, self._n_starts = self._start_positions()
+        # Where each pair's target respawns when eaten (its own start; NaN: an evader, which
+        # the game does not respawn).
+        self._respawn = np.array([r.start_m if r.role == "pursuer" else (np.nan, np.nan)
+                                  for r in (world.robots[j] for j in self.tgt)], dtype=float)
         self._min_nis = np.full(len(self.obs), np.nan)
         self._total = np.zeros(len(self.obs))
         self._miss_log = np.zeros(len(self.obs))
         self._motion: tuple[float, np.ndarray] | None = None
         spec = world.sensor
-        consts = np.empty(11)
+        consts = np.empty(12)
         consts[[_OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE]] = (
             spec.own_position_sigma_m ** 2, spec.range_sigma_m, spec.range_sigma_per_m,
             spec.bearing_sigma_rad, spec.dropout_prob, spec.max_range_m)
         consts[[_LOG_FLOOR, _GATE_NIS, _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR]] = (
             math.log(SEEN_FLOOR), self.gate_nis, math.log(LOST_EVIDENCE), RESAMPLE_ESS,
             PARTICLE_KERNEL_FLOOR_M ** 2)
+        consts[_RESPAWN_SHARE] = RESPAWN_SHARE
         self._consts = consts
         self._log_seen = self.map.log_seen(spec.dropout_prob)
 
@@ -1104,7 +1126,7 @@ class ParticleEstimator:
         mode = FROM_STARTS if self.prior == "starts" else FROM_FREE_CELLS
         pairs = np.arange(len(self.obs))
         self._miss_log[:] = 0.0
-        self._restart(pairs, np.full(len(pairs), mode), own, None)
+        self._restart(pairs, np.full(len(pairs), mode), own, None, lost=False)
 
     def _motion_params(self, dt_s: float) -> np.ndarray:
         """(dt, φ, σ·dt, w_turn, w_reverse, p_jump, lane gain) for `_predict_kernel`."""
@@ -1134,7 +1156,7 @@ class ParticleEstimator:
                        self.speed, self.w, self.stream, self._miss_log, self._min_nis,
                        self._total, self.restarts, self.obs,
                        self.tgt, self.top_speed_mps, self._starts, self._n_starts,
-                       own.position_m, own.velocity_mps, measurements.status,
+                       self._respawn, own.position_m, own.velocity_mps, measurements.status,
                        measurements.range_m, measurements.bearing_rad, self._consts,
                        pm.visibility, self._log_seen, pm.nearest_flat, pm.neighbours,
                        pm.centres_m, MOVE_DIRECTIONS, pm.cell_m, pm.nx, pm.ny, mean, vel, cov,
@@ -1178,10 +1200,13 @@ class ParticleEstimator:
         return restart
 
     def _restart(self, pairs: np.ndarray, modes: np.ndarray, own: OwnState,
-                 measurements: Measurements | None) -> None:
+                 measurements: Measurements | None, lost: bool = True) -> None:
         """Draw the particles of `pairs` afresh (three words per particle): `n_seen` from a
-        measurement, all P otherwise (`target_counts`)."""
+        measurement, all P otherwise (`target_counts`). `lost`: a `FROM_FREE_CELLS` restart
+        is of a lost target (a pursuer's share at its respawn point, as in `update`), not the
+        ``free`` prior."""
         pm = self.map
+        respawn = self._respawn if lost else np.full_like(self._respawn, np.nan)
         obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
         if measurements is None:
             z_d = z_b = np.zeros(len(self.obs))
@@ -1189,11 +1214,12 @@ class ParticleEstimator:
             z_d = np.nan_to_num(measurements.range_m[self.obs, self.tgt])
             z_b = np.nan_to_num(measurements.bearing_rad[self.obs, self.tgt])
         counts = np.where(modes == FROM_MEASUREMENT, self.n_seen, self.n_particles)
-        _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64), counts.astype(np.int64),
-                        self.stream, obs_xy, z_d, z_b, self._consts, self._starts,
-                        self._n_starts, pm.centres_m, pm.nearest_flat, pm.neighbours, pm.cell_m,
-                        pm.nx, pm.ny, self.top_speed_mps, self.active, self.x, self.y,
-                        self.move, self.cell, self.speed, self.w)
+        _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64),
+                        counts.astype(np.int64), self.stream, obs_xy, z_d, z_b, self._consts,
+                        self._starts, self._n_starts, respawn, pm.centres_m,
+                        pm.nearest_flat, pm.neighbours, pm.cell_m, pm.nx, pm.ny,
+                        self.top_speed_mps, self.active, self.x, self.y, self.move, self.cell,
+                        self.speed, self.w)
 
     def target_counts(self, measurements: Measurements) -> np.ndarray:
         """(T,) the particle count each pair resamples to in an update: ``n_seen`` for a
@@ -1208,6 +1234,7 @@ __all__ = [
     "FROM_STARTS",
     "LOST_EVIDENCE",
     "RESAMPLE_ESS",
+    "RESPAWN_SHARE",
     "REVERSE",
     "SEEN_FLOOR",
     "LaneModel",
