@@ -28,6 +28,7 @@ from robopursuit.estimation.particle import (
     predict_pair_reference,
     resample_pair_reference,
     restart_pair_reference,
+    seen_count_reference,
     stream_words_reference,
     weigh_pair_reference,
 )
@@ -308,6 +309,22 @@ def test_a_measurement_no_particle_explains_restarts_the_pair_from_it(worlds) ->
     b = est.beliefs()
     assert np.linalg.norm(b.mean_m[3, 0] - fix) < 0.2
     assert np.linalg.norm(b.point_m[3, 0] - fix) < 0.3
+
+
+def test_a_measured_pairs_count_follows_its_spread_as_the_reference_says(worlds) -> None:
+    from robopursuit.estimation.particle import TIGHT_SPREAD_M, _seen_count
+
+    est = _partly_active(_scrambled(worlds["classic"], 15, n_particles=64), 16)
+    rng = np.random.default_rng(17)
+    scale = rng.uniform(0.0, 3.0, len(est.obs)) * TIGHT_SPREAD_M  # tight to wide clouds
+    est.x[:] = 5.5 + scale[:, None] * rng.standard_normal(est.x.shape)
+    est.y[:] = 5.5 + scale[:, None] * rng.standard_normal(est.y.shape)
+    counts = [int(_seen_count(t, n, est.x, est.y, est.w, est.n_seen, TIGHT_SPREAD_M ** 2))
+              for t, n in enumerate(est.active)]
+    ref = [seen_count_reference(est.x[t, :n], est.y[t, :n], est.w[t, :n], est.n_seen, 64)
+           for t, n in enumerate(est.active)]
+    assert counts == ref
+    assert min(counts) == 32 and max(counts) == 64 and len(set(counts)) > 2
 
 
 def test_a_measured_pair_keeps_fewer_particles_and_grows_back_out_of_sight(worlds) -> None:

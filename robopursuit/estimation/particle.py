@@ -3,10 +3,10 @@
 Each (observer, target) pair holds up to P weighted particles (``particle_count``); a
 particle is a target as the grid movers are (`controllers.GridMover`): a position, the move
 it is making, the cell in which it chose that move, and its speed. A pair whose target is
-measured keeps only ``particle_count_seen`` of them (a measurement holds the cloud within a
-few decimetres, where a few particles describe it as well as many); on losing sight it
-resamples back to all P, whose copies part at the next cells' choices and by their speed
-noise (*Particle counts*, below).
+measured keeps only ``particle_count_seen`` of them (in a maze the lanes and a measurement
+hold the cloud within a decimetre or so, where a few particles describe it as well as
+many); on losing sight it resamples back to all P, whose copies part at the next cells'
+choices and by their speed noise (*Particle counts*, below).
 
 *Prior* (``particle_prior``): ``"starts"`` puts the particles on the start positions of
 the target's role (every pursuer start for a pursuer, the evader's start for the evader),
@@ -58,10 +58,12 @@ has looked.
 
 *Particle counts*: the particles of pair t are the first n_t = `active`[t] of its row (the
 rest have weight 0, and a belief repeats the active ones in those slots with weight 0, so
-every belief keeps P particles). An update weighs the n_t it has, then resamples to
-``particle_count_seen`` when the target was measured and to P when it was not, whenever
-that differs from n_t (else by the ESS rule); a restart draws ``particle_count_seen`` from
-a measurement, P from the free cells or the starts. Prediction and weighing cost per active
+every belief keeps P particles). An update weighs the n_t it has, then resamples — whenever
+the count differs from n_t, else by the ESS rule — to P when the target was not measured,
+and when it was to ``particle_count_seen`` · max(1, σ²/`TIGHT_SPREAD_M`²), at most P, σ²
+the per-axis variance of the weighed cloud (`seen_count_reference`: a wide cloud, far off
+or in the open, keeps more). A restart draws ``particle_count_seen`` particles from a
+measurement, P from the free cells or the starts. Prediction and weighing cost per active
 particle, so the pairs in sight (about half the pair-steps on `classic`) cost a quarter.
 
 Randomness comes only from the estimator's generator: each `reset` draws one word per
@@ -106,6 +108,12 @@ LOST_EVIDENCE = 1e-6
 #: Share of a lost pursuer's particles restarted at its own start, where the game respawns an
 #: eaten pursuer (the rest over every free cell). Measured on `classic`: see README.
 RESPAWN_SHARE = 0.5
+#: A measured pair keeps ``particle_count_seen`` particles per this σ² (per axis) of its
+#: weighted cloud: a cloud the lanes and the sensor hold within 0.1 m keeps the fewest, a
+#: wider one (far off, in the open) more, up to all P. Measured (10 episodes, `estimate`):
+#: on `open` 0.2 / 0.1 / 0.05 m read log-likelihood −0.41 / −0.26 / +0.09 (all P when seen:
+#: +0.26); on `classic` 0.1 m costs 1 % more particles than none at all.
+TIGHT_SPREAD_M = 0.1
 #: √6: scales the centred sum of two uniforms (variance 1/6) to unit variance.
 SQRT6 = math.sqrt(6.0)
 #: The move that turns back, indexed by `Move` (STAY stays).
@@ -393,7 +401,7 @@ def _wrap(angle: float) -> float:
 
 #: Indices into the estimator's constants (`ParticleEstimator._consts`).
 _OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE, _LOG_FLOOR, _GATE_NIS, \
-    _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR, _RESPAWN_SHARE = range(12)
+    _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR, _RESPAWN_SHARE, _TIGHT = range(13)
 
 
 @njit(cache=True)
@@ -734,6 +742,26 @@ def _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions, kern
 
 
 @njit(cache=True)
+def _seen_count(t, n, px, py, w, n_seen, tight_m2):  # pragma: no cover - compiled
+    """The count a measured pair keeps: `n_seen` per `tight_m2` of its weighted cloud's
+    variance (per axis), between `n_seen` and P (see `seen_count_reference`)."""
+    mx = 0.0
+    my = 0.0
+    for k in range(n):
+        mx += w[t, k] * px[t, k]
+        my += w[t, k] * py[t, k]
+    var = 0.0
+    for k in range(n):
+        ex = px[t, k] - mx
+        ey = py[t, k] - my
+        var += w[t, k] * (ex * ex + ey * ey)
+    scale = 0.5 * var / tight_m2
+    if scale <= 1.0:
+        return n_seen
+    return min(math.ceil(n_seen * scale), px.shape[1])
+
+
+@njit(cache=True)
 def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_log, min_nis,
                    total, restart, obs, tgt, top_speed, starts, n_starts, respawn, own_xy,
                    own_v, status, range_m, bearing_rad, consts, visibility, log_seen,
@@ -742,9 +770,9 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
     """One update of every pair: weigh (`_weigh_pair`); restart where that says so
     (`_restart_pair`, with `n_seen` particles from a measurement, all P from the free
     cells; a pair restarted from every free cell is weighed again by this step's miss, and
-    gets equal weights if even that leaves none); resample (`_resample_pair`) to `n_seen`
-    particles when measured, to all P when not (`target_counts`); then the beliefs
-    (`_summarize_kernel`). `restart[t]` gets each pair's restart mode."""
+    gets equal weights if even that leaves none); resample (`_resample_pair`) to
+    `_seen_count` particles when measured, to all P when not (`target_counts`); then the
+    beliefs (`_summarize_kernel`). `restart[t]` gets each pair's restart mode."""
     p_n = px.shape[1]
     ll = np.empty(p_n)
     idx = np.empty(p_n, dtype=np.int64)
@@ -777,7 +805,7 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
                 if not total[t] > 0.0:
                     for k in range(p_n):
                         w[t, k] = 1.0 / p_n
-        n_out = n_seen if seen else p_n
+        n_out = _seen_count(t, active[t], px, py, w, n_seen, consts[_TIGHT]) if seen else p_n
         _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream,
                        consts[_RESAMPLE], idx, bx, by, bm, bc, bs)
     _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions,
@@ -857,6 +885,22 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
             else:
                 x1, y1 = x[k], y[k]
         x[k], y[k] = x1, y1
+
+
+def seen_count_reference(x: np.ndarray, y: np.ndarray, w: np.ndarray, n_seen: int,
+                         n_max: int) -> int:
+    """How many particles a measured pair keeps (the reference for `_seen_count`):
+    ``n_seen`` · max(1, σ² / `TIGHT_SPREAD_M`²), rounded up and at most `n_max`, with σ² the
+    per-axis variance of its weighted cloud (x, y, w: (n,) its active particles)."""
+    mx = my = var = 0.0
+    for xk, yk, wk in zip(x, y, w, strict=True):  # in particle order, as the kernel sums
+        mx += float(wk * xk)
+        my += float(wk * yk)
+    for xk, yk, wk in zip(x, y, w, strict=True):
+        ex, ey = float(xk) - mx, float(yk) - my
+        var += float(wk) * (ex * ex + ey * ey)
+    scale = 0.5 * var / TIGHT_SPREAD_M ** 2
+    return n_seen if scale <= 1.0 else min(math.ceil(n_seen * scale), n_max)
 
 
 def draws_reference(word: int) -> tuple[float, float, float]:
@@ -1092,7 +1136,7 @@ class ParticleEstimator:
         self._miss_log = np.zeros(len(self.obs))
         self._motion: tuple[float, np.ndarray] | None = None
         spec = world.sensor
-        consts = np.empty(12)
+        consts = np.empty(13)
         consts[[_OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE]] = (
             spec.own_position_sigma_m ** 2, spec.range_sigma_m, spec.range_sigma_per_m,
             spec.bearing_sigma_rad, spec.dropout_prob, spec.max_range_m)
@@ -1100,6 +1144,7 @@ class ParticleEstimator:
             math.log(SEEN_FLOOR), self.gate_nis, math.log(LOST_EVIDENCE), RESAMPLE_ESS,
             PARTICLE_KERNEL_FLOOR_M ** 2)
         consts[_RESPAWN_SHARE] = RESPAWN_SHARE
+        consts[_TIGHT] = TIGHT_SPREAD_M ** 2
         self._consts = consts
         self._log_seen = self.map.log_seen(spec.dropout_prob)
 
@@ -1222,10 +1267,13 @@ class ParticleEstimator:
                         self.speed, self.w)
 
     def target_counts(self, measurements: Measurements) -> np.ndarray:
-        """(T,) the particle count each pair resamples to in an update: ``n_seen`` for a
-        measured pair, all P for the others."""
+        """(T,) the particle count each pair resamples to in an update, from its particles
+        now: `seen_count_reference` for a measured pair, all P for the others."""
         seen = measurements.status[self.obs, self.tgt] == 0
-        return np.where(seen, self.n_seen, self.n_particles).astype(np.int64)
+        return np.array([seen_count_reference(self.x[t, :n], self.y[t, :n], self.w[t, :n],
+                                              self.n_seen, self.n_particles) if seen[t]
+                         else self.n_particles for t, n in enumerate(self.active)],
+                        dtype=np.int64)
 
 
 __all__ = [
@@ -1237,6 +1285,7 @@ __all__ = [
     "RESPAWN_SHARE",
     "REVERSE",
     "SEEN_FLOOR",
+    "TIGHT_SPREAD_M",
     "LaneModel",
     "ParticleEstimator",
     "ParticleMap",
@@ -1246,6 +1295,7 @@ __all__ = [
     "predict_pair_reference",
     "resample_pair_reference",
     "restart_pair_reference",
+    "seen_count_reference",
     "stream_words_reference",
     "weigh_pair_reference",
 ]
