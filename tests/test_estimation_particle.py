@@ -328,7 +328,7 @@ def test_a_measured_pairs_count_follows_its_spread_as_the_reference_says(worlds)
 
 
 def test_a_measured_pair_keeps_fewer_particles_and_grows_back_out_of_sight(worlds) -> None:
-    world = worlds["open"]
+    world = worlds["open"].with_overrides(estimation={"particle_count_seen": 32})
     est = ParticleEstimator(world, np.random.default_rng(0))
     assert (est.n_particles, est.n_seen) == (128, 32)
     own = _own(world)

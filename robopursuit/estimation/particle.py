@@ -5,8 +5,8 @@ particle is a target as the grid movers are (`controllers.GridMover`): a positio
 it is making, the cell in which it chose that move, and its speed. A pair whose target is
 measured keeps only ``particle_count_seen`` of them (in a maze the lanes and a measurement
 hold the cloud within a decimetre or so, where a few particles describe it as well as
-many); on losing sight it resamples back to all P, whose copies part at the next cells'
-choices and by their speed noise (*Particle counts*, below).
+many); on losing sight it resamples back to all P, whose copies re-decide their moves where they
+are (*Particle counts*, below).
 
 *Prior* (``particle_prior``): ``"starts"`` puts the particles on the start positions of
 the target's role (every pursuer start for a pursuer, the evader's start for the evader),
@@ -62,7 +62,11 @@ every belief keeps P particles). An update weighs the n_t it has, then resamples
 the count differs from n_t, else by the ESS rule — to P when the target was not measured,
 and when it was to ``particle_count_seen`` · max(1, σ²/`TIGHT_SPREAD_M`²), at most P, σ²
 the per-axis variance of the weighed cloud (`seen_count_reference`: a wide cloud, far off
-or in the open, keeps more). A restart draws ``particle_count_seen`` particles from a
+or in the open, keeps more). Growing, each copy of a particle after its first forgets the
+cell of its last choice, so that it re-decides its move where it is at the next prediction:
+32 copies of 4 particles would otherwise move as 32 until the next cell (measured over four
+random streams on `classic`: log-likelihood without the samples below −50 −0.39 → −0.28,
+90 % coverage 90.7 → 91.8 %). A restart draws ``particle_count_seen`` particles from a
 measurement, P from the free cells or the starts. Prediction and weighing cost per active
 particle, so the pairs in sight (about half the pair-steps on `classic`) cost a quarter.
 
@@ -524,6 +528,8 @@ def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, thres
         by[k] = py[t, idx[k]]
         bm[k] = move[t, idx[k]]
         bc[k] = cell[t, idx[k]]
+        if n_out > p_n and k > 0 and idx[k] == idx[k - 1]:
+            bc[k] = -1  # a copy made to grow re-decides its move (`resample_pair_reference`)
         bs[k] = speed[t, idx[k]]
     for k in range(n_out):
         px[t, k] = bx[k]
@@ -994,7 +1000,10 @@ def resample_pair_reference(x: np.ndarray, y: np.ndarray, move: np.ndarray, cell
                             ) -> tuple[np.ndarray, ...] | None:
     """Systematic resampling of one pair's n active particles to `n_out` (default n): always
     when the count changes, else only when the effective sample size is below
-    `RESAMPLE_ESS`·n (the reference for the kernel).
+    `RESAMPLE_ESS`·n (the reference for the kernel). When it grows, each copy of a particle
+    after its first gets cell −1, so that it re-decides its move in its cell at the next
+    prediction (`predict_pair_reference`): copies of a few particles part at once instead of
+    at the next cell, the choice the target may have made out of sight.
 
     Args:
         x, y, move, cell, speed, w: (n,) the active particles and their weights.
@@ -1011,7 +1020,10 @@ def resample_pair_reference(x: np.ndarray, y: np.ndarray, move: np.ndarray, cell
     cdf = np.cumsum(w)
     positions = (u + np.arange(n_out)) / n_out
     idx = np.minimum(np.searchsorted(cdf, positions, side="right"), p - 1)
-    return (*(a[idx] for a in (x, y, move, cell, speed)), np.full(n_out, 1.0 / n_out))
+    out = [a[idx] for a in (x, y, move, cell, speed)]
+    if n_out > p:  # growing: every copy after the first of a particle re-decides its move
+        out[3][1:][idx[1:] == idx[:-1]] = -1
+    return (*out, np.full(n_out, 1.0 / n_out))
 
 
 def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.ndarray,
