@@ -88,16 +88,20 @@ def _random_measurements(world: World, seed: int) -> tuple[OwnState, Measurement
 
 @pytest.mark.parametrize("which", ["small", "classic", "open"])
 def test_predict_kernel_matches_the_per_pair_reference(worlds, which) -> None:
+    import dataclasses
+
     world = worlds[which]
     est = _partly_active(_scrambled(world, 3), 4)
+    est.model = dataclasses.replace(est.model, jump_prob=0.05)  # jumps, to respawns too
     ref = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed)]
     states = [int(s) for s in est.stream]
     for _ in range(5):
         est.predict(_own(world), DT)
         for t, n in enumerate(est.active):  # the active particles move, the others stay
             raw, states[t] = stream_words_reference(states[t], int(n))
+            respawn = None if np.isnan(est._respawn[t, 0]) else est._respawn[t]
             predict_pair_reference(est.map, est.model, *(a[t, :n] for a in ref),
-                                   est.top_speed_mps[t], DT, raw)
+                                   est.top_speed_mps[t], DT, raw, respawn)
     assert [int(s) for s in est.stream] == states
     np.testing.assert_array_equal(est.move, ref[2])
     np.testing.assert_array_equal(est.cell, ref[3])

@@ -50,8 +50,11 @@ left at all — the pair restarts from a uniform spread over all free cells (for
 `RESPAWN_SHARE` of the particles at its own start instead, where the game respawns an
 eaten pursuer) and weighs it by this step's miss again; if even that leaves no weight
 every particle gets the same weight. Weights are never NaN. A small share of particles
-also jumps each step to any free cell (``particle_jump_prob``), so mass stays where nobody
-has looked.
+also jumps each step (``particle_jump_prob``) to any free cell, so mass stays where nobody
+has looked — for a pursuer, `RESPAWN_SHARE` of the jumps to its own start instead: after
+it is eaten out of sight, the jumps there are what gains weight while the misses where it
+was are counted (four random streams on `classic`: RMSE 1.77 → 1.75 m, log-likelihood
+without the samples below −50 −0.28 → −0.23).
 
 *Resampling*: systematic, with one uniform per pair, when the effective sample size
 1/Σw² falls below `RESAMPLE_ESS` of the pair's active count n.
@@ -110,7 +113,8 @@ SEEN_FLOOR = 1e-3
 #: spreads beliefs that were nearly right (RMSE 1.85 m), 1e-6 and 1e-12 agree (1.79 m).
 LOST_EVIDENCE = 1e-6
 #: Share of a lost pursuer's particles restarted at its own start, where the game respawns an
-#: eaten pursuer (the rest over every free cell). Measured on `classic`: see README.
+#: eaten pursuer (the rest over every free cell), and of a pursuer's particles' jumps that
+#: land there.
 RESPAWN_SHARE = 0.5
 #: A measured pair keeps ``particle_count_seen`` particles per this σ² (per axis) of its
 #: weighted cloud: a cloud the lanes and the sensor hold within 0.1 m keeps the fewest, a
@@ -337,7 +341,8 @@ def _unit48(word: np.uint64) -> float:
 @njit(cache=True)
 def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay, speed_step,
                   turn_w, reverse_w, jump_prob, free_flat, nearest_flat, neighbours, centres,
-                  cell_m, nx, ny, lane_gain, directions, reverse):  # pragma: no cover
+                  cell_m, nx, ny, lane_gain, directions, reverse, respawn_x, respawn_y,
+                  respawn_share):  # pragma: no cover
     """Move pair `t`'s `n_active` particles one step (see `predict_pair_reference`): one
     word each."""
     inv_cell = 1.0 / cell_m
@@ -346,7 +351,17 @@ def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay
     for k in range(n_active):
         state += _GOLDEN
         u, u_jump, z = _draws(_mix(state))
-        if u_jump < jump_prob:  # somewhere the model cannot follow: any free cell
+        if u_jump < jump_prob:  # somewhere the model cannot follow: any free cell, or for a
+            # pursuer its respawn point (`predict_pair_reference`)
+            if respawn_x == respawn_x and u < respawn_share:
+                px[t, k] = respawn_x
+                py[t, k] = respawn_y
+                cell[t, k] = _cell_at(respawn_x, respawn_y, nearest_flat, inv_cell, nx, ny)
+                move[t, k] = 0
+                speed[t, k] = 0.0
+                continue
+            if respawn_x == respawn_x:
+                u = (u - respawn_share) / (1.0 - respawn_share)
             f = min(int(u * n_free), n_free - 1)
             px[t, k] = centres[f, 0]
             py[t, k] = centres[f, 1]
@@ -382,15 +397,15 @@ def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay
 
 @njit(cache=True)
 def _predict_kernel(active, px, py, move, cell, speed, top_speed, stream, motion, free_flat,
-                    nearest_flat, neighbours, centres, cell_m, nx, ny, directions,
-                    reverse):  # pragma: no cover - compiled
+                    nearest_flat, neighbours, centres, cell_m, nx, ny, directions, reverse,
+                    respawn):  # pragma: no cover - compiled
     """`_predict_pair` for every pair (its `active[t]` particles); `motion` = (dt, φ, σ·dt,
     w_turn, w_reverse, p_jump, lane gain)."""
     for t in range(px.shape[0]):
         _predict_pair(t, active[t], px, py, move, cell, speed, top_speed[t], stream, motion[0],
                       motion[1], motion[2], motion[3], motion[4], motion[5], free_flat,
                       nearest_flat, neighbours, centres, cell_m, nx, ny, motion[6],
-                      directions, reverse)
+                      directions, reverse, respawn[t, 0], respawn[t, 1], RESPAWN_SHARE)
 
 
 @njit(cache=True)
@@ -824,7 +839,8 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
 
 def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y: np.ndarray,
                            move: np.ndarray, cell: np.ndarray, speed: np.ndarray,
-                           top_speed_mps: float, dt_s: float, raw: np.ndarray) -> None:
+                           top_speed_mps: float, dt_s: float, raw: np.ndarray,
+                           respawn_m: np.ndarray | None = None) -> None:
     """One pair's particles, one at a time, moved in place (the reference for `predict`).
 
     Args:
@@ -833,6 +849,9 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
             speed: (P,) speeds (m/s).
         top_speed_mps: the target's top speed; dt_s: the step.
         raw: (P,) uint64 words of the pair's stream, one per particle (`draws_reference`).
+        respawn_m: (2,) where the target respawns when eaten (a pursuer's own start), or
+            None: a jump lands there, at rest, when its choice uniform u < `RESPAWN_SHARE`,
+            else on the free cell that (u − share)/(1 − share) picks.
     """
     decay = model.speed_decay(dt_s)
     turn, back = model.turn_weight, model.reverse_weight
@@ -846,6 +865,12 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
     for k in range(len(x)):
         u, u_jump, z = draws_reference(int(raw[k]))
         if u_jump < model.jump_prob:
+            if respawn_m is not None and u < RESPAWN_SHARE:
+                x[k], y[k] = respawn_m
+                cell[k], move[k], speed[k] = int(pmap.cell_of(respawn_m)), Move.STAY, 0.0
+                continue
+            if respawn_m is not None:
+                u = (u - RESPAWN_SHARE) / (1.0 - RESPAWN_SHARE)
             f = min(int(u * pmap.n_free), pmap.n_free - 1)
             x[k], y[k] = pmap.centres_m[f]
             cell[k], move[k], speed[k] = f, Move.STAY, top_speed_mps
@@ -1201,7 +1226,7 @@ class ParticleEstimator:
         _predict_kernel(self.active, self.x, self.y, self.move, self.cell, self.speed,
                         self.top_speed_mps, self.stream, self._motion_params(dt_s), pm.free_flat,
                         pm.nearest_flat, pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny,
-                        MOVE_DIRECTIONS, REVERSE)
+                        MOVE_DIRECTIONS, REVERSE, self._respawn)
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
