@@ -1,8 +1,12 @@
 """The ``particle`` estimator: a particle filter on the maze's lanes, for every pair at once.
 
-Each (observer, target) pair holds P weighted particles (``particle_count``); a particle is
-a target as the grid movers are (`controllers.GridMover`): a position, the move it is
-making, the cell in which it chose that move, and its speed.
+Each (observer, target) pair holds up to P weighted particles (``particle_count``); a
+particle is a target as the grid movers are (`controllers.GridMover`): a position, the move
+it is making, the cell in which it chose that move, and its speed. A pair whose target is
+measured keeps only ``particle_count_seen`` of them (in a maze the lanes and a measurement
+hold the cloud within a decimetre or so, where a few particles describe it as well as
+many); on losing sight it resamples back to all P, whose copies re-decide their moves where they
+are (*Particle counts*, below).
 
 *Prior* (``particle_prior``): ``"starts"`` puts the particles on the start positions of
 the target's role (every pursuer start for a pursuer, the evader's start for the evader),
@@ -42,19 +46,39 @@ Normalizing alone cannot tell that the target is gone: a respawned pursuer misse
 it was eaten loses the dropout share of every particle alike. So each pair keeps the
 probability its belief gave to the misses since its last sighting (the products of the
 weight left before normalizing); when it falls below `LOST_EVIDENCE` — or no weight is
-left at all — the pair restarts from a uniform spread over all free cells and weighs it
-by this step's miss again; if even that leaves no weight every particle gets the same
-weight. Weights are never NaN. A small share of particles also jumps each step to any
-free cell (``particle_jump_prob``), so mass stays where nobody has looked.
+left at all — the pair restarts from a uniform spread over all free cells (for a pursuer,
+`RESPAWN_SHARE` of the particles at its own start instead, where the game respawns an
+eaten pursuer) and weighs it by this step's miss again; if even that leaves no weight
+every particle gets the same weight. Weights are never NaN. A small share of particles
+also jumps each step (``particle_jump_prob``) to any free cell, so mass stays where nobody
+has looked — for a pursuer, `RESPAWN_SHARE` of the jumps to its own start instead: after
+it is eaten out of sight, the jumps there are what gains weight while the misses where it
+was are counted (four random streams on `classic`: RMSE 1.77 → 1.75 m, log-likelihood
+without the samples below −50 −0.28 → −0.23).
 
 *Resampling*: systematic, with one uniform per pair, when the effective sample size
-1/Σw² falls below `RESAMPLE_ESS` of P.
+1/Σw² falls below `RESAMPLE_ESS` of the pair's active count n.
+
+*Particle counts*: the particles of pair t are the first n_t = `active`[t] of its row (the
+rest have weight 0, and a belief repeats the active ones in those slots with weight 0, so
+every belief keeps P particles). An update weighs the n_t it has, then resamples — whenever
+the count differs from n_t, else by the ESS rule — to P when the target was not measured,
+and when it was to ``particle_count_seen`` · max(1, σ²/`TIGHT_SPREAD_M`²), at most P, σ²
+the per-axis variance of the weighed cloud (`seen_count_reference`: a wide cloud, far off
+or in the open, keeps more). Growing, each copy of a particle after its first forgets the
+cell of its last choice, so that it re-decides its move where it is at the next prediction:
+32 copies of 4 particles would otherwise move as 32 until the next cell (measured over four
+random streams on `classic`: log-likelihood without the samples below −50 −0.39 → −0.28,
+90 % coverage 90.7 → 91.8 %). A restart draws ``particle_count_seen`` particles from a
+measurement, P from the free cells or the starts. Prediction and weighing cost per active
+particle, so the pairs in sight (about half the pair-steps on `classic`) cost a quarter.
 
 Randomness comes only from the estimator's generator: each `reset` draws one word per
 pair from it to seed that pair's SplitMix64 stream (`stream_words_reference`), from which
-the pair then draws, in order, one word per particle to predict, three per particle when it
-restarts and one when it resamples. Per-pair streams keep a pair's draws independent of
-the other pairs' restarts and resamplings, and cost the kernels no call out to NumPy.
+the pair then draws, in order, one word per active particle to predict, three per particle
+drawn when it restarts and one when it resamples. Per-pair streams keep a pair's draws
+independent of the other pairs' restarts and resamplings, and cost the kernels no call out
+to NumPy.
 `ParticleEstimator` runs a step as two compiled calls over all pairs (predict; then
 weigh, restart, resample and the beliefs' summaries, `point_m` included);
 `predict_pair_reference`, `weigh_pair_reference`, `resample_pair_reference` and
@@ -88,6 +112,16 @@ SEEN_FLOOR = 1e-3
 #: `classic` (10 episodes, README "Estimation"): 1e-3 gives the best log-likelihood but
 #: spreads beliefs that were nearly right (RMSE 1.85 m), 1e-6 and 1e-12 agree (1.79 m).
 LOST_EVIDENCE = 1e-6
+#: Share of a lost pursuer's particles restarted at its own start, where the game respawns an
+#: eaten pursuer (the rest over every free cell), and of a pursuer's particles' jumps that
+#: land there.
+RESPAWN_SHARE = 0.5
+#: A measured pair keeps ``particle_count_seen`` particles per this σ² (per axis) of its
+#: weighted cloud: a cloud the lanes and the sensor hold within 0.1 m keeps the fewest, a
+#: wider one (far off, in the open) more, up to all P. Measured (10 episodes, `estimate`):
+#: on `open` 0.2 / 0.1 / 0.05 m read log-likelihood −0.41 / −0.26 / +0.09 (all P when seen:
+#: +0.26); on `classic` 0.1 m costs 1 % more particles than none at all.
+TIGHT_SPREAD_M = 0.1
 #: √6: scales the centred sum of two uniforms (variance 1/6) to unit variance.
 SQRT6 = math.sqrt(6.0)
 #: The move that turns back, indexed by `Move` (STAY stays).
@@ -305,17 +339,29 @@ def _unit48(word: np.uint64) -> float:
 
 
 @njit(cache=True)
-def _predict_pair(t, px, py, move, cell, speed, top, stream, dt, decay, speed_step, turn_w,
-                  reverse_w, jump_prob, free_flat, nearest_flat, neighbours, centres, cell_m,
-                  nx, ny, lane_gain, directions, reverse):  # pragma: no cover - compiled
-    """Move pair `t`'s particles one step (see `predict_pair_reference`): one word each."""
+def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay, speed_step,
+                  turn_w, reverse_w, jump_prob, free_flat, nearest_flat, neighbours, centres,
+                  cell_m, nx, ny, lane_gain, directions, reverse, respawn_x, respawn_y,
+                  respawn_share):  # pragma: no cover
+    """Move pair `t`'s `n_active` particles one step (see `predict_pair_reference`): one
+    word each."""
     inv_cell = 1.0 / cell_m
     n_free = centres.shape[0]
     state = stream[t]  # kept in a register: the words of `_next_word`, in order
-    for k in range(px.shape[1]):
+    for k in range(n_active):
         state += _GOLDEN
         u, u_jump, z = _draws(_mix(state))
-        if u_jump < jump_prob:  # somewhere the model cannot follow: any free cell
+        if u_jump < jump_prob:  # somewhere the model cannot follow: any free cell, or for a
+            # pursuer its respawn point (`predict_pair_reference`)
+            if respawn_x == respawn_x and u < respawn_share:
+                px[t, k] = respawn_x
+                py[t, k] = respawn_y
+                cell[t, k] = _cell_at(respawn_x, respawn_y, nearest_flat, inv_cell, nx, ny)
+                move[t, k] = 0
+                speed[t, k] = 0.0
+                continue
+            if respawn_x == respawn_x:
+                u = (u - respawn_share) / (1.0 - respawn_share)
             f = min(int(u * n_free), n_free - 1)
             px[t, k] = centres[f, 0]
             py[t, k] = centres[f, 1]
@@ -350,16 +396,16 @@ def _predict_pair(t, px, py, move, cell, speed, top, stream, dt, decay, speed_st
 
 
 @njit(cache=True)
-def _predict_kernel(px, py, move, cell, speed, top_speed, stream, motion, free_flat,
-                    nearest_flat, neighbours, centres, cell_m, nx, ny, directions,
-                    reverse):  # pragma: no cover - compiled
-    """`_predict_pair` for every pair; `motion` = (dt, φ, σ·dt, w_turn, w_reverse, p_jump,
-    lane gain)."""
+def _predict_kernel(active, px, py, move, cell, speed, top_speed, stream, motion, free_flat,
+                    nearest_flat, neighbours, centres, cell_m, nx, ny, directions, reverse,
+                    respawn):  # pragma: no cover - compiled
+    """`_predict_pair` for every pair (its `active[t]` particles); `motion` = (dt, φ, σ·dt,
+    w_turn, w_reverse, p_jump, lane gain)."""
     for t in range(px.shape[0]):
-        _predict_pair(t, px, py, move, cell, speed, top_speed[t], stream, motion[0],
+        _predict_pair(t, active[t], px, py, move, cell, speed, top_speed[t], stream, motion[0],
                       motion[1], motion[2], motion[3], motion[4], motion[5], free_flat,
                       nearest_flat, neighbours, centres, cell_m, nx, ny, motion[6],
-                      directions, reverse)
+                      directions, reverse, respawn[t, 0], respawn[t, 1], RESPAWN_SHARE)
 
 
 @njit(cache=True)
@@ -374,19 +420,19 @@ def _wrap(angle: float) -> float:
 
 #: Indices into the estimator's constants (`ParticleEstimator._consts`).
 _OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE, _LOG_FLOOR, _GATE_NIS, \
-    _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR = range(11)
+    _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR, _RESPAWN_SHARE, _TIGHT = range(13)
 
 
 @njit(cache=True)
-def _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
+def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
                 nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
                 ll):  # pragma: no cover - compiled
-    """Bayes' rule on pair `t` (see `weigh_pair_reference`); weights normalized where any
+    """Bayes' rule on pair `t`'s `p_n` active particles (see `weigh_pair_reference`);
+    weights normalized where any
     is left; the smallest NIS, the weight before normalizing and the log probability of
     the misses since the last sighting (`miss_log`, updated) are kept. Returns how the
     pair must restart (`FROM_MEASUREMENT`, `FROM_FREE_CELLS`, or -1: it need not)."""
     inv_cell = 1.0 / cell_m
-    p_n = px.shape[1]
     own_var = consts[_OWN_VAR]
     max_range = consts[_MAX_RANGE]
     oc = _cell_at(ox, oy, nearest_flat, inv_cell, nx, ny)
@@ -455,7 +501,7 @@ def _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen
 
 
 @njit(cache=True)
-def _weigh_kernel(pairs, px, py, w, own_xy, obs, tgt, status, range_m, bearing_rad, consts,
+def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, bearing_rad, consts,
                   visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis, total,
                   miss_log, restart):  # pragma: no cover - compiled
     """`_weigh_pair` on the listed pairs; `restart[t]` gets each one's restart mode."""
@@ -464,51 +510,58 @@ def _weigh_kernel(pairs, px, py, w, own_xy, obs, tgt, status, range_m, bearing_r
         t = pairs[q]
         i = obs[t]
         j = tgt[t]
-        restart[t] = _weigh_pair(t, px, py, w, own_xy[i, 0], own_xy[i, 1], status[i, j] == 0,
-                                 range_m[i, j], bearing_rad[i, j], consts, visibility,
-                                 log_seen, nearest_flat, cell_m, nx, ny, min_nis, total,
-                                 miss_log, ll)
+        restart[t] = _weigh_pair(t, active[t], px, py, w, own_xy[i, 0], own_xy[i, 1],
+                                 status[i, j] == 0, range_m[i, j], bearing_rad[i, j], consts,
+                                 visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis,
+                                 total, miss_log, ll)
 
 
 @njit(cache=True)
-def _resample_pair(t, px, py, move, cell, speed, w, stream, threshold, idx, bx, by, bm, bc,
-                   bs):  # pragma: no cover - compiled
-    """Systematic resampling of pair `t` when its effective sample size is below
-    `threshold`·P (see `resample_pair_reference`); draws one word only then."""
-    p_n = px.shape[1]
+def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, threshold, idx, bx,
+                   by, bm, bc, bs):  # pragma: no cover - compiled
+    """Systematic resampling of pair `t`'s `active[t]` particles to `n_out` (see
+    `resample_pair_reference`): always when the count changes, else when the effective
+    sample size is below `threshold`·n; draws one word only when it resamples. The slots
+    from `n_out` on get weight 0."""
+    p_n = active[t]
     sq = 0.0
     for k in range(p_n):
         sq += w[t, k] * w[t, k]
-    if sq * threshold * p_n <= 1.0:
+    if n_out == p_n and sq * threshold * p_n <= 1.0:
         return
     u = _unit48(_next_word(stream, t))
     acc = w[t, 0]
     j = 0
-    for k in range(p_n):
-        pos = (u + k) / p_n
+    for k in range(n_out):
+        pos = (u + k) / n_out
         while pos >= acc and j < p_n - 1:
             j += 1
             acc += w[t, j]
         idx[k] = j
-    for k in range(p_n):
+    for k in range(n_out):
         bx[k] = px[t, idx[k]]
         by[k] = py[t, idx[k]]
         bm[k] = move[t, idx[k]]
         bc[k] = cell[t, idx[k]]
+        if n_out > p_n and k > 0 and idx[k] == idx[k - 1]:
+            bc[k] = -1  # a copy made to grow re-decides its move (`resample_pair_reference`)
         bs[k] = speed[t, idx[k]]
-    for k in range(p_n):
+    for k in range(n_out):
         px[t, k] = bx[k]
         py[t, k] = by[k]
         move[t, k] = bm[k]
         cell[t, k] = bc[k]
         speed[t, k] = bs[k]
-        w[t, k] = 1.0 / p_n
+        w[t, k] = 1.0 / n_out
+    for k in range(n_out, px.shape[1]):
+        w[t, k] = 0.0
+    active[t] = n_out
 
 
 @njit(cache=True)
-def _resample_kernel(px, py, move, cell, speed, w, stream,
+def _resample_kernel(active, n_out, px, py, move, cell, speed, w, stream,
                      threshold):  # pragma: no cover - compiled
-    """`_resample_pair` for every pair."""
+    """`_resample_pair` for every pair, pair `t` to `n_out[t]` particles."""
     p_n = px.shape[1]
     idx = np.empty(p_n, dtype=np.int64)
     bx = np.empty(p_n)
@@ -517,8 +570,8 @@ def _resample_kernel(px, py, move, cell, speed, w, stream,
     bc = np.empty(p_n, dtype=cell.dtype)
     bs = np.empty(p_n)
     for t in range(px.shape[0]):
-        _resample_pair(t, px, py, move, cell, speed, w, stream, threshold, idx, bx, by, bm,
-                       bc, bs)
+        _resample_pair(t, active, n_out[t], px, py, move, cell, speed, w, stream, threshold,
+                       idx, bx, by, bm, bc, bs)
 
 
 #: How a pair restarts (`_restart_pair`).
@@ -526,19 +579,20 @@ FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS = 0, 1, 2
 
 
 @njit(cache=True)
-def _restart_pair(t, mode, stream, ox, oy, zd, zb, consts, starts, n_starts, centres,
-                  nearest_flat, neighbours, cell_m, nx, ny, top, px, py, move, cell, speed,
-                  w):  # pragma: no cover - compiled
-    """Draw pair `t`'s particles afresh, three words each (see `restart_pair_reference`)."""
+def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts, respawn,
+                  centres,
+                  nearest_flat, neighbours, cell_m, nx, ny, top, active, px, py, move, cell,
+                  speed, w):  # pragma: no cover - compiled
+    """Draw `p_n` particles of pair `t` afresh, three words each (see
+    `restart_pair_reference`); the slots from `p_n` on get weight 0."""
     inv_cell = 1.0 / cell_m
     half = 0.5 * cell_m - 1e-6
-    p_n = px.shape[1]
     n_free = centres.shape[0]
     sigma0 = consts[_SIGMA0]
     sigma_per_m = consts[_SIGMA_PER_M]
     sigma_b = consts[_SIGMA_B]
     for k in range(p_n):
-        u_move, _, z0 = _draws(_next_word(stream, t))
+        u_move, u_respawn, z0 = _draws(_next_word(stream, t))
         u_speed, _, z1 = _draws(_next_word(stream, t))
         u_pick = _unit48(_next_word(stream, t))
         v = u_speed * top
@@ -547,6 +601,11 @@ def _restart_pair(t, mode, stream, ox, oy, zd, zb, consts, starts, n_starts, cen
             th = zb + sigma_b * z1
             x = ox + r * math.cos(th)
             y = oy + r * math.sin(th)
+        elif mode == FROM_FREE_CELLS and u_respawn < consts[_RESPAWN_SHARE] and not math.isnan(
+                respawn[t, 0]):  # where a lost pursuer respawns when it was eaten
+            x = respawn[t, 0]
+            y = respawn[t, 1]
+            v = 0.0
         elif mode == FROM_FREE_CELLS:
             f = min(int(u_pick * n_free), n_free - 1)
             x = centres[f, 0]
@@ -577,28 +636,34 @@ def _restart_pair(t, mode, stream, ox, oy, zd, zb, consts, starts, n_starts, cen
         cell[t, k] = c
         speed[t, k] = v
         w[t, k] = 1.0 / p_n
+    for k in range(p_n, px.shape[1]):
+        w[t, k] = 0.0
+    active[t] = p_n
 
 
 @njit(cache=True)
-def _restart_kernel(pairs, modes, stream, obs_xy, z_d, z_b, consts, starts, n_starts,
-                    centres, nearest_flat, neighbours, cell_m, nx, ny, top_speed, px, py, move,
-                    cell, speed, w):  # pragma: no cover - compiled
-    """`_restart_pair` on the listed pairs (`obs_xy`, `z_d`, `z_b`: (T, ...) per pair)."""
+def _restart_kernel(pairs, modes, counts, stream, obs_xy, z_d, z_b, consts, starts, n_starts,
+                    respawn, centres, nearest_flat, neighbours, cell_m, nx, ny, top_speed,
+                    active, px, py, move, cell, speed, w):  # pragma: no cover - compiled
+    """`_restart_pair` on the listed pairs, `counts[q]` particles each (`obs_xy`, `z_d`,
+    `z_b`: (T, ...) per pair)."""
     for q in range(pairs.shape[0]):
         t = pairs[q]
-        _restart_pair(t, modes[q], stream, obs_xy[t, 0], obs_xy[t, 1], z_d[t], z_b[t], consts,
-                      starts, n_starts, centres, nearest_flat, neighbours, cell_m, nx, ny,
-                      top_speed[t], px, py, move, cell, speed, w)
+        _restart_pair(t, modes[q], counts[q], stream, obs_xy[t, 0], obs_xy[t, 1], z_d[t],
+                      z_b[t], consts, starts, n_starts, respawn, centres, nearest_flat,
+                      neighbours, cell_m, nx, ny, top_speed[t], active, px, py, move, cell,
+                      speed, w)
 
 
 @njit(cache=True)
-def _summarize_pair(t, i, j, px, py, w, move, speed, directions, kernel_floor, inv_cell, nx,
-                    mean, vel, cov, point, parts, weights, mass, sx, sy,
+def _summarize_pair(t, p_n, i, j, px, py, w, move, speed, directions, kernel_floor, inv_cell,
+                    nx, mean, vel, cov, point, parts, weights, mass, sx, sy,
                     keys):  # pragma: no cover - compiled
-    """Pair `t`'s belief at [i, j]: its particles, their weighted mean, covariance plus the
-    kernel (`belief.particle_kernel_variance`), velocity (each particle's speed along its
-    move) and point (`belief.particle_modes`, the same sums in the same order)."""
-    p_n = px.shape[1]
+    """Pair `t`'s belief at [i, j] from its `p_n` active particles: the particles, their
+    weighted mean, covariance plus the kernel (`belief.particle_kernel_variance`), velocity
+    (each particle's speed along its move) and point (`belief.particle_modes`, the same
+    sums in the same order). The belief's slots from `p_n` on repeat the active particles
+    with weight 0 (a belief's arrays keep the full count)."""
     mx = 0.0
     my = 0.0
     vx = 0.0
@@ -619,6 +684,10 @@ def _summarize_pair(t, i, j, px, py, w, move, speed, directions, kernel_floor, i
         mass[c] += wk
         sx[c] += wk * x
         sy[c] += wk * y
+    for k in range(p_n, parts.shape[2]):
+        parts[i, j, k, 0] = px[t, k % p_n]
+        parts[i, j, k, 1] = py[t, k % p_n]
+        weights[i, j, k] = 0.0
     sxx = 0.0
     sxy = 0.0
     syy = 0.0
@@ -661,8 +730,8 @@ def _summarize_pair(t, i, j, px, py, w, move, speed, directions, kernel_floor, i
 
 
 @njit(cache=True)
-def _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor, cell_m, nx,
-                      ny, own_xy, own_v, mean, vel, cov, point, parts,
+def _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions, kernel_floor,
+                      cell_m, nx, ny, own_xy, own_v, mean, vel, cov, point, parts,
                       weights):  # pragma: no cover - compiled
     """Fill the (N, N, ...) belief arrays (`_summarize_pair`); a robot's belief of itself is
     its own state (`Beliefs.with_self`)."""
@@ -673,9 +742,9 @@ def _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor
     keys = np.empty(p_n, dtype=np.int64)
     inv_cell = 1.0 / cell_m
     for t in range(px.shape[0]):
-        _summarize_pair(t, obs[t], tgt[t], px, py, w, move, speed, directions, kernel_floor,
-                        inv_cell, nx, mean, vel, cov, point, parts, weights, mass, sx, sy,
-                        keys)
+        _summarize_pair(t, active[t], obs[t], tgt[t], px, py, w, move, speed, directions,
+                        kernel_floor, inv_cell, nx, mean, vel, cov, point, parts, weights, mass, sx,
+                        sy, keys)
     for i in range(own_xy.shape[0]):
         mean[i, i, 0] = own_xy[i, 0]
         mean[i, i, 1] = own_xy[i, 1]
@@ -694,15 +763,37 @@ def _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, kernel_floor
 
 
 @njit(cache=True)
-def _update_kernel(px, py, move, cell, speed, w, stream, miss_log, min_nis, total, restart,
-                   obs, tgt, top_speed, starts, n_starts, own_xy, own_v, status, range_m,
-                   bearing_rad, consts, visibility, log_seen, nearest_flat, neighbours,
-                   centres, directions, cell_m, nx, ny, mean, vel, cov, point, parts,
-                   weights):  # pragma: no cover - compiled
+def _seen_count(t, n, px, py, w, n_seen, tight_m2):  # pragma: no cover - compiled
+    """The count a measured pair keeps: `n_seen` per `tight_m2` of its weighted cloud's
+    variance (per axis), between `n_seen` and P (see `seen_count_reference`)."""
+    mx = 0.0
+    my = 0.0
+    for k in range(n):
+        mx += w[t, k] * px[t, k]
+        my += w[t, k] * py[t, k]
+    var = 0.0
+    for k in range(n):
+        ex = px[t, k] - mx
+        ey = py[t, k] - my
+        var += w[t, k] * (ex * ex + ey * ey)
+    scale = 0.5 * var / tight_m2
+    if scale <= 1.0:
+        return n_seen
+    return min(math.ceil(n_seen * scale), px.shape[1])
+
+
+@njit(cache=True)
+def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_log, min_nis,
+                   total, restart, obs, tgt, top_speed, starts, n_starts, respawn, own_xy,
+                   own_v, status, range_m, bearing_rad, consts, visibility, log_seen,
+                   nearest_flat, neighbours, centres, directions, cell_m, nx, ny, mean, vel, cov,
+                   point, parts, weights):  # pragma: no cover - compiled
     """One update of every pair: weigh (`_weigh_pair`); restart where that says so
-    (`_restart_pair`; a pair restarted from every free cell is weighed again by this step's
-    miss, and gets equal weights if even that leaves none); resample (`_resample_pair`);
-    then the beliefs (`_summarize_kernel`). `restart[t]` gets each pair's restart mode."""
+    (`_restart_pair`, with `n_seen` particles from a measurement, all P from the free
+    cells; a pair restarted from every free cell is weighed again by this step's miss, and
+    gets equal weights if even that leaves none); resample (`_resample_pair`) to
+    `_seen_count` particles when measured, to all P when not (`target_counts`); then the
+    beliefs (`_summarize_kernel`). `restart[t]` gets each pair's restart mode."""
     p_n = px.shape[1]
     ll = np.empty(p_n)
     idx = np.empty(p_n, dtype=np.int64)
@@ -719,23 +810,28 @@ def _update_kernel(px, py, move, cell, speed, w, stream, miss_log, min_nis, tota
         seen = status[i, j] == 0
         zd = range_m[i, j]
         zb = bearing_rad[i, j]
-        mode = _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
-                           nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll)
+        mode = _weigh_pair(t, active[t], px, py, w, ox, oy, seen, zd, zb, consts, visibility,
+                           log_seen, nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
+                           ll)
         restart[t] = mode
         if mode >= 0:
-            _restart_pair(t, mode, stream, ox, oy, zd if seen else 0.0, zb if seen else 0.0,
-                          consts, starts, n_starts, centres, nearest_flat, neighbours, cell_m,
-                          nx, ny, top_speed[t], px, py, move, cell, speed, w)
+            _restart_pair(t, mode, n_seen if seen else p_n, stream, ox, oy, zd if seen else 0.0,
+                          zb if seen else 0.0, consts, starts, n_starts, respawn, centres,
+                          nearest_flat, neighbours, cell_m, nx, ny, top_speed[t], active, px, py,
+                          move, cell, speed, w)
             if mode == FROM_FREE_CELLS:  # weigh the fresh spread by what was not seen
-                _weigh_pair(t, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
-                            nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll)
+                _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility,
+                            log_seen, nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
+                            ll)
                 if not total[t] > 0.0:
                     for k in range(p_n):
                         w[t, k] = 1.0 / p_n
-        _resample_pair(t, px, py, move, cell, speed, w, stream, consts[_RESAMPLE], idx, bx,
-                       by, bm, bc, bs)
-    _summarize_kernel(obs, tgt, px, py, w, move, speed, directions, consts[_KERNEL_FLOOR],
-                      cell_m, nx, ny, own_xy, own_v, mean, vel, cov, point, parts, weights)
+        n_out = _seen_count(t, active[t], px, py, w, n_seen, consts[_TIGHT]) if seen else p_n
+        _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream,
+                       consts[_RESAMPLE], idx, bx, by, bm, bc, bs)
+    _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions,
+                      consts[_KERNEL_FLOOR], cell_m, nx, ny, own_xy, own_v, mean, vel, cov,
+                      point, parts, weights)
 
 
 # -- the per-pair references ------------------------------------------------------------
@@ -743,7 +839,8 @@ def _update_kernel(px, py, move, cell, speed, w, stream, miss_log, min_nis, tota
 
 def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y: np.ndarray,
                            move: np.ndarray, cell: np.ndarray, speed: np.ndarray,
-                           top_speed_mps: float, dt_s: float, raw: np.ndarray) -> None:
+                           top_speed_mps: float, dt_s: float, raw: np.ndarray,
+                           respawn_m: np.ndarray | None = None) -> None:
     """One pair's particles, one at a time, moved in place (the reference for `predict`).
 
     Args:
@@ -752,6 +849,9 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
             speed: (P,) speeds (m/s).
         top_speed_mps: the target's top speed; dt_s: the step.
         raw: (P,) uint64 words of the pair's stream, one per particle (`draws_reference`).
+        respawn_m: (2,) where the target respawns when eaten (a pursuer's own start), or
+            None: a jump lands there, at rest, when its choice uniform u < `RESPAWN_SHARE`,
+            else on the free cell that (u − share)/(1 − share) picks.
     """
     decay = model.speed_decay(dt_s)
     turn, back = model.turn_weight, model.reverse_weight
@@ -765,6 +865,12 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
     for k in range(len(x)):
         u, u_jump, z = draws_reference(int(raw[k]))
         if u_jump < model.jump_prob:
+            if respawn_m is not None and u < RESPAWN_SHARE:
+                x[k], y[k] = respawn_m
+                cell[k], move[k], speed[k] = int(pmap.cell_of(respawn_m)), Move.STAY, 0.0
+                continue
+            if respawn_m is not None:
+                u = (u - RESPAWN_SHARE) / (1.0 - RESPAWN_SHARE)
             f = min(int(u * pmap.n_free), pmap.n_free - 1)
             x[k], y[k] = pmap.centres_m[f]
             cell[k], move[k], speed[k] = f, Move.STAY, top_speed_mps
@@ -810,6 +916,22 @@ def predict_pair_reference(pmap: ParticleMap, model: LaneModel, x: np.ndarray, y
             else:
                 x1, y1 = x[k], y[k]
         x[k], y[k] = x1, y1
+
+
+def seen_count_reference(x: np.ndarray, y: np.ndarray, w: np.ndarray, n_seen: int,
+                         n_max: int) -> int:
+    """How many particles a measured pair keeps (the reference for `_seen_count`):
+    ``n_seen`` · max(1, σ² / `TIGHT_SPREAD_M`²), rounded up and at most `n_max`, with σ² the
+    per-axis variance of its weighted cloud (x, y, w: (n,) its active particles)."""
+    mx = my = var = 0.0
+    for xk, yk, wk in zip(x, y, w, strict=True):  # in particle order, as the kernel sums
+        mx += float(wk * xk)
+        my += float(wk * yk)
+    for xk, yk, wk in zip(x, y, w, strict=True):
+        ex, ey = float(xk) - mx, float(yk) - my
+        var += float(wk) * (ex * ex + ey * ey)
+    scale = 0.5 * var / TIGHT_SPREAD_M ** 2
+    return n_seen if scale <= 1.0 else min(math.ceil(n_seen * scale), n_max)
 
 
 def draws_reference(word: int) -> tuple[float, float, float]:
@@ -899,29 +1021,47 @@ def weigh_pair_reference(pmap: ParticleMap, world: World, x: np.ndarray, y: np.n
 
 
 def resample_pair_reference(x: np.ndarray, y: np.ndarray, move: np.ndarray, cell: np.ndarray,
-                            speed: np.ndarray, w: np.ndarray, u: float) -> None:
-    """Systematic resampling of one pair in place when its effective sample size is below
-    `RESAMPLE_ESS`·P (the reference for the kernel)."""
+                            speed: np.ndarray, w: np.ndarray, u: float, n_out: int | None = None
+                            ) -> tuple[np.ndarray, ...] | None:
+    """Systematic resampling of one pair's n active particles to `n_out` (default n): always
+    when the count changes, else only when the effective sample size is below
+    `RESAMPLE_ESS`·n (the reference for the kernel). When it grows, each copy of a particle
+    after its first gets cell −1, so that it re-decides its move in its cell at the next
+    prediction (`predict_pair_reference`): copies of a few particles part at once instead of
+    at the next cell, the choice the target may have made out of sight.
+
+    Args:
+        x, y, move, cell, speed, w: (n,) the active particles and their weights.
+        u: the uniform in (0, 1) of the systematic comb.
+
+    Returns:
+        (x, y, move, cell, speed, w), each (n_out,), or None when the pair keeps its
+        particles.
+    """
     p = len(w)
-    if (w * w).sum() * RESAMPLE_ESS * p <= 1.0:
-        return
+    n_out = p if n_out is None else n_out
+    if n_out == p and (w * w).sum() * RESAMPLE_ESS * p <= 1.0:
+        return None
     cdf = np.cumsum(w)
-    positions = (u + np.arange(p)) / p
+    positions = (u + np.arange(n_out)) / n_out
     idx = np.minimum(np.searchsorted(cdf, positions, side="right"), p - 1)
-    for a in (x, y, move, cell, speed):
-        a[:] = a[idx]
-    w[:] = 1.0 / p
+    out = [a[idx] for a in (x, y, move, cell, speed)]
+    if n_out > p:  # growing: every copy after the first of a particle re-decides its move
+        out[3][1:][idx[1:] == idx[:-1]] = -1
+    return (*out, np.full(n_out, 1.0 / n_out))
 
 
 def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.ndarray,
                            observer_m: np.ndarray, z_d: float, z_b: float,
-                           starts_m: np.ndarray, top_speed_mps: float
-                           ) -> tuple[np.ndarray, ...]:
+                           starts_m: np.ndarray, top_speed_mps: float,
+                           respawn_m: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """One pair's particles drawn afresh, one at a time (the reference for the restarts).
 
     Args:
         mode: `FROM_MEASUREMENT` (around the measurement z_d, z_b seen from `observer_m`),
-            `FROM_FREE_CELLS` (a free-cell centre) or `FROM_STARTS` (one of `starts_m`,
+            `FROM_FREE_CELLS` (a free-cell centre; with probability `RESPAWN_SHARE` instead
+            `respawn_m`, at rest, when given: where a pursuer respawns) or `FROM_STARTS` (one
+            of `starts_m`,
             at rest).
         raw: (P, 3) uint64 words (the pair's stream, in order): move and first noise, speed
             and second noise, pick.
@@ -936,7 +1076,7 @@ def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.n
            np.empty(p), np.full(p, 1.0 / p)]
     half = 0.5 * pmap.cell_m - 1e-6
     for k in range(p):
-        u_move, _, z0 = draws_reference(int(raw[k, 0]))
+        u_move, u_respawn, z0 = draws_reference(int(raw[k, 0]))
         u_speed, _, z1 = draws_reference(int(raw[k, 1]))
         u_pick = (float((int(raw[k, 2]) >> 16) & 0xFFFFFFFFFFFF) + 0.5) * (1.0 / 2.0 ** 48)
         v = u_speed * top_speed_mps
@@ -944,6 +1084,9 @@ def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.n
             r = max(z_d + (spec.range_sigma_m + spec.range_sigma_per_m * abs(z_d)) * z0, 0.0)
             th = z_b + spec.bearing_sigma_rad * z1
             x, y = observer_m[0] + r * math.cos(th), observer_m[1] + r * math.sin(th)
+        elif mode == FROM_FREE_CELLS and respawn_m is not None and u_respawn < RESPAWN_SHARE:
+            x, y = respawn_m
+            v = 0.0
         elif mode == FROM_FREE_CELLS:
             x, y = pmap.centres_m[min(int(u_pick * pmap.n_free), pmap.n_free - 1)]
         else:
@@ -982,7 +1125,10 @@ class ParticleEstimator:
 
     Attributes:
         x, y, move, cell, speed, w: (T, P) particle states and weights of the T pairs
-            (observer `obs[t]`, target `tgt[t]`).
+            (observer `obs[t]`, target `tgt[t]`); only the first `active[t]` of row t are
+            particles (the others have weight 0).
+        active: (T,) each pair's active particle count (``particle_count_seen`` or P).
+        n_seen: the count of a measured pair (``particle_count_seen``, at most P).
         stream: (T,) uint64 state of each pair's SplitMix64 stream (`stream_words_reference`).
         restarts: (T,) how each pair restarted in the last update (`FROM_MEASUREMENT`,
             `FROM_FREE_CELLS`, or -1).
@@ -996,6 +1142,7 @@ class ParticleEstimator:
         self.rng = rng
         est = world.params["estimation"]
         self.n_particles = est["particle_count"] if n_particles is None else n_particles
+        self.n_seen = min(est["particle_count_seen"], self.n_particles)
         self.model = lane_model(world) if model is None else model
         self.prior = est["particle_prior"]
         self.gate_nis = est["particle_gate_nis"]
@@ -1011,23 +1158,30 @@ class ParticleEstimator:
         self.cell = np.full(shape, -1, dtype=np.int64)
         self.speed = np.zeros(shape)
         self.w = np.full(shape, 1.0 / self.n_particles)
+        self.active = np.full(len(self.obs), self.n_particles, dtype=np.int64)
         self.stream = np.zeros(len(self.obs), dtype=np.uint64)
         self.restarts = np.full(len(self.obs), -1, dtype=np.int64)
         self._own: OwnState | None = None
         self._beliefs: Beliefs | None = None
         self._starts, self._n_starts = self._start_positions()
+        # Where each pair's target respawns when eaten (its own start; NaN: an evader, which
+        # the game does not respawn).
+        self._respawn = np.array([r.start_m if r.role == "pursuer" else (np.nan, np.nan)
+                                  for r in (world.robots[j] for j in self.tgt)], dtype=float)
         self._min_nis = np.full(len(self.obs), np.nan)
         self._total = np.zeros(len(self.obs))
         self._miss_log = np.zeros(len(self.obs))
         self._motion: tuple[float, np.ndarray] | None = None
         spec = world.sensor
-        consts = np.empty(11)
+        consts = np.empty(13)
         consts[[_OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE]] = (
             spec.own_position_sigma_m ** 2, spec.range_sigma_m, spec.range_sigma_per_m,
             spec.bearing_sigma_rad, spec.dropout_prob, spec.max_range_m)
         consts[[_LOG_FLOOR, _GATE_NIS, _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR]] = (
             math.log(SEEN_FLOOR), self.gate_nis, math.log(LOST_EVIDENCE), RESAMPLE_ESS,
             PARTICLE_KERNEL_FLOOR_M ** 2)
+        consts[_RESPAWN_SHARE] = RESPAWN_SHARE
+        consts[_TIGHT] = TIGHT_SPREAD_M ** 2
         self._consts = consts
         self._log_seen = self.map.log_seen(spec.dropout_prob)
 
@@ -1054,7 +1208,7 @@ class ParticleEstimator:
         mode = FROM_STARTS if self.prior == "starts" else FROM_FREE_CELLS
         pairs = np.arange(len(self.obs))
         self._miss_log[:] = 0.0
-        self._restart(pairs, np.full(len(pairs), mode), own, None)
+        self._restart(pairs, np.full(len(pairs), mode), own, None, lost=False)
 
     def _motion_params(self, dt_s: float) -> np.ndarray:
         """(dt, φ, σ·dt, w_turn, w_reverse, p_jump, lane gain) for `_predict_kernel`."""
@@ -1069,10 +1223,10 @@ class ParticleEstimator:
         self._own = own
         self._beliefs = None
         pm = self.map
-        _predict_kernel(self.x, self.y, self.move, self.cell, self.speed, self.top_speed_mps,
-                        self.stream, self._motion_params(dt_s), pm.free_flat, pm.nearest_flat,
-                        pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny, MOVE_DIRECTIONS,
-                        REVERSE)
+        _predict_kernel(self.active, self.x, self.y, self.move, self.cell, self.speed,
+                        self.top_speed_mps, self.stream, self._motion_params(dt_s), pm.free_flat,
+                        pm.nearest_flat, pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny,
+                        MOVE_DIRECTIONS, REVERSE, self._respawn)
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
@@ -1080,10 +1234,11 @@ class ParticleEstimator:
         n, p = self.n, self.n_particles
         mean, vel, cov = np.empty((n, n, 2)), np.empty((n, n, 2)), np.empty((n, n, 2, 2))
         point, parts, weights = np.empty((n, n, 2)), np.empty((n, n, p, 2)), np.empty((n, n, p))
-        _update_kernel(self.x, self.y, self.move, self.cell, self.speed, self.w, self.stream,
-                       self._miss_log, self._min_nis, self._total, self.restarts, self.obs,
+        _update_kernel(self.active, self.n_seen, self.x, self.y, self.move, self.cell,
+                       self.speed, self.w, self.stream, self._miss_log, self._min_nis,
+                       self._total, self.restarts, self.obs,
                        self.tgt, self.top_speed_mps, self._starts, self._n_starts,
-                       own.position_m, own.velocity_mps, measurements.status,
+                       self._respawn, own.position_m, own.velocity_mps, measurements.status,
                        measurements.range_m, measurements.bearing_rad, self._consts,
                        pm.visibility, self._log_seen, pm.nearest_flat, pm.neighbours,
                        pm.centres_m, MOVE_DIRECTIONS, pm.cell_m, pm.nx, pm.ny, mean, vel, cov,
@@ -1102,11 +1257,11 @@ class ParticleEstimator:
         n, p = self.n, self.n_particles
         mean, vel, cov = np.empty((n, n, 2)), np.empty((n, n, 2)), np.empty((n, n, 2, 2))
         point, parts, weights = np.empty((n, n, 2)), np.empty((n, n, p, 2)), np.empty((n, n, p))
-        _summarize_kernel(self.obs, self.tgt, self.x, self.y, self.w, self.move, self.speed,
-                          MOVE_DIRECTIONS, PARTICLE_KERNEL_FLOOR_M ** 2, pm.cell_m, pm.nx,
-                          pm.ny, np.ascontiguousarray(own.position_m, dtype=np.float64),
-                          np.ascontiguousarray(own.velocity_mps, dtype=np.float64), mean, vel,
-                          cov, point, parts, weights)
+        _summarize_kernel(self.obs, self.tgt, self.active, self.x, self.y, self.w, self.move,
+                          self.speed, MOVE_DIRECTIONS, PARTICLE_KERNEL_FLOOR_M ** 2, pm.cell_m,
+                          pm.nx, pm.ny, np.ascontiguousarray(own.position_m, dtype=np.float64),
+                          np.ascontiguousarray(own.velocity_mps, dtype=np.float64), mean, vel, cov,
+                          point, parts, weights)
         return Beliefs(mean, vel, cov, cell_m=pm.cell_m, particles_m=parts,
                        particle_weights=weights, points_m=point)
 
@@ -1118,7 +1273,7 @@ class ParticleEstimator:
         normalizing in `_min_nis` and `_total`; returns the (T,) restart modes (-1: none)."""
         pm = self.map
         restart = np.full(len(self.obs), -1, dtype=np.int64)
-        _weigh_kernel(pairs.astype(np.int64), self.x, self.y, self.w,
+        _weigh_kernel(pairs.astype(np.int64), self.active, self.x, self.y, self.w,
                       np.ascontiguousarray(own.position_m, dtype=np.float64), self.obs,
                       self.tgt, measurements.status, measurements.range_m,
                       measurements.bearing_rad, self._consts, pm.visibility, self._log_seen,
@@ -1127,20 +1282,35 @@ class ParticleEstimator:
         return restart
 
     def _restart(self, pairs: np.ndarray, modes: np.ndarray, own: OwnState,
-                 measurements: Measurements | None) -> None:
-        """Draw the particles of `pairs` afresh (three words per particle)."""
+                 measurements: Measurements | None, lost: bool = True) -> None:
+        """Draw the particles of `pairs` afresh (three words per particle): `n_seen` from a
+        measurement, all P otherwise (`target_counts`). `lost`: a `FROM_FREE_CELLS` restart
+        is of a lost target (a pursuer's share at its respawn point, as in `update`), not the
+        ``free`` prior."""
         pm = self.map
+        respawn = self._respawn if lost else np.full_like(self._respawn, np.nan)
         obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
         if measurements is None:
             z_d = z_b = np.zeros(len(self.obs))
         else:
             z_d = np.nan_to_num(measurements.range_m[self.obs, self.tgt])
             z_b = np.nan_to_num(measurements.bearing_rad[self.obs, self.tgt])
-        _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64), self.stream, obs_xy,
-                        z_d, z_b, self._consts, self._starts, self._n_starts, pm.centres_m,
+        counts = np.where(modes == FROM_MEASUREMENT, self.n_seen, self.n_particles)
+        _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64),
+                        counts.astype(np.int64), self.stream, obs_xy, z_d, z_b, self._consts,
+                        self._starts, self._n_starts, respawn, pm.centres_m,
                         pm.nearest_flat, pm.neighbours, pm.cell_m, pm.nx, pm.ny,
-                        self.top_speed_mps, self.x, self.y, self.move, self.cell, self.speed,
-                        self.w)
+                        self.top_speed_mps, self.active, self.x, self.y, self.move, self.cell,
+                        self.speed, self.w)
+
+    def target_counts(self, measurements: Measurements) -> np.ndarray:
+        """(T,) the particle count each pair resamples to in an update, from its particles
+        now: `seen_count_reference` for a measured pair, all P for the others."""
+        seen = measurements.status[self.obs, self.tgt] == 0
+        return np.array([seen_count_reference(self.x[t, :n], self.y[t, :n], self.w[t, :n],
+                                              self.n_seen, self.n_particles) if seen[t]
+                         else self.n_particles for t, n in enumerate(self.active)],
+                        dtype=np.int64)
 
 
 __all__ = [
@@ -1149,8 +1319,10 @@ __all__ = [
     "FROM_STARTS",
     "LOST_EVIDENCE",
     "RESAMPLE_ESS",
+    "RESPAWN_SHARE",
     "REVERSE",
     "SEEN_FLOOR",
+    "TIGHT_SPREAD_M",
     "LaneModel",
     "ParticleEstimator",
     "ParticleMap",
@@ -1160,6 +1332,7 @@ __all__ = [
     "predict_pair_reference",
     "resample_pair_reference",
     "restart_pair_reference",
+    "seen_count_reference",
     "stream_words_reference",
     "weigh_pair_reference",
 ]
