@@ -7,6 +7,7 @@ import math
 import subprocess
 import sys
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -163,3 +164,22 @@ def test_every_estimator_drives_a_simulation_deterministically(small, name: str)
             assert np.isfinite(rec.beliefs.cov_m2).all()
         runs.append(np.stack(means))
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_the_error_by_age_tool_splits_every_sample_once(capsys, monkeypatch) -> None:
+    """tools/estimation_by_age.py (the README's table of where the error comes from)."""
+    import runpy
+
+    tool = Path(__file__).resolve().parent.parent / "tools" / "estimation_by_age.py"
+    ages = runpy.run_path(str(tool))["ages_s"]
+    seen = np.zeros((5, 2, 2), dtype=bool)
+    seen[1, 0, 1] = seen[3, 0, 1] = True
+    assert ages(seen, 0.5)[:, 0, 1].tolist() == [np.inf, 0.0, 0.5, 0.0, 0.5]
+    monkeypatch.setattr(sys, "argv", [str(tool), "--world", "small", "--episodes", "1",
+                                      "--estimator", "ukf", "--estimator", "raw"])
+    runpy.run_path(str(tool), run_name="__main__")
+    rows = [line.split(" | ") for line in capsys.readouterr().out.splitlines()
+            if line.startswith("| ") and "%" in line]
+    assert len(rows) == 5
+    assert sum(float(r[1].rstrip(" %")) for r in rows) == pytest.approx(100.0, abs=0.3)
+    assert sum(float(r[-1].rstrip(" %|")) for r in rows) == pytest.approx(100.0, abs=0.3)
