@@ -26,7 +26,10 @@ when the episode terminated (capture or board cleared). A time-limit truncation 
 terminal state: it bootstraps. θ_b ← θ_b + α·δ·φ(s), divided by φ·φ when
 `normalized_step` is on (normalized LMS: α is then the fraction of δ corrected, whatever
 the number of features). Rewards are multiplied by `reward_scale` before learning;
-reported Q-values and TD errors are in score points.
+reported Q-values and TD errors are in score points. θ starts with every Q-value at the
+role's `pursuer_initial_q` / `evader_initial_q` points (its bias weights; 0 is the paper's
+θ = 0); above the returns, optimistic, it makes the greedy choice try every behavior
+(Sutton & Barto §2.6).
 """
 
 from __future__ import annotations
@@ -76,11 +79,17 @@ class LearningParams:
     persistence_steps: int
     share_pursuers: bool
     reward_scale: float
+    pursuer_initial_q: float
+    evader_initial_q: float
 
     @classmethod
     def from_world(cls, world: World) -> LearningParams:
         """The world's validated ``[learning]`` table."""
         return cls(**world.params["learning"])
+
+    def initial_q(self, role: Role) -> float:
+        """Q-value (score points) every behavior of a `role` learner starts from."""
+        return self.pursuer_initial_q if role == "pursuer" else self.evader_initial_q
 
 
 def schedule(start: float, end: float, kind: str, episodes: int, episode: int) -> float:
@@ -107,7 +116,11 @@ class LinearQ:
         feature_names: names of φ's entries (travel with the weights).
         behavior_names: names of the behaviors, one weight vector each.
         params: hyper-parameters.
-        theta: (B, F) initial weights (default zeros).
+        theta: (B, F) initial weights (default: zeros but the ``bias`` column, which
+            starts at ``initial_q · reward_scale``, so every Q-value starts at
+            `initial_q` points).
+        initial_q: the starting Q-value in score points, when `theta` is not given
+            (`LearningParams.initial_q` of the learner's role).
 
     Attributes:
         theta: (B, F) float64 weights.
@@ -116,12 +129,22 @@ class LinearQ:
     """
 
     def __init__(self, feature_names: Sequence[str], behavior_names: Sequence[str],
-                 params: LearningParams, theta: np.ndarray | None = None) -> None:
+                 params: LearningParams, theta: np.ndarray | None = None,
+                 initial_q: float = 0.0) -> None:
         self.feature_names = tuple(feature_names)
         self.behavior_names = tuple(behavior_names)
         self.params = params
         shape = (len(self.behavior_names), len(self.feature_names))
-        self.theta = np.zeros(shape) if theta is None else np.array(theta, dtype=np.float64)
+        if theta is None:
+            theta = np.zeros(shape)
+            # Q(s, b) = initial_q for every s and b. Optimistic (at or above the returns), the
+            # greedy choice tries each behavior until its value has come down; from zero,
+            # below every return the pursuers earn, the first behavior to earn anything
+            # would keep winning while the others wait for ε (a lock-in measured on
+            # `classic`: one behavior at 97 % of decisions from the second episode on).
+            if "bias" in self.feature_names:
+                theta[:, self.feature_names.index("bias")] = initial_q * params.reward_scale
+        self.theta = np.array(theta, dtype=np.float64)
         if self.theta.shape != shape:
             raise ValueError(f"theta has shape {self.theta.shape}, expected {shape}")
         self.episodes = 0
@@ -439,7 +462,8 @@ class LearnerTeam:
         self.feature_names = FEATURE_NAMES[role]
         self.behavior_names = tuple(world.params["behaviors"][role])
         n = 1 if self.shared else len(self.indices)
-        self.learners = [LinearQ(self.feature_names, self.behavior_names, self.params)
+        self.learners = [LinearQ(self.feature_names, self.behavior_names, self.params,
+                                 initial_q=self.params.initial_q(role))
                          for _ in range(n)]
 
     def learner_of(self, index: int) -> LinearQ:
@@ -555,10 +579,12 @@ def make_learning_controller(ctx: ControllerContext) -> LearningController:
     role = ctx.world.robots[ctx.index].role
     params = LearningParams.from_world(ctx.world)
     names = FEATURE_NAMES[role], tuple(ctx.world.params["behaviors"][role])
+    q0 = params.initial_q(role)
     if role == "pursuer" and params.share_pursuers:
-        learner = ctx.shared.get(("learning.LinearQ", role), lambda: LinearQ(*names, params))
+        learner = ctx.shared.get(("learning.LinearQ", role),
+                                 lambda: LinearQ(*names, params, initial_q=q0))
     else:
-        learner = LinearQ(*names, params)
+        learner = LinearQ(*names, params, initial_q=q0)
     return LearningController(ctx, learner)
 
 

@@ -229,6 +229,15 @@ _OWN_TABLES: dict[str, dict[str, Param]] = {
         "reward_scale": Param(0.01, "rewards (score points) are multiplied by this before "
                               "learning; Q-values are reported in score points", "float",
                               0.0, 1e6, True),
+        "pursuer_initial_q": Param(500.0, "every pursuer behavior's Q-value before learning, "
+                                   "in score points (the bias weights start at it × "
+                                   "reward_scale); above the returns (500: a capture's "
+                                   "points) it is optimistic, and the greedy choice tries "
+                                   "every behavior until its value falls to what it earns; "
+                                   "0: the paper's θ = 0", "float", -1e6, 1e6),
+        "evader_initial_q": Param(0.0, "the same for the evader's behaviors (0: θ = 0; an "
+                                  "optimistic start lets the 20-s horizon's favourite, "
+                                  "`hide`, win on some seeds)", "float", -1e6, 1e6),
     },
 }
 

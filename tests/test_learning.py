@@ -29,7 +29,8 @@ def _params(**kw) -> LearningParams:
     base = dict(alpha=0.5, alpha_end=0.5, alpha_schedule="constant", alpha_decay_episodes=1,
                 normalized_step=False, gamma=0.9, epsilon=0.0, epsilon_end=0.0,
                 epsilon_schedule="constant", epsilon_decay_episodes=1, persistence_steps=1,
-                share_pursuers=True, reward_scale=1.0)
+                share_pursuers=True, reward_scale=1.0, pursuer_initial_q=0.0,
+                evader_initial_q=0.0)
     base.update(kw)
     return LearningParams(**base)
 
@@ -62,6 +63,37 @@ def test_normalized_step_divides_by_phi_dot_phi() -> None:
     # δ = 4.5, φ·φ = 2.25: θ = 4.5 / 2.25 φ = 2 φ, and with α = 1 Q(s) hits the target.
     np.testing.assert_allclose(q.theta[0], 2.0 * phi)
     assert q.q(phi)[0] == pytest.approx(4.5)
+
+
+def test_initial_q_sets_every_behaviors_value_through_the_bias() -> None:
+    """θ starts with bias weights initial_q · reward_scale and zeros elsewhere: Q(s, b) =
+    initial_q · reward_scale for every φ with bias 1 (reported Q = initial_q points)."""
+    q = LinearQ(["a", "b", "bias"], ["x", "y", "z"], _params(reward_scale=0.01),
+                initial_q=500.0)
+    np.testing.assert_array_equal(q.theta, [[0.0, 0.0, 5.0]] * 3)
+    for phi in (np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.3, 1.0])):
+        np.testing.assert_array_equal(q.q(phi), [5.0, 5.0, 5.0])
+    # A given θ is kept as is; without a bias feature there is nothing to set.
+    given = np.array([[1.0, 2.0, 3.0]])
+    np.testing.assert_array_equal(LinearQ(["a", "b", "bias"], ["x"], _params(), theta=given,
+                                          initial_q=9.0).theta, given)
+    np.testing.assert_array_equal(LinearQ(["a"], ["x"], _params(), initial_q=9.0).theta, [[0.0]])
+
+
+def test_optimistic_start_tries_every_behavior_greedily() -> None:
+    """With Q above every return, the greedy choice (ε = 0) moves on to another behavior
+    each time the one tried falls to what it earned: every behavior is tried before any
+    is tried twice (a zero start keeps the first one that earns anything)."""
+    phi = np.array([1.0])
+    for initial_q, distinct in ((10.0, 4), (0.0, 1)):
+        q = LinearQ(["bias"], ["w", "x", "y", "z"], _params(alpha=1.0), initial_q=initial_q)
+        rng = np.random.default_rng(0)
+        seen = []
+        for _ in range(4):
+            b = q.select(q.q(phi), rng, 0.0)
+            seen.append(b)
+            q.update(phi, b, 1.0)  # every behavior earns 1 (α = 1: Q(s, b) becomes 1)
+        assert len(set(seen)) == distinct, seen
 
 
 def test_schedules() -> None:
@@ -324,3 +356,19 @@ def test_cli_exits_2_on_a_damaged_run_directory(tmp_path, name, text, command,
 def test_learning_params_come_from_the_world(small) -> None:
     p = LearningParams.from_world(small)
     assert dataclasses.asdict(p) == dict(small.params["learning"])
+
+
+def test_each_role_starts_from_its_initial_q(small) -> None:
+    """Pursuers start optimistic (`pursuer_initial_q`, 500 points by default), the evader
+    from θ = 0 (`evader_initial_q`); the online `learning` controller does the same."""
+    p = LearningParams.from_world(small)
+    assert (p.pursuer_initial_q, p.evader_initial_q) == (500.0, 0.0)
+    for role, q0 in (("pursuer", 500.0), ("evader", 0.0)):
+        for learner in LearnerTeam(small, role).learners:
+            assert learner.theta[:, -1].tolist() == [q0 * p.reward_scale] * len(
+                learner.behavior_names)
+            assert not learner.theta[:, :-1].any()
+    world = small.with_overrides(pursuers={"controller": "learning"})
+    sim = Simulation(world, seed=0)
+    q = sim.controllers[world.pursuer_indices[0]].learner
+    assert q.theta[:, -1].tolist() == [500.0 * p.reward_scale] * len(q.behavior_names)

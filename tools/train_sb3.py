@@ -114,8 +114,9 @@ def evaluate_sim(sim: Simulation, sim_seeds: list[int]) -> list[dict]:
 def train_linear_q(world: World, index: int, episodes: int, seed: int) -> LinearQ:
     """The project's LinearQ for robot `index`, trained in the project's own loop."""
     nav = navigation_grid(world.arena)
+    params = LearningParams.from_world(world)
     learner = LinearQ(FEATURE_NAMES["pursuer"], tuple(world.params["behaviors"]["pursuer"]),
-                      LearningParams.from_world(world))
+                      params, initial_q=params.initial_q("pursuer"))
     controller = LearningController(ControllerContext(world, nav, index), learner)
     sim = Simulation(world, controllers={index: controller})
     for e in range(episodes):
