@@ -83,6 +83,21 @@ def welch_test(a: Sequence[float], b: Sequence[float]) -> float:
     return float(result.pvalue)
 
 
+def paired_test(a: Sequence[float], b: Sequence[float]) -> tuple[MeanCI, float]:
+    """The mean difference a − b of paired samples (the same seeds, the same episodes)
+    with its Student-t CI, and the two-sided p-value of the paired t-test that it is 0.
+    Pairing takes out what the pairs share (which episodes a seed drew), so it tells apart
+    differences that two CIs side by side cannot."""
+    from scipy import stats
+
+    d = np.asarray(a, float) - np.asarray(b, float)
+    if d.size < 2:
+        return mean_ci(d), float("nan")
+    if np.all(d == d[0]):  # no spread: the t statistic is undefined
+        return mean_ci(d), (1.0 if d[0] == 0 else 0.0)
+    return mean_ci(d), float(stats.ttest_rel(np.asarray(a, float), np.asarray(b, float)).pvalue)
+
+
 def strict_json(value: Any) -> Any:
     """`value` with every non-finite float (a CI of one sample, a mean of nothing) replaced
     by None: ``null`` in JSON, which has no NaN. Dicts, lists and tuples are walked."""

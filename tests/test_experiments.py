@@ -22,6 +22,7 @@ from robopursuit.experiments import (
     train_config,
     train_run,
 )
+from robopursuit.stats import mean_ci
 
 CLI = [sys.executable, "-m", "robopursuit.cli"]
 
@@ -201,3 +202,28 @@ def test_ray_backend_writes_the_files_of_the_local_pool(tmp_path) -> None:
     local, ray = _files(tmp_path / "local" / "exp"), _files(tmp_path / "ray" / "exp")
     assert "learning_curve_learned.png" in local and "jobs/learned__1/metrics.csv" in local
     assert local == ray
+
+
+def _evaluated(name: str, seed: int, scores: list[float], first_episode: int = 0) -> dict:
+    """A job result as `summarize_experiment` reads it (only what it reads)."""
+    eps = [{"seed": 1000 * seed + first_episode + k, "score": s, "captured": True,
+            "time_s": 10.0, "outcome": "captured", "steps": 100, "pellets_eaten": 0,
+            "pellets_total": 1} for k, s in enumerate(scores)]
+    return {"name": name, "seed": seed, "train": [], "wall_s": 1.0, "eval": {name: eps}}
+
+
+def test_the_paired_difference_is_taken_seed_by_seed_on_the_same_episodes() -> None:
+    from robopursuit.experiments.report import results_markdown, summarize_experiment
+
+    learned = [_evaluated("learned", s, [-10.0 - s, -12.0 - s]) for s in range(3)]
+    fixed = [_evaluated("fixed", s, [-8.0 - 2 * s, -9.0 - 2 * s]) for s in range(3)]
+    other = [_evaluated("elsewhere", s, [-8.0 * s, -9.0], first_episode=50) for s in range(3)]
+    summary = summarize_experiment("phase2", "small", learned + fixed + other, [], 1.0, 1)
+    test = summary["welch"]["learned"]["fixed"]
+    # seed s: learned −11 − s, fixed −8.5 − 2 s: differences −2.5, −1.5, −0.5
+    assert test["paired_seeds"] == 3 and test["paired_difference"] == pytest.approx(-1.5)
+    assert test["paired_ci95"] == pytest.approx(mean_ci([-2.5, -1.5, -0.5]).half_width)
+    # other episodes: nothing to pair
+    assert summary["welch"]["learned"]["elsewhere"]["p_paired"] is None
+    table = results_markdown(summary)
+    assert "| fixed |" in table and "| -1.5 ± 2.5 |" in table

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from robopursuit.stats import mean_ci, pooled_mean_ci
+from robopursuit.stats import mean_ci, paired_test, pooled_mean_ci
 
 finite = st.floats(-1e3, 1e3, allow_nan=False)
 
@@ -50,3 +50,15 @@ def test_pooled_with_fewer_than_two_groups_has_no_interval() -> None:
     assert one.mean == 2.0 and math.isnan(one.half_width) and one.n == 1
     none = pooled_mean_ci([], [])
     assert math.isnan(none.mean) and none.n == 0
+
+
+def test_paired_test_is_scipys_on_the_differences() -> None:
+    a, b = [-360.0, -340.0, -371.0, -355.0, -349.0], [-352.0, -338.0, -360.0, -350.0, -341.0]
+    diff, p = paired_test(a, b)
+    d = np.subtract(a, b)
+    assert diff.mean == pytest.approx(d.mean()) and diff.n == 5
+    assert diff.half_width == pytest.approx(stats.t.ppf(0.975, 4) * stats.sem(d))
+    assert p == pytest.approx(stats.ttest_rel(a, b).pvalue)
+    assert p < stats.ttest_ind(a, b, equal_var=False).pvalue  # pairing takes out the seeds'
+    assert paired_test([1.0, 2.0], [0.0, 1.0])[1] == 0.0  # the same difference every time
+    assert math.isnan(paired_test([1.0], [0.0])[1])

@@ -13,7 +13,7 @@ import numpy as np
 
 from robopursuit.experiments.configs import ABLATION_ESTIMATORS, ABLATION_NOISE
 from robopursuit.experiments.episodes import summarize_episodes
-from robopursuit.stats import format_mean_ci, mean_ci, strict_json, welch_test
+from robopursuit.stats import format_mean_ci, mean_ci, paired_test, strict_json, welch_test
 
 
 def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, Any]],
@@ -21,7 +21,8 @@ def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, A
                          workers: int | None, command: str = "") -> dict[str, Any]:
     """Per evaluated pairing: score mean ± 95 % CI over seeds (each seed's mean over its
     evaluation episodes is one sample) and over all episodes, capture rate, time to
-    capture; Welch's t of the learned pairing against each other one."""
+    capture; Welch's t of the learned pairing against each other one, and the paired
+    difference over the seeds both played on the same held-out episodes."""
     by_label: dict[str, dict[int, list[dict[str, Any]]]] = {}
     train_wall: dict[str, list[float]] = {}
     for r in results:
@@ -31,6 +32,7 @@ def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, A
             train_wall.setdefault(r["name"], []).append(r["wall_s"])
     rows = {}
     for label, per_seed in by_label.items():
+        per_seed = dict(sorted(per_seed.items()))
         seed_means = [float(np.mean([e["score"] for e in eps])) for eps in per_seed.values()]
         all_eps = [e for eps in per_seed.values() for e in eps]
         over_seeds = mean_ci(seed_means)
@@ -42,7 +44,9 @@ def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, A
             "score_ci95_episodes": over_eps["score_ci95"],
             "capture_rate": over_eps["capture_rate"],
             "time_to_capture_s": float(np.mean(captured)) if captured else None,
-            "seed_means": seed_means, "scores": [e["score"] for e in all_eps]}
+            "seed_list": list(per_seed), "seed_means": seed_means,
+            "seed_episodes": [[e["seed"] for e in eps] for eps in per_seed.values()],
+            "scores": [e["score"] for e in all_eps]}
     learned = [lab for lab in rows if lab in ("learned", "learned vs learned")
                or lab.split(" ×")[0] in ABLATION_ESTIMATORS]
     tests = {}
@@ -58,7 +62,7 @@ def summarize_experiment(kind: str, world: str, results: Sequence[Mapping[str, A
             tests.setdefault(lab, {})[other] = {
                 "p_episodes": _welch(a["scores"], b["scores"]),
                 "p_seeds": _welch(a["seed_means"], b["seed_means"]),
-                "ci_apart": _ci_apart(a, b)}
+                "ci_apart": _ci_apart(a, b), **_paired(a, b)}
     # strict JSON: a CI of one seed is null, not NaN
     return strict_json({"kind": kind, "world": world, "command": command, "wall_s": wall_s,
                         "workers": workers, "training_wall_s": dict(train_wall),
@@ -73,6 +77,23 @@ def _welch(a: Sequence[float], b: Sequence[float]) -> float | None:
     if np.std(a) == 0 and np.std(b) == 0:
         return 0.0 if np.mean(a) != np.mean(b) else 1.0
     return welch_test(a, b)
+
+
+def _paired(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    """Paired over seeds: the mean of (a's seed mean − b's) over the seeds both rows
+    evaluated on the same episodes, its 95 % CI and the paired t-test's p (None where
+    fewer than two seeds pair)."""
+    sa = {s: (m, eps) for s, m, eps in zip(a["seed_list"], a["seed_means"], a["seed_episodes"],
+                                           strict=True)}
+    sb = {s: (m, eps) for s, m, eps in zip(b["seed_list"], b["seed_means"], b["seed_episodes"],
+                                           strict=True)}
+    common = [s for s in sa if s in sb and sa[s][1] == sb[s][1]]
+    if len(common) < 2:
+        return {"paired_seeds": len(common), "paired_difference": None,
+                "paired_ci95": None, "p_paired": None}
+    diff, p = paired_test([sa[s][0] for s in common], [sb[s][0] for s in common])
+    return {"paired_seeds": len(common), "paired_difference": diff.mean,
+            "paired_ci95": diff.half_width, "p_paired": p}
 
 
 def _ci_apart(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
@@ -145,11 +166,19 @@ def results_markdown(summary: Mapping[str, Any]) -> str:
         lines += _ablation_markdown(summary)
     for lab, tests in summary["welch"].items():
         lines += ["", f"Welch's t-test, **{lab}** against each (p over episodes / over seed "
-                  "means; CIs apart = the 95 % CIs over seeds do not overlap):", "",
-                  "| against | p (episodes) | p (seeds) | CIs apart |", "|---|---|---|---|"]
+                  "means; CIs apart = the 95 % CIs over seeds do not overlap); paired: "
+                  f"**{lab}** minus the other, seed by seed on the same held-out episodes "
+                  "(mean ± 95 % CI over seeds; negative = better for the pursuers) and the "
+                  "paired t-test's p:", "",
+                  "| against | p (episodes) | p (seeds) | CIs apart | paired difference | "
+                  "p (paired) |", "|---|---|---|---|---|---|"]
         for other, t in tests.items():
+            diff = ("–" if t.get("paired_difference") is None else
+                    f"{t['paired_difference']:+.1f}"
+                    + ("" if t["paired_ci95"] is None else f" ± {t['paired_ci95']:.1f}"))
             lines.append(f"| {other} | {_fmtp(t['p_episodes'])} | {_fmtp(t['p_seeds'])} | "
-                         f"{'yes' if t['ci_apart'] else 'no'} |")
+                         f"{'yes' if t['ci_apart'] else 'no'} | {diff} | "
+                         f"{_fmtp(t.get('p_paired'))} |")
     if summary.get("training_wall_s"):
         lines += ["", "Training wall time per job (s): " + ", ".join(
             f"{k}: {np.mean(v):.0f} (max {max(v):.0f})"
