@@ -422,11 +422,18 @@ class BehaviorController(Controller):
         self._b = -1
         self._held = 0
 
+    def choose(self, obs: Observation) -> int:
+        """The behavior (its index) for the next `persistence_steps` steps: the fixed one,
+        or a uniformly random one. Override for a scripted rule of the state."""
+        del obs
+        if self.choice is not None:
+            return self.choice
+        return int(self.rng.integers(len(self.behaviors)))
+
     def decide(self, obs: Observation) -> Command:
         """The scripted behavior's move."""
         if self._b < 0 or self._held >= self.k:
-            self._b = (self.choice if self.choice is not None
-                       else int(self.rng.integers(len(self.behaviors))))
+            self._b = self.choose(obs)
             self._held = 0
             self.last_decision = Decision(self.behaviors.names[self._b], {}, None, 0.0)
         self._held += 1

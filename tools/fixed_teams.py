@@ -21,11 +21,8 @@ import argparse
 import statistics
 from collections.abc import Callable
 
-import numpy as np
-
 from robopursuit import Simulation, load_world
-from robopursuit.behaviors import BehaviorSet
-from robopursuit.contract import Command, Controller, ControllerContext, Decision, Observation
+from robopursuit.contract import Controller, ControllerContext, Observation
 from robopursuit.experiments.configs import EVAL_SEED_OFFSET, SEED_STRIDE
 from robopursuit.features import map_tables
 from robopursuit.learning import BehaviorController
@@ -35,37 +32,18 @@ from robopursuit.world import World
 Rule = Callable[["RuleController", Observation], str]
 
 
-class RuleController(Controller):
-    """A pursuer whose behavior a fixed rule picks every `persistence_steps` steps."""
-
-    learns = False
+class RuleController(BehaviorController):
+    """A pursuer whose behavior a fixed rule of its state picks every `persistence_steps`
+    steps."""
 
     def __init__(self, ctx: ControllerContext, rule: Rule) -> None:
-        self.ctx = ctx
         self.rule = rule
-        self.behaviors = BehaviorSet(ctx.world, ctx.navigation, ctx.index)
         self.tables = map_tables(ctx.world, ctx.navigation)
-        self.k = ctx.world.params["learning"]["persistence_steps"]
-        self.last_decision: Decision | None = None
-        self.reset(np.random.default_rng(0))
+        super().__init__(ctx, None)
 
-    def reset(self, rng: np.random.Generator) -> None:
-        """Start of an episode."""
-        self.rng = rng
-        self.behaviors.reset(rng)
-        self._b, self._held = -1, 0
-
-    def decide(self, obs: Observation) -> Command:
-        """The rule's behavior's move."""
-        if self._b < 0 or self._held >= self.k:
-            name = self.rule(self, obs)
-            self._b, self._held = self.behaviors.names.index(name), 0
-            self.last_decision = Decision(name, {}, None, 0.0)
-        self._held += 1
-        return self.behaviors.command(self._b, obs)
-
-    def feedback(self, reward: float, obs: Observation, done: bool) -> None:
-        del reward, obs, done  # scripted
+    def choose(self, obs: Observation) -> int:
+        """The rule's behavior."""
+        return self.behaviors.names.index(self.rule(self, obs))
 
     def rank(self, obs: Observation) -> int:
         """How many teammates are path-nearer the evader's believed cell than I am."""
