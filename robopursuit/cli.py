@@ -852,16 +852,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = "robopursuit"
     try:
         if threading.current_thread() is threading.main_thread():
-            # From here on Ctrl-C is a KeyboardInterrupt (see robopursuit/__init__.py).
-            signal.signal(signal.SIGINT, signal.default_int_handler)
-            interrupts.catch_lost_interrupts()  # one landing in a finalizer is not dropped
+            # From here on Ctrl-C is a KeyboardInterrupt (see robopursuit/__init__.py), held
+            # back while pymunk's code runs and kept if a finalizer drops it (`interrupts`).
+            interrupts.install()
         parser = build_parser()
         args = parser.parse_args(argv)
         if args.command is None:
             args = parser.parse_args(["run", *(argv or [])])
         command = f"robopursuit {args.command}"
         with world_warnings_as_lines(command):
-            return COMMANDS[args.command][1](args)
+            code = COMMANDS[args.command][1](args)
+        interrupts.raise_if_lost()  # a Ctrl-C held back after the last step: still one
+        return code
     except (WorldError, UsageError, SpecError) as exc:
         # SpecError: user code named by a spec that failed while running (a bad command).
         print(f"{command}: error: {exc}", file=sys.stderr)

@@ -1,20 +1,33 @@
-"""Ctrl-C that is never lost, even when it lands in a finalizer.
+"""Ctrl-C that is never lost, and never lands inside pymunk.
 
-Python raises `KeyboardInterrupt` wherever the main thread is when it handles SIGINT. If
-that is inside a finalizer (the ffi.gc callback pymunk frees a space with, a ``__del__``, a
-weakref callback) the exception cannot propagate: Python prints "Exception ignored ..."
-and carries on, and a command would run to its end as if Ctrl-C had never been pressed.
+Python raises `KeyboardInterrupt` wherever the main thread is when it handles SIGINT. Two
+places are bad for it:
 
-`catch_lost_interrupts` (installed by the command line) routes such an ignored
-`KeyboardInterrupt` through `sys.unraisablehook` to a flag, and `raise_if_lost`, which the
-simulation calls at every step, raises it again where it can propagate. Re-delivering it
-from the hook itself (``_thread.interrupt_main``) does not work: the signal is handled
-before the hook returns, inside the finalizer again.
+* **pymunk's own Python code** — the ffi.gc callback it frees a space with, the iterator
+  callbacks Chipmunk calls back into, `Space.add`. An exception there can leave a
+  Chipmunk space locked, and the next call that touches it (at the latest, freeing it at
+  exit) aborts the process: "Aborting due to Chipmunk error: ... !space->locked", exit
+  status −6 instead of 130. A storm of interrupts against spaces being built, stepped and
+  freed reproduces it within seconds.
+* **any finalizer** (a ``__del__``, a weakref or ffi.gc callback): the exception cannot
+  propagate, Python prints "Exception ignored ..." and carries on, and a command runs to
+  its end as if Ctrl-C had never been pressed.
+
+`install` (the command line's) puts in a SIGINT handler that raises as Python's own does,
+except while the main thread is inside pymunk's code: then it only remembers the interrupt.
+A `sys.unraisablehook` remembers one that a finalizer dropped. `raise_if_lost`, which the
+simulation calls at every step and the command line once more when a command returns,
+raises a remembered interrupt where it can propagate. (Re-delivering it from the hook with
+``_thread.interrupt_main`` does not work: Python handles the signal before the hook
+returns, inside the finalizer again.)
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
+from types import FrameType
 from typing import Any
 
 _lost = False
@@ -32,6 +45,29 @@ def _keep_lost_interrupt(unraisable: Any) -> None:
 _previous_hook = sys.unraisablehook
 
 
+def in_pymunk(frame: FrameType | None) -> bool:
+    """Whether `frame` or a frame that called it runs pymunk's Python code."""
+    module = sys.modules.get("pymunk")
+    if module is None or module.__file__ is None:
+        return False
+    folder = os.path.dirname(module.__file__) + os.sep
+    while frame is not None:
+        if frame.f_code.co_filename.startswith(folder):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def on_interrupt(signum: int, frame: FrameType | None) -> None:
+    """The SIGINT handler: `KeyboardInterrupt` now, or at the next `raise_if_lost` when it
+    arrives inside pymunk."""
+    global _lost
+    if in_pymunk(frame):
+        _lost = True
+        return
+    raise KeyboardInterrupt
+
+
 def catch_lost_interrupts() -> None:
     """From now on a `KeyboardInterrupt` ignored in a finalizer is raised by the next
     `raise_if_lost` instead of being printed and dropped."""
@@ -41,8 +77,16 @@ def catch_lost_interrupts() -> None:
         sys.unraisablehook = _keep_lost_interrupt
 
 
+def install() -> None:
+    """Ctrl-C as the command line handles it (main thread only): `on_interrupt` for
+    SIGINT, and `catch_lost_interrupts`."""
+    signal.signal(signal.SIGINT, on_interrupt)
+    catch_lost_interrupts()
+
+
 def raise_if_lost() -> None:
-    """Raise the `KeyboardInterrupt` a finalizer swallowed, if one did (once)."""
+    """Raise the `KeyboardInterrupt` held back from pymunk or dropped by a finalizer, if
+    there is one (once)."""
     global _lost
     if _lost:
         _lost = False

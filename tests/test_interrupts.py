@@ -134,15 +134,17 @@ class _Finalized:
 
 @pytest.fixture
 def lost_interrupts_caught():
-    """The command line's hook for the test's length, then pytest's own again."""
+    """The command line's Ctrl-C handling (`interrupts.install`) for the test's length,
+    then pytest's own again."""
     from robopursuit import interrupts
 
-    previous = sys.unraisablehook
-    interrupts.catch_lost_interrupts()
+    hook, handler = sys.unraisablehook, signal.getsignal(signal.SIGINT)
+    interrupts.install()
     try:
         yield interrupts
     finally:
-        sys.unraisablehook = interrupts._previous_hook = previous
+        sys.unraisablehook = interrupts._previous_hook = hook
+        signal.signal(signal.SIGINT, handler)
         interrupts._lost = False
 
 
@@ -153,13 +155,47 @@ def test_a_ctrl_c_dropped_by_a_finalizer_is_raised_at_the_next_step(
     sim = Simulation.from_world("small", seed=1)
     sim.reset()
     sim.step()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     _Finalized()  # dies at once; its KeyboardInterrupt cannot propagate from there
     assert lost_interrupts_caught._lost
     with pytest.raises(KeyboardInterrupt):
         sim.step()
     assert not lost_interrupts_caught._lost  # raised once, not at every step after
     sim.step()
+
+
+def test_a_ctrl_c_inside_pymunk_is_held_until_the_next_step(lost_interrupts_caught) -> None:
+    import pymunk
+
+    from robopursuit import Simulation
+
+    # Code compiled as if it were pymunk's: where Chipmunk calls back into Python.
+    inside = str(Path(pymunk.__file__).parent / "callbacks_of_a_test.py")
+    seen: list[bool] = []
+    pymunk_code = compile("seen.append(interrupts.in_pymunk(sys._getframe()))\n"
+                          "signal.raise_signal(signal.SIGINT)\n", inside, "exec")
+    exec(pymunk_code, {"seen": seen, "interrupts": lost_interrupts_caught, "sys": sys,
+                       "signal": signal})  # no KeyboardInterrupt in there
+    assert seen == [True] and lost_interrupts_caught._lost
+    assert not lost_interrupts_caught.in_pymunk(sys._getframe())
+    sim = Simulation.from_world("small", seed=1)
+    sim.reset()
+    with pytest.raises(KeyboardInterrupt):
+        sim.step()
+    with pytest.raises(KeyboardInterrupt):  # outside pymunk: at once, as Python's own
+        signal.raise_signal(signal.SIGINT)
+
+
+def test_a_storm_of_ctrl_c_against_pymunk_leaves_no_space_broken() -> None:
+    # Python's own handler lets an interrupt land in pymunk's code, which can leave a
+    # Chipmunk space locked: 'Aborting due to Chipmunk error: ... !space->locked', or a
+    # segmentation fault (5 of 5 runs of 20,000 cycles died so, here). Held back, none.
+    storm = Path(__file__).resolve().parent / "interrupt_storm.py"
+    done = subprocess.run([sys.executable, str(storm), "shield", "3000"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "Chipmunk" not in done.stderr
+    interrupted = int(done.stderr.split("interrupted")[-1])
+    assert 300 < interrupted < 3000  # the storm did land, and most cycles still finished
 
 
 def test_other_ignored_exceptions_still_reach_the_previous_hook(

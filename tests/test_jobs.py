@@ -92,12 +92,13 @@ def test_a_failing_job_is_one_error_naming_it(tmp_path: Path, workers: int) -> N
 
 def test_ctrl_c_is_held_until_the_clean_up_is_done() -> None:
     steps = []
+    before = signal.getsignal(signal.SIGINT)
     with pytest.raises(KeyboardInterrupt), deferred_interrupts():
         os.kill(os.getpid(), signal.SIGINT)
         time.sleep(0.1)
         steps.append("clean-up finished")
     assert steps == ["clean-up finished"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_results_folder_is_checked_before_any_work(tmp_path: Path) -> None:
