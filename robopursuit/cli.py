@@ -330,6 +330,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
             try:
                 code = viewer.wait()
             except KeyboardInterrupt:
+                interrupts.handled()  # Ctrl-C is how the server is meant to stop
                 return 0
     except recording.RecordingError as exc:
         print(f"robopursuit view: error: {exc}", file=sys.stderr)
@@ -872,6 +873,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        interrupts.handled()
         if threading.current_thread() is threading.main_thread():
             # Everything is stopped and saved: a second Ctrl-C has nothing left to cut short.
             signal.signal(signal.SIGINT, signal.SIG_IGN)

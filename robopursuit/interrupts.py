@@ -14,12 +14,14 @@ places are bad for it:
   its end as if Ctrl-C had never been pressed.
 
 `install` (the command line's) puts in a SIGINT handler that raises as Python's own does,
-except while the main thread is inside pymunk's code: then it only remembers the interrupt.
-A `sys.unraisablehook` remembers one that a finalizer dropped. `raise_if_lost`, which the
-simulation calls at every step and the command line once more when a command returns,
-raises a remembered interrupt where it can propagate. (Re-delivering it from the hook with
-``_thread.interrupt_main`` does not work: Python handles the signal before the hook
-returns, inside the finalizer again.)
+except while the main thread is inside pymunk's code, and in every case remembers the
+interrupt until the command line has `handled` it. A `sys.unraisablehook` remembers one
+that a finalizer dropped. `raise_if_lost`, which the simulation calls at every step and the
+command line once more when a command returns, raises a remembered interrupt where it can
+propagate: one held back from pymunk, or one that something caught and dropped (before,
+`run` went on to its last episode after a Ctrl-C in a few runs of a hundred).
+(Re-delivering a dropped one from the hook with ``_thread.interrupt_main`` does not work:
+Python handles the signal before the hook returns, inside the finalizer again.)
 """
 
 from __future__ import annotations
@@ -59,13 +61,19 @@ def in_pymunk(frame: FrameType | None) -> bool:
 
 
 def on_interrupt(signum: int, frame: FrameType | None) -> None:
-    """The SIGINT handler: `KeyboardInterrupt` now, or at the next `raise_if_lost` when it
-    arrives inside pymunk."""
+    """The SIGINT handler: `KeyboardInterrupt` now (and again at the next `raise_if_lost`,
+    in case something swallows this one), or only there when it arrives inside pymunk."""
     global _lost
-    if in_pymunk(frame):
-        _lost = True
-        return
-    raise KeyboardInterrupt
+    _lost = True
+    if not in_pymunk(frame):
+        raise KeyboardInterrupt
+
+
+def handled() -> None:
+    """A `KeyboardInterrupt` has been dealt with (the command stops, or it was meant to
+    end a wait): `raise_if_lost` no longer raises it."""
+    global _lost
+    _lost = False
 
 
 def catch_lost_interrupts() -> None:

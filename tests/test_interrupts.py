@@ -5,6 +5,7 @@ finished jobs."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -160,6 +161,24 @@ def test_a_ctrl_c_dropped_by_a_finalizer_is_raised_at_the_next_step(
     with pytest.raises(KeyboardInterrupt):
         sim.step()
     assert not lost_interrupts_caught._lost  # raised once, not at every step after
+    sim.step()
+
+
+def test_a_ctrl_c_that_code_swallows_is_raised_again_at_the_next_step(
+        lost_interrupts_caught) -> None:
+    from robopursuit import Simulation
+
+    sim = Simulation.from_world("small", seed=1)
+    sim.reset()
+    with contextlib.suppress(BaseException):  # code that should not, but does, catch it
+        signal.raise_signal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        sim.step()
+    sim.step()  # once
+    try:
+        signal.raise_signal(signal.SIGINT)
+    except KeyboardInterrupt:
+        lost_interrupts_caught.handled()  # dealt with: not raised again
     sim.step()
 
 
