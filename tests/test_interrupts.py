@@ -207,7 +207,7 @@ def test_a_ctrl_c_inside_pymunk_is_held_until_the_next_step(lost_interrupts_caug
 def test_a_storm_of_ctrl_c_against_pymunk_leaves_no_space_broken() -> None:
     # Python's own handler lets an interrupt land in pymunk's code, which can leave a
     # Chipmunk space locked: 'Aborting due to Chipmunk error: ... !space->locked', or a
-    # segmentation fault (5 of 5 runs of 20,000 cycles died so, here). Held back, none.
+    # segmentation fault (7 of 7 runs of 20,000 cycles died so, here). Held back, 0 of 6.
     storm = Path(__file__).resolve().parent / "interrupt_storm.py"
     done = subprocess.run([sys.executable, str(storm), "shield", "3000"],
                           capture_output=True, text=True, timeout=300)
