@@ -245,7 +245,7 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
     reports = []
     for name in estimators:
         err2, err2_seen, nees_all, nis_all, step_ok = [], [], [], [], []
-        point2, log_fs, levels, log_f_sums, log_f_counts = [], [], [], [], []
+        point2, log_fs, levels = [], [], []
         for tr in traces:
             seen = tr.seen
             ever = np.logical_or.accumulate(seen, axis=0) & off
@@ -254,8 +254,6 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
             ep = rep.point_m - tr.positions_m[:, None, :, :]
             point2.append((ep * ep).sum(-1)[ever])
             log_fs.append(rep.log_density[ever])
-            log_f_sums.append(float(log_fs[-1].sum()))
-            log_f_counts.append(log_fs[-1].size)
             levels.append(rep.hpd_level[ever])
             e = mean - tr.positions_m[:, None, :, :]
             sq = (e * e).sum(-1)
@@ -290,7 +288,8 @@ def evaluate(world: World, estimators: Sequence[str], traces: Sequence[EpisodeTr
             nis_bound=(lo, hi), nis_in_bound=frac_in(s),
             point_rmse_m=float(np.sqrt(mean(np.concatenate(point2)))),
             mean_log_likelihood=mean(lf),
-            mean_log_likelihood_ci95=pooled_mean_ci(log_f_sums, log_f_counts).half_width,
+            mean_log_likelihood_ci95=pooled_mean_ci([v.sum() for v in log_fs],
+                                                    [v.size for v in log_fs]).half_width,
             median_log_likelihood=float(np.median(lf)) if lf.size else float("nan"),
             hpd50_coverage=mean((level < HPD_LEVELS[0]).astype(float)),
             hpd90_coverage=mean((level < HPD_LEVELS[1]).astype(float))))

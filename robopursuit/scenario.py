@@ -186,6 +186,8 @@ def _factory(path: Path, world: World, key: object, value: object, index: int
                             "class (built once per robot with its ControllerContext) or a "
                             "factory")
         label = f"{path}:{getattr(value, '__qualname__', type(value).__name__)}"
-        return controller_factory(value, label)
+        factory = controller_factory(value, label)
+        registry.controllers(role).check_target(label, value)  # a class has decide()
+        return factory
     except SpecError as exc:
         raise ScenarioError(f"{path}: controllers[{key!r}]: {exc}") from None

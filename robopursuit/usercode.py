@@ -45,8 +45,8 @@ from robopursuit.registry import SpecError
 from robopursuit.simulation import CommandError, check_command
 from robopursuit.world import World
 
-#: What a controller class must have, and what it may have.
-_CONTROLLER_NEEDS = ("decide",)
+#: What an estimator a user's factory builds must have (a user's class is checked for
+#: its methods by its registry, `Registry.check_target`, before it gets here).
 _ESTIMATOR_NEEDS = ("reset", "predict", "update", "beliefs")
 
 
@@ -159,21 +159,17 @@ def controller_factory(target: Any, label: str, params_table: str | None = None
         params_table: the world table of its keys, passed as keyword arguments (an entry
             registered with ``params``), or None.
 
+    A class has passed its registry's `Registry.check_target` (it has ``decide``).
+
     Raises:
-        SpecError: `target` is neither a controller class nor a function.
+        SpecError: `target` is not callable.
     """
     def keywords(ctx: ControllerContext) -> dict[str, Any]:
         return dict(ctx.world.params.get(params_table, {})) if params_table else {}
 
     if isinstance(target, type):
-        missing = [m for m in _CONTROLLER_NEEDS if not callable(getattr(target, m, None))]
-        if missing:
-            raise SpecError(f"controller {label!r}: class {target.__name__} has no "
-                            f"{missing[0]}(obs) method; a controller class has "
-                            "decide(obs) -> command (and may have reset(rng) and "
-                            "feedback(reward, obs, done))")
         return lambda ctx: CheckedController(target(ctx, **keywords(ctx)), label, ctx)
-    if not callable(target):
+    if not callable(target):  # a scenario's value (a spec was refused by its registry)
         raise SpecError(f"controller {label!r}: {type(target).__name__} is not callable; "
                         "expected a controller class, a factory taking the "
                         "ControllerContext, or a function Observation -> command")
@@ -243,17 +239,13 @@ def behavior_factory(target: Any, label: str, params_table: str | None = None
     """The registries' adapter for user behaviors: ``(BehaviorContext) -> behavior``,
     with what it builds checked for ``costs`` and what that returns checked each call.
 
+    `target` has passed its registry's `Registry.check_target` (callable; a class has
+    ``costs``).
+
     Raises:
-        SpecError: `target` is not callable (when adapted) or builds something without
-            ``costs`` (when built).
+        SpecError: a factory builds something without ``costs`` (when built).
     """
     del params_table  # a behavior reads its keys from ctx.params ([behaviors])
-    if not callable(target):
-        raise SpecError(f"behavior {label!r}: {type(target).__name__} is not callable; "
-                        "expected a factory (BehaviorContext) -> behavior")
-    if isinstance(target, type) and not callable(getattr(target, "costs", None)):
-        raise SpecError(f"behavior {label!r}: class {target.__name__} has no "
-                        "costs(obs, here, options) method")
 
     def build(ctx: Any) -> CheckedBehavior:
         made = target(ctx)
@@ -267,11 +259,9 @@ def behavior_factory(target: Any, label: str, params_table: str | None = None
 def estimator_factory(target: Any, label: str, params_table: str | None = None
                       ) -> Callable[[World, np.random.Generator], Any]:
     """The registries' adapter for user estimators: ``(world, rng) -> Estimator``, with
-    what it builds checked for the estimator's four methods."""
+    what it builds checked for the estimator's four methods (`target` has passed its
+    registry's `Registry.check_target`)."""
     del params_table  # an estimator reads its keys from world.params["estimation"]
-    if not callable(target):
-        raise SpecError(f"estimator {label!r}: {type(target).__name__} is not callable; "
-                        "expected a factory (world, rng) -> Estimator")
 
     def build(world: World, rng: np.random.Generator) -> Any:
         made = target(world, rng)

@@ -559,16 +559,19 @@ def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, thres
 
 
 @njit(cache=True)
+def _resample_buffers(p_n, move, cell):  # pragma: no cover - compiled
+    """Scratch rows for `_resample_pair`: source indices, then a copy of one pair's x, y,
+    move, cell and speed."""
+    return (np.empty(p_n, dtype=np.int64), np.empty(p_n), np.empty(p_n),
+            np.empty(p_n, dtype=move.dtype), np.empty(p_n, dtype=cell.dtype), np.empty(p_n))
+
+
+@njit(cache=True)
 def _resample_kernel(active, n_out, px, py, move, cell, speed, w, stream,
                      threshold):  # pragma: no cover - compiled
     """`_resample_pair` for every pair, pair `t` to `n_out[t]` particles."""
     p_n = px.shape[1]
-    idx = np.empty(p_n, dtype=np.int64)
-    bx = np.empty(p_n)
-    by = np.empty(p_n)
-    bm = np.empty(p_n, dtype=move.dtype)
-    bc = np.empty(p_n, dtype=cell.dtype)
-    bs = np.empty(p_n)
+    idx, bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
     for t in range(px.shape[0]):
         _resample_pair(t, active, n_out[t], px, py, move, cell, speed, w, stream, threshold,
                        idx, bx, by, bm, bc, bs)
@@ -796,12 +799,7 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
     beliefs (`_summarize_kernel`). `restart[t]` gets each pair's restart mode."""
     p_n = px.shape[1]
     ll = np.empty(p_n)
-    idx = np.empty(p_n, dtype=np.int64)
-    bx = np.empty(p_n)
-    by = np.empty(p_n)
-    bm = np.empty(p_n, dtype=move.dtype)
-    bc = np.empty(p_n, dtype=cell.dtype)
-    bs = np.empty(p_n)
+    idx, bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
     for t in range(px.shape[0]):
         i = obs[t]
         j = tgt[t]

@@ -83,10 +83,11 @@ def _paired(a: Mapping[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
     """Paired over seeds: the mean of (a's seed mean − b's) over the seeds both rows
     evaluated on the same episodes, its 95 % CI and the paired t-test's p (None where
     fewer than two seeds pair)."""
-    sa = {s: (m, eps) for s, m, eps in zip(a["seed_list"], a["seed_means"], a["seed_episodes"],
-                                           strict=True)}
-    sb = {s: (m, eps) for s, m, eps in zip(b["seed_list"], b["seed_means"], b["seed_episodes"],
-                                           strict=True)}
+    def by_seed(row: Mapping[str, Any]) -> dict[int, tuple[float, list[int]]]:
+        return {s: (m, eps) for s, m, eps in zip(row["seed_list"], row["seed_means"],
+                                                 row["seed_episodes"], strict=True)}
+
+    sa, sb = by_seed(a), by_seed(b)
     common = [s for s in sa if s in sb and sa[s][1] == sb[s][1]]
     if len(common) < 2:
         return {"paired_seeds": len(common), "paired_difference": None,

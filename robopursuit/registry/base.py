@@ -346,14 +346,18 @@ class Registry:
             return
         if not is_spec(value):
             raise SpecError(self.unknown(value))
-        target = load_attr(value, self.kind)
+        self.check_target(value, load_attr(value, self.kind))
+
+    def check_target(self, label: str, target: object) -> None:
+        """Raise `SpecError` (naming `label`) unless user code `target` is callable and,
+        if a class, has the methods `class_needs` lists."""
         if not callable(target):
-            raise SpecError(f"{self.kind} {value!r}: {type(target).__name__} is not "
+            raise SpecError(f"{self.kind} {label!r}: {type(target).__name__} is not "
                             "callable; expected a class or a function")
         missing = [m for m in self.class_needs
                    if not callable(getattr(target, m.split("(")[0], None))]
         if isinstance(target, type) and missing:
-            raise SpecError(f"{self.kind} {value!r}: class {target.__name__} has no "
+            raise SpecError(f"{self.kind} {label!r}: class {target.__name__} has no "
                             f"{' or '.join(missing)} method")
 
     def factory(self, value: str) -> Callable[..., Any]:
@@ -377,6 +381,8 @@ class Registry:
             table = self.table_of(value) if self.keyword_params and entry.params else None
         if entry is not None and entry.builtin:
             return target if table is None else _KeywordFactory(target, table)
+        if entry is not None:  # registered user code: the rule a spec is checked by
+            self.check_target(value, target)
         if self._adapter is None:
             return target if table is None else _KeywordFactory(target, table)
         adapter: Adapter = load_attr(self._adapter, "adapter")
