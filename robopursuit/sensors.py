@@ -39,6 +39,26 @@ class Status(IntEnum):
 
 
 @dataclass(frozen=True, eq=False)
+class Board:
+    """What every robot sees of the game after a step, as a player sees the arcade screen.
+
+    Not a range/bearing measurement, but evidence about where the robots are: only the
+    evader eats pellets, so a pellet gone this step says the evader is within its reach of
+    it, and one still there says it is not; an eaten pursuer is put back at its start
+    (`estimation.particle` reads both).
+
+    Attributes:
+        pellets_left: (P,) bool, the pellets still on the board (`Arena.pellets_m` order).
+        power_left: (Q,) bool, the same for the power pellets.
+        respawned: the robots put back at their start this step.
+    """
+
+    pellets_left: np.ndarray
+    power_left: np.ndarray
+    respawned: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
 class Measurements:
     """One step's measurements of every target by every observer (observer on axis 0).
 
@@ -49,6 +69,8 @@ class Measurements:
             would know of its own sensor), NaN where missing.
         bearing_sigma_rad: the bearing σ (the same for every pair).
         status: (N, N) int8 `Status` codes.
+        board: the game's board after the step (None where no game is played, e.g. in
+            synthetic tests).
     """
 
     range_m: np.ndarray
@@ -56,6 +78,7 @@ class Measurements:
     range_sigma_m: np.ndarray
     bearing_sigma_rad: float
     status: np.ndarray
+    board: Board | None = None
 
     @property
     def seen(self) -> np.ndarray:
@@ -96,12 +119,12 @@ class Sensor:
         self.edges = np.asarray(sight_edges_m, dtype=float).reshape(-1, 4)
         self.rng = rng
 
-    def measure(self, positions_m: np.ndarray) -> Measurements:
-        """Measure every pair; see `measurements_from` for the model."""
+    def measure(self, positions_m: np.ndarray, board: Board | None = None) -> Measurements:
+        """Measure every pair, with the `board` everyone sees; see `measurements_from`."""
         n = positions_m.shape[0]
         noise = self.rng.standard_normal((2, n, n))
         uniform = self.rng.random((n, n))
-        return measurements_from(positions_m, self.spec, self.edges, noise, uniform)
+        return measurements_from(positions_m, self.spec, self.edges, noise, uniform, board)
 
     def own_state(self, positions_m: np.ndarray, velocities_mps: np.ndarray) -> OwnState:
         """Each robot's knowledge of its own position and velocity (noisy odometry)."""
@@ -115,7 +138,8 @@ class Sensor:
 
 
 def measurements_from(positions_m: np.ndarray, spec: SensorSpec, sight_edges_m: np.ndarray,
-                      noise: np.ndarray, uniform: np.ndarray) -> Measurements:
+                      noise: np.ndarray, uniform: np.ndarray, board: Board | None = None
+                      ) -> Measurements:
     """The sensor model for all pairs at once, given the random draws.
 
     Args:
@@ -124,6 +148,7 @@ def measurements_from(positions_m: np.ndarray, spec: SensorSpec, sight_edges_m: 
         sight_edges_m: (E, 4) occluding edges.
         noise: (2, N, N) standard normal draws for range and bearing.
         uniform: (N, N) uniform draws in [0, 1) for dropout.
+        board: the board, passed on as `Measurements.board`.
 
     Returns:
         The `Measurements` of this step.
@@ -138,7 +163,7 @@ def measurements_from(positions_m: np.ndarray, spec: SensorSpec, sight_edges_m: 
                   spec.max_range_m, spec.dropout_prob, spec.range_sigma_m,
                   spec.range_sigma_per_m, spec.bearing_sigma_rad, noise, uniform,
                   z_d, z_b, sigma, status)
-    return Measurements(z_d, z_b, sigma, spec.bearing_sigma_rad, status)
+    return Measurements(z_d, z_b, sigma, spec.bearing_sigma_rad, status, board)
 
 
 _NO_EDGES = np.zeros((0, 4))

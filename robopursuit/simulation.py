@@ -46,7 +46,7 @@ from robopursuit.estimation import Beliefs, Estimator, make_estimator, truth_bel
 from robopursuit.game import Game, GameStep, Outcome
 from robopursuit.navigation import Move, navigation_grid
 from robopursuit.physics import Physics
-from robopursuit.sensors import Measurements, OwnState, Sensor
+from robopursuit.sensors import Board, Measurements, OwnState, Sensor
 from robopursuit.world import World, WorldError, load_world
 
 # Order of the per-episode random streams spawned from the episode's seed.
@@ -274,7 +274,8 @@ class Simulation:
         self._speeds: list[float] = self.game.max_speeds_mps().tolist()
         positions, velocities = self.physics.positions_m, self.physics.velocities_mps
         self.own = self.sensor.own_state(positions, velocities)
-        measurements = self.sensor.measure(positions)
+        board = Board(self.game.pellets_left.copy(), self.game.power_left.copy())
+        measurements = self.sensor.measure(positions, board)
         n = self.world.n_robots
         never = np.full((n, n), np.inf)
         np.fill_diagonal(never, 0.0)
@@ -283,8 +284,8 @@ class Simulation:
         self._observations = [None] * n
         self.record = StepRecord(
             0, 0.0, positions, velocities, np.zeros((n, 2)), np.full(n, -1), measurements,
-            beliefs, None, np.zeros(n), self.game.pellets_left.copy(),
-            self.game.power_left.copy(), self.game.scared_s.copy(), (None,) * n)
+            beliefs, None, np.zeros(n), board.pellets_left, board.power_left,
+            self.game.scared_s.copy(), (None,) * n)
         return self.record
 
     def _estimate(self, own: OwnState, measurements: Measurements, positions: np.ndarray,
@@ -393,7 +394,9 @@ class Simulation:
             self.physics.place(p, np.asarray(self.world.robots[p].start_m))
         positions, velocities = self.physics.positions_m, self.physics.velocities_mps
         self.own = self.sensor.own_state(positions, velocities)
-        measurements = self.sensor.measure(positions)
+        board = Board(self.game.pellets_left.copy(), self.game.power_left.copy(),
+                      outcome.events.pursuers_eaten)
+        measurements = self.sensor.measure(positions, board)
         beliefs = self._estimate(self.own, measurements, positions, velocities, predict=True,
                                  respawned=outcome.events.pursuers_eaten)
         rewards = outcome.rewards(self.roles)
@@ -401,8 +404,8 @@ class Simulation:
         self._speeds = self.game.max_speeds_mps().tolist()
         self.record = StepRecord(
             rec.step + 1, self.game.time_s, positions, velocities, desired, moves, measurements,
-            beliefs, outcome, rewards, self.game.pellets_left.copy(),
-            self.game.power_left.copy(), self.game.scared_s.copy(),
+            beliefs, outcome, rewards, board.pellets_left, board.power_left,
+            self.game.scared_s.copy(),
             tuple(c.last_decision for c in self.controllers))
         done = self.record.done
         for i in range(n):

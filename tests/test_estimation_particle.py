@@ -4,6 +4,8 @@ random runs (hypothesis), particle beliefs' queries, and the lane model's calibr
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -20,6 +22,8 @@ from robopursuit.estimation.belief import Beliefs, particle_kernel_variance
 from robopursuit.estimation.particle import (
     FROM_FREE_CELLS,
     FROM_MEASUREMENT,
+    FROM_PELLET,
+    FROM_RESPAWN,
     FROM_STARTS,
     LOST_EVIDENCE,
     LaneModel,
@@ -34,7 +38,7 @@ from robopursuit.estimation.particle import (
 )
 from robopursuit.features import FeatureMap
 from robopursuit.navigation import Move, NavigationGrid
-from robopursuit.sensors import Measurements, OwnState, measurements_from
+from robopursuit.sensors import Board, Measurements, OwnState, measurements_from
 from robopursuit.simulation import Simulation
 from robopursuit.world import World
 from tests.test_estimation_properties import SENSOR, wander
@@ -88,8 +92,6 @@ def _random_measurements(world: World, seed: int) -> tuple[OwnState, Measurement
 
 @pytest.mark.parametrize("which", ["small", "classic", "open"])
 def test_predict_kernel_matches_the_per_pair_reference(worlds, which) -> None:
-    import dataclasses
-
     world = worlds[which]
     est = _partly_active(_scrambled(world, 3), 4)
     est.model = dataclasses.replace(est.model, jump_prob=0.05)  # jumps, to respawns too
@@ -548,13 +550,254 @@ def test_a_target_missed_where_it_was_believed_is_looked_for_everywhere(worlds) 
     assert est.w[t][near].sum() < 0.05 and len(np.unique(est.x[t])) > 5
 
 
-def test_a_bad_particle_key_stops_the_cli_with_status_2(tmp_path, capsys) -> None:
+@pytest.mark.parametrize("line", ["particle_jump_prob = 0.9", "particle_board = 3"])
+def test_a_bad_particle_key_stops_the_cli_with_status_2(tmp_path, capsys, line) -> None:
     from robopursuit.cli import main
     from tests.test_world import GOOD_MAP
 
     path = tmp_path / "bad.toml"
-    path.write_text(GOOD_MAP + "[estimation]\nparticle_jump_prob = 0.9\n")
+    path.write_text(GOOD_MAP + f"[estimation]\n{line}\n")
     assert main(["estimate", str(path), "--episodes", "1", "--estimator", "particle"]) == 2
     err = capsys.readouterr().err
-    assert str(path) in err and "[estimation] particle_jump_prob" in err
+    assert str(path) in err and f"[estimation] {line.split()[0]}" in err
     assert "Traceback" not in err
+
+
+# -- the board ----------------------------------------------------------------------------
+
+
+def _board_world(worlds) -> World:
+    return worlds["classic"].with_overrides(sensor={"dropout_prob": 0.2})
+
+
+def _eaten_board(world: World, est: ParticleEstimator, rng: np.random.Generator,
+                 respawned: tuple[int, ...] = ()) -> tuple[Board, int]:
+    """A board a step after `est` last read one: a third of the pellets gone before, and
+    one more eaten now (returned: its index in `PelletBoard` order)."""
+    m = len(est._pellets.pellets_m)
+    before = rng.random(m) > 1 / 3
+    now = before.copy()
+    eaten = int(rng.choice(np.flatnonzero(before)))
+    now[eaten] = False
+    est._left[:] = before
+    p = len(world.arena.pellets_m)
+    return Board(now[:p], now[p:], respawned), eaten
+
+
+def test_the_boards_likelihood_is_the_floor_near_a_pellet_left_and_a_disc_about_one_eaten(
+        ) -> None:
+    from robopursuit.estimation.particle import BOARD_FLOOR, PelletBoard, board_log_reference
+
+    board = PelletBoard(np.array([[1.5, 1.5], [3.5, 1.5], [3.6, 1.6]]), 0.35, 1.0, 6, 4)
+    # A pellet's reach overlaps only the cells its bounding square touches.
+    assert list(board.cell_list[board.cell_start[1 * 6 + 1]:board.cell_start[1 * 6 + 2]]) == [0]
+    assert set(board.cell_list[board.cell_start[1 * 6 + 3]:board.cell_start[1 * 6 + 4]]) == {1, 2}
+    x, y = np.array([1.5, 1.8, 1.9, 3.5]), np.array([1.5, 1.5, 1.5, 1.7])
+    left = np.array([True, False, True])
+    ll, nis = board_log_reference(board, x, y, left, np.empty(0, np.int64))
+    # Strictly within 0.35 m of pellet 0 (left): the floor; 0.4 m away or by an eaten one: 1.
+    np.testing.assert_allclose(ll, np.log([BOARD_FLOOR, BOARD_FLOOR, 1.0, BOARD_FLOOR]))
+    np.testing.assert_array_equal(nis, 0.0)
+    ll, nis = board_log_reference(board, x, y, left, np.array([1]))
+    d2 = (x - 3.5) ** 2 + (y - 1.5) ** 2
+    np.testing.assert_allclose(nis, d2 / (0.35 ** 2 / 4))  # the disc's variance r²/4 per axis
+    np.testing.assert_allclose(ll, np.log([BOARD_FLOOR, BOARD_FLOOR, 1.0, BOARD_FLOOR])
+                               - 0.5 * nis)
+
+
+def test_weighing_with_the_board_matches_the_per_pair_reference(worlds) -> None:
+    world = _board_world(worlds)
+    est = _partly_active(_scrambled(world, 21), 22)
+    own, meas = _random_measurements(world, 25)  # the evader in sight of one pursuer
+    board, _ = _eaten_board(world, est, np.random.default_rng(24))
+    meas = dataclasses.replace(meas, board=board)
+    seen = meas.seen[est.obs, est.tgt]
+    eats = est.tgt == world.evader_index
+    assert (seen & eats).any() and (~seen & eats).any()
+    left = est._pellets.left(board)
+    eaten = np.flatnonzero(est._left & ~left)
+    w_ref = est.w.copy()
+    z_d = np.where(seen, meas.range_m[est.obs, est.tgt], 0.0)
+    z_b = np.where(seen, meas.bearing_rad[est.obs, est.tgt], 0.0)
+    obs_xy = np.ascontiguousarray(own.position_m[est.obs])
+    restart = est._weigh(np.arange(len(est.obs)), own, meas)
+    for t, n in enumerate(est.active):
+        args = (est._pellets, left, eaten) if eats[t] else ()
+        lo, tot = weigh_pair_reference(est.map, world, est.x[t, :n], est.y[t, :n],
+                                       w_ref[t, :n], obs_xy[t], bool(seen[t]), z_d[t], z_b[t],
+                                       *args)
+        np.testing.assert_allclose([est._min_nis[t], est._total[t]], [lo, tot], rtol=1e-12)
+        if eats[t] and not seen[t]:  # placed by the pellet: never lost, restarted only there
+            assert restart[t] in (-1, FROM_PELLET)
+    np.testing.assert_allclose(est.w, w_ref, rtol=1e-12, atol=1e-300)
+    assert (restart[eats & ~seen] == FROM_PELLET).any()  # scrambled particles: far off
+
+
+def test_restarts_at_a_respawn_and_at_an_eaten_pellet_match_the_reference(worlds) -> None:
+    world = _board_world(worlds)
+    est = _scrambled(world, 25, n_particles=64)
+    own = _own(world)
+    board, eaten = _eaten_board(world, est, np.random.default_rng(26))
+    meas = dataclasses.replace(_random_measurements(world, 27)[1], board=board)
+    pursuer = int(np.flatnonzero(est.tgt == 0)[0])
+    evader = int(np.flatnonzero(est.tgt == world.evader_index)[0])
+    pairs, modes = np.array([pursuer, evader]), np.array([FROM_RESPAWN, FROM_PELLET])
+    states = [int(s) for s in est.stream]
+    est._restart(pairs, modes, own, meas)
+    pellet = est._pellets.pellets_m[eaten]
+    for t, mode, centre in ((pursuer, FROM_RESPAWN, own.position_m[0]),
+                            (evader, FROM_PELLET, pellet)):
+        n = est.n_seen
+        assert est.active[t] == n and (est.w[t, n:] == 0).all()
+        raw, after = stream_words_reference(states[t], n * 3)
+        assert int(est.stream[t]) == after
+        got = restart_pair_reference(est.map, world, mode, raw.reshape(-1, 3), pellet, 0.0,
+                                     0.0, est._starts[t], est.top_speed_mps[t], est._respawn[t])
+        for a, b in zip((est.x, est.y, est.move, est.cell, est.speed, est.w), got,
+                        strict=True):
+            np.testing.assert_allclose(a[t, :n], b, rtol=0, atol=1e-12)
+        spread = np.hypot(est.x[t, :n] - centre[0], est.y[t, :n] - centre[1])
+        # At the start; about the pellet, σ = r/2 per axis of noise bounded by √6 σ.
+        assert spread.max() <= (1e-12 if mode == FROM_RESPAWN else np.sqrt(12) * 0.35 / 2)
+
+
+def test_one_update_call_is_the_stages_in_turn_with_the_board(worlds) -> None:
+    """With an eaten pellet and a respawn on the board: respawned targets restart at their
+    start first, then weigh, restart (at the pellet for an evader no particle explains),
+    weigh again what did not restart from a measurement, resample — as one compiled pass."""
+    import copy
+
+    from robopursuit.estimation.particle import _GATE_NIS, RESAMPLE_ESS, _resample_kernel
+
+    world = _board_world(worlds)
+    est = _partly_active(_scrambled(world, 28, n_particles=64), 29)
+    est._consts[_GATE_NIS] = 3.0
+    own, meas = _random_measurements(world, 30)
+    board, _ = _eaten_board(world, est, np.random.default_rng(31), respawned=(1,))
+    meas = dataclasses.replace(meas, board=board)
+    stages = copy.deepcopy(est)
+    est.update(own, meas)
+    back = np.flatnonzero(stages.tgt == 1)
+    stages._restart(back, np.full(len(back), FROM_RESPAWN), own, meas)
+    stages._miss_log[back] = 0.0
+    restart = stages._weigh(np.arange(len(est.obs)), own, meas)
+    assert (restart == FROM_PELLET).any()
+    todo = np.flatnonzero(restart >= 0)
+    stages._restart(todo, restart[todo], own, meas)
+    again = todo[restart[todo] != FROM_MEASUREMENT]
+    stages._weigh(again, own, meas)
+    _resample_kernel(stages.active, stages.target_counts(meas), stages.x, stages.y,
+                     stages.move, stages.cell, stages.speed, stages.w, stages.stream,
+                     RESAMPLE_ESS)
+    np.testing.assert_array_equal(est.restarts, restart)
+    for name in ("x", "y", "move", "cell", "speed", "w", "stream", "_miss_log", "active"):
+        np.testing.assert_array_equal(getattr(est, name), getattr(stages, name), err_msg=name)
+    np.testing.assert_array_equal(est._left, est._pellets.left(board))  # kept for the next
+
+
+def test_a_pellet_left_on_the_board_says_where_the_evader_is_not(worlds) -> None:
+    world = worlds["classic"]
+    est = ParticleEstimator(world, np.random.default_rng(0), n_particles=2)
+    own = _own(world)
+    est.reset(own)
+    t = int(np.flatnonzero((est.obs == 0) & (est.tgt == world.evader_index))[0])
+    pellets = est._pellets.pellets_m
+    far = np.hypot(*(pellets - own.position_m[0]).T) > 4  # both out of pursuer 0's sight
+    a, b = np.flatnonzero(far)[:2]
+    est.x[t], est.y[t] = pellets[[a, b], 0], pellets[[a, b], 1]
+    est.w[t] = 0.5
+    left = np.ones(len(pellets), dtype=bool)
+    left[b] = False
+    est._left[:] = left  # pellet b went earlier: nothing is eaten at this step
+    p = len(world.arena.pellets_m)
+    n = world.n_robots
+    status = np.full((n, n), 3, dtype=np.int8)
+    np.fill_diagonal(status, 1)
+    nan = np.full((n, n), np.nan)
+    est.update(own, Measurements(nan, nan, nan, 0.05, status, Board(left[:p], left[p:])))
+    from robopursuit.estimation.particle import BOARD_FLOOR
+
+    np.testing.assert_allclose(est.w[t], np.array([BOARD_FLOOR, 1.0]) / (1 + BOARD_FLOOR))
+
+
+def test_the_board_places_the_evader_at_its_pellet_and_a_respawn_at_its_start(worlds) -> None:
+    world = worlds["classic"]
+    est = ParticleEstimator(world, np.random.default_rng(3))
+    own = _own(world)
+    est.reset(own)
+    rng = np.random.default_rng(4)
+    board, eaten = _eaten_board(world, est, rng, respawned=(2,))
+    n = world.n_robots
+    status = np.full((n, n), 3, dtype=np.int8)
+    np.fill_diagonal(status, 1)
+    nan = np.full((n, n), np.nan)
+    est.update(own, Measurements(nan, nan, nan, 0.05, status, board))
+    b = est.beliefs()
+    pellet = est._pellets.pellets_m[eaten]
+    e = world.evader_index
+    others = [i for i in range(n) if i != e]
+    # Every pursuer, wherever it is, now believes the evader at the pellet it ate ...
+    assert (np.linalg.norm(b.mean_m[others, e] - pellet, axis=-1) < 0.25).all()
+    assert (est.restarts[est.tgt == e] == FROM_PELLET).all()  # the start prior is far off
+    # ... and everyone believes pursuer 2 at its start.
+    start = np.asarray(world.robots[2].start_m)
+    assert (np.linalg.norm(b.mean_m[[i for i in range(n) if i != 2], 2] - start, axis=-1)
+            < 1e-9).all()
+
+
+def test_a_filter_not_reading_the_board_is_the_filter_without_one(worlds) -> None:
+    """``particle_board = false`` ignores the board: its beliefs are those of the same
+    filter fed measurements without a board, step for step."""
+    world = worlds["classic"].with_overrides(estimation={"particle_board": False})
+    sim = Simulation(world, seed=5)
+    a = ParticleEstimator(world, np.random.default_rng(6))
+    b = ParticleEstimator(world, np.random.default_rng(6))
+    rec = sim.reset(5)
+    for k in range(200):
+        if k:
+            rec = sim.step()
+            if rec.done:
+                break
+            a.predict(sim.own, DT)
+            b.predict(sim.own, DT)
+        else:
+            a.reset(sim.own)
+            b.reset(sim.own)
+        assert rec.measurements.board is not None
+        a.update(sim.own, rec.measurements)
+        b.update(sim.own, dataclasses.replace(rec.measurements, board=None))
+        np.testing.assert_array_equal(a.beliefs().particles_m, b.beliefs().particles_m)
+        np.testing.assert_array_equal(a.beliefs().particle_weights,
+                                      b.beliefs().particle_weights)
+
+
+@settings(max_examples=3, deadline=None)
+@given(seed=st.integers(0, 2**31), sensor=SENSOR)
+def test_weights_stay_a_distribution_with_any_board(worlds, seed, sensor) -> None:
+    """The board of a game nobody plays: pellets vanish at random (wherever the evader is)
+    and pursuers are announced respawned at random, with dropouts up to 60 %: every
+    restart keeps the weights a distribution, never NaN."""
+    world = worlds["classic"].with_overrides(sensor=sensor)
+    est = ParticleEstimator(world, np.random.default_rng(seed), n_particles=32)
+    rng = np.random.default_rng(seed + 1)
+    p, q = len(world.arena.pellets_m), len(world.arena.power_pellets_m)
+    left = np.ones(p + q, dtype=bool)
+    pm = particle_map(world.arena)
+    for k, (own, meas) in enumerate(wander(world, 1000, np.random.default_rng(seed))):
+        if rng.random() < 0.2 and left.any():
+            left[rng.choice(np.flatnonzero(left))] = False
+        respawned = (int(rng.integers(world.n_robots - 1)),) if rng.random() < 0.02 else ()
+        meas = dataclasses.replace(meas, board=Board(left[:p].copy(), left[p:].copy(),
+                                                     respawned))
+        if k == 0:
+            est.reset(own)
+        else:
+            est.predict(own, DT)
+        est.update(own, meas)
+        assert np.isfinite(est.w).all() and (est.w >= 0).all()
+        np.testing.assert_allclose(est.w.sum(axis=1), 1.0, atol=1e-9)
+        cells = (est.y / pm.cell_m).astype(int) * pm.nx + (est.x / pm.cell_m).astype(int)
+        assert (pm.free_flat[cells] >= 0).all()
+        if k % 50 == 0:
+            b = est.beliefs()
+            assert np.isfinite(b.mean_m).all() and np.isfinite(b.point_m).all()

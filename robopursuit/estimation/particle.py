@@ -56,6 +56,20 @@ it is eaten out of sight, the jumps there are what gains weight while the misses
 was are counted (four random streams on `classic`: RMSE 1.77 → 1.75 m, log-likelihood
 without the samples below −50 −0.28 → −0.23).
 
+*The board* (``particle_board``, `sensors.Board`): every robot sees the game's board, as a
+player sees the arcade screen, and it tells where robots are. The game eats each pellet
+strictly within the evader's reach r (its radius) after every step, so a particle about
+the evader within r of a pellet still on the board is weighed by `BOARD_FLOOR` (the
+evader would have eaten it), and a pellet eaten this step places the evader within r of
+it: a Gaussian with the variance r²/4 per axis of a uniform disc (`board_log_reference`).
+Such a pair counts as located: its miss evidence starts afresh, it keeps the count of a
+measured pair, and when no particle is within ``particle_gate_nis`` of the pellet it
+restarts there (`FROM_PELLET`). A pursuer the evader ate is put back at its start: every
+pair about it restarts there, at rest (`FROM_RESPAWN`). The jumps and lost restarts keep
+their share at a pursuer's start all the same: directional pursuers return there while
+their belief is stale (measured on `classic`, `estimate`, 10 episodes: RMSE 1.44 m with
+the share, 1.51 m without).
+
 *Resampling*: systematic, with one uniform per pair, when the effective sample size
 1/Σw² falls below `RESAMPLE_ESS` of the pair's active count n.
 
@@ -80,7 +94,7 @@ drawn when it restarts and one when it resamples. Per-pair streams keep a pair's
 independent of the other pairs' restarts and resamplings, and cost the kernels no call out
 to NumPy.
 `ParticleEstimator` runs a step as two compiled calls over all pairs (predict; then
-weigh, restart, resample and the beliefs' summaries, `point_m` included);
+respawns, weigh, restart, resample and the beliefs' summaries, `point_m` included);
 `predict_pair_reference`, `weigh_pair_reference`, `resample_pair_reference` and
 `restart_pair_reference` are the plain per-pair versions that tests hold the compiled
 stages to with the same draws.
@@ -97,7 +111,7 @@ from robopursuit.compiling import njit
 from robopursuit.estimation.belief import PARTICLE_KERNEL_FLOOR_M, Beliefs
 from robopursuit.estimation.grid import grid_model
 from robopursuit.navigation import LANE_GAIN, MOVE_DIRECTIONS, Move, per_arena_content
-from robopursuit.sensors import Measurements, OwnState
+from robopursuit.sensors import Board, Measurements, OwnState
 from robopursuit.world import Arena, World
 
 #: Resample when the effective sample size falls below this fraction of the particles.
@@ -114,8 +128,12 @@ SEEN_FLOOR = 1e-3
 LOST_EVIDENCE = 1e-6
 #: Share of a lost pursuer's particles restarted at its own start, where the game respawns an
 #: eaten pursuer (the rest over every free cell), and of a pursuer's particles' jumps that
-#: land there.
+#: land there — when the filter does not read the board, which announces every respawn.
 RESPAWN_SHARE = 0.5
+#: The board's likelihood of an evader particle within its reach of a pellet still on the
+#: board (the evader would have eaten it): not 0, because a particle follows the lanes only
+#: as closely as the lane model does.
+BOARD_FLOOR = 1e-3
 #: A measured pair keeps ``particle_count_seen`` particles per this σ² (per axis) of its
 #: weighted cloud: a cloud the lanes and the sensor hold within 0.1 m keeps the fewest, a
 #: wider one (far off, in the open) more, up to all P. Measured (10 episodes, `estimate`):
@@ -196,6 +214,46 @@ class ParticleMap:
         ix = np.clip((position_m[..., 0] * inv_cell).astype(np.int64), 0, self.nx - 1)
         iy = np.clip((position_m[..., 1] * inv_cell).astype(np.int64), 0, self.ny - 1)
         return self.nearest_flat[iy * self.nx + ix]
+
+
+class PelletBoard:
+    """The pellets as the board's likelihood reads them (`board_log_reference`).
+
+    Attributes:
+        pellets_m: (M, 2) the pellets, then the power pellets (the order of `left`).
+        eat_radius_m: the evader's reach (`game.Game`: a pellet strictly within it is eaten).
+        cell_start, cell_list: per grid cell c (row-major), `cell_list[cell_start[c]:
+            cell_start[c + 1]]` are the pellets whose reach overlaps the cell's square.
+    """
+
+    def __init__(self, pellets_m: np.ndarray, eat_radius_m: float, cell_m: float, nx: int,
+                 ny: int) -> None:
+        self.pellets_m = np.ascontiguousarray(pellets_m, dtype=np.float64).reshape(-1, 2)
+        self.eat_radius_m = float(eat_radius_m)
+        by_cell: list[list[int]] = [[] for _ in range(nx * ny)]
+        r = self.eat_radius_m
+        for e, (x, y) in enumerate(self.pellets_m.tolist()):
+            rows = range(max(int((y - r) // cell_m), 0), min(int((y + r) // cell_m), ny - 1) + 1)
+            columns = range(max(int((x - r) // cell_m), 0),
+                            min(int((x + r) // cell_m), nx - 1) + 1)
+            for iy in rows:
+                for ix in columns:
+                    by_cell[iy * nx + ix].append(e)
+        self.cell_start = np.cumsum([0] + [len(c) for c in by_cell]).astype(np.int64)
+        self.cell_list = np.array([e for c in by_cell for e in c], dtype=np.int64)
+
+    @classmethod
+    def of(cls, world: World) -> PelletBoard:
+        """The board of a world: its pellets and power pellets, its evader's reach."""
+        arena = world.arena
+        pm = particle_map(arena)
+        pellets = np.concatenate([np.reshape(arena.pellets_m, (-1, 2)),
+                                  np.reshape(arena.power_pellets_m, (-1, 2))])
+        return cls(pellets, world.robots[world.evader_index].radius_m, pm.cell_m, pm.nx, pm.ny)
+
+    def left(self, board: Board) -> np.ndarray:
+        """(M,) bool, which of the pellets are still on `board`."""
+        return np.concatenate([board.pellets_left, board.power_left])
 
 
 @per_arena_content(kept=8)
@@ -420,23 +478,52 @@ def _wrap(angle: float) -> float:
 
 #: Indices into the estimator's constants (`ParticleEstimator._consts`).
 _OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE, _LOG_FLOOR, _GATE_NIS, \
-    _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR, _RESPAWN_SHARE, _TIGHT = range(13)
+    _LOG_LOST, _RESAMPLE, _KERNEL_FLOOR, _RESPAWN_SHARE, _TIGHT, _EAT_R2, _EAT_INV_VAR, \
+    _LOG_BOARD_FLOOR = range(16)
+
+
+@njit(cache=True)
+def _board_log(x, y, pellets, left, cell_start, cell_list, eaten, consts, inv_cell, nx,
+               ny):  # pragma: no cover - compiled
+    """The board's log-likelihood of the evader at (x, y) (see `board_log_reference`), and
+    the position NIS Σ d²/σ² of (x, y) against the pellets `eaten` this step."""
+    ix = min(max(int(x * inv_cell), 0), nx - 1)
+    iy = min(max(int(y * inv_cell), 0), ny - 1)
+    c = iy * nx + ix
+    out = 0.0
+    for q in range(cell_start[c], cell_start[c + 1]):
+        e = cell_list[q]
+        if left[e]:
+            dx = x - pellets[e, 0]
+            dy = y - pellets[e, 1]
+            if dx * dx + dy * dy < consts[_EAT_R2]:
+                out = consts[_LOG_BOARD_FLOOR]
+                break
+    nis = 0.0
+    for q in range(eaten.shape[0]):
+        dx = x - pellets[eaten[q], 0]
+        dy = y - pellets[eaten[q], 1]
+        nis += (dx * dx + dy * dy) * consts[_EAT_INV_VAR]
+    return out - 0.5 * nis, nis
 
 
 @njit(cache=True)
 def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
-                nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
-                ll):  # pragma: no cover - compiled
-    """Bayes' rule on pair `t`'s `p_n` active particles (see `weigh_pair_reference`);
-    weights normalized where any
-    is left; the smallest NIS, the weight before normalizing and the log probability of
-    the misses since the last sighting (`miss_log`, updated) are kept. Returns how the
-    pair must restart (`FROM_MEASUREMENT`, `FROM_FREE_CELLS`, or -1: it need not)."""
+                nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll, eats, pellets,
+                left, cell_start, cell_list, eaten):  # pragma: no cover - compiled
+    """Bayes' rule on pair `t`'s `p_n` active particles (see `weigh_pair_reference`): the
+    measurement and, when the pair's target `eats` (the evader, with the board read), the
+    board; weights normalized where any is left; the smallest NIS, the weight before
+    normalizing and the log probability of the misses since the last sighting
+    (`miss_log`, updated) are kept. Returns how the pair must restart (`FROM_MEASUREMENT`,
+    `FROM_PELLET`, `FROM_FREE_CELLS`, or -1: it need not)."""
     inv_cell = 1.0 / cell_m
     own_var = consts[_OWN_VAR]
     max_range = consts[_MAX_RANGE]
     oc = _cell_at(ox, oy, nearest_flat, inv_cell, nx, ny)
     s = 0.0
+    located = eats and eaten.shape[0] > 0  # a pellet eaten this step places the evader
+    lowest_eat = np.inf
     if seen:
         sigma0 = consts[_SIGMA0]
         sigma_per_m = consts[_SIGMA_PER_M]
@@ -462,6 +549,10 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
             else:
                 seen_term = consts[_LOG_FLOOR]
             ll[k] = -0.5 * nis - 0.5 * math.log(var_d * var_b) + seen_term
+            if eats:
+                board, _ = _board_log(px[t, k], py[t, k], pellets, left, cell_start,
+                                      cell_list, eaten, consts, inv_cell, nx, ny)
+                ll[k] += board
             if ll[k] > best:
                 best = ll[k]
         min_nis[t] = lowest
@@ -473,12 +564,28 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
         min_nis[t] = np.nan
         keep = 1.0 - consts[_DROPOUT]
         r2 = max_range * max_range
+        best = 0.0
+        if located:  # the eaten pellet's factor, scaled by its largest (`best`): no underflow
+            best = -np.inf
+            for k in range(p_n):
+                ll[k], nis = _board_log(px[t, k], py[t, k], pellets, left, cell_start,
+                                        cell_list, eaten, consts, inv_cell, nx, ny)
+                if w[t, k] > 0.0:
+                    best = max(best, ll[k])
+                    lowest_eat = min(lowest_eat, nis)
         for k in range(p_n):
             dx = px[t, k] - ox
             dy = py[t, k] - oy
             if dx * dx + dy * dy <= r2:
                 c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
                 w[t, k] *= 1.0 - keep * visibility[oc, c]
+            if located:
+                w[t, k] *= math.exp(ll[k] - best)
+            elif eats:
+                board, _ = _board_log(px[t, k], py[t, k], pellets, left, cell_start,
+                                      cell_list, eaten, consts, inv_cell, nx, ny)
+                if board < 0.0:
+                    w[t, k] *= math.exp(board)
             s += w[t, k]
     total[t] = s
     if s > 0.0:
@@ -493,6 +600,11 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
         if min_nis[t] > consts[_GATE_NIS] or not s > 0.0:
             return FROM_MEASUREMENT
         return -1
+    if located:  # as a measurement: no particle near the pellet restarts the pair there
+        miss_log[t] = 0.0
+        if lowest_eat > consts[_GATE_NIS] or not s > 0.0:
+            return FROM_PELLET
+        return -1
     miss_log[t] += math.log(s) if s > 0.0 else -np.inf
     if miss_log[t] < consts[_LOG_LOST]:
         miss_log[t] = 0.0
@@ -503,7 +615,8 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
 @njit(cache=True)
 def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, bearing_rad, consts,
                   visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis, total,
-                  miss_log, restart):  # pragma: no cover - compiled
+                  miss_log, restart, eats, pellets, left, cell_start, cell_list,
+                  eaten):  # pragma: no cover - compiled
     """`_weigh_pair` on the listed pairs; `restart[t]` gets each one's restart mode."""
     ll = np.empty(px.shape[1])
     for q in range(pairs.shape[0]):
@@ -513,7 +626,8 @@ def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, b
         restart[t] = _weigh_pair(t, active[t], px, py, w, own_xy[i, 0], own_xy[i, 1],
                                  status[i, j] == 0, range_m[i, j], bearing_rad[i, j], consts,
                                  visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis,
-                                 total, miss_log, ll)
+                                 total, miss_log, ll, eats[t], pellets, left, cell_start,
+                                 cell_list, eaten)
 
 
 @njit(cache=True)
@@ -577,17 +691,19 @@ def _resample_kernel(active, n_out, px, py, move, cell, speed, w, stream,
                        idx, bx, by, bm, bc, bs)
 
 
-#: How a pair restarts (`_restart_pair`).
-FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS = 0, 1, 2
+#: How a pair restarts (`_restart_pair`): around a measurement, over the free cells, on the
+#: role's starts (the ``starts`` prior), at the target's own start (a respawn the board
+#: announced), around a pellet the evader ate.
+FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS, FROM_RESPAWN, FROM_PELLET = 0, 1, 2, 3, 4
 
 
 @njit(cache=True)
 def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts, respawn,
-                  centres,
-                  nearest_flat, neighbours, cell_m, nx, ny, top, active, px, py, move, cell,
-                  speed, w):  # pragma: no cover - compiled
+                  centres, nearest_flat, neighbours, cell_m, nx, ny, top, active, px, py,
+                  move, cell, speed, w):  # pragma: no cover - compiled
     """Draw `p_n` particles of pair `t` afresh, three words each (see
-    `restart_pair_reference`); the slots from `p_n` on get weight 0."""
+    `restart_pair_reference`; (`ox`, `oy`) is the observer, or for `FROM_PELLET` the
+    pellet); the slots from `p_n` on get weight 0."""
     inv_cell = 1.0 / cell_m
     half = 0.5 * cell_m - 1e-6
     n_free = centres.shape[0]
@@ -613,6 +729,14 @@ def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts
             f = min(int(u_pick * n_free), n_free - 1)
             x = centres[f, 0]
             y = centres[f, 1]
+        elif mode == FROM_RESPAWN:
+            x = respawn[t, 0]
+            y = respawn[t, 1]
+            v = 0.0
+        elif mode == FROM_PELLET:
+            sigma = 1.0 / math.sqrt(consts[_EAT_INV_VAR])
+            x = ox + sigma * z0
+            y = oy + sigma * z1
         else:
             s = min(int(u_pick * n_starts[t]), n_starts[t] - 1)
             x = starts[t, s, 0]
@@ -789,14 +913,17 @@ def _seen_count(t, n, px, py, w, n_seen, tight_m2):  # pragma: no cover - compil
 def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_log, min_nis,
                    total, restart, obs, tgt, top_speed, starts, n_starts, respawn, own_xy,
                    own_v, status, range_m, bearing_rad, consts, visibility, log_seen,
-                   nearest_flat, neighbours, centres, directions, cell_m, nx, ny, mean, vel, cov,
-                   point, parts, weights):  # pragma: no cover - compiled
-    """One update of every pair: weigh (`_weigh_pair`); restart where that says so
-    (`_restart_pair`, with `n_seen` particles from a measurement, all P from the free
-    cells; a pair restarted from every free cell is weighed again by this step's miss, and
-    gets equal weights if even that leaves none); resample (`_resample_pair`) to
-    `_seen_count` particles when measured, to all P when not (`target_counts`); then the
-    beliefs (`_summarize_kernel`). `restart[t]` gets each pair's restart mode."""
+                   nearest_flat, neighbours, centres, directions, cell_m, nx, ny, eats, pellets,
+                   left, cell_start, cell_list, eaten, respawned, mean, vel, cov, point, parts,
+                   weights):  # pragma: no cover - compiled
+    """One update of every pair: a target the board says `respawned` restarts at its own
+    start (`FROM_RESPAWN`, `n_seen` particles); weigh (`_weigh_pair`); restart where that
+    says so (`_restart_pair`, with `n_seen` particles from a measurement or an eaten
+    pellet, all P from the free cells; a pair restarted from every free cell or from a
+    pellet is weighed again, by this step's miss and the board, and gets equal weights if
+    even that leaves none); resample (`_resample_pair`) to `_seen_count` particles when
+    measured or placed by a pellet, to all P when not (`target_counts`); then the beliefs
+    (`_summarize_kernel`). `restart[t]` gets each pair's restart mode from the weighing."""
     p_n = px.shape[1]
     ll = np.empty(p_n)
     idx, bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
@@ -808,23 +935,37 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
         seen = status[i, j] == 0
         zd = range_m[i, j]
         zb = bearing_rad[i, j]
+        located = seen or (eats[t] and eaten.shape[0] > 0)
+        if respawned[j]:
+            _restart_pair(t, FROM_RESPAWN, n_seen, stream, ox, oy, 0.0, 0.0, consts, starts,
+                          n_starts, respawn, centres, nearest_flat, neighbours, cell_m,
+                          nx, ny, top_speed[t], active, px, py, move, cell, speed, w)
+            miss_log[t] = 0.0
         mode = _weigh_pair(t, active[t], px, py, w, ox, oy, seen, zd, zb, consts, visibility,
                            log_seen, nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
-                           ll)
+                           ll, eats[t], pellets, left, cell_start, cell_list, eaten)
         restart[t] = mode
         if mode >= 0:
-            _restart_pair(t, mode, n_seen if seen else p_n, stream, ox, oy, zd if seen else 0.0,
-                          zb if seen else 0.0, consts, starts, n_starts, respawn, centres,
-                          nearest_flat, neighbours, cell_m, nx, ny, top_speed[t], active, px, py,
-                          move, cell, speed, w)
-            if mode == FROM_FREE_CELLS:  # weigh the fresh spread by what was not seen
-                _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility,
-                            log_seen, nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
-                            ll)
+            if mode == FROM_PELLET:
+                cx = pellets[eaten[0], 0]
+                cy = pellets[eaten[0], 1]
+            else:
+                cx = ox
+                cy = oy
+            _restart_pair(t, mode, n_seen if located else p_n, stream, cx, cy,
+                          zd if seen else 0.0, zb if seen else 0.0, consts, starts, n_starts,
+                          respawn, centres, nearest_flat, neighbours, cell_m, nx, ny,
+                          top_speed[t], active, px, py, move, cell, speed, w)
+            if mode != FROM_MEASUREMENT:  # weigh the fresh particles by this step's evidence
+                _weigh_pair(t, active[t], px, py, w, ox, oy, seen, zd, zb, consts,
+                            visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis, total,
+                            miss_log, ll, eats[t], pellets, left, cell_start, cell_list,
+                            eaten)
                 if not total[t] > 0.0:
-                    for k in range(p_n):
-                        w[t, k] = 1.0 / p_n
-        n_out = _seen_count(t, active[t], px, py, w, n_seen, consts[_TIGHT]) if seen else p_n
+                    for k in range(active[t]):
+                        w[t, k] = 1.0 / active[t]
+        n_out = (_seen_count(t, active[t], px, py, w, n_seen, consts[_TIGHT]) if located
+                 else p_n)
         _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream,
                        consts[_RESAMPLE], idx, bx, by, bm, bc, bs)
     _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions,
@@ -967,15 +1108,46 @@ def _reference_weight(m: int, current: int, turn: float, back: float) -> float:
     return back if m == REVERSE[current] else turn
 
 
+def board_log_reference(board: PelletBoard, x: np.ndarray, y: np.ndarray, left: np.ndarray,
+                        eaten: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The board's log-likelihood of the evader at each (x, y) (the reference for the
+    kernels' board term), up to a constant.
+
+    The game eats every pellet strictly within the evader's reach r after each step, so
+    the evader is never within r of a pellet still on the board: a particle there gets
+    log `BOARD_FLOOR`. A pellet eaten this step places it within r of the pellet, uniform
+    over that disc: a Gaussian with the disc's variance r²/4 per axis stands in for it,
+    log-likelihood −½ d²/(r²/4) for a particle at distance d (its NIS, d²/(r²/4)).
+
+    Args:
+        x, y: (P,) particles; left: (M,) bool, pellets on the board; eaten: (E,) indices of
+            the pellets eaten this step.
+
+    Returns:
+        ((P,) log-likelihoods, (P,) NIS against the eaten pellets, 0 when none).
+    """
+    r2 = board.eat_radius_m ** 2
+    xy = np.stack([x, y], axis=-1)
+    d2_left = ((xy[:, None, :] - board.pellets_m[None, left]) ** 2).sum(-1)
+    near = (d2_left < r2).any(axis=1)
+    nis = ((xy[:, None, :] - board.pellets_m[None, eaten]) ** 2).sum(-1).sum(1) * (4.0 / r2)
+    return np.where(near, math.log(BOARD_FLOOR), 0.0) - 0.5 * nis, nis
+
+
 def weigh_pair_reference(pmap: ParticleMap, world: World, x: np.ndarray, y: np.ndarray,
                          w: np.ndarray, observer_m: np.ndarray, seen: bool, z_d: float,
-                         z_b: float) -> tuple[float, float]:
+                         z_b: float, board: PelletBoard | None = None,
+                         left: np.ndarray | None = None, eaten: np.ndarray | None = None
+                         ) -> tuple[float, float]:
     """Bayes' rule for one pair in NumPy (the reference for the update's weighing).
 
     Args:
         x, y, w: (P,) particles and weights; `w` is updated (normalized when any is left).
         observer_m: (2,) the observer's own position.
         seen, z_d, z_b: the measurement (range and bearing are ignored when not seen).
+        board, left, eaten: for a pair about the evader that reads the board, the board's
+            pellets, which are left and which were eaten this step (`board_log_reference`);
+            None for the others.
 
     Returns:
         (smallest NIS over the particles with weight (NaN when not seen), weight left
@@ -988,6 +1160,12 @@ def weigh_pair_reference(pmap: ParticleMap, world: World, x: np.ndarray, y: np.n
     cells = pmap.cell_of(np.stack([x, y], axis=-1))
     observer_cell = int(pmap.cell_of(observer_m))
     alive = w > 0
+    board_ll = np.zeros(len(x))
+    located = False
+    if board is not None:
+        assert left is not None and eaten is not None
+        board_ll, _ = board_log_reference(board, x, y, left, eaten)
+        located = len(eaten) > 0
     if seen:
         d = np.sqrt(d2)
         sd = spec.range_sigma_m + spec.range_sigma_per_m * d
@@ -1001,7 +1179,7 @@ def weigh_pair_reference(pmap: ParticleMap, world: World, x: np.ndarray, y: np.n
         log_seen = np.where(d <= spec.max_range_m,
                             pmap.log_seen(spec.dropout_prob)[observer_cell, cells],
                             math.log(SEEN_FLOOR))
-        ll = -0.5 * nis - 0.5 * np.log(var_d * var_b) + log_seen
+        ll = -0.5 * nis - 0.5 * np.log(var_d * var_b) + log_seen + board_ll
         best = ll[alive].max() if alive.any() else 0.0
         w[alive] *= np.exp(ll[alive] - best)
         low = float(nis[alive].min()) if alive.any() else math.inf
@@ -1009,6 +1187,10 @@ def weigh_pair_reference(pmap: ParticleMap, world: World, x: np.ndarray, y: np.n
         in_range = d2 <= spec.max_range_m * spec.max_range_m
         vis = pmap.visibility[observer_cell, cells]
         w *= np.where(in_range, 1.0 - (1.0 - spec.dropout_prob) * vis, 1.0)
+        # Scaled by the largest over the particles with weight when a pellet placed the
+        # evader (no underflow; that pair's lost-evidence count restarts anyway).
+        best = board_ll[alive].max() if located and alive.any() else 0.0
+        w *= np.exp(board_ll - best)
         low = math.nan
     total = 0.0
     for v in w:  # in particle order, as the kernel sums
@@ -1058,9 +1240,10 @@ def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.n
     Args:
         mode: `FROM_MEASUREMENT` (around the measurement z_d, z_b seen from `observer_m`),
             `FROM_FREE_CELLS` (a free-cell centre; with probability `RESPAWN_SHARE` instead
-            `respawn_m`, at rest, when given: where a pursuer respawns) or `FROM_STARTS` (one
-            of `starts_m`,
-            at rest).
+            `respawn_m`, at rest, when given: where a pursuer respawns), `FROM_STARTS` (one
+            of `starts_m`, at rest), `FROM_RESPAWN` (at `respawn_m`, the target's own start,
+            at rest) or `FROM_PELLET` (around the pellet at `observer_m` with the σ = r/2 of
+            `board_log_reference`).
         raw: (P, 3) uint64 words (the pair's stream, in order): move and first noise, speed
             and second noise, pick.
 
@@ -1087,6 +1270,13 @@ def restart_pair_reference(pmap: ParticleMap, world: World, mode: int, raw: np.n
             v = 0.0
         elif mode == FROM_FREE_CELLS:
             x, y = pmap.centres_m[min(int(u_pick * pmap.n_free), pmap.n_free - 1)]
+        elif mode == FROM_RESPAWN:
+            assert respawn_m is not None
+            x, y = respawn_m
+            v = 0.0
+        elif mode == FROM_PELLET:
+            sigma = 0.5 * world.robots[world.evader_index].radius_m
+            x, y = observer_m[0] + sigma * z0, observer_m[1] + sigma * z1
         else:
             x, y = starts_m[min(int(u_pick * len(starts_m)), len(starts_m) - 1)]
             v = 0.0
@@ -1144,6 +1334,7 @@ class ParticleEstimator:
         self.model = lane_model(world) if model is None else model
         self.prior = est["particle_prior"]
         self.gate_nis = est["particle_gate_nis"]
+        self.reads_board = bool(est["particle_board"])
         self.map = particle_map(world.arena)
         n = world.n_robots
         self.n = n
@@ -1166,12 +1357,16 @@ class ParticleEstimator:
         # the game does not respawn).
         self._respawn = np.array([r.start_m if r.role == "pursuer" else (np.nan, np.nan)
                                   for r in (world.robots[j] for j in self.tgt)], dtype=float)
+        self._pellets = PelletBoard.of(world)
+        self._eats = ((self.tgt == world.evader_index) & self.reads_board
+                      & (len(self._pellets.pellets_m) > 0))
+        self._left = np.ones(len(self._pellets.pellets_m), dtype=bool)
         self._min_nis = np.full(len(self.obs), np.nan)
         self._total = np.zeros(len(self.obs))
         self._miss_log = np.zeros(len(self.obs))
         self._motion: tuple[float, np.ndarray] | None = None
         spec = world.sensor
-        consts = np.empty(13)
+        consts = np.empty(16)
         consts[[_OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE]] = (
             spec.own_position_sigma_m ** 2, spec.range_sigma_m, spec.range_sigma_per_m,
             spec.bearing_sigma_rad, spec.dropout_prob, spec.max_range_m)
@@ -1180,6 +1375,11 @@ class ParticleEstimator:
             PARTICLE_KERNEL_FLOOR_M ** 2)
         consts[_RESPAWN_SHARE] = RESPAWN_SHARE
         consts[_TIGHT] = TIGHT_SPREAD_M ** 2
+        # An eaten pellet places the evader within its reach r: uniform over that disc,
+        # whose variance per axis r²/4 the Gaussian of `board_log_reference` takes.
+        reach = self._pellets.eat_radius_m
+        consts[[_EAT_R2, _EAT_INV_VAR, _LOG_BOARD_FLOOR]] = (
+            reach * reach, 4.0 / max(reach * reach, 1e-12), math.log(BOARD_FLOOR))
         self._consts = consts
         self._log_seen = self.map.log_seen(spec.dropout_prob)
 
@@ -1202,6 +1402,7 @@ class ParticleEstimator:
     def reset(self, own: OwnState) -> None:
         self._own = own
         self._beliefs = None
+        self._left[:] = True
         self.stream[:] = self.rng.bit_generator.random_raw(len(self.obs))
         mode = FROM_STARTS if self.prior == "starts" else FROM_FREE_CELLS
         pairs = np.arange(len(self.obs))
@@ -1226,21 +1427,40 @@ class ParticleEstimator:
                         pm.nearest_flat, pm.neighbours, pm.centres_m, pm.cell_m, pm.nx, pm.ny,
                         MOVE_DIRECTIONS, REVERSE, self._respawn)
 
+    def _board_now(self, measurements: Measurements
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(T,) which pairs read the board, (M,) the pellets left, (E,) those eaten since
+        the last update and (N,) the robots respawned, from the measurements' board (none
+        read when it is not read or there is none). `update` keeps `left` for the next."""
+        board = measurements.board
+        if board is None or not self.reads_board:
+            return (np.zeros(len(self.obs), dtype=bool), self._left, np.empty(0, np.int64),
+                    np.zeros(self.n, dtype=bool))
+        left = self._pellets.left(board)
+        eaten = np.flatnonzero(self._left & ~left)
+        respawned = np.zeros(self.n, dtype=bool)
+        respawned[list(board.respawned)] = True
+        return self._eats, left, eaten, respawned
+
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
         pm = self.map
         n, p = self.n, self.n_particles
+        eats, left, eaten, respawned = self._board_now(measurements)
+        pb = self._pellets
         mean, vel, cov = np.empty((n, n, 2)), np.empty((n, n, 2)), np.empty((n, n, 2, 2))
         point, parts, weights = np.empty((n, n, 2)), np.empty((n, n, p, 2)), np.empty((n, n, p))
         _update_kernel(self.active, self.n_seen, self.x, self.y, self.move, self.cell,
                        self.speed, self.w, self.stream, self._miss_log, self._min_nis,
                        self._total, self.restarts, self.obs,
                        self.tgt, self.top_speed_mps, self._starts, self._n_starts,
-                       self._respawn, own.position_m, own.velocity_mps, measurements.status,
-                       measurements.range_m, measurements.bearing_rad, self._consts,
-                       pm.visibility, self._log_seen, pm.nearest_flat, pm.neighbours,
-                       pm.centres_m, MOVE_DIRECTIONS, pm.cell_m, pm.nx, pm.ny, mean, vel, cov,
-                       point, parts, weights)
+                       self._respawn, own.position_m, own.velocity_mps,
+                       measurements.status, measurements.range_m, measurements.bearing_rad,
+                       self._consts, pm.visibility, self._log_seen, pm.nearest_flat,
+                       pm.neighbours, pm.centres_m, MOVE_DIRECTIONS, pm.cell_m, pm.nx, pm.ny,
+                       eats, pb.pellets_m, left, pb.cell_start, pb.cell_list, eaten, respawned,
+                       mean, vel, cov, point, parts, weights)
+        self._left = left
         self._beliefs = Beliefs(mean, vel, cov, cell_m=pm.cell_m, particles_m=parts,
                                 particle_weights=weights, points_m=point)
 
@@ -1267,33 +1487,42 @@ class ParticleEstimator:
 
     def _weigh(self, pairs: np.ndarray, own: OwnState, measurements: Measurements
                ) -> np.ndarray:
-        """Bayes' rule on `pairs`. Leaves the smallest NIS and the weight left before
-        normalizing in `_min_nis` and `_total`; returns the (T,) restart modes (-1: none)."""
+        """Bayes' rule on `pairs` (with the board, as `update` reads it). Leaves the
+        smallest NIS and the weight left before normalizing in `_min_nis` and `_total`;
+        returns the (T,) restart modes (-1: none)."""
         pm = self.map
+        pb = self._pellets
+        eats, left, eaten, _ = self._board_now(measurements)
         restart = np.full(len(self.obs), -1, dtype=np.int64)
         _weigh_kernel(pairs.astype(np.int64), self.active, self.x, self.y, self.w,
                       np.ascontiguousarray(own.position_m, dtype=np.float64), self.obs,
                       self.tgt, measurements.status, measurements.range_m,
                       measurements.bearing_rad, self._consts, pm.visibility, self._log_seen,
                       pm.nearest_flat, pm.cell_m, pm.nx, pm.ny, self._min_nis, self._total,
-                      self._miss_log, restart)
+                      self._miss_log, restart, eats, pb.pellets_m, left, pb.cell_start,
+                      pb.cell_list, eaten)
         return restart
 
     def _restart(self, pairs: np.ndarray, modes: np.ndarray, own: OwnState,
                  measurements: Measurements | None, lost: bool = True) -> None:
         """Draw the particles of `pairs` afresh (three words per particle): `n_seen` from a
-        measurement, all P otherwise (`target_counts`). `lost`: a `FROM_FREE_CELLS` restart
+        measurement, a respawn or an eaten pellet (the first the measurements' board says
+        was eaten), all P otherwise (`target_counts`). `lost`: a `FROM_FREE_CELLS` restart
         is of a lost target (a pursuer's share at its respawn point, as in `update`), not the
         ``free`` prior."""
         pm = self.map
         respawn = self._respawn if lost else np.full_like(self._respawn, np.nan)
-        obs_xy = np.ascontiguousarray(own.position_m[self.obs], dtype=np.float64)
+        obs_xy = np.array(own.position_m[self.obs], dtype=np.float64)
         if measurements is None:
             z_d = z_b = np.zeros(len(self.obs))
         else:
             z_d = np.nan_to_num(measurements.range_m[self.obs, self.tgt])
             z_b = np.nan_to_num(measurements.bearing_rad[self.obs, self.tgt])
-        counts = np.where(modes == FROM_MEASUREMENT, self.n_seen, self.n_particles)
+            eaten = self._board_now(measurements)[2]
+            if eaten.size:
+                obs_xy[pairs[modes == FROM_PELLET]] = self._pellets.pellets_m[eaten[0]]
+        counts = np.where(np.isin(modes, (FROM_MEASUREMENT, FROM_RESPAWN, FROM_PELLET)),
+                          self.n_seen, self.n_particles)
         _restart_kernel(pairs.astype(np.int64), modes.astype(np.int64),
                         counts.astype(np.int64), self.stream, obs_xy, z_d, z_b, self._consts,
                         self._starts, self._n_starts, respawn, pm.centres_m,
@@ -1303,17 +1532,22 @@ class ParticleEstimator:
 
     def target_counts(self, measurements: Measurements) -> np.ndarray:
         """(T,) the particle count each pair resamples to in an update, from its particles
-        now: `seen_count_reference` for a measured pair, all P for the others."""
-        seen = measurements.status[self.obs, self.tgt] == 0
+        now: `seen_count_reference` for a pair measured or placed by an eaten pellet, all P
+        for the others."""
+        eats, _, eaten, _ = self._board_now(measurements)
+        located = (measurements.status[self.obs, self.tgt] == 0) | (eats & (eaten.size > 0))
         return np.array([seen_count_reference(self.x[t, :n], self.y[t, :n], self.w[t, :n],
-                                              self.n_seen, self.n_particles) if seen[t]
+                                              self.n_seen, self.n_particles) if located[t]
                          else self.n_particles for t, n in enumerate(self.active)],
                         dtype=np.int64)
 
 
 __all__ = [
+    "BOARD_FLOOR",
     "FROM_FREE_CELLS",
     "FROM_MEASUREMENT",
+    "FROM_PELLET",
+    "FROM_RESPAWN",
     "FROM_STARTS",
     "LOST_EVIDENCE",
     "RESAMPLE_ESS",
@@ -1324,6 +1558,8 @@ __all__ = [
     "LaneModel",
     "ParticleEstimator",
     "ParticleMap",
+    "PelletBoard",
+    "board_log_reference",
     "draws_reference",
     "lane_model",
     "particle_map",

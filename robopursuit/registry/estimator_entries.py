@@ -89,6 +89,10 @@ estimators.builtin("particle", _E + "particle_estimator",
                                 "moves to a uniformly drawn free cell (a target the "
                                 "model cannot follow: respawns, pushes; keeps mass "
                                 "where nobody has looked)", "float", 0.0, 0.5),
+    "particle_board": Param(True, "particle: read the board everyone sees — a pellet the "
+                            "evader ate places it within its reach of the pellet, a pellet "
+                            "still there says it is not within reach of it, and a pursuer "
+                            "the evader ate is at its own start", "bool"),
     "particle_gate_nis": Param(18.42, "particle: restart from the measurement when no "
                                "particle is within this NIS of it (18.42 = χ²₂ at "
                                "1 − 10⁻⁴; inf: never)", "float", 0.0, math.inf, True),
