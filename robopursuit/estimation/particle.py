@@ -483,34 +483,47 @@ _OWN_VAR, _SIGMA0, _SIGMA_PER_M, _SIGMA_B, _DROPOUT, _MAX_RANGE, _LOG_FLOOR, _GA
 
 
 @njit(cache=True)
-def _board_log(x, y, pellets, left, cell_start, cell_list, eaten, consts, inv_cell, nx,
-               ny):  # pragma: no cover - compiled
-    """The board's log-likelihood of the evader at (x, y) (see `board_log_reference`), and
-    the position NIS Σ d²/σ² of (x, y) against the pellets `eaten` this step."""
-    ix = min(max(int(x * inv_cell), 0), nx - 1)
-    iy = min(max(int(y * inv_cell), 0), ny - 1)
-    c = iy * nx + ix
-    out = 0.0
-    for q in range(cell_start[c], cell_start[c + 1]):
-        e = cell_list[q]
-        if left[e]:
-            dx = x - pellets[e, 0]
-            dy = y - pellets[e, 1]
-            if dx * dx + dy * dy < consts[_EAT_R2]:
-                out = consts[_LOG_BOARD_FLOOR]
-                break
-    nis = 0.0
-    for q in range(eaten.shape[0]):
-        dx = x - pellets[eaten[q], 0]
-        dy = y - pellets[eaten[q], 1]
-        nis += (dx * dx + dy * dy) * consts[_EAT_INV_VAR]
-    return out - 0.5 * nis, nis
+def _board_pass(t, p_n, px, py, w, pellets, left, cell_start, cell_list, eaten, consts,
+                inv_cell, nx, ny, out):  # pragma: no cover - compiled
+    """The board's log-likelihood of the evader at each of pair `t`'s `p_n` particles into
+    `out` (see `board_log_reference`); returns the smallest position NIS Σ d²/σ² against
+    the pellets `eaten` this step over the particles with weight (inf when none was).
+    One pass per pair: a helper called per particle with these arrays would pay numba's
+    reference counting on each of them at every call."""
+    r2 = consts[_EAT_R2]
+    inv_var = consts[_EAT_INV_VAR]
+    floor = consts[_LOG_BOARD_FLOOR]
+    lowest = np.inf
+    for k in range(p_n):
+        x = px[t, k]
+        y = py[t, k]
+        ix = min(max(int(x * inv_cell), 0), nx - 1)
+        iy = min(max(int(y * inv_cell), 0), ny - 1)
+        c = iy * nx + ix
+        near = 0.0
+        for q in range(cell_start[c], cell_start[c + 1]):
+            e = cell_list[q]
+            if left[e]:
+                dx = x - pellets[e, 0]
+                dy = y - pellets[e, 1]
+                if dx * dx + dy * dy < r2:
+                    near = floor
+                    break
+        nis = 0.0
+        for q in range(eaten.shape[0]):
+            dx = x - pellets[eaten[q], 0]
+            dy = y - pellets[eaten[q], 1]
+            nis += (dx * dx + dy * dy) * inv_var
+        out[k] = near - 0.5 * nis
+        if w[t, k] > 0.0 and nis < lowest:
+            lowest = nis
+    return lowest
 
 
 @njit(cache=True)
 def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
                 nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll, eats, pellets,
-                left, cell_start, cell_list, eaten):  # pragma: no cover - compiled
+                left, cell_start, cell_list, eaten, board):  # pragma: no cover - compiled
     """Bayes' rule on pair `t`'s `p_n` active particles (see `weigh_pair_reference`): the
     measurement and, when the pair's target `eats` (the evader, with the board read), the
     board; weights normalized where any is left; the smallest NIS, the weight before
@@ -524,6 +537,9 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
     s = 0.0
     located = eats and eaten.shape[0] > 0  # a pellet eaten this step places the evader
     lowest_eat = np.inf
+    if eats:
+        lowest_eat = _board_pass(t, p_n, px, py, w, pellets, left, cell_start, cell_list,
+                                 eaten, consts, inv_cell, nx, ny, board)
     if seen:
         sigma0 = consts[_SIGMA0]
         sigma_per_m = consts[_SIGMA_PER_M]
@@ -550,9 +566,7 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
                 seen_term = consts[_LOG_FLOOR]
             ll[k] = -0.5 * nis - 0.5 * math.log(var_d * var_b) + seen_term
             if eats:
-                board, _ = _board_log(px[t, k], py[t, k], pellets, left, cell_start,
-                                      cell_list, eaten, consts, inv_cell, nx, ny)
-                ll[k] += board
+                ll[k] += board[k]
             if ll[k] > best:
                 best = ll[k]
         min_nis[t] = lowest
@@ -568,11 +582,8 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
         if located:  # the eaten pellet's factor, scaled by its largest (`best`): no underflow
             best = -np.inf
             for k in range(p_n):
-                ll[k], nis = _board_log(px[t, k], py[t, k], pellets, left, cell_start,
-                                        cell_list, eaten, consts, inv_cell, nx, ny)
                 if w[t, k] > 0.0:
-                    best = max(best, ll[k])
-                    lowest_eat = min(lowest_eat, nis)
+                    best = max(best, board[k])
         for k in range(p_n):
             dx = px[t, k] - ox
             dy = py[t, k] - oy
@@ -580,12 +591,9 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
                 c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
                 w[t, k] *= 1.0 - keep * visibility[oc, c]
             if located:
-                w[t, k] *= math.exp(ll[k] - best)
-            elif eats:
-                board, _ = _board_log(px[t, k], py[t, k], pellets, left, cell_start,
-                                      cell_list, eaten, consts, inv_cell, nx, ny)
-                if board < 0.0:
-                    w[t, k] *= math.exp(board)
+                w[t, k] *= math.exp(board[k] - best)
+            elif eats and board[k] < 0.0:
+                w[t, k] *= math.exp(board[k])
             s += w[t, k]
     total[t] = s
     if s > 0.0:
@@ -619,6 +627,7 @@ def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, b
                   eaten):  # pragma: no cover - compiled
     """`_weigh_pair` on the listed pairs; `restart[t]` gets each one's restart mode."""
     ll = np.empty(px.shape[1])
+    board = np.empty(px.shape[1])
     for q in range(pairs.shape[0]):
         t = pairs[q]
         i = obs[t]
@@ -627,7 +636,7 @@ def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, b
                                  status[i, j] == 0, range_m[i, j], bearing_rad[i, j], consts,
                                  visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis,
                                  total, miss_log, ll, eats[t], pellets, left, cell_start,
-                                 cell_list, eaten)
+                                 cell_list, eaten, board)
 
 
 @njit(cache=True)
@@ -926,6 +935,7 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
     (`_summarize_kernel`). `restart[t]` gets each pair's restart mode from the weighing."""
     p_n = px.shape[1]
     ll = np.empty(p_n)
+    board = np.empty(p_n)
     idx, bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
     for t in range(px.shape[0]):
         i = obs[t]
@@ -943,7 +953,7 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
             miss_log[t] = 0.0
         mode = _weigh_pair(t, active[t], px, py, w, ox, oy, seen, zd, zb, consts, visibility,
                            log_seen, nearest_flat, cell_m, nx, ny, min_nis, total, miss_log,
-                           ll, eats[t], pellets, left, cell_start, cell_list, eaten)
+                           ll, eats[t], pellets, left, cell_start, cell_list, eaten, board)
         restart[t] = mode
         if mode >= 0:
             if mode == FROM_PELLET:
@@ -960,7 +970,7 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
                 _weigh_pair(t, active[t], px, py, w, ox, oy, seen, zd, zb, consts,
                             visibility, log_seen, nearest_flat, cell_m, nx, ny, min_nis, total,
                             miss_log, ll, eats[t], pellets, left, cell_start, cell_list,
-                            eaten)
+                            eaten, board)
                 if not total[t] > 0.0:
                     for k in range(active[t]):
                         w[t, k] = 1.0 / active[t]
