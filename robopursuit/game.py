@@ -167,25 +167,35 @@ class Game:
 
 
 class _PelletBuckets:
-    """Pellets bucketed by grid cell, so a step only looks at those near the evader."""
+    """Pellets bucketed by grid cell, so a step only looks at those near the evader.
+
+    Each cell within `reach` cells of a pellet's cell holds the (ascending) list of the
+    pellets it can reach: a step makes one lookup for the evader's cell instead of one
+    per cell of the (2·reach + 1)² block around it (it runs every step, twice).
+    """
 
     def __init__(self, pellets_m: np.ndarray, cell_m: float, radius_m: float) -> None:
         self.xy: list[tuple[float, float]] = [tuple(p) for p in pellets_m.tolist()]
         self.inv_cell = 1.0 / cell_m
         self.reach = math.ceil(radius_m / cell_m)
         self.r2 = radius_m * radius_m
-        self.buckets: dict[tuple[int, int], list[int]] = {}
+        buckets: dict[tuple[int, int], list[int]] = {}
         for k, (x, y) in enumerate(self.xy):
-            self.buckets.setdefault((int(x * self.inv_cell), int(y * self.inv_cell)), []).append(k)
+            buckets.setdefault((int(x * self.inv_cell), int(y * self.inv_cell)), []).append(k)
+        r = self.reach
+        self.candidates: dict[tuple[int, int], list[int]] = {}
+        for (bx, by), members in buckets.items():
+            for ix in range(bx - r, bx + r + 1):
+                for iy in range(by - r, by + r + 1):
+                    self.candidates.setdefault((ix, iy), []).extend(members)
+        for members in self.candidates.values():
+            members.sort()
 
     def reached(self, x: float, y: float, left: np.ndarray) -> list[int]:
-        """Indices of remaining pellets strictly within the radius of (x, y)."""
-        cx, cy, k = int(x * self.inv_cell), int(y * self.inv_cell), self.reach
+        """Indices (ascending) of remaining pellets strictly within the radius of (x, y)."""
         found = []
-        for ix in range(cx - k, cx + k + 1):
-            for iy in range(cy - k, cy + k + 1):
-                for p in self.buckets.get((ix, iy), ()):
-                    px, py = self.xy[p]
-                    if left[p] and (px - x) ** 2 + (py - y) ** 2 < self.r2:
-                        found.append(p)
-        return sorted(found)
+        for p in self.candidates.get((int(x * self.inv_cell), int(y * self.inv_cell)), ()):
+            px, py = self.xy[p]
+            if left[p] and (px - x) ** 2 + (py - y) ** 2 < self.r2:
+                found.append(p)
+        return found

@@ -38,6 +38,12 @@ class Status(IntEnum):
     DROPOUT = 4
 
 
+#: `Status.SEEN` as a plain int: NumPy compares an array with an `IntEnum` member about
+#: six times slower than with an int (3 µs against 0.5 µs on a 5 × 5 array), and the loop
+#: asks for `Measurements.seen` every step.
+_SEEN = int(Status.SEEN)
+
+
 @dataclass(frozen=True, eq=False)
 class Measurements:
     """One step's measurements of every target by every observer (observer on axis 0).
@@ -60,7 +66,7 @@ class Measurements:
     @property
     def seen(self) -> np.ndarray:
         """(N, N) bool: which pairs carry a measurement."""
-        return self.status == Status.SEEN
+        return self.status == _SEEN
 
 
 @dataclass(frozen=True, eq=False)
