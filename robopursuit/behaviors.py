@@ -50,7 +50,13 @@ import numpy as np
 from robopursuit import registry
 from robopursuit.compiling import njit
 from robopursuit.contract import Command, Observation
-from robopursuit.features import MapTables, antithetic_samples, heading_move, map_tables
+from robopursuit.features import (
+    MapTables,
+    _cell_at,  # position -> free cell inside kernels (`NavigationGrid.cell_at`'s rule)
+    antithetic_samples,
+    heading_move,
+    map_tables,
+)
 from robopursuit.navigation import Move, NavigationGrid
 from robopursuit.world import Role, World
 
@@ -337,6 +343,7 @@ class _Searcher(_Base):
         self.pool, self.pool_ptr, self.pool_cells = pool_table(
             self.t, self.search_radius_m + 0.5 * self.cell_m)
         self._evader = np.array([ctx.evader], dtype=np.int64)
+        self._mates = np.array(ctx.mates, dtype=np.int64)
 
     def stale(self, obs: Observation) -> bool:
         """Whether the evader was last measured more than `search_after_s` ago (or never):
@@ -376,9 +383,26 @@ class _Searcher(_Base):
         e = self.ctx.evader
         w = self.t.cell_weights(obs.beliefs, self._evader, self.ctx.samples)[0]
         since = obs.time_s - obs.beliefs.age_of(e)
-        cells = np.array([here, *(self.believed_cell(obs, j) for j in self.ctx.mates)],
-                         dtype=np.int64)
+        t = self.t
+        # The mates' believed cells (`believed_cell`) in one compiled call: a search runs on
+        # about half the control steps of each learning pursuer, and three Python
+        # `believed_cell` calls and the array built from them cost 3.8 µs against 0.8 µs.
+        cells = _searcher_cells(obs.beliefs.point_m, here, self._mates, t.inv_cell,
+                                t.nearest_flat, t.ny, t.nx)
         return w, since, cells
+
+
+@njit(cache=True)
+def _searcher_cells(point_m: np.ndarray, here: int, mates: np.ndarray, inv_cell: float,
+                    nearest_flat: np.ndarray, ny: int, nx: int) -> np.ndarray:
+    """(1 + M,) int64: `here`, then the cell of each mate's believed point (`point_m` (N, 2),
+    one robot's `Beliefs.point_m` row)."""
+    cells = np.empty(mates.shape[0] + 1, dtype=np.int64)
+    cells[0] = here
+    for k in range(mates.shape[0]):
+        j = mates[k]
+        cells[k + 1] = _cell_at(point_m[j, 0], point_m[j, 1], inv_cell, nearest_flat, ny, nx)
+    return cells
 
 
 @njit(cache=True)
