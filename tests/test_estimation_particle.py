@@ -361,17 +361,28 @@ def test_a_measured_pair_keeps_fewer_particles_and_grows_back_out_of_sight(world
     assert np.linalg.norm(est.beliefs().mean_m[3, 0] - own.position_m[0]) < 0.3
 
 
-@settings(max_examples=3, deadline=None)
-@given(seed=st.integers(0, 2**31), sensor=SENSOR, which=st.sampled_from(["small", "open"]))
+@settings(max_examples=4, deadline=None)
+@given(seed=st.integers(0, 2**31), sensor=SENSOR,
+       which=st.sampled_from(["small", "open", "classic"]), board=st.booleans())
 def test_weights_stay_a_distribution_and_beliefs_finite_over_long_runs(worlds, seed, sensor,
-                                                                       which) -> None:
+                                                                       which, board) -> None:
     """Robots wander with persistent random velocities and the odd respawn; dropouts up to
-    60 %: every restart keeps the weights a distribution, never NaN."""
+    60 %; with `board`, the board of a game nobody plays: pellets vanish at random
+    (wherever the evader is) and pursuers are announced respawned at random. Every restart
+    keeps the weights a distribution, never NaN."""
     world = worlds[which].with_overrides(sensor=sensor)
-    cell, nx = world.arena.cell_m, world.arena.shape[1]
     est = ParticleEstimator(world, np.random.default_rng(seed), n_particles=32)
     pm = particle_map(world.arena)
+    rng = np.random.default_rng(seed + 1)
+    p = len(world.arena.pellets_m)
+    left = np.ones(p + len(world.arena.power_pellets_m), dtype=bool)
     for k, (own, meas) in enumerate(wander(world, 1500, np.random.default_rng(seed))):
+        if board:
+            if rng.random() < 0.2 and left.any():
+                left[rng.choice(np.flatnonzero(left))] = False
+            respawned = (int(rng.integers(world.n_robots - 1)),) if rng.random() < 0.02 else ()
+            meas = dataclasses.replace(meas, board=Board(left[:p].copy(), left[p:].copy(),
+                                                         respawned))
         if k == 0:
             est.reset(own)
         else:
@@ -379,7 +390,7 @@ def test_weights_stay_a_distribution_and_beliefs_finite_over_long_runs(worlds, s
         est.update(own, meas)
         assert np.isfinite(est.w).all() and (est.w >= 0).all()
         np.testing.assert_allclose(est.w.sum(axis=1), 1.0, atol=1e-9)
-        cells = (est.y / cell).astype(int) * nx + (est.x / cell).astype(int)
+        cells = (est.y / pm.cell_m).astype(int) * pm.nx + (est.x / pm.cell_m).astype(int)
         assert (pm.free_flat[cells] >= 0).all()
         if k % 50 == 0:
             b = est.beliefs()
@@ -769,35 +780,3 @@ def test_a_filter_not_reading_the_board_is_the_filter_without_one(worlds) -> Non
         np.testing.assert_array_equal(a.beliefs().particles_m, b.beliefs().particles_m)
         np.testing.assert_array_equal(a.beliefs().particle_weights,
                                       b.beliefs().particle_weights)
-
-
-@settings(max_examples=3, deadline=None)
-@given(seed=st.integers(0, 2**31), sensor=SENSOR)
-def test_weights_stay_a_distribution_with_any_board(worlds, seed, sensor) -> None:
-    """The board of a game nobody plays: pellets vanish at random (wherever the evader is)
-    and pursuers are announced respawned at random, with dropouts up to 60 %: every
-    restart keeps the weights a distribution, never NaN."""
-    world = worlds["classic"].with_overrides(sensor=sensor)
-    est = ParticleEstimator(world, np.random.default_rng(seed), n_particles=32)
-    rng = np.random.default_rng(seed + 1)
-    p, q = len(world.arena.pellets_m), len(world.arena.power_pellets_m)
-    left = np.ones(p + q, dtype=bool)
-    pm = particle_map(world.arena)
-    for k, (own, meas) in enumerate(wander(world, 1000, np.random.default_rng(seed))):
-        if rng.random() < 0.2 and left.any():
-            left[rng.choice(np.flatnonzero(left))] = False
-        respawned = (int(rng.integers(world.n_robots - 1)),) if rng.random() < 0.02 else ()
-        meas = dataclasses.replace(meas, board=Board(left[:p].copy(), left[p:].copy(),
-                                                     respawned))
-        if k == 0:
-            est.reset(own)
-        else:
-            est.predict(own, DT)
-        est.update(own, meas)
-        assert np.isfinite(est.w).all() and (est.w >= 0).all()
-        np.testing.assert_allclose(est.w.sum(axis=1), 1.0, atol=1e-9)
-        cells = (est.y / pm.cell_m).astype(int) * pm.nx + (est.x / pm.cell_m).astype(int)
-        assert (pm.free_flat[cells] >= 0).all()
-        if k % 50 == 0:
-            b = est.beliefs()
-            assert np.isfinite(b.mean_m).all() and np.isfinite(b.point_m).all()
