@@ -1371,6 +1371,9 @@ class ParticleEstimator:
         self._eats = ((self.tgt == world.evader_index) & self.reads_board
                       & (len(self._pellets.pellets_m) > 0))
         self._left = np.ones(len(self._pellets.pellets_m), dtype=bool)
+        self._no_pairs = np.zeros(len(self.obs), dtype=bool)
+        self._no_robots = np.zeros(n, dtype=bool)
+        self._none_eaten = np.empty(0, dtype=np.int64)
         self._min_nis = np.full(len(self.obs), np.nan)
         self._total = np.zeros(len(self.obs))
         self._miss_log = np.zeros(len(self.obs))
@@ -1444,12 +1447,18 @@ class ParticleEstimator:
         read when it is not read or there is none). `update` keeps `left` for the next."""
         board = measurements.board
         if board is None or not self.reads_board:
-            return (np.zeros(len(self.obs), dtype=bool), self._left, np.empty(0, np.int64),
-                    np.zeros(self.n, dtype=bool))
+            return self._no_pairs, self._left, self._none_eaten, self._no_robots
         left = self._pellets.left(board)
-        eaten = np.flatnonzero(self._left & ~left)
-        respawned = np.zeros(self.n, dtype=bool)
-        respawned[list(board.respawned)] = True
+        # Most steps eat nothing and respawn nobody: then the shared empty answers (the
+        # kernels only read them). Pellets only go during an episode, so an unchanged count
+        # is an unchanged board.
+        eaten = (self._none_eaten if np.count_nonzero(left) == np.count_nonzero(self._left)
+                 else np.flatnonzero(self._left & ~left))
+        if board.respawned:
+            respawned = np.zeros(self.n, dtype=bool)
+            respawned[list(board.respawned)] = True
+        else:
+            respawned = self._no_robots
         return self._eats, left, eaten, respawned
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
