@@ -52,8 +52,8 @@ from robopursuit.compiling import njit
 from robopursuit.contract import Command, Observation
 from robopursuit.features import (
     MapTables,
-    _cell_at,  # position -> free cell inside kernels (`NavigationGrid.cell_at`'s rule)
     antithetic_samples,
+    free_cell_at,
     heading_move,
     map_tables,
 )
@@ -401,7 +401,8 @@ def _searcher_cells(point_m: np.ndarray, here: int, mates: np.ndarray, inv_cell:
     cells[0] = here
     for k in range(mates.shape[0]):
         j = mates[k]
-        cells[k + 1] = _cell_at(point_m[j, 0], point_m[j, 1], inv_cell, nearest_flat, ny, nx)
+        cells[k + 1] = free_cell_at(point_m[j, 0], point_m[j, 1], inv_cell, nearest_flat, ny,
+                                    nx)
     return cells
 
 

@@ -250,9 +250,9 @@ class MapTables:
 
 
 @njit(cache=True)
-def _cell_at(x_m: float, y_m: float, inv_cell: float, nearest_flat: np.ndarray, ny: int,
-             nx: int) -> int:
-    """`MapTables.cells_of` for one position, inside kernels."""
+def free_cell_at(x_m: float, y_m: float, inv_cell: float, nearest_flat: np.ndarray, ny: int,
+                 nx: int) -> int:
+    """`MapTables.cells_of` for one position, inside kernels (behaviors' too)."""
     ix = min(max(int(x_m * inv_cell), 0), nx - 1)
     iy = min(max(int(y_m * inv_cell), 0), ny - 1)
     return nearest_flat[iy * nx + ix]
@@ -278,7 +278,7 @@ def _gaussian_weights(mean_m: np.ndarray, cov_m2: np.ndarray, targets: np.ndarra
         for k in range(n_s):
             x = mx + l11 * z[k, 0]
             y = (my + l21 * z[k, 0]) + l22 * z[k, 1]
-            w[a, _cell_at(x, y, inv_cell, nearest_flat, ny, nx)] += 1.0
+            w[a, free_cell_at(x, y, inv_cell, nearest_flat, ny, nx)] += 1.0
     w *= 1.0 / n_s
     return w
 
@@ -297,8 +297,8 @@ def _particle_weights(particles_m: np.ndarray, weights: np.ndarray, targets: np.
     for a in range(n_t):
         j = targets[a]
         for k in range(n_p):
-            c = _cell_at(particles_m[j, k, 0], particles_m[j, k, 1], inv_cell, nearest_flat,
-                         ny, nx)
+            c = free_cell_at(particles_m[j, k, 0], particles_m[j, k, 1], inv_cell,
+                             nearest_flat, ny, nx)
             w[a, c] += weights[j, k]
     return w
 
@@ -536,13 +536,14 @@ def _pursuer_features(out, w, vals, here, point_m, evader_velocity_mps, mates, e
                       min_speed2, scared, inv_cell, nearest_flat, ny, nx):
     """`FeatureMap._pursuer` + clip, compiled; w (1+M, F) evader then mates, vals (4, 1+M)."""
     n_cells, n_m = w.shape[1], mates.shape[0]
-    e_cell = _cell_at(point_m[evader, 0], point_m[evader, 1], inv_cell, nearest_flat, ny, nx)
+    e_cell = free_cell_at(point_m[evader, 0], point_m[evader, 1], inv_cell, nearest_flat, ny,
+                          nx)
     p_mate_nearer = frac_nearer = p_mate_near_me = 0.0
     if n_m:
         cells = np.empty(n_m, dtype=np.int64)
         for m in range(n_m):
-            cells[m] = _cell_at(point_m[mates[m], 0], point_m[mates[m], 1], inv_cell,
-                                nearest_flat, ny, nx)
+            cells[m] = free_cell_at(point_m[mates[m], 0], point_m[mates[m], 1], inv_cell,
+                                    nearest_flat, ny, nx)
         per_mate = np.zeros(n_m)
         for c in range(n_cells):
             wc = w[0, c]
@@ -692,6 +693,7 @@ __all__ = [
     "FeatureMap",
     "MapTables",
     "antithetic_samples",
+    "free_cell_at",
     "heading_move",
     "map_tables",
 ]
