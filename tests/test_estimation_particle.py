@@ -317,6 +317,40 @@ def test_a_measurement_no_particle_explains_restarts_the_pair_from_it(worlds) ->
     assert np.linalg.norm(b.point_m[3, 0] - fix) < 0.3
 
 
+def test_a_measurement_explained_only_by_a_nearly_weightless_particle_stays_finite(
+        worlds) -> None:
+    """The weights are scaled by the best likelihood, so their sum can be as small as the
+    prior weight of the particle that explains the measurement: one of weight 1e-311 made
+    1/Σw overflow and the weights NaN (a retreating pursuer at the edge of its cloud, met
+    in `experiment phase2 --estimator particle`). Now that particle takes the weight."""
+    world = worlds["open"]
+    est = ParticleEstimator(world, np.random.default_rng(0), n_particles=8)
+    own = _own(world)
+    est.reset(own)
+    t = int(np.flatnonzero((est.obs == 3) & (est.tgt == 0))[0])
+    fix = own.position_m[3] + np.array([3.0, 0.0])
+    est.active[t] = 8
+    behind = own.position_m[3] - np.array([3.0, 0.0])  # seven particles behind the observer
+    est.x[t], est.y[t] = behind
+    est.x[t, 0], est.y[t, 0] = fix  # and one on the fix, nearly weightless
+    est.w[t] = (1.0 - 1e-311) / 7
+    est.w[t, 0] = 1e-311
+    n = world.n_robots
+    rng_m, bearing, sigma = (np.full((n, n), np.nan) for _ in range(3))
+    status = np.full((n, n), 2, dtype=np.int8)
+    np.fill_diagonal(status, 1)
+    rng_m[3, 0], bearing[3, 0], sigma[3, 0], status[3, 0] = 3.0, 0.0, 0.21, 0
+    meas = Measurements(rng_m, bearing, sigma, world.sensor.bearing_sigma_rad, status)
+    w_ref = est.w[t].copy()
+    restart = est._weigh(np.array([t]), own, meas)
+    assert restart[t] == -1 and 0 < est._total[t] < 1e-300  # explained: no restart
+    assert np.isfinite(est.w[t]).all() and est.w[t, 0] == pytest.approx(1.0)
+    np.testing.assert_allclose(est.w[t].sum(), 1.0)
+    weigh_pair_reference(est.map, world, est.x[t], est.y[t], w_ref, own.position_m[3], True,
+                         3.0, 0.0)
+    np.testing.assert_allclose(est.w[t], w_ref, rtol=1e-12, atol=1e-300)
+
+
 def test_a_measured_pairs_count_follows_its_spread_as_the_reference_says(worlds) -> None:
     from robopursuit.estimation.particle import TIGHT_SPREAD_M, _seen_count
 

@@ -140,6 +140,12 @@ BOARD_FLOOR = 1e-3
 #: on `open` 0.2 / 0.1 / 0.05 m read log-likelihood −0.41 / −0.26 / +0.09 (all P when seen:
 #: +0.26); on `classic` 0.1 m costs 1 % more particles than none at all.
 TIGHT_SPREAD_M = 0.1
+#: Normalizing multiplies by 1/Σw when Σw is at least this, else divides by Σw. A measured
+#: pair's weights are scaled by their best likelihood, so Σw can be as small as the prior
+#: weight of the particle that explains the measurement best: one of weight 1e-311 did (a
+#: retreating pursuer at the edge of its cloud, in sight), 1/Σw overflowed to inf, and the
+#: weights became NaN.
+TINY_TOTAL = 1e-300
 #: √6: scales the centred sum of two uniforms (variance 1/6) to unit variance.
 SQRT6 = math.sqrt(6.0)
 #: The move that turns back, indexed by `Move` (STAY stays).
@@ -596,10 +602,13 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
                 w[t, k] *= math.exp(board[k])
             s += w[t, k]
     total[t] = s
-    if s > 0.0:
+    if s >= TINY_TOTAL:
         inv = 1.0 / s
         for k in range(p_n):
             w[t, k] *= inv
+    elif s > 0.0:  # 1/s could overflow (`TINY_TOTAL`): divide, each weight being ≤ s
+        for k in range(p_n):
+            w[t, k] /= s
     # A measurement no particle explains restarts the pair from it; a belief whose misses
     # since the last sighting it found too unlikely (together below `LOST_EVIDENCE`: the
     # target is not where it was believed) restarts from every free cell.
@@ -1205,8 +1214,10 @@ def weigh_pair_reference(pmap: ParticleMap, world: World, x: np.ndarray, y: np.n
     total = 0.0
     for v in w:  # in particle order, as the kernel sums
         total += float(v)
-    if total > 0:
+    if total >= TINY_TOTAL:
         w *= 1.0 / total
+    elif total > 0:
+        w /= total
     return low, total
 
 
@@ -1574,6 +1585,7 @@ __all__ = [
     "REVERSE",
     "SEEN_FLOOR",
     "TIGHT_SPREAD_M",
+    "TINY_TOTAL",
     "LaneModel",
     "ParticleEstimator",
     "ParticleMap",
