@@ -289,11 +289,12 @@ class Simulation:
         return self.record
 
     def _estimate(self, own: OwnState, measurements: Measurements, positions: np.ndarray,
-                  velocities: np.ndarray, predict: bool,
-                  respawned: tuple[int, ...] = ()) -> Beliefs:
+                  velocities: np.ndarray, predict: bool) -> Beliefs:
         if self._estimator is None:
             return truth_beliefs(positions, velocities)
         if predict:
+            # A respawn is on the board everyone sees: no one's old measurement holds.
+            respawned = measurements.board.respawned if measurements.board else ()
             self._estimator.predict(own, self.world.physics.control_dt_s)
             self._age_s = advance_age(self._age_s, self.world.physics.control_dt_s,
                                       measurements.seen, respawned)
@@ -397,8 +398,7 @@ class Simulation:
         board = Board(self.game.pellets_left.copy(), self.game.power_left.copy(),
                       outcome.events.pursuers_eaten)
         measurements = self.sensor.measure(positions, board)
-        beliefs = self._estimate(self.own, measurements, positions, velocities, predict=True,
-                                 respawned=outcome.events.pursuers_eaten)
+        beliefs = self._estimate(self.own, measurements, positions, velocities, predict=True)
         rewards = outcome.rewards(self.roles)
         self._truth_cache = None
         self._speeds = self.game.max_speeds_mps().tolist()

@@ -250,16 +250,29 @@ class PelletBoard:
 
     @classmethod
     def of(cls, world: World) -> PelletBoard:
-        """The board of a world: its pellets and power pellets, its evader's reach."""
+        """The (cached) board of a world: its pellets and power pellets, its evader's reach
+        (built once per arena content and reach: every episode builds its estimator)."""
         arena = world.arena
-        pm = particle_map(arena)
-        pellets = np.concatenate([np.reshape(arena.pellets_m, (-1, 2)),
-                                  np.reshape(arena.power_pellets_m, (-1, 2))])
-        return cls(pellets, world.robots[world.evader_index].radius_m, pm.cell_m, pm.nx, pm.ny)
+        reach = float(world.robots[world.evader_index].radius_m)
+        boards = _pellet_boards(arena)
+        board = boards.get(reach)
+        if board is None:
+            pm = particle_map(arena)
+            pellets = np.concatenate([np.reshape(arena.pellets_m, (-1, 2)),
+                                      np.reshape(arena.power_pellets_m, (-1, 2))])
+            board = boards[reach] = cls(pellets, reach, pm.cell_m, pm.nx, pm.ny)
+        return board
 
     def left(self, board: Board) -> np.ndarray:
         """(M,) bool, which of the pellets are still on `board`."""
         return np.concatenate([board.pellets_left, board.power_left])
+
+
+@per_arena_content(kept=8)
+def _pellet_boards(arena: Arena) -> dict[float, PelletBoard]:
+    """The `PelletBoard`s of an arena built so far, by the evader's reach."""
+    del arena  # the key of the cache: `PelletBoard.of` fills the dict
+    return {}
 
 
 @per_arena_content(kept=8)
@@ -281,12 +294,18 @@ def particle_map(arena: Arena) -> ParticleMap:
 
 
 @njit(cache=True)
+def _grid_index(x: float, y: float, inv_cell: float, nx: int, ny: int) -> int:
+    """Row-major index of the grid cell of (x, y), clipped to the grid."""
+    ix = min(max(int(x * inv_cell), 0), nx - 1)
+    iy = min(max(int(y * inv_cell), 0), ny - 1)
+    return iy * nx + ix
+
+
+@njit(cache=True)
 def _cell_at(x: float, y: float, table: np.ndarray, inv_cell: float, nx: int,
              ny: int) -> int:
     """`table` (a flat per-cell lookup) at the grid cell of (x, y), clipped to the grid."""
-    ix = min(max(int(x * inv_cell), 0), nx - 1)
-    iy = min(max(int(y * inv_cell), 0), ny - 1)
-    return table[iy * nx + ix]
+    return table[_grid_index(x, y, inv_cell, nx, ny)]
 
 
 @njit(cache=True)
@@ -503,9 +522,7 @@ def _board_pass(t, p_n, px, py, w, pellets, left, cell_start, cell_list, eaten, 
     for k in range(p_n):
         x = px[t, k]
         y = py[t, k]
-        ix = min(max(int(x * inv_cell), 0), nx - 1)
-        iy = min(max(int(y * inv_cell), 0), ny - 1)
-        c = iy * nx + ix
+        c = _grid_index(x, y, inv_cell, nx, ny)
         near = 0.0
         for q in range(cell_start[c], cell_start[c + 1]):
             e = cell_list[q]
