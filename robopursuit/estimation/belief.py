@@ -153,8 +153,16 @@ class Beliefs:
         return 0.0 if self.age_s is None else float(self.age_s[observer, target])
 
     def with_age(self, age_s: np.ndarray) -> Beliefs:
-        """A copy carrying `age_s` ((N, N) seconds since each pair's last measurement)."""
-        return replace(self, age_s=age_s)
+        """A copy carrying `age_s` ((N, N) seconds since each pair's last measurement).
+
+        The simulation makes one every step, so the fields are copied as they stand
+        (`dataclasses.replace` re-runs the frozen per-field __init__: 3.7 against 0.7 µs);
+        a `point_m` already computed comes along, as it does not depend on the ages.
+        """
+        aged = object.__new__(type(self))
+        aged.__dict__.update(self.__dict__)
+        aged.__dict__["age_s"] = age_s
+        return aged
 
     def of(self, observer: int, target: int) -> Belief:
         """One observer's belief about one target."""
