@@ -31,6 +31,11 @@ What a recording holds (entity paths; ``<name>`` is a robot name such as ``pursu
                                       covariance as numbers: ``sigma_x_m``, ``sigma_y_m``
                                       (standard deviations, m) and ``rho`` (correlation)
 ``world/beliefs/<obs>/<tgt>/grid``    the grid filter's belief as a heat map (grid estimator)
+``world/beliefs/<obs>/<tgt>/particles``
+                                      the particle filter's particles with weight (particle
+                                      estimator): points in the target's colour, opacity by
+                                      weight (`rendering.particle_alpha`), and the weights
+                                      as ``weight``
 ``world/rays/<obs>/seen``             observer → measured position of every target it saw
 ``world/rays/<obs>/missed``           observer → true position of every target it missed;
                                       class id = `sensors.Status` code, named and coloured
@@ -74,6 +79,7 @@ from rerun.encodings import Vec2DBatch
 from robopursuit.rendering import (
     BACKGROUND_RGB,
     MISS_RGB,
+    PARTICLE_RADIUS_M,
     PELLET_RGB,
     POWER_PELLET_RADIUS_FACTOR,
     POWER_PELLET_RGB,
@@ -83,6 +89,7 @@ from robopursuit.rendering import (
     behavior_color,
     ellipse_points,
     has_display,
+    particle_alpha,
     robot_colors,
     solid_mask,
 )
@@ -171,6 +178,9 @@ class _Buffer:
         self.rewards = np.zeros((c, n))
         self.behaviors: list[tuple[str | None, ...]] = []
         self.cell_mass: list[tuple[int, np.ndarray, float]] = []
+        #: (row, (K, 2) positions, (K,) weights, (pairs,) counts): the particles with
+        #: weight of every pair of one step, pair after pair.
+        self.particles: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         #: series path → (rows, values) for sparse scalar series (Q, TD error, epsilon).
         self.series: dict[str, tuple[list[int], list[float]]] = {}
         self.pellets: list[tuple[int, np.ndarray]] = []
@@ -202,7 +212,8 @@ class _Buffer:
         """Drop whatever an interrupted step wrote for a row it did not commit."""
         t = self.rows
         del self.behaviors[t:]
-        for changes in (self.cell_mass, self.pellets, self.power, self.events):
+        for changes in (self.cell_mass, self.particles, self.pellets, self.power,
+                        self.events):
             while changes and changes[-1][0] >= t:
                 changes.pop()
         for rows, values in self.series.values():
@@ -457,6 +468,12 @@ class Recorder:
         b.cov[row] = beliefs.cov_m2[self._obs_idx, self._tgt_idx]
         if beliefs.cell_mass is not None:
             b.cell_mass.append((row, np.array(beliefs.cell_mass, dtype=float), beliefs.cell_m))
+        if beliefs.particles_m is not None and beliefs.particle_weights is not None:
+            w = beliefs.particle_weights[self._obs_idx, self._tgt_idx]  # (pairs, P)
+            kept = w > 0.0  # a belief's slots without weight are padding
+            b.particles.append((
+                row, beliefs.particles_m[self._obs_idx, self._tgt_idx][kept].astype(np.float32),
+                w[kept].astype(np.float32), kept.sum(axis=1)))
         m = record.measurements
         b.range_m[row] = m.range_m
         b.bearing[row] = m.bearing_rad
@@ -633,6 +650,8 @@ class Recorder:
                                              rho=rho[:, k])]
             rec.send_columns(f"world/beliefs/{self.names[i]}/{self.names[j]}", everything,
                              columns)
+        if b.particles:
+            self._send_particles(b, index)
         if not b.cell_mass:
             return
         rows = np.array([r for r, _, _ in b.cell_mass])
@@ -659,6 +678,44 @@ class Recorder:
                 img[..., 3] = alpha[:, i, j]
                 rec.send_columns(path, index(rows),  # type: ignore[operator]
                                  rr.Image.columns(buffer=img.reshape(len(rows), -1)))
+
+    def _send_particles(self, b: _Buffer, index: object) -> None:
+        """Each pair's particles over the buffered steps: one column send per pair."""
+        rec = self.stream
+        rows = np.array([r for r, _, _, _ in b.particles])
+        counts = np.stack([c for _, _, _, c in b.particles])  # (R, pairs)
+        flat = counts.ravel()
+        # The points come step by step, pair by pair within a step; each pair's column
+        # wants them pair by pair, step by step. Where each (step, pair) block goes:
+        pair_total = counts.sum(axis=0)
+        block_to = (np.cumsum(pair_total) - pair_total)[None, :] + np.cumsum(counts, axis=0) - counts
+        block_from = np.cumsum(flat) - flat
+        to = np.repeat(block_to.ravel() - block_from, flat) + np.arange(flat.sum())
+        points = np.empty((len(to), 2), dtype=np.float32)
+        points[to] = np.concatenate([p for _, p, _, _ in b.particles])
+        weights = np.empty(len(to), dtype=np.float32)
+        weights[to] = np.concatenate([w for _, _, w, _ in b.particles])
+        alpha = np.empty(len(to), dtype=np.uint32)
+        alpha[to] = particle_alpha(np.concatenate([w for _, _, w, _ in b.particles]),
+                                   np.repeat(flat, flat))
+        ends = np.cumsum(pair_total)
+        for k, (i, j) in enumerate(zip(self._obs_idx, self._tgt_idx, strict=True)):
+            path = f"world/beliefs/{self.names[i]}/{self.names[j]}/particles"
+            if path not in self._series_styled:
+                self._series_styled.add(path)
+                rec.log(path, rr.Points2D.from_fields(radii=PARTICLE_RADIUS_M, draw_order=13.0),
+                        static=True)
+            part = slice(ends[k] - pair_total[k], ends[k])
+            r, g, bl = (int(v) for v in self.colors[j])
+            colors = alpha[part] | np.uint32((r << 24) | (g << 16) | (bl << 8))  # 0xRRGGBBAA
+            offsets = np.concatenate([[0], np.cumsum(counts[:, k])]).astype(np.int32)
+            rec.send_columns(path, index(rows), [  # type: ignore[operator]
+                *rr.Points2D.columns(positions=points[part], colors=colors).partition(
+                    counts[:, k]),
+                # One list of weights per step, built as Arrow: a flat array would go
+                # through rerun's per-value Python path (≈ 1 ms a step).
+                *rr.AnyValues.columns(weight=pa.ListArray.from_arrays(
+                    offsets, pa.array(weights[part])))])
 
     def _send_rays(self, b: _Buffer, positions: np.ndarray, everything: list) -> None:
         rec = self.stream

@@ -2,8 +2,8 @@
 
 What a frame shows: the walls and obstacles, the pellets still on the board, every robot
 at its true position (scared pursuers in blue), and optionally what one observer believes:
-a 2σ covariance ellipse and the mean of every other robot, and the grid filter's belief as
-a heat map when the estimator has one.
+a 2σ covariance ellipse and the mean of every other robot, the grid filter's belief as a
+heat map and the particle filter's particles as dots when the estimator has them.
 
 Frames are drawn with pygame on an offscreen ``Surface`` (no window, no display needed);
 pygame is imported on first use, so importing this module costs nothing. `HumanRenderer`
@@ -31,6 +31,7 @@ from robopursuit.geometry import distance_to_segments, point_in_polygon
 from robopursuit.world import World
 
 if TYPE_CHECKING:
+    from robopursuit.estimation import Beliefs
     from robopursuit.simulation import StepRecord
 
 # -- colours (RGB) -----------------------------------------------------------------------
@@ -54,6 +55,11 @@ BEHAVIOR_PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40)
 #: Size of one pellet relative to the evader's radius (drawing only).
 PELLET_RADIUS_FACTOR = 0.25
 POWER_PELLET_RADIUS_FACTOR = 0.55
+#: Radius of a particle's dot (m).
+PARTICLE_RADIUS_M = 0.09
+#: Opacity of a particle whose weight is a uniform cloud's (w·n = 1): a spread cloud stays
+#: faint, and the particles that carry the belief stand out.
+PARTICLE_ALPHA_UNIFORM = 150
 
 
 def robot_colors(world: World) -> np.ndarray:
@@ -110,6 +116,14 @@ def ellipse_points(mean_m: np.ndarray, cov_m2: np.ndarray, n_sigma: float = 2.0,
     out[..., 1] += (n_sigma * l22)[..., None] * s
     out[..., 1] += mean_m[..., 1, None]
     return out
+
+
+def particle_alpha(weights: np.ndarray, count: int | np.ndarray) -> np.ndarray:
+    """uint8 opacity of particles of `weights` in clouds of `count` particles: in
+    proportion to w·count (`PARTICLE_ALPHA_UNIFORM` for a uniform cloud's share), at least
+    70 so every particle shows."""
+    share = np.asarray(weights, dtype=float) * count
+    return np.clip(PARTICLE_ALPHA_UNIFORM * share, 70, 255).astype(np.uint8)
 
 
 def solid_mask(world: World, pixel_m: float) -> np.ndarray:
@@ -307,6 +321,8 @@ class FrameRenderer:
                                                  max(1, round(ny * cell_px))))
                 top_left = pm.to_pixels(np.array([0.0, ny * beliefs.cell_m]))
                 surface.blit(heat, top_left.round().tolist())
+        if beliefs.particles_m is not None and beliefs.particle_weights is not None:
+            self._draw_particles(surface, beliefs, observer, others)
         outlines = pm.to_pixels(ellipse_points(beliefs.mean_m[observer, others],
                                                beliefs.cov_m2[observer, others]))
         means = pm.to_pixels(beliefs.mean_m[observer, others])
@@ -316,6 +332,24 @@ class FrameRenderer:
             x, y = mean.tolist()
             pg.draw.line(surface, rgb, (x - 4, y), (x + 4, y), 2)
             pg.draw.line(surface, rgb, (x, y - 4), (x, y + 4), 2)
+
+    def _draw_particles(self, surface: Any, beliefs: Beliefs, observer: int,
+                        others: list[int]) -> None:
+        """The particles of `observer`'s beliefs of `others` (those with weight), as dots in
+        each target's colour, opacity by weight (`particle_alpha`)."""
+        pg, pm = self._pg, self.pixels
+        assert beliefs.particles_m is not None and beliefs.particle_weights is not None
+        overlay = pg.Surface(surface.get_size(), pg.SRCALPHA)
+        radius = max(1.0, PARTICLE_RADIUS_M * pm.scale_px_per_m)
+        for j in others:
+            w = beliefs.particle_weights[observer, j]
+            kept = w > 0.0
+            points = pm.to_pixels(beliefs.particles_m[observer, j][kept]).tolist()
+            rgb = tuple(int(v) for v in self.colors[j])
+            for point, a in zip(points, particle_alpha(w[kept], int(kept.sum())).tolist(),
+                                strict=True):
+                pg.draw.circle(overlay, (*rgb, a), point, radius)
+        surface.blit(overlay, (0, 0))
 
 
 _RENDERERS: dict[tuple[int, Any], FrameRenderer] = {}

@@ -29,6 +29,7 @@ from robopursuit.contract import Controller, ControllerContext, Decision
 from robopursuit.controllers import make_controller
 from robopursuit.estimation import Beliefs
 from robopursuit.recording import Recorder, RecordingError, check_recording, rerun_command
+from robopursuit.rendering import robot_colors
 from robopursuit.sensors import Status
 from robopursuit.simulation import Simulation, StepRecord
 from robopursuit.world import World
@@ -291,6 +292,44 @@ def test_grid_belief_is_logged_as_a_heat_map(short: World, tmp_path: Path) -> No
         # Image row 0 is the southern grid row: the peak sits at the target's (iy, ix).
         iy, ix = np.unravel_index(np.argmax(img[..., 3]), (ny, nx))
         assert (ix, iy) == (int(pos[0] / cell), int(pos[1] / cell))
+
+
+def test_particle_belief_is_logged_as_weighted_points(short: World, tmp_path: Path) -> None:
+    n = short.n_robots
+    offsets = np.array([[0.0, 0.0], [0.3, 0.0], [0.0, 0.3], [-0.3, 0.0]])
+
+    def with_particles(r: StepRecord) -> StepRecord:
+        # Four slots per pair around each target's true position; pair (i, j) keeps the
+        # first 1 + (i + j + step) % 3 of them with weight (the rest are padding).
+        parts = r.positions_m[None, :, None, :] + offsets[None, None]
+        parts = np.broadcast_to(parts, (n, n, 4, 2)).copy()
+        kept = 1 + (np.add.outer(np.arange(n), np.arange(n)) + r.step) % 3
+        weights = (np.arange(4)[None, None] < kept[..., None]) / kept[..., None]
+        b = r.beliefs
+        return dataclasses.replace(r, beliefs=Beliefs(
+            b.mean_m, b.velocity_mps, b.cov_m2, particles_m=parts, particle_weights=weights))
+
+    path = tmp_path / "particles.rrd"
+    # flush_every 7: pairs and steps interleave across several sends.
+    (records,) = record_episodes(short, path, seeds=(3,), flush_every=7, edit=with_particles)
+    store = Store(path)
+    names = [r.name for r in short.robots]
+    for i, j in ((0, n - 1), (n - 1, 0), (1, 2)):
+        entity = f"/world/beliefs/{names[i]}/{names[j]}/particles"
+        positions = store.column(entity, "Points2D:positions")
+        weights = store.column(entity, "weight")
+        colors = store.column(entity, "Points2D:colors")
+        assert len(positions) == len(records)
+        for r, pos, w, c in zip(records, positions, weights, colors, strict=True):
+            kept = 1 + (i + j + r.step) % 3
+            expected = (r.positions_m[j] + offsets[:kept]).astype(np.float32)
+            np.testing.assert_array_equal(np.array(pos, dtype=np.float32), expected)
+            np.testing.assert_allclose(w, np.full(kept, 1.0 / kept), rtol=1e-6)
+            rgba = np.array(c, dtype=np.uint32)
+            assert ((rgba >> 8) & 0xFFFFFF == int.from_bytes(
+                bytes(robot_colors(short)[j].tolist()), "big")).all()
+    subprocess.run([*rerun_command(), "rrd", "verify", str(path)], check=True,
+                   capture_output=True)
 
 
 def test_step_zero_without_start_episode_starts_an_episode(short: World, tmp_path: Path) -> None:

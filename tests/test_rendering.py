@@ -124,6 +124,37 @@ def test_grid_belief_is_drawn_as_a_heat_map(corridors: World, start: StepRecord)
     assert after != before and after[0] > after[2]  # tinted orange
 
 
+def test_particle_belief_is_drawn_as_dots_by_weight(corridors: World,
+                                                     start: StepRecord) -> None:
+    n = corridors.n_robots
+    observer, target = 0, corridors.evader_index
+    parts = np.broadcast_to(np.array([1.5, 1.5]), (n, n, 4, 2)).copy()  # out of the way
+    weights = np.zeros((n, n, 4))
+    weights[..., 0] = 1.0
+    # Observer 0's belief of the evader: two particles with weight and one slot of padding
+    # (weight 0, which must not be drawn), in three free cells away from the pellets.
+    parts[observer, target, :3] = [[20.5, 3.75], [10.5, 3.75], [14.5, 3.75]]
+    weights[observer, target] = [0.75, 0.25, 0.0, 0.0]
+    b = start.beliefs
+    record = dataclasses.replace(start, beliefs=Beliefs(
+        b.mean_m, b.velocity_mps, b.cov_m2, particles_m=parts, particle_weights=weights))
+    size = 1040
+    pixels = PixelMap.fit(corridors, size)
+    plain = render_frame(corridors, record, size=size)
+    frame = render_frame(corridors, record, size=size, beliefs_of=observer)
+    rgb = np.array(robot_colors(corridors)[target], dtype=float)
+    heavy, light, padding = (np.array(_pixel(frame, pixels, p), dtype=float)
+                             for p in parts[observer, target, :3])
+    assert _pixel(plain, pixels, parts[observer, target, 0]) == BACKGROUND_RGB
+    assert padding.tolist() == list(BACKGROUND_RGB)
+    # Blended towards the target's colour, the heavier particle more opaquely.
+    background = np.array(BACKGROUND_RGB, dtype=float)
+    share = [float(np.dot(p - background, rgb - background) / np.dot(rgb - background,
+                                                                      rgb - background))
+             for p in (heavy, light)]
+    assert share[0] > share[1] > 0.1
+
+
 @settings(max_examples=50, deadline=None)
 @given(st.floats(0.05, 5.0), st.floats(0.05, 5.0), st.floats(-0.95, 0.95),
        st.floats(-10, 10), st.floats(-10, 10))
