@@ -688,7 +688,8 @@ class Recorder:
         # The points come step by step, pair by pair within a step; each pair's column
         # wants them pair by pair, step by step. Where each (step, pair) block goes:
         pair_total = counts.sum(axis=0)
-        block_to = (np.cumsum(pair_total) - pair_total)[None, :] + np.cumsum(counts, axis=0) - counts
+        pair_start = np.cumsum(pair_total) - pair_total
+        block_to = pair_start[None, :] + np.cumsum(counts, axis=0) - counts
         block_from = np.cumsum(flat) - flat
         to = np.repeat(block_to.ravel() - block_from, flat) + np.arange(flat.sum())
         points = np.empty((len(to), 2), dtype=np.float32)
