@@ -15,7 +15,11 @@ places are bad for it:
 
 `install` (the command line's) puts in a SIGINT handler that raises as Python's own does,
 except while the main thread is inside pymunk's code, and in every case remembers the
-interrupt until the command line has `handled` it. A `sys.unraisablehook` remembers one
+interrupt until the command line has `handled` it. `shield` (what every `Simulation` asks
+for, so that envs, scenario scripts and notebooks get it too) holds back only the
+interrupts that land inside pymunk, and only where Ctrl-C still has Python's own handler:
+library code keeps a handler its user set, and an interrupt the user's code caught and
+dealt with is not raised again. A `sys.unraisablehook` remembers one
 that a finalizer dropped. `raise_if_lost`, which the simulation calls at every step and the
 command line once more when a command returns, raises a remembered interrupt where it can
 propagate: one held back from pymunk, or one that something caught and dropped (before,
@@ -29,6 +33,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 from types import FrameType
 from typing import Any
 
@@ -90,6 +95,33 @@ def install() -> None:
     SIGINT, and `catch_lost_interrupts`."""
     signal.signal(signal.SIGINT, on_interrupt)
     catch_lost_interrupts()
+
+
+def on_interrupt_in_library(signum: int, frame: FrameType | None) -> None:
+    """`shield`'s SIGINT handler: `KeyboardInterrupt` now, as Python's own handler, or at
+    the next `raise_if_lost` when it arrives inside pymunk."""
+    global _lost
+    if in_pymunk(frame):
+        _lost = True
+        return
+    raise KeyboardInterrupt
+
+
+def shield() -> bool:
+    """Ctrl-C kept out of pymunk for library use (a gymnasium env stepped by an RL
+    library, a script, a notebook): `on_interrupt_in_library` for SIGINT and
+    `catch_lost_interrupts`, when this is the main thread and SIGINT still has Python's
+    default handler (one the user or the command line set is left as it is). Without it
+    an RL loop stopped with Ctrl-C can die with "Aborting due to Chipmunk error: ...
+    !space->locked" (2 of 4 storms of 1,500 interrupted env resets and steps did).
+    Returns whether it put the handler in."""
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return False
+    signal.signal(signal.SIGINT, on_interrupt_in_library)
+    catch_lost_interrupts()
+    return True
 
 
 def raise_if_lost() -> None:

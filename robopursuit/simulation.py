@@ -213,6 +213,7 @@ class Simulation:
     def __init__(self, world: World, seed: int | None = None, estimator: str | None = None,
                  controllers: Mapping[int, ControllerProtocol | type[Controller]] | None = None
                  ) -> None:
+        interrupts.shield()  # a Ctrl-C never lands inside pymunk (see `interrupts`)
         self.world = world
         #: The arena's grid, shared with every other user of the same arena.
         self.navigation = navigation_grid(world.arena)
@@ -356,7 +357,8 @@ class Simulation:
 
         Raises:
             CommandError: a command no robot can carry out (nothing has moved then).
-            KeyboardInterrupt: a Ctrl-C that a finalizer swallowed (see `interrupts`).
+            KeyboardInterrupt: a Ctrl-C held back from pymunk or that a finalizer swallowed
+                (see `interrupts`).
         """
         interrupts.raise_if_lost()
         rec = self.record

@@ -217,6 +217,80 @@ def test_a_storm_of_ctrl_c_against_pymunk_leaves_no_space_broken() -> None:
     assert 300 < interrupted < 3000  # the storm did land, and most cycles still finished
 
 
+def test_a_storm_of_ctrl_c_against_an_env_leaves_no_space_broken() -> None:
+    # An RL loop that catches Ctrl-C and goes on, with no command line around it: the
+    # handler every Simulation puts in (`interrupts.shield`) keeps interrupts out of
+    # pymunk. With Python's own, 3 of 3 storms of 1,500 cycles died here (a Chipmunk
+    # abort or a segmentation fault); shielded, 0 of 4.
+    storm = Path(__file__).resolve().parent / "env_interrupt_storm.py"
+    done = subprocess.run([sys.executable, str(storm), "library", "1500"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "Chipmunk" not in done.stderr
+    interrupted = int(done.stderr.split("interrupted")[-1])
+    assert 150 < interrupted < 1500
+
+
+@pytest.fixture
+def pythons_own_sigint():
+    """SIGINT with Python's default handler for the test's length, then as it was."""
+    from robopursuit import interrupts
+
+    hook, handler = sys.unraisablehook, signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield interrupts
+    finally:
+        sys.unraisablehook = interrupts._previous_hook = hook
+        signal.signal(signal.SIGINT, handler)
+        interrupts._lost = False
+
+
+def test_a_simulation_shields_only_pythons_own_handler_in_the_main_thread(
+        pythons_own_sigint) -> None:
+    import threading
+
+    from robopursuit import Simulation
+
+    interrupts = pythons_own_sigint
+    from_thread: list[bool] = []
+    worker = threading.Thread(target=lambda: from_thread.append(interrupts.shield()))
+    worker.start()
+    worker.join()
+    assert from_thread == [False]  # signal handlers belong to the main thread
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    Simulation.from_world("small", seed=1)
+    assert signal.getsignal(signal.SIGINT) is interrupts.on_interrupt_in_library
+    assert sys.unraisablehook is interrupts._keep_lost_interrupt
+
+    def users_own(signum, frame) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, users_own)
+    assert not interrupts.shield()
+    Simulation.from_world("small", seed=1)
+    assert signal.getsignal(signal.SIGINT) is users_own  # a handler someone set stays
+
+
+def test_a_shielded_ctrl_c_the_caller_caught_is_not_raised_again(pythons_own_sigint) -> None:
+    import pymunk
+
+    from robopursuit import Simulation
+
+    interrupts = pythons_own_sigint
+    sim = Simulation.from_world("small", seed=1)
+    sim.reset()
+    with pytest.raises(KeyboardInterrupt):  # outside pymunk: at once, as Python's own
+        signal.raise_signal(signal.SIGINT)
+    sim.step()  # caught and dealt with by the caller: the loop goes on
+    inside = str(Path(pymunk.__file__).parent / "callbacks_of_a_test.py")
+    exec(compile("signal.raise_signal(signal.SIGINT)\n", inside, "exec"), {"signal": signal})
+    assert interrupts._lost  # inside pymunk: held back ...
+    with pytest.raises(KeyboardInterrupt):
+        sim.step()  # ... until the next step
+    sim.step()
+
+
 def test_other_ignored_exceptions_still_reach_the_previous_hook(
         lost_interrupts_caught) -> None:
     seen = []
