@@ -113,7 +113,8 @@ def shield() -> bool:
     `catch_lost_interrupts`, when this is the main thread and SIGINT still has Python's
     default handler (one the user or the command line set is left as it is). Without it
     an RL loop stopped with Ctrl-C can die with "Aborting due to Chipmunk error: ...
-    !space->locked" (2 of 4 storms of 1,500 interrupted env resets and steps did).
+    !space->locked" or a segmentation fault (`tests/interrupt_storm.py env-plain`: 5 of 5
+    storms of 1,500 interrupted env resets and steps did).
     Returns whether it put the handler in."""
     if threading.current_thread() is not threading.main_thread():
         return False

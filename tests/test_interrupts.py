@@ -133,20 +133,35 @@ class _Finalized:
         signal.raise_signal(signal.SIGINT)
 
 
-@pytest.fixture
-def lost_interrupts_caught():
-    """The command line's Ctrl-C handling (`interrupts.install`) for the test's length,
-    then pytest's own again."""
+@contextlib.contextmanager
+def sigint_restored():
+    """`robopursuit.interrupts`, with SIGINT's handler and the unraisable hook put back as
+    they were after the block (pytest's own)."""
     from robopursuit import interrupts
 
     hook, handler = sys.unraisablehook, signal.getsignal(signal.SIGINT)
-    interrupts.install()
     try:
         yield interrupts
     finally:
         sys.unraisablehook = interrupts._previous_hook = hook
         signal.signal(signal.SIGINT, handler)
         interrupts._lost = False
+
+
+@pytest.fixture
+def lost_interrupts_caught():
+    """The command line's Ctrl-C handling (`interrupts.install`) for the test's length."""
+    with sigint_restored() as interrupts:
+        interrupts.install()
+        yield interrupts
+
+
+@pytest.fixture
+def pythons_own_sigint():
+    """SIGINT with Python's default handler for the test's length."""
+    with sigint_restored() as interrupts:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        yield interrupts
 
 
 def test_a_ctrl_c_dropped_by_a_finalizer_is_raised_at_the_next_step(
@@ -204,46 +219,30 @@ def test_a_ctrl_c_inside_pymunk_is_held_until_the_next_step(lost_interrupts_caug
         signal.raise_signal(signal.SIGINT)
 
 
+def storm(mode: str, cycles: int) -> int:
+    """Run `tests/interrupt_storm.py` (see there): it must end cleanly, with no Chipmunk
+    error; returns how many of its cycles were interrupted."""
+    script = Path(__file__).resolve().parent / "interrupt_storm.py"
+    done = subprocess.run([sys.executable, str(script), mode, str(cycles)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "Chipmunk" not in done.stderr
+    return int(done.stderr.split("interrupted")[-1])
+
+
 def test_a_storm_of_ctrl_c_against_pymunk_leaves_no_space_broken() -> None:
     # Python's own handler lets an interrupt land in pymunk's code, which can leave a
     # Chipmunk space locked: 'Aborting due to Chipmunk error: ... !space->locked', or a
     # segmentation fault (7 of 7 runs of 20,000 cycles died so, here). Held back, 0 of 6.
-    storm = Path(__file__).resolve().parent / "interrupt_storm.py"
-    done = subprocess.run([sys.executable, str(storm), "shield", "3000"],
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert "Chipmunk" not in done.stderr
-    interrupted = int(done.stderr.split("interrupted")[-1])
-    assert 300 < interrupted < 3000  # the storm did land, and most cycles still finished
+    assert 300 < storm("shield", 3000) < 3000  # it did land, and most cycles finished
 
 
 def test_a_storm_of_ctrl_c_against_an_env_leaves_no_space_broken() -> None:
     # An RL loop that catches Ctrl-C and goes on, with no command line around it: the
     # handler every Simulation puts in (`interrupts.shield`) keeps interrupts out of
-    # pymunk. With Python's own, 3 of 3 storms of 1,500 cycles died here (a Chipmunk
-    # abort or a segmentation fault); shielded, 0 of 4.
-    storm = Path(__file__).resolve().parent / "env_interrupt_storm.py"
-    done = subprocess.run([sys.executable, str(storm), "library", "1500"],
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert "Chipmunk" not in done.stderr
-    interrupted = int(done.stderr.split("interrupted")[-1])
-    assert 150 < interrupted < 1500
-
-
-@pytest.fixture
-def pythons_own_sigint():
-    """SIGINT with Python's default handler for the test's length, then as it was."""
-    from robopursuit import interrupts
-
-    hook, handler = sys.unraisablehook, signal.getsignal(signal.SIGINT)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        yield interrupts
-    finally:
-        sys.unraisablehook = interrupts._previous_hook = hook
-        signal.signal(signal.SIGINT, handler)
-        interrupts._lost = False
+    # pymunk. With Python's own ('env-plain'), 5 of 5 storms of 1,500 cycles died here (a
+    # Chipmunk abort or a segmentation fault); shielded, 0 of 4.
+    assert 150 < storm("library", 1500) < 1500
 
 
 def test_a_simulation_shields_only_pythons_own_handler_in_the_main_thread(
