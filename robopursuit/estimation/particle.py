@@ -681,8 +681,8 @@ def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, b
 
 
 @njit(cache=True)
-def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, threshold, idx, bx,
-                   by, bm, bc, bs):  # pragma: no cover - compiled
+def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, threshold, bx, by,
+                   bm, bc, bs):  # pragma: no cover - compiled
     """Systematic resampling of pair `t`'s `active[t]` particles to `n_out` (see
     `resample_pair_reference`): always when the count changes, else when the effective
     sample size is below `threshold`·n; draws one word only when it resamples. The slots
@@ -696,20 +696,20 @@ def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, thres
     u = _unit48(_next_word(stream, t))
     acc = w[t, 0]
     j = 0
-    for k in range(n_out):
+    grow = n_out > p_n
+    last = -1
+    for k in range(n_out):  # each source is copied as the comb reaches it
         pos = (u + k) / n_out
         while pos >= acc and j < p_n - 1:
             j += 1
             acc += w[t, j]
-        idx[k] = j
-    for k in range(n_out):
-        bx[k] = px[t, idx[k]]
-        by[k] = py[t, idx[k]]
-        bm[k] = move[t, idx[k]]
-        bc[k] = cell[t, idx[k]]
-        if n_out > p_n and k > 0 and idx[k] == idx[k - 1]:
-            bc[k] = -1  # a copy made to grow re-decides its move (`resample_pair_reference`)
-        bs[k] = speed[t, idx[k]]
+        bx[k] = px[t, j]
+        by[k] = py[t, j]
+        bm[k] = move[t, j]
+        # a copy made to grow re-decides its move (`resample_pair_reference`)
+        bc[k] = -1 if grow and j == last else cell[t, j]
+        bs[k] = speed[t, j]
+        last = j
     for k in range(n_out):
         px[t, k] = bx[k]
         py[t, k] = by[k]
@@ -724,10 +724,9 @@ def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, thres
 
 @njit(cache=True)
 def _resample_buffers(p_n, move, cell):  # pragma: no cover - compiled
-    """Scratch rows for `_resample_pair`: source indices, then a copy of one pair's x, y,
-    move, cell and speed."""
-    return (np.empty(p_n, dtype=np.int64), np.empty(p_n), np.empty(p_n),
-            np.empty(p_n, dtype=move.dtype), np.empty(p_n, dtype=cell.dtype), np.empty(p_n))
+    """Scratch rows for `_resample_pair`: a copy of one pair's x, y, move, cell and speed."""
+    return (np.empty(p_n), np.empty(p_n), np.empty(p_n, dtype=move.dtype),
+            np.empty(p_n, dtype=cell.dtype), np.empty(p_n))
 
 
 @njit(cache=True)
@@ -735,10 +734,10 @@ def _resample_kernel(active, n_out, px, py, move, cell, speed, w, stream,
                      threshold):  # pragma: no cover - compiled
     """`_resample_pair` for every pair, pair `t` to `n_out[t]` particles."""
     p_n = px.shape[1]
-    idx, bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
+    bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
     for t in range(px.shape[0]):
         _resample_pair(t, active, n_out[t], px, py, move, cell, speed, w, stream, threshold,
-                       idx, bx, by, bm, bc, bs)
+                       bx, by, bm, bc, bs)
 
 
 #: How a pair restarts (`_restart_pair`): around a measurement, over the free cells, on the
@@ -891,10 +890,11 @@ def _summarize_pair(t, p_n, i, j, px, py, w, move, speed, directions, kernel_flo
     vel[i, j, 1] = vy
     best = -1.0
     best_key = keys[0]
-    for k in range(p_n):
-        if mass[keys[k]] > best:
-            best = mass[keys[k]]
-            best_key = keys[k]
+    for k in range(p_n):  # the first of the largest, by selects: which wins is data
+        here = mass[keys[k]]
+        better = here > best
+        best_key = keys[k] if better else best_key
+        best = here if better else best
     if best > 0.0:
         point[i, j, 0] = sx[best_key] / best
         point[i, j, 1] = sy[best_key] / best
@@ -981,7 +981,7 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
     p_n = px.shape[1]
     ll = np.empty(p_n)
     board = np.empty(p_n)
-    idx, bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
+    bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
     for t in range(px.shape[0]):
         i = obs[t]
         j = tgt[t]
@@ -1022,7 +1022,7 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
         n_out = (_seen_count(t, active[t], px, py, w, n_seen, consts[_TIGHT]) if located
                  else p_n)
         _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream,
-                       consts[_RESAMPLE], idx, bx, by, bm, bc, bs)
+                       consts[_RESAMPLE], bx, by, bm, bc, bs)
     _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions,
                       consts[_KERNEL_FLOOR], cell_m, nx, ny, own_xy, own_v, mean, vel, cov,
                       point, parts, weights)
