@@ -291,6 +291,11 @@ def particle_map(arena: Arena) -> ParticleMap:
 # all-pairs loops `_weigh_kernel`, `_resample_kernel` and `_restart_kernel` run the same
 # per-pair functions on their own (resets, and the tests that hold each stage to its
 # reference).
+#
+# In the per-particle loops an index that cannot be negative (a cell, a move, a source
+# particle) is cast to `np.uint64`: numba then skips the wraparound of negative indices it
+# adds to every signed index (measured on `classic`: predict 36 -> 33 µs, update 57 -> 53
+# µs per step). The values read are the same.
 
 
 @njit(cache=True)
@@ -305,7 +310,7 @@ def _grid_index(x: float, y: float, inv_cell: float, nx: int, ny: int) -> int:
 def _cell_at(x: float, y: float, table: np.ndarray, inv_cell: float, nx: int,
              ny: int) -> int:
     """`table` (a flat per-cell lookup) at the grid cell of (x, y), clipped to the grid."""
-    return table[_grid_index(x, y, inv_cell, nx, ny)]
+    return table[np.uint64(_grid_index(x, y, inv_cell, nx, ny))]
 
 
 @njit(cache=True)
@@ -318,7 +323,7 @@ def _is_free(x: float, y: float, free_flat: np.ndarray, inv_cell: float, nx: int
     iy = int(y * inv_cell)
     if ix >= nx or iy >= ny:
         return False
-    return free_flat[iy * nx + ix] >= 0
+    return free_flat[np.uint64(iy * nx + ix)] >= 0
 
 
 @njit(cache=True)
@@ -376,8 +381,8 @@ def _lane_velocity(move: int, x: float, y: float, speed: float, cell_m: float,
     """`NavigationGrid.move_velocity_xy` compiled (the robots' own lane keeping)."""
     if move == 0:
         return 0.0, 0.0
-    dx = directions[move, 0]
-    dy = directions[move, 1]
+    dx = directions[np.uint64(move), 0]
+    dy = directions[np.uint64(move), 1]
     lateral = x if dx == 0.0 else y
     centre = (math.floor(lateral * inv_cell) + 0.5) * cell_m
     correction = min(max(lane_gain * (centre - lateral) * inv_cell, -1.5), 1.5)
@@ -470,9 +475,10 @@ def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay
         # random): a select and stores of the same values where nothing changes, not a
         # branch around them (measured: 2 µs of 40 per step on `classic`).
         redecide = (c != cell[t, k]) | (m == 0)
-        m = _choose_move(neighbours[c, 1] >= 0, neighbours[c, 2] >= 0,
-                         neighbours[c, 3] >= 0, neighbours[c, 4] >= 0, m, reverse[m], u,
-                         turn_w, reverse_w) if redecide else m
+        uc = np.uint64(c)
+        m = _choose_move(neighbours[uc, 1] >= 0, neighbours[uc, 2] >= 0,
+                         neighbours[uc, 3] >= 0, neighbours[uc, 4] >= 0, m,
+                         reverse[np.uint64(m)], u, turn_w, reverse_w) if redecide else m
         move[t, k] = m
         cell[t, k] = c
         v = min(max(top - decay * (top - speed[t, k]) + speed_step * z, 0.0), top)
@@ -539,8 +545,8 @@ def _board_pass(t, p_n, px, py, w, pellets, left, cell_start, cell_list, eaten, 
         y = py[t, k]
         c = _grid_index(x, y, inv_cell, nx, ny)
         near = 0.0
-        for q in range(cell_start[c], cell_start[c + 1]):
-            e = cell_list[q]
+        for q in range(cell_start[np.uint64(c)], cell_start[np.uint64(c + 1)]):
+            e = np.uint64(cell_list[np.uint64(q)])
             if left[e]:
                 dx = x - pellets[e, 0]
                 dy = y - pellets[e, 1]
@@ -599,7 +605,7 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
             lowest = min(lowest, nis)
             if d <= max_range:
                 c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
-                seen_term = log_seen[oc, c]
+                seen_term = log_seen[np.uint64(oc), np.uint64(c)]
             else:
                 seen_term = consts[_LOG_FLOOR]
             ll[k] = -0.5 * nis - 0.5 * math.log(var_d * var_b) + seen_term
@@ -627,7 +633,7 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
             dy = py[t, k] - oy
             if dx * dx + dy * dy <= r2:
                 c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
-                w[t, k] *= 1.0 - keep * visibility[oc, c]
+                w[t, k] *= 1.0 - keep * visibility[np.uint64(oc), np.uint64(c)]
             if located:
                 w[t, k] *= math.exp(board[k] - best)
             elif eats and board[k] < 0.0:
@@ -702,13 +708,14 @@ def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, thres
         pos = (u + k) / n_out
         while pos >= acc and j < p_n - 1:
             j += 1
-            acc += w[t, j]
-        bx[k] = px[t, j]
-        by[k] = py[t, j]
-        bm[k] = move[t, j]
+            acc += w[t, np.uint64(j)]
+        uj = np.uint64(j)
+        bx[k] = px[t, uj]
+        by[k] = py[t, uj]
+        bm[k] = move[t, uj]
         # a copy made to grow re-decides its move (`resample_pair_reference`)
-        bc[k] = -1 if grow and j == last else cell[t, j]
-        bs[k] = speed[t, j]
+        bc[k] = -1 if grow and j == last else cell[t, uj]
+        bs[k] = speed[t, uj]
         last = j
     for k in range(n_out):
         px[t, k] = bx[k]
@@ -850,20 +857,21 @@ def _summarize_pair(t, p_n, i, j, px, py, w, move, speed, directions, kernel_flo
         y = py[t, k]
         mx += wk * x
         my += wk * y
-        vx += wk * speed[t, k] * directions[move[t, k], 0]
-        vy += wk * speed[t, k] * directions[move[t, k], 1]
+        m = np.uint64(move[t, k])
+        vx += wk * speed[t, k] * directions[m, 0]
+        vy += wk * speed[t, k] * directions[m, 1]
         parts[i, j, k, 0] = x
         parts[i, j, k, 1] = y
         weights[i, j, k] = wk
-        c = max(int(y * inv_cell), 0) * nx + max(int(x * inv_cell), 0)
+        c = np.uint64(max(int(y * inv_cell), 0) * nx + max(int(x * inv_cell), 0))
         keys[k] = c
         mass[c] += wk
         sx[c] += wk * x
         sy[c] += wk * y
     src = 0  # k % p_n, counted: an integer division per slot cost more than the copy
     for k in range(p_n, parts.shape[2]):
-        parts[i, j, k, 0] = px[t, src]
-        parts[i, j, k, 1] = py[t, src]
+        parts[i, j, k, 0] = px[t, np.uint64(src)]
+        parts[i, j, k, 1] = py[t, np.uint64(src)]
         weights[i, j, k] = 0.0
         src += 1
         if src == p_n:
@@ -920,7 +928,7 @@ def _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions, kern
     mass = np.zeros(nx * ny)
     sx = np.zeros(nx * ny)
     sy = np.zeros(nx * ny)
-    keys = np.empty(p_n, dtype=np.int64)
+    keys = np.empty(p_n, dtype=np.uint64)
     inv_cell = 1.0 / cell_m
     for t in range(px.shape[0]):
         _summarize_pair(t, active[t], obs[t], tgt[t], px, py, w, move, speed, directions,
