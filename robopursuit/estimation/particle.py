@@ -296,6 +296,10 @@ def particle_map(arena: Arena) -> ParticleMap:
 # particle) is cast to `np.uint64`: numba then skips the wraparound of negative indices it
 # adds to every signed index (measured on `classic`: predict 36 -> 33 µs, update 57 -> 53
 # µs per step). The values read are the same.
+#
+# The prediction compiles with numba's "numpy" error model: its divisions are by the cell
+# size, by 1 − `RESPAWN_SHARE` and by |(±1, lane correction)| ≥ 1, never by zero, so the
+# "python" model's zero checks (and their exception paths) only cost time (33 -> 31 µs).
 
 
 @njit(cache=True)
@@ -374,7 +378,7 @@ def _choice_weight(legal: bool, straight: bool, back: bool, turn_w: float,
     return w if legal else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lane_velocity(move: int, x: float, y: float, speed: float, cell_m: float,
                    inv_cell: float, lane_gain: float, directions: np.ndarray
                    ) -> tuple[float, float]:
@@ -436,7 +440,7 @@ def _unit48(word: np.uint64) -> float:
     return (float(word >> np.uint64(16)) + 0.5) * (1.0 / 281474976710656.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay, speed_step,
                   turn_w, reverse_w, jump_prob, free_flat, nearest_flat, neighbours, centres,
                   cell_m, nx, ny, lane_gain, directions, reverse, respawn_x, respawn_y,
@@ -499,7 +503,7 @@ def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay
     stream[t] = state
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict_kernel(active, px, py, move, cell, speed, top_speed, stream, motion, free_flat,
                     nearest_flat, neighbours, centres, cell_m, nx, ny, directions, reverse,
                     respawn):  # pragma: no cover - compiled
