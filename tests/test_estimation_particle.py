@@ -90,11 +90,18 @@ def _random_measurements(world: World, seed: int) -> tuple[OwnState, Measurement
     return OwnState(pos, np.zeros_like(pos)), meas
 
 
-@pytest.mark.parametrize("which", ["small", "classic", "open"])
-def test_predict_kernel_matches_the_per_pair_reference(worlds, which) -> None:
+@pytest.mark.parametrize(("which", "choice"), [
+    ("small", None), ("classic", None), ("open", None),
+    # Zero weights: dead ends (and with both zero every turn too) take the uniform choice,
+    # the compiled choice's one branch.
+    ("classic", (0.0, 0.0)), ("classic", (0.4, 0.0))])
+def test_predict_kernel_matches_the_per_pair_reference(worlds, which, choice) -> None:
     world = worlds[which]
     est = _partly_active(_scrambled(world, 3), 4)
     est.model = dataclasses.replace(est.model, jump_prob=0.05)  # jumps, to respawns too
+    if choice is not None:
+        est.model = dataclasses.replace(est.model, turn_weight=choice[0],
+                                        reverse_weight=choice[1])
     ref = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed)]
     states = [int(s) for s in est.stream]
     for _ in range(5):
