@@ -291,6 +291,15 @@ def particle_map(arena: Arena) -> ParticleMap:
 # all-pairs loops `_weigh_kernel`, `_resample_kernel` and `_restart_kernel` run the same
 # per-pair functions on their own (resets, and the tests that hold each stage to its
 # reference).
+#
+# In the per-particle loops an index that cannot be negative (a cell, a move, a source
+# particle) is cast to `np.uint64`: numba then skips the wraparound of negative indices it
+# adds to every signed index (measured on `classic`: predict 36 -> 33 µs, update 57 -> 53
+# µs per step). The values read are the same.
+#
+# The prediction compiles with numba's "numpy" error model: its divisions are by the cell
+# size, by 1 − `RESPAWN_SHARE` and by |(±1, lane correction)| ≥ 1, never by zero, so the
+# "python" model's zero checks (and their exception paths) only cost time (33 -> 31 µs).
 
 
 @njit(cache=True)
@@ -305,7 +314,7 @@ def _grid_index(x: float, y: float, inv_cell: float, nx: int, ny: int) -> int:
 def _cell_at(x: float, y: float, table: np.ndarray, inv_cell: float, nx: int,
              ny: int) -> int:
     """`table` (a flat per-cell lookup) at the grid cell of (x, y), clipped to the grid."""
-    return table[_grid_index(x, y, inv_cell, nx, ny)]
+    return table[np.uint64(_grid_index(x, y, inv_cell, nx, ny))]
 
 
 @njit(cache=True)
@@ -318,56 +327,66 @@ def _is_free(x: float, y: float, free_flat: np.ndarray, inv_cell: float, nx: int
     iy = int(y * inv_cell)
     if ix >= nx or iy >= ny:
         return False
-    return free_flat[iy * nx + ix] >= 0
+    return free_flat[np.uint64(iy * nx + ix)] >= 0
 
 
 @njit(cache=True)
-def _choose_move(neighbours: np.ndarray, c: int, current: int, u: float, turn_w: float,
-                 reverse_w: float, reverse: np.ndarray) -> int:
-    """A legal move from cell `c`'s neighbour row, drawn with the choice weights by `u`
-    (uniformly when every legal move has weight 0: a dead end still has a way out)."""
-    total = 0.0
-    for m in range(1, 5):
-        if neighbours[c, m] >= 0:
-            total += _choice_weight(m, current, turn_w, reverse_w, reverse)
-    if total <= 0.0:
-        current = 0  # every legal move alike
-        for m in range(1, 5):
-            if neighbours[c, m] >= 0:
-                total += 1.0
-        if total <= 0.0:
-            return 0
+def _choose_move(open1: bool, open2: bool, open3: bool, open4: bool, current: int, back: int,
+                 u: float, turn_w: float, reverse_w: float) -> int:
+    """A legal move (`open1`..`open4`: which of `Move` 1-4 leave the cell), drawn with the
+    choice weights by `u` (uniformly when every legal move has weight 0: a dead end still
+    has a way out; 0 when none is legal); `back` turns `current` back."""
+    # Written for selects, not branches (no loops, no short-circuit `or`, no arrays, so it
+    # is inlined): the cell's shape differs from particle to particle, and mispredicted
+    # branches cost more than the sums (with `_predict_pair`'s select: 40 → 36 µs per step
+    # on `classic`). An
+    # illegal move adds +0.0 to the running sums, which leaves them as they were (they
+    # start at +0.0 and grow by weights >= 0), so the sums and the move drawn are those
+    # of a loop over the legal moves alone.
+    straight = current == 0
+    w1 = _choice_weight(open1, straight | (current == 1), back == 1, turn_w, reverse_w)
+    w2 = _choice_weight(open2, straight | (current == 2), back == 2, turn_w, reverse_w)
+    w3 = _choice_weight(open3, straight | (current == 3), back == 3, turn_w, reverse_w)
+    w4 = _choice_weight(open4, straight | (current == 4), back == 4, turn_w, reverse_w)
+    total = 0.0 + w1 + w2 + w3 + w4
+    dead_end = total <= 0.0  # every legal move alike
+    w1 = _choice_weight(open1, True, False, 0.0, 0.0) if dead_end else w1
+    w2 = _choice_weight(open2, True, False, 0.0, 0.0) if dead_end else w2
+    w3 = _choice_weight(open3, True, False, 0.0, 0.0) if dead_end else w3
+    w4 = _choice_weight(open4, True, False, 0.0, 0.0) if dead_end else w4
+    total = (0.0 + w1 + w2 + w3 + w4) if dead_end else total
     target = u * total
-    acc = 0.0
-    last = 0
-    for m in range(1, 5):
-        if neighbours[c, m] >= 0:
-            acc += _choice_weight(m, current, turn_w, reverse_w, reverse)
-            last = m
-            if target < acc:
-                return m
-    return last
+    acc1 = 0.0 + w1
+    acc2 = acc1 + w2
+    acc3 = acc2 + w3
+    acc4 = acc3 + w4
+    # The first legal move whose cumulative weight passes the target, else the last legal.
+    chosen = 4 if open4 else (3 if open3 else (2 if open2 else (1 if open1 else 0)))
+    chosen = 4 if open4 & (target < acc4) else chosen
+    chosen = 3 if open3 & (target < acc3) else chosen
+    chosen = 2 if open2 & (target < acc2) else chosen
+    chosen = 1 if open1 & (target < acc1) else chosen
+    return 0 if total <= 0.0 else chosen
 
 
 @njit(cache=True)
-def _choice_weight(m: int, current: int, turn_w: float, reverse_w: float,
-                   reverse: np.ndarray) -> float:
-    if current == 0 or m == current:
-        return 1.0
-    if m == reverse[current]:
-        return reverse_w
-    return turn_w
+def _choice_weight(legal: bool, straight: bool, back: bool, turn_w: float,
+                   reverse_w: float) -> float:
+    """A move's choice weight: 1 straight on (or from standing), `reverse_w` back,
+    `turn_w` a turn; 0 for an illegal move."""
+    w = 1.0 if straight else (reverse_w if back else turn_w)
+    return w if legal else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lane_velocity(move: int, x: float, y: float, speed: float, cell_m: float,
                    inv_cell: float, lane_gain: float, directions: np.ndarray
                    ) -> tuple[float, float]:
     """`NavigationGrid.move_velocity_xy` compiled (the robots' own lane keeping)."""
     if move == 0:
         return 0.0, 0.0
-    dx = directions[move, 0]
-    dy = directions[move, 1]
+    dx = directions[np.uint64(move), 0]
+    dy = directions[np.uint64(move), 1]
     lateral = x if dx == 0.0 else y
     centre = (math.floor(lateral * inv_cell) + 0.5) * cell_m
     correction = min(max(lane_gain * (centre - lateral) * inv_cell, -1.5), 1.5)
@@ -421,7 +440,7 @@ def _unit48(word: np.uint64) -> float:
     return (float(word >> np.uint64(16)) + 0.5) * (1.0 / 281474976710656.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay, speed_step,
                   turn_w, reverse_w, jump_prob, free_flat, nearest_flat, neighbours, centres,
                   cell_m, nx, ny, lane_gain, directions, reverse, respawn_x, respawn_y,
@@ -456,10 +475,16 @@ def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay
         y = py[t, k]
         c = _cell_at(x, y, nearest_flat, inv_cell, nx, ny)
         m = move[t, k]
-        if c != cell[t, k] or m == 0:
-            m = _choose_move(neighbours, c, m, u, turn_w, reverse_w, reverse)
-            move[t, k] = m
-            cell[t, k] = c
+        # Re-decided on entering a new cell or standing (a third of the particles, at
+        # random): a select and stores of the same values where nothing changes, not a
+        # branch around them (measured: 2 µs of 40 per step on `classic`).
+        redecide = (c != cell[t, k]) | (m == 0)
+        uc = np.uint64(c)
+        m = _choose_move(neighbours[uc, 1] >= 0, neighbours[uc, 2] >= 0,
+                         neighbours[uc, 3] >= 0, neighbours[uc, 4] >= 0, m,
+                         reverse[np.uint64(m)], u, turn_w, reverse_w) if redecide else m
+        move[t, k] = m
+        cell[t, k] = c
         v = min(max(top - decay * (top - speed[t, k]) + speed_step * z, 0.0), top)
         speed[t, k] = v
         vx, vy = _lane_velocity(m, x, y, v, cell_m, inv_cell, lane_gain, directions)
@@ -478,7 +503,7 @@ def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay
     stream[t] = state
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict_kernel(active, px, py, move, cell, speed, top_speed, stream, motion, free_flat,
                     nearest_flat, neighbours, centres, cell_m, nx, ny, directions, reverse,
                     respawn):  # pragma: no cover - compiled
@@ -524,8 +549,8 @@ def _board_pass(t, p_n, px, py, w, pellets, left, cell_start, cell_list, eaten, 
         y = py[t, k]
         c = _grid_index(x, y, inv_cell, nx, ny)
         near = 0.0
-        for q in range(cell_start[c], cell_start[c + 1]):
-            e = cell_list[q]
+        for q in range(cell_start[np.uint64(c)], cell_start[np.uint64(c + 1)]):
+            e = np.uint64(cell_list[np.uint64(q)])
             if left[e]:
                 dx = x - pellets[e, 0]
                 dy = y - pellets[e, 1]
@@ -584,7 +609,7 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
             lowest = min(lowest, nis)
             if d <= max_range:
                 c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
-                seen_term = log_seen[oc, c]
+                seen_term = log_seen[np.uint64(oc), np.uint64(c)]
             else:
                 seen_term = consts[_LOG_FLOOR]
             ll[k] = -0.5 * nis - 0.5 * math.log(var_d * var_b) + seen_term
@@ -612,7 +637,7 @@ def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log
             dy = py[t, k] - oy
             if dx * dx + dy * dy <= r2:
                 c = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
-                w[t, k] *= 1.0 - keep * visibility[oc, c]
+                w[t, k] *= 1.0 - keep * visibility[np.uint64(oc), np.uint64(c)]
             if located:
                 w[t, k] *= math.exp(board[k] - best)
             elif eats and board[k] < 0.0:
@@ -666,8 +691,8 @@ def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, b
 
 
 @njit(cache=True)
-def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, threshold, idx, bx,
-                   by, bm, bc, bs):  # pragma: no cover - compiled
+def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, threshold, bx, by,
+                   bm, bc, bs):  # pragma: no cover - compiled
     """Systematic resampling of pair `t`'s `active[t]` particles to `n_out` (see
     `resample_pair_reference`): always when the count changes, else when the effective
     sample size is below `threshold`·n; draws one word only when it resamples. The slots
@@ -681,20 +706,21 @@ def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, thres
     u = _unit48(_next_word(stream, t))
     acc = w[t, 0]
     j = 0
-    for k in range(n_out):
+    grow = n_out > p_n
+    last = -1
+    for k in range(n_out):  # each source is copied as the comb reaches it
         pos = (u + k) / n_out
         while pos >= acc and j < p_n - 1:
             j += 1
-            acc += w[t, j]
-        idx[k] = j
-    for k in range(n_out):
-        bx[k] = px[t, idx[k]]
-        by[k] = py[t, idx[k]]
-        bm[k] = move[t, idx[k]]
-        bc[k] = cell[t, idx[k]]
-        if n_out > p_n and k > 0 and idx[k] == idx[k - 1]:
-            bc[k] = -1  # a copy made to grow re-decides its move (`resample_pair_reference`)
-        bs[k] = speed[t, idx[k]]
+            acc += w[t, np.uint64(j)]
+        uj = np.uint64(j)
+        bx[k] = px[t, uj]
+        by[k] = py[t, uj]
+        bm[k] = move[t, uj]
+        # a copy made to grow re-decides its move (`resample_pair_reference`)
+        bc[k] = -1 if grow and j == last else cell[t, uj]
+        bs[k] = speed[t, uj]
+        last = j
     for k in range(n_out):
         px[t, k] = bx[k]
         py[t, k] = by[k]
@@ -709,10 +735,9 @@ def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, thres
 
 @njit(cache=True)
 def _resample_buffers(p_n, move, cell):  # pragma: no cover - compiled
-    """Scratch rows for `_resample_pair`: source indices, then a copy of one pair's x, y,
-    move, cell and speed."""
-    return (np.empty(p_n, dtype=np.int64), np.empty(p_n), np.empty(p_n),
-            np.empty(p_n, dtype=move.dtype), np.empty(p_n, dtype=cell.dtype), np.empty(p_n))
+    """Scratch rows for `_resample_pair`: a copy of one pair's x, y, move, cell and speed."""
+    return (np.empty(p_n), np.empty(p_n), np.empty(p_n, dtype=move.dtype),
+            np.empty(p_n, dtype=cell.dtype), np.empty(p_n))
 
 
 @njit(cache=True)
@@ -720,10 +745,10 @@ def _resample_kernel(active, n_out, px, py, move, cell, speed, w, stream,
                      threshold):  # pragma: no cover - compiled
     """`_resample_pair` for every pair, pair `t` to `n_out[t]` particles."""
     p_n = px.shape[1]
-    idx, bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
+    bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
     for t in range(px.shape[0]):
         _resample_pair(t, active, n_out[t], px, py, move, cell, speed, w, stream, threshold,
-                       idx, bx, by, bm, bc, bs)
+                       bx, by, bm, bc, bs)
 
 
 #: How a pair restarts (`_restart_pair`): around a measurement, over the free cells, on the
@@ -836,20 +861,25 @@ def _summarize_pair(t, p_n, i, j, px, py, w, move, speed, directions, kernel_flo
         y = py[t, k]
         mx += wk * x
         my += wk * y
-        vx += wk * speed[t, k] * directions[move[t, k], 0]
-        vy += wk * speed[t, k] * directions[move[t, k], 1]
+        m = np.uint64(move[t, k])
+        vx += wk * speed[t, k] * directions[m, 0]
+        vy += wk * speed[t, k] * directions[m, 1]
         parts[i, j, k, 0] = x
         parts[i, j, k, 1] = y
         weights[i, j, k] = wk
-        c = max(int(y * inv_cell), 0) * nx + max(int(x * inv_cell), 0)
+        c = np.uint64(max(int(y * inv_cell), 0) * nx + max(int(x * inv_cell), 0))
         keys[k] = c
         mass[c] += wk
         sx[c] += wk * x
         sy[c] += wk * y
+    src = 0  # k % p_n, counted: an integer division per slot cost more than the copy
     for k in range(p_n, parts.shape[2]):
-        parts[i, j, k, 0] = px[t, k % p_n]
-        parts[i, j, k, 1] = py[t, k % p_n]
+        parts[i, j, k, 0] = px[t, np.uint64(src)]
+        parts[i, j, k, 1] = py[t, np.uint64(src)]
         weights[i, j, k] = 0.0
+        src += 1
+        if src == p_n:
+            src = 0
     sxx = 0.0
     sxy = 0.0
     syy = 0.0
@@ -872,10 +902,11 @@ def _summarize_pair(t, p_n, i, j, px, py, w, move, speed, directions, kernel_flo
     vel[i, j, 1] = vy
     best = -1.0
     best_key = keys[0]
-    for k in range(p_n):
-        if mass[keys[k]] > best:
-            best = mass[keys[k]]
-            best_key = keys[k]
+    for k in range(p_n):  # the first of the largest, by selects: which wins is data
+        here = mass[keys[k]]
+        better = here > best
+        best_key = keys[k] if better else best_key
+        best = here if better else best
     if best > 0.0:
         point[i, j, 0] = sx[best_key] / best
         point[i, j, 1] = sy[best_key] / best
@@ -901,7 +932,7 @@ def _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions, kern
     mass = np.zeros(nx * ny)
     sx = np.zeros(nx * ny)
     sy = np.zeros(nx * ny)
-    keys = np.empty(p_n, dtype=np.int64)
+    keys = np.empty(p_n, dtype=np.uint64)
     inv_cell = 1.0 / cell_m
     for t in range(px.shape[0]):
         _summarize_pair(t, active[t], obs[t], tgt[t], px, py, w, move, speed, directions,
@@ -962,7 +993,7 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
     p_n = px.shape[1]
     ll = np.empty(p_n)
     board = np.empty(p_n)
-    idx, bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
+    bx, by, bm, bc, bs = _resample_buffers(p_n, move, cell)
     for t in range(px.shape[0]):
         i = obs[t]
         j = tgt[t]
@@ -1003,7 +1034,7 @@ def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_lo
         n_out = (_seen_count(t, active[t], px, py, w, n_seen, consts[_TIGHT]) if located
                  else p_n)
         _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream,
-                       consts[_RESAMPLE], idx, bx, by, bm, bc, bs)
+                       consts[_RESAMPLE], bx, by, bm, bc, bs)
     _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions,
                       consts[_KERNEL_FLOOR], cell_m, nx, ny, own_xy, own_v, mean, vel, cov,
                       point, parts, weights)
@@ -1476,17 +1507,20 @@ class ParticleEstimator:
         board = measurements.board
         if board is None or not self.reads_board:
             return self._no_pairs, self._left, self._none_eaten, self._no_robots
-        left = self._pellets.left(board)
-        # Most steps eat nothing and respawn nobody: then the shared empty answers (the
-        # kernels only read them). Pellets only go during an episode, so an unchanged count
-        # is an unchanged board.
-        eaten = (self._none_eaten if np.count_nonzero(left) == np.count_nonzero(self._left)
-                 else np.flatnonzero(self._left & ~left))
         if board.respawned:
             respawned = np.zeros(self.n, dtype=bool)
             respawned[list(board.respawned)] = True
         else:
             respawned = self._no_robots
+        # Most steps eat nothing and respawn nobody: then the kept pellets and the shared
+        # empties answer (the kernels only read them). Comparing the bytes costs a fifth of
+        # joining the board's two arrays and counting them (≈ 0.2 µs of ≈ 1.2).
+        if board.pellets_left.tobytes() + board.power_left.tobytes() == self._left.tobytes():
+            return self._eats, self._left, self._none_eaten, respawned
+        left = self._pellets.left(board)
+        # Pellets only go during an episode, so an unchanged count is an unchanged board.
+        eaten = (self._none_eaten if np.count_nonzero(left) == np.count_nonzero(self._left)
+                 else np.flatnonzero(self._left & ~left))
         return self._eats, left, eaten, respawned
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
