@@ -339,10 +339,9 @@ def _choose_move(open1: bool, open2: bool, open3: bool, open4: bool, current: in
     # Written for selects, not branches (no loops, no short-circuit `or`, no arrays, so it
     # is inlined): the cell's shape differs from particle to particle, and mispredicted
     # branches cost more than the sums (with `_predict_pair`'s select: 40 → 36 µs per step
-    # on `classic`). An
-    # illegal move adds +0.0 to the running sums, which leaves them as they were (they
-    # start at +0.0 and grow by weights >= 0), so the sums and the move drawn are those
-    # of a loop over the legal moves alone.
+    # on `classic`). An illegal move adds +0.0 to the running sums, which leaves them as
+    # they were (they start at +0.0 and grow by weights >= 0), so the sums and the move
+    # drawn are those of a loop over the legal moves alone.
     straight = current == 0
     w1 = _choice_weight(open1, straight | (current == 1), back == 1, turn_w, reverse_w)
     w2 = _choice_weight(open2, straight | (current == 2), back == 2, turn_w, reverse_w)
