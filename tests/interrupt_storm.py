@@ -87,6 +87,7 @@ def main() -> None:
         if in_cycle(frame):
             target(signum, frame)
 
+    run(0)  # compiles what a fresh checkout has not cached yet: not part of a cycle's time
     start = time.perf_counter()
     for k in range(100):
         run(k)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -227,7 +228,9 @@ def storm(mode: str, cycles: int) -> int:
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "Chipmunk" not in done.stderr
-    return int(done.stderr.split("interrupted")[-1])
+    counts = re.search(r"cycles (\d+) interrupted (\d+)", done.stderr)
+    assert counts, done.stderr[-2000:]
+    return int(counts[2])
 
 
 def test_a_storm_of_ctrl_c_against_pymunk_leaves_no_space_broken() -> None:
