@@ -48,3 +48,35 @@ def test_same_seed_same_episode_in_another_process() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=300).stdout.strip()
     assert out == episode_digest("classic", 3)
+
+
+def _step_hash_tool():
+    """tools/step_hash.py as a module (it is a script, not part of the package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "tools" / "step_hash.py"
+    spec = importlib.util.spec_from_file_location("step_hash", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_step_hash_tool_finds_a_change_and_only_a_change(tmp_path, monkeypatch, capsys) -> None:
+    tool = _step_hash_tool()
+    before = tmp_path / "before.txt"
+    args = ["step_hash.py", "--worlds", "small", "--estimators", "ukf,particle", "--seeds", "3"]
+    monkeypatch.setattr(sys, "argv", [*args, "--out", str(before)])
+    assert tool.main() == 0
+    lines = before.read_text().splitlines()
+    assert len(lines) == 6  # 3 controller setups × 2 estimators
+    monkeypatch.setattr(sys, "argv", [*args, "--compare", str(before)])
+    assert tool.main() == 0  # the same code: the same digests
+    assert "all 6 setups the same" in capsys.readouterr().err
+    # One setup's digest as if a change had moved it.
+    lines[4] = lines[4][:-16] + "0" * 16
+    before.write_text("\n".join(lines) + "\n")
+    assert tool.main() == 1
+    err = capsys.readouterr().err
+    assert err.count("differs:") == 1 and lines[4].split()[:3] == err.split()[1:4]
