@@ -19,11 +19,11 @@ interrupt until the command line has `handled` it. `shield` (what every `Simulat
 for, so that envs, scenario scripts and notebooks get it too) holds back only the
 interrupts that land inside pymunk, and only where Ctrl-C still has Python's own handler:
 library code keeps a handler its user set, and an interrupt the user's code caught and
-dealt with is not raised again. A `sys.unraisablehook` remembers one
-that a finalizer dropped. `raise_if_lost`, which the simulation calls at every step and the
-command line once more when a command returns, raises a remembered interrupt where it can
-propagate: one held back from pymunk, or one that something caught and dropped (before,
-`run` went on to its last episode after a Ctrl-C in a few runs of a hundred).
+dealt with is not raised again. A `sys.unraisablehook` remembers one that a finalizer
+dropped. `raise_if_lost`, which the simulation calls at every step and the command line
+once more when a command returns, raises a remembered interrupt where it can propagate:
+one held back from pymunk, or one that something caught and dropped (before, `run` went on
+to its last episode after a Ctrl-C in a few runs of a hundred).
 (Re-delivering a dropped one from the hook with ``_thread.interrupt_main`` does not work:
 Python handles the signal before the hook returns, inside the finalizer again.)
 """
