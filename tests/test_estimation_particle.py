@@ -300,7 +300,7 @@ def test_the_prior_is_the_role_starts_or_every_free_cell(worlds) -> None:
         assert set(zip(est.x[t], est.y[t], strict=True)) <= ghost_starts
     assert (est.speed == 0).all()
     free = world.with_overrides(estimation={"particle_prior": "free"})
-    est = ParticleEstimator(free, np.random.default_rng(0))
+    est = ParticleEstimator(free, np.random.default_rng(0), n_particles=128)
     est.reset(_own(free))
     assert len(set(particle_map(free.arena).cell_of(np.stack([est.x[0], est.y[0]], -1)))) > 50
 
@@ -361,7 +361,8 @@ def test_a_measurement_explained_only_by_a_nearly_weightless_particle_stays_fini
 def test_a_measured_pairs_count_follows_its_spread_as_the_reference_says(worlds) -> None:
     from robopursuit.estimation.particle import TIGHT_SPREAD_M, _seen_count
 
-    est = _partly_active(_scrambled(worlds["classic"], 15, n_particles=64), 16)
+    world = worlds["classic"].with_overrides(estimation={"particle_count_seen": 32})
+    est = _partly_active(_scrambled(world, 15, n_particles=64), 16)
     rng = np.random.default_rng(17)
     scale = rng.uniform(0.0, 3.0, len(est.obs)) * TIGHT_SPREAD_M  # tight to wide clouds
     est.x[:] = 5.5 + scale[:, None] * rng.standard_normal(est.x.shape)

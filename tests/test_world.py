@@ -52,8 +52,15 @@ def test_warren_is_larger_than_classic_and_the_pursuers_start_out_of_sight(world
     assert nav.distance_m[centre, house] > 5.0
 
 
+#: What `classic.toml` sets on purpose away from the default (README, *How many particles
+#: on `classic`*: its small maze needs fewer particles than the default's 128 / 32).
+CLASSIC_TUNED = {("estimation", "particle_count"): 40,
+                 ("estimation", "particle_count_seen"): 24}
+
+
 def test_classic_lists_every_schema_key_with_its_default() -> None:
-    """The reference world documents every parameter; its values are the defaults."""
+    """The reference world documents every parameter; its values are the defaults, but for
+    the few it tunes on purpose (`CLASSIC_TUNED`)."""
     data = tomllib.loads(bundled_worlds()["classic"].read_text())
     for table, params in SCHEMA.items():
         head, _, sub = table.partition(".")
@@ -64,7 +71,10 @@ def test_classic_lists_every_schema_key_with_its_default() -> None:
             if key in ("map", "name", "description", "starts", "start"):
                 continue  # the world's own content, not a default
             assert key in section, f"classic.toml lacks [{table}] {key}"
-            assert section[key] == param.default, f"[{table}] {key} is not the default"
+            if (table, key) in CLASSIC_TUNED:
+                assert section[key] == CLASSIC_TUNED[table, key] != param.default
+            else:
+                assert section[key] == param.default, f"[{table}] {key} is not the default"
 
 
 def test_map_rows_read_north_to_south() -> None:
