@@ -122,9 +122,13 @@ class NavigationGrid:
 
     def cell_at(self, x_m: float, y_m: float) -> int:
         """Free-cell index of one position given as floats (the scalar `cell_of`)."""
+        # Clipped with comparisons, not min(max(...)): the loop asks about ten times a step,
+        # and the two builtin calls were half of each ask.
         ny, nx = self.shape
-        ix = min(max(int(x_m * self._inv_cell), 0), nx - 1)
-        iy = min(max(int(y_m * self._inv_cell), 0), ny - 1)
+        ix = int(x_m * self._inv_cell)
+        iy = int(y_m * self._inv_cell)
+        ix = 0 if ix < 0 else (nx - 1 if ix >= nx else ix)
+        iy = 0 if iy < 0 else (ny - 1 if iy >= ny else iy)
         return self._nearest_rows[iy][ix]
 
     def neighbours_of(self, cell: int) -> list[int]:
@@ -176,12 +180,13 @@ class NavigationGrid:
     def move_velocity_xy(self, move: int, x_m: float, y_m: float, speed_mps: float
                          ) -> tuple[float, float]:
         """`move_velocity` on plain floats, for the control loop."""
-        if move == Move.STAY:
+        if move == 0:  # Move.STAY (a plain int compares faster than the enum member)
             return 0.0, 0.0
         dx, dy = _DIRECTION_ROWS[move]
         lateral = x_m if dx == 0 else y_m
         centre = (math.floor(lateral * self._inv_cell) + 0.5) * self.cell_m
-        correction = min(max(LANE_GAIN * (centre - lateral) * self._inv_cell, -1.5), 1.5)
+        correction = LANE_GAIN * (centre - lateral) * self._inv_cell
+        correction = -1.5 if correction < -1.5 else (1.5 if correction > 1.5 else correction)
         if dx == 0:
             vx, vy = correction, dy
         else:
