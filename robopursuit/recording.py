@@ -694,11 +694,11 @@ class Recorder:
         to = np.repeat(block_to.ravel() - block_from, flat) + np.arange(flat.sum())
         points = np.empty((len(to), 2), dtype=np.float32)
         points[to] = np.concatenate([p for _, p, _, _ in b.particles])
+        as_logged = np.concatenate([w for _, _, w, _ in b.particles])
         weights = np.empty(len(to), dtype=np.float32)
-        weights[to] = np.concatenate([w for _, _, w, _ in b.particles])
+        weights[to] = as_logged
         alpha = np.empty(len(to), dtype=np.uint32)
-        alpha[to] = particle_alpha(np.concatenate([w for _, _, w, _ in b.particles]),
-                                   np.repeat(flat, flat))
+        alpha[to] = particle_alpha(as_logged, np.repeat(flat, flat))
         ends = np.cumsum(pair_total)
         for k, (i, j) in enumerate(zip(self._obs_idx, self._tgt_idx, strict=True)):
             path = f"world/beliefs/{self.names[i]}/{self.names[j]}/particles"

@@ -79,7 +79,10 @@ def main() -> None:
                   else signal.default_int_handler)
     else:
         interrupts.catch_lost_interrupts()
-        run = lambda k: cycle()  # noqa: E731
+
+        def run(k: int) -> None:
+            cycle()
+
         target = interrupts.on_interrupt if mode == "shield" else signal.default_int_handler
     assert callable(target)
 

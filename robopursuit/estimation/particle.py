@@ -1516,11 +1516,8 @@ class ParticleEstimator:
         # joining the board's two arrays and counting them (≈ 0.2 µs of ≈ 1.2).
         if board.pellets_left.tobytes() + board.power_left.tobytes() == self._left.tobytes():
             return self._eats, self._left, self._none_eaten, respawned
-        left = self._pellets.left(board)
-        # Pellets only go during an episode, so an unchanged count is an unchanged board.
-        eaten = (self._none_eaten if np.count_nonzero(left) == np.count_nonzero(self._left)
-                 else np.flatnonzero(self._left & ~left))
-        return self._eats, left, eaten, respawned
+        left = self._pellets.left(board)  # changed: pellets only go, so some were eaten
+        return self._eats, left, np.flatnonzero(self._left & ~left), respawned
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
