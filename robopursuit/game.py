@@ -13,6 +13,7 @@ pellets, then the clear check, then contacts with pursuers.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -32,6 +33,10 @@ class GameEvents:
     power_pellets_eaten: tuple[int, ...] = ()
     pursuers_eaten: tuple[int, ...] = ()
     captured_by: int | None = None
+
+
+#: The events of a step where nothing happened.
+_NOTHING = GameEvents()
 
 
 @dataclass(frozen=True)
@@ -56,8 +61,16 @@ class GameStep:
 
     def rewards(self, roles: tuple[str, ...]) -> np.ndarray:
         """(N,) rewards: the evader gets the score change, every pursuer its negative."""
-        return np.array([self.score_delta if r == "evader" else -self.score_delta
-                         for r in roles])
+        return self.score_delta * _reward_signs(roles)  # × ±1 is exact: the same floats
+
+
+@functools.lru_cache(maxsize=16)
+def _reward_signs(roles: tuple[str, ...]) -> np.ndarray:
+    """(N,) +1 for the evader, −1 for every pursuer (read-only; one per cast, asked every
+    step: a cached array times the delta costs a third of building the list each time)."""
+    signs = np.array([1.0 if r == "evader" else -1.0 for r in roles])
+    signs.setflags(write=False)
+    return signs
 
 
 class Game:
@@ -104,7 +117,7 @@ class Game:
 
     def max_speeds_mps(self) -> np.ndarray:
         """(N,) every robot's top speed now (scared pursuers are slower)."""
-        if not self.scared_s.any():  # the common case, without the array arithmetic
+        if not np.count_nonzero(self.scared_s):  # the common case, without the arithmetic
             return self.base_speed_mps.copy()
         factor = np.where(self.scared_s > 0, self.spec.scared_speed_factor, 1.0)
         return self.base_speed_mps * factor
@@ -120,7 +133,9 @@ class Game:
         spec = self.spec
         self.steps += 1
         self.time_s = self.steps * self.dt_s
-        if self.scared_s.any():
+        # `np.count_nonzero`, not `.any()`: a C call against NumPy's Python-level reduction
+        # wrapper (0.2 µs against 0.7 µs, three asks a step).
+        if np.count_nonzero(self.scared_s):
             self.scared_s = np.maximum(self.scared_s - self.dt_s, 0.0)
         delta = -self.time_penalty_per_step
         xy = positions_m.tolist()
@@ -138,7 +153,7 @@ class Game:
         terminated, outcome = False, None
         eaten_pursuers: list[int] = []
         captured_by = None
-        if not self.pellets_left.any():
+        if not np.count_nonzero(self.pellets_left):
             delta += spec.clear_points
             terminated, outcome = True, "cleared"
         else:
@@ -161,9 +176,11 @@ class Game:
             outcome = "timeout"
         self.score += delta
         self.outcome = outcome
-        return GameStep(delta, self.score, GameEvents(tuple(eaten), tuple(power),
-                                                      tuple(eaten_pursuers), captured_by),
-                        terminated, truncated, outcome)
+        if eaten or power or eaten_pursuers or captured_by is not None:
+            events = GameEvents(tuple(eaten), tuple(power), tuple(eaten_pursuers), captured_by)
+        else:
+            events = _NOTHING  # most steps: one shared (immutable) record
+        return GameStep(delta, self.score, events, terminated, truncated, outcome)
 
 
 class _PelletBuckets:

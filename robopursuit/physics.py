@@ -86,6 +86,12 @@ class Physics:
         batch.get_space_bodies(space, batch.BodyFields.BODY_ID, ids)
         row_of = {int(i): k for k, i in enumerate(np.frombuffer(ids.int_buf(), dtype=np.int64))}
         self._rows = np.array([row_of[b.id] for b in self.bodies])
+        # They are the first rows, in order, in every bundled world: then `_read` takes them
+        # as a view (0.15 µs) rather than by fancy indexing (0.8 µs, every step).
+        first = int(self._rows[0])
+        in_order = np.array_equal(self._rows, np.arange(first, first + len(self._rows)))
+        self._read_rows: slice | np.ndarray = (slice(first, first + len(self._rows))
+                                               if in_order else self._rows)
         self._forces = np.zeros((len(row_of), 2))
         for index, robot in enumerate(world.robots):
             self._place(index, np.asarray(robot.start_m))
@@ -191,7 +197,7 @@ class Physics:
         self._state_buffer.clear()
         batch.get_space_bodies(self.space, _STATE_FIELDS, self._state_buffer)
         state = np.frombuffer(self._state_buffer.float_buf(), dtype=np.float64).reshape(-1, 4)
-        mine = state[self._rows]
+        mine = state[self._read_rows]
         self._position[:] = mine[:, :2]
         self._velocity[:] = mine[:, 2:]
 

@@ -21,6 +21,7 @@ seed give the same episode bit for bit.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -127,9 +128,17 @@ def advance_age(age_s: np.ndarray, dt_s: float, seen: np.ndarray,
     age = age_s + dt_s
     for p in respawned:
         age[:, p] = np.inf
-    age[seen] = 0.0
-    np.fill_diagonal(age, 0.0)  # a robot knows where it is
+    age[seen | _diagonal(age.shape[0])] = 0.0  # measured now, or itself: it knows where it is
     return age
+
+
+@functools.lru_cache(maxsize=8)
+def _diagonal(n: int) -> np.ndarray:
+    """(n, n) read-only bool identity (one mask per robot count, not `np.fill_diagonal`'s
+    Python-level work every step)."""
+    eye = np.eye(n, dtype=bool)
+    eye.setflags(write=False)
+    return eye
 
 
 @dataclass(frozen=True, eq=False)
