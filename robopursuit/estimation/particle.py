@@ -300,6 +300,10 @@ def particle_map(arena: Arena) -> ParticleMap:
 # The prediction compiles with numba's "numpy" error model: its divisions are by the cell
 # size, by 1 − `RESPAWN_SHARE` and by |(±1, lane correction)| ≥ 1, never by zero, so the
 # "python" model's zero checks (and their exception paths) only cost time (33 -> 31 µs).
+# The update's stages compile so too: they divide by the cell size, by particle counts
+# inside loops over those particles (so ≥ 1), by variances ≥ 1e-12, by the weight total
+# only when it is > 0 (`TINY_TOTAL`), by a mode cell's mass only when it is > 0, by Σw²
+# of normalized weights (≥ 1/P²) and by constants (update 31.9 -> 30.7 µs per step).
 
 
 @njit(cache=True)
@@ -567,7 +571,7 @@ def _board_pass(t, p_n, px, py, w, pellets, left, cell_start, cell_list, eaten, 
     return lowest
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
                 nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll, eats, pellets,
                 left, cell_start, cell_list, eaten, board):  # pragma: no cover - compiled
@@ -689,7 +693,7 @@ def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, b
                                  cell_list, eaten, board)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, threshold, bx, by,
                    bm, bc, bs):  # pragma: no cover - compiled
     """Systematic resampling of pair `t`'s `active[t]` particles to `n_out` (see
@@ -756,7 +760,7 @@ def _resample_kernel(active, n_out, px, py, move, cell, speed, w, stream,
 FROM_MEASUREMENT, FROM_FREE_CELLS, FROM_STARTS, FROM_RESPAWN, FROM_PELLET = 0, 1, 2, 3, 4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _restart_pair(t, mode, p_n, stream, ox, oy, zd, zb, consts, starts, n_starts, respawn,
                   centres, nearest_flat, neighbours, cell_m, nx, ny, top, active, px, py,
                   move, cell, speed, w):  # pragma: no cover - compiled
@@ -841,7 +845,7 @@ def _restart_kernel(pairs, modes, counts, stream, obs_xy, z_d, z_b, consts, star
                       speed, w)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _summarize_pair(t, p_n, i, j, px, py, w, move, speed, directions, kernel_floor, inv_cell,
                     nx, mean, vel, cov, point, parts, weights, mass, sx, sy,
                     keys):  # pragma: no cover - compiled
@@ -921,7 +925,7 @@ def _summarize_pair(t, p_n, i, j, px, py, w, move, speed, directions, kernel_flo
         sy[keys[k]] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions, kernel_floor,
                       cell_m, nx, ny, own_xy, own_v, mean, vel, cov, point, parts,
                       weights):  # pragma: no cover - compiled
@@ -954,7 +958,7 @@ def _summarize_kernel(obs, tgt, active, px, py, w, move, speed, directions, kern
             weights[i, i, k] = 1.0 / p_n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _seen_count(t, n, px, py, w, n_seen, tight_m2):  # pragma: no cover - compiled
     """The count a measured pair keeps: `n_seen` per `tight_m2` of its weighted cloud's
     variance (per axis), between `n_seen` and P (see `seen_count_reference`)."""
@@ -974,7 +978,7 @@ def _seen_count(t, n, px, py, w, n_seen, tight_m2):  # pragma: no cover - compil
     return min(math.ceil(n_seen * scale), px.shape[1])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _update_kernel(active, n_seen, px, py, move, cell, speed, w, stream, miss_log, min_nis,
                    total, restart, obs, tgt, top_speed, starts, n_starts, respawn, own_xy,
                    own_v, status, range_m, bearing_rad, consts, visibility, log_seen,
