@@ -304,6 +304,12 @@ def particle_map(arena: Arena) -> ParticleMap:
 # inside loops over those particles (so ≥ 1), by variances ≥ 1e-12, by the weight total
 # only when it is > 0 (`TINY_TOTAL`), by a mode cell's mass only when it is > 0, by Σw²
 # of normalized weights (≥ 1/P²) and by constants (update 31.9 -> 30.7 µs per step).
+#
+# The update's per-pair stages it calls for every pair (`_weigh_pair`, `_resample_pair`,
+# `_summarize_pair`) are inlined into their callers (numba's inline="always"): a call
+# with their dozen or more array arguments costs more than the work of a pair's few dozen
+# particles (update 29.6 -> 27.7 µs per step), for about 1 s more to compile `_update_kernel`
+# once (it is cached).
 
 
 @njit(cache=True)
@@ -571,7 +577,7 @@ def _board_pass(t, p_n, px, py, w, pellets, left, cell_start, cell_list, eaten, 
     return lowest
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _weigh_pair(t, p_n, px, py, w, ox, oy, seen, zd, zb, consts, visibility, log_seen,
                 nearest_flat, cell_m, nx, ny, min_nis, total, miss_log, ll, eats, pellets,
                 left, cell_start, cell_list, eaten, board):  # pragma: no cover - compiled
@@ -693,7 +699,7 @@ def _weigh_kernel(pairs, active, px, py, w, own_xy, obs, tgt, status, range_m, b
                                  cell_list, eaten, board)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _resample_pair(t, active, n_out, px, py, move, cell, speed, w, stream, threshold, bx, by,
                    bm, bc, bs):  # pragma: no cover - compiled
     """Systematic resampling of pair `t`'s `active[t]` particles to `n_out` (see
@@ -845,7 +851,7 @@ def _restart_kernel(pairs, modes, counts, stream, obs_xy, z_d, z_b, consts, star
                       speed, w)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _summarize_pair(t, p_n, i, j, px, py, w, move, speed, directions, kernel_floor, inv_cell,
                     nx, mean, vel, cov, point, parts, weights, mass, sx, sy,
                     keys):  # pragma: no cover - compiled
