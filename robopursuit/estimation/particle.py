@@ -305,11 +305,11 @@ def particle_map(arena: Arena) -> ParticleMap:
 # only when it is > 0 (`TINY_TOTAL`), by a mode cell's mass only when it is > 0, by Σw²
 # of normalized weights (≥ 1/P²) and by constants (update 31.9 -> 30.7 µs per step).
 #
-# The update's per-pair stages it calls for every pair (`_weigh_pair`, `_resample_pair`,
-# `_summarize_pair`) are inlined into their callers (numba's inline="always"): a call
-# with their dozen or more array arguments costs more than the work of a pair's few dozen
-# particles (update 29.6 -> 27.7 µs per step), for about 1 s more to compile `_update_kernel`
-# once (it is cached).
+# The per-pair stages that run for every pair at every step (`_predict_pair`,
+# `_weigh_pair`, `_resample_pair`, `_summarize_pair`) are inlined into their callers
+# (numba's inline="always"): a call with a dozen or more array arguments costs much of the
+# work of a pair's few dozen particles (predict 16.2 -> 15.0, update 29.6 -> 27.7 µs per
+# step), for about 1 s more to compile `_update_kernel` once (it is cached).
 
 
 @njit(cache=True)
@@ -449,7 +449,7 @@ def _unit48(word: np.uint64) -> float:
     return (float(word >> np.uint64(16)) + 0.5) * (1.0 / 281474976710656.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _predict_pair(t, n_active, px, py, move, cell, speed, top, stream, dt, decay, speed_step,
                   turn_w, reverse_w, jump_prob, free_flat, nearest_flat, neighbours, centres,
                   cell_m, nx, ny, lane_gain, directions, reverse, respawn_x, respawn_y,
