@@ -61,7 +61,7 @@ class GameStep:
 
     def rewards(self, roles: tuple[str, ...]) -> np.ndarray:
         """(N,) rewards: the evader gets the score change, every pursuer its negative."""
-        return self.score_delta * _reward_signs(roles)  # × ±1 is exact: the same floats
+        return self.score_delta * _reward_signs(tuple(roles))  # × ±1 is exact
 
 
 @functools.lru_cache(maxsize=16)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from robopursuit import Simulation
-from robopursuit.game import Game
+from robopursuit.game import Game, GameEvents, GameStep
 from robopursuit.world import parse_world
 
 # Two rooms: pellets at x = 2.5 and 3.5; a power pellet at 5.5 and a pursuer at 7.5. The
@@ -81,6 +81,17 @@ def test_capture_costs_500_and_ends(world) -> None:
     assert step.score_delta == pytest.approx(-500 - 0.2)
     np.testing.assert_allclose(step.rewards(tuple(r.role for r in world.robots)),
                                [500.2, -500.2])
+
+
+@pytest.mark.parametrize("delta", [-500.2, 10.0 - 0.2, 0.0, -0.0, 1e-300])
+def test_rewards_are_the_delta_for_the_evader_and_its_negative_for_pursuers(delta) -> None:
+    roles = ("pursuer", "evader", "pursuer")
+    rewards = GameStep(delta, 0.0, GameEvents(), False, False, None).rewards(roles)
+    expected = np.array([-delta, delta, -delta])  # the definition, sign bits included
+    assert rewards.tobytes() == expected.tobytes()
+    assert rewards.flags.writeable  # a new array each time, not the cached signs
+    assert list(GameStep(delta, 0.0, GameEvents(), False, False, None).rewards(
+        list(roles))) == list(rewards)  # any sequence of roles
 
 
 def test_no_capture_just_outside_contact(world) -> None:

@@ -149,3 +149,19 @@ def test_an_episode_does_not_depend_on_how_the_last_one_ended(worlds) -> None:
         used.step(d, limit)
         fresh.step(d, limit)
         np.testing.assert_array_equal(used.positions_m, fresh.positions_m)
+
+
+def test_robot_rows_are_read_alike_by_slice_and_by_index(worlds) -> None:
+    """`_read` takes the robots' rows of pymunk's buffer as a slice when they are its first
+    rows in order; the indexed read it replaces gives the same state."""
+    world = worlds["classic"]
+    physics = Physics(world)
+    assert isinstance(physics._read_rows, slice)  # the bundled worlds' layout
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        physics.step(rng.uniform(-2, 2, (world.n_robots, 2)), np.full(world.n_robots, 2.0))
+    by_slice = physics.positions_m, physics.velocities_mps
+    physics._read_rows = physics._rows
+    physics._read()
+    np.testing.assert_array_equal(physics.positions_m, by_slice[0])
+    np.testing.assert_array_equal(physics.velocities_mps, by_slice[1])
