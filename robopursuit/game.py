@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -59,7 +60,7 @@ class GameStep:
     truncated: bool
     outcome: Outcome | None
 
-    def rewards(self, roles: tuple[str, ...]) -> np.ndarray:
+    def rewards(self, roles: Sequence[str]) -> np.ndarray:
         """(N,) rewards: the evader gets the score change, every pursuer its negative."""
         return self.score_delta * _reward_signs(tuple(roles))  # × ±1 is exact
 
