@@ -51,6 +51,17 @@ class UsageError(Exception):
     """Bad input from the user: reported in one line, exit status 2."""
 
 
+class IncompleteOutput(Exception):
+    """An output that could not be written to its end (a full disk): reported in one
+    line naming it, exit status 1; never a success."""
+
+
+#: What the command line asks of Rerun's own log: its file sink's error lines left out,
+#: since a recording that could not be written is reported in one line of ours
+#: (`IncompleteOutput`); other warnings stay. A RUST_LOG of the user's wins.
+RERUN_LOG = "warn,re_log_encoding=off,re_sdk::recording_stream=off"
+
+
 def _world_with_options(args: argparse.Namespace, controllers: bool = True) -> World:
     """Load WORLD and apply ``--set`` and (with `controllers`) the controller and
     estimator options shared by several commands, each labelled with its flag in errors."""
@@ -238,8 +249,10 @@ def recorder_from_args(args: argparse.Namespace, world: World) -> Iterator[Recor
     """The recorder that ``--record``/``--spawn`` ask for, closed when the block ends.
 
     Yields None when nothing is to be recorded (rerun is then not even imported). The
-    recording is closed in a ``finally``, so a run stopped with Ctrl-C leaves a valid file
-    of the steps done. ``--spawn`` without a display says so on stderr and goes on.
+    recording is closed in a ``finally``, so a run stopped with Ctrl-C or SIGTERM leaves
+    a valid file of the steps done; a file that could not be written to its end is renamed
+    ``NAME.incomplete.rrd`` and the command fails (`IncompleteOutput`). ``--spawn``
+    without a display says so on stderr and goes on.
 
     Raises:
         UsageError: a ``--record`` path that cannot be written.
@@ -251,6 +264,7 @@ def recorder_from_args(args: argparse.Namespace, world: World) -> Iterator[Recor
     if path is not None and os.path.exists(path) and not getattr(args, "force", False):
         raise UsageError(f"--record: {path} exists; add --force to overwrite it, or choose "
                          "another file name")
+    os.environ.setdefault("RUST_LOG", RERUN_LOG)  # read when Rerun starts, just below
     from robopursuit import recording  # rerun is imported only when recording
 
     if spawn and not recording.has_display():
@@ -270,7 +284,10 @@ def recorder_from_args(args: argparse.Namespace, world: World) -> Iterator[Recor
         yield recorder
     finally:
         with deferred_interrupts():  # a second Ctrl-C does not cut the file short
-            recorder.close()
+            try:
+                recorder.close()
+            except recording.RecordingError as exc:  # a full disk: the file is renamed
+                raise IncompleteOutput(f"--record: {exc}") from None
         if path is not None:
             print(f"robopursuit {args.command}: recorded {recorder.steps_logged} steps of "
                   f"{recorder.episodes} episode(s) to {path}", file=sys.stderr)
@@ -869,21 +886,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         # SpecError: user code named by a spec that failed while running (a bad command).
         print(f"{command}: error: {exc}", file=sys.stderr)
         return 2
-    except JobError as exc:
+    except (JobError, IncompleteOutput) as exc:
         print(f"{command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        stopped_by = interrupts.last_signal()
         interrupts.handled()
         if threading.current_thread() is threading.main_thread():
             # Everything is stopped and saved: a second Ctrl-C has nothing left to cut short.
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        print(f"{command}: interrupted", file=sys.stderr)
-        return 130
+            for signum in interrupts.STOP_SIGNALS:
+                signal.signal(signum, signal.SIG_IGN)
+        print(f"{command}: " + ("interrupted" if stopped_by == signal.SIGINT else
+                                f"terminated ({stopped_by.name})"), file=sys.stderr)
+        return 128 + stopped_by
     except BrokenPipeError:
         # The reader went away (`robopursuit worlds | head`): stop quietly, as Unix tools
         # do, and keep Python from complaining again when it flushes stdout at exit.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 128 + signal.SIGPIPE
+    except OSError as exc:
+        # A file that could not be written (a full disk: `files.WriteError` names it), or
+        # read: one line, not a traceback; never a success.
+        print(f"{command}: error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
 """Files that are never half-written: a JSON object read with an error that names the file,
-and JSON written atomically (a temporary file, then a rename). Run directories, job
-results and weights are written through here.
+and JSON or text written atomically (a temporary file, then a rename). Run directories, job
+results and weights are written through here. A write that fails (a full disk, a file-size
+limit, a folder made read-only) raises `WriteError` naming the file, after removing the
+temporary file: the old file, if any, is left as it was.
 """
 
 from __future__ import annotations
@@ -8,6 +10,8 @@ from __future__ import annotations
 import json
 import os
 import secrets
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -31,25 +35,73 @@ def read_json_object(path: str | Path, what: str) -> dict[str, Any]:
     return data
 
 
-def write_json_atomic(path: str | Path, data: Any) -> None:
-    """Write JSON to `path` so that readers see the old file or the new one, never half.
+class WriteError(OSError):
+    """A file that could not be written to its end; ``str()`` is one line naming the file
+    and the system's reason (errno, strerror and filename are the failed call's)."""
 
-    The file gets the mode any file of the run directory gets (0666 less the umask, so
-    readable by the group like the CSVs), not `tempfile.mkstemp`'s private 0600.
-    Non-finite floats are written as null: NaN and Infinity are not JSON.
+    def __str__(self) -> str:
+        return f"{self.filename}: could not be written completely ({self.strerror})"
+
+
+@contextmanager
+def writing(path: str | Path) -> Iterator[None]:
+    """Within the block, an `OSError` (which often names no file: ``f.write`` on a full
+    disk) becomes a `WriteError` naming `path`."""
+    try:
+        yield
+    except WriteError:
+        raise
+    except OSError as exc:
+        raise WriteError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+
+
+def write_atomic(path: str | Path, write: Callable[[Path], None]) -> None:
+    """``write(tmp)`` to a temporary file beside `path` (same suffix, so a writer that
+    goes by it, such as matplotlib's ``savefig``, writes the right format), then rename
+    it to `path`: readers see the old file or the new one, never half.
+
+    Raises:
+        WriteError: the file could not be written (the temporary file is removed).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(strict_json(data), indent=1, allow_nan=False) + "\n"
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+                         f"{path.suffix}")
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
+        with writing(path):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write(tmp)
+            os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
 
 
-__all__ = ["read_json_object", "write_json_atomic"]
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write `text` (UTF-8) to `path` atomically (`write_atomic`).
+
+    The file gets the mode any file of the run directory gets (0666 less the umask, so
+    readable by the group like the CSVs), not `tempfile.mkstemp`'s private 0600.
+
+    Raises:
+        WriteError: the file could not be written (the temporary file is removed).
+    """
+    def write(tmp: Path) -> None:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+
+    write_atomic(path, write)
+
+
+def write_json_atomic(path: str | Path, data: Any) -> None:
+    """Write JSON to `path` atomically (`write_text_atomic`). Non-finite floats are
+    written as null: NaN and Infinity are not JSON.
+
+    Raises:
+        WriteError: the file could not be written.
+    """
+    write_text_atomic(path, json.dumps(strict_json(data), indent=1, allow_nan=False) + "\n")
+
+
+__all__ = ["WriteError", "read_json_object", "write_atomic", "write_json_atomic",
+           "write_text_atomic", "writing"]

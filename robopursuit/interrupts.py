@@ -26,6 +26,11 @@ one held back from pymunk, or one that something caught and dropped (before, `ru
 to its last episode after a Ctrl-C in a few runs of a hundred).
 (Re-delivering a dropped one from the hook with ``_thread.interrupt_main`` does not work:
 Python handles the signal before the hook returns, inside the finalizer again.)
+
+The command line handles SIGTERM (what `timeout`, batch schedulers and ``kill`` send first)
+as it handles Ctrl-C: the same `KeyboardInterrupt`, so recordings are finalized, files
+finished and summaries printed alike; `last_signal` tells the command line which signal
+it was, for its exit status (128 + the signal's number: 130 for SIGINT, 143 for SIGTERM).
 """
 
 from __future__ import annotations
@@ -38,6 +43,11 @@ from types import FrameType
 from typing import Any
 
 _lost = False
+#: The signal of the last interrupt `on_interrupt` took (SIGINT unless SIGTERM came).
+_signal = signal.SIGINT
+
+#: The signals the command line turns into `KeyboardInterrupt` (`install`).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _keep_lost_interrupt(unraisable: Any) -> None:
@@ -66,19 +76,28 @@ def in_pymunk(frame: FrameType | None) -> bool:
 
 
 def on_interrupt(signum: int, frame: FrameType | None) -> None:
-    """The SIGINT handler: `KeyboardInterrupt` now (and again at the next `raise_if_lost`,
-    in case something swallows this one), or only there when it arrives inside pymunk."""
-    global _lost
+    """The SIGINT and SIGTERM handler: `KeyboardInterrupt` now (and again at the next
+    `raise_if_lost`, in case something swallows this one), or only there when it arrives
+    inside pymunk."""
+    global _lost, _signal
     _lost = True
+    _signal = signal.Signals(signum)
     if not in_pymunk(frame):
         raise KeyboardInterrupt
 
 
+def last_signal() -> signal.Signals:
+    """The signal of the last interrupt the command line took: SIGINT (Ctrl-C), or
+    SIGTERM."""
+    return _signal
+
+
 def handled() -> None:
     """A `KeyboardInterrupt` has been dealt with (the command stops, or it was meant to
-    end a wait): `raise_if_lost` no longer raises it."""
-    global _lost
+    end a wait): `raise_if_lost` no longer raises it, and `last_signal` is SIGINT again."""
+    global _lost, _signal
     _lost = False
+    _signal = signal.SIGINT
 
 
 def catch_lost_interrupts() -> None:
@@ -91,9 +110,10 @@ def catch_lost_interrupts() -> None:
 
 
 def install() -> None:
-    """Ctrl-C as the command line handles it (main thread only): `on_interrupt` for
-    SIGINT, and `catch_lost_interrupts`."""
-    signal.signal(signal.SIGINT, on_interrupt)
+    """Ctrl-C and SIGTERM as the command line handles them (main thread only):
+    `on_interrupt` for both, and `catch_lost_interrupts`."""
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, on_interrupt)
     catch_lost_interrupts()
 
 

@@ -258,7 +258,9 @@ def run_jobs(jobs: Sequence[Job], fn: JobFn, *, backend: str = "local", workers:
 
 @contextmanager
 def deferred_interrupts() -> Iterator[None]:
-    """Hold Ctrl-C until the block ends, then raise `KeyboardInterrupt`.
+    """Hold Ctrl-C (and SIGTERM, when the command line handles it) until the block ends,
+    then raise `KeyboardInterrupt`, through the handler that was in place when it has one
+    (the command line's notes which signal it was).
 
     Outside the main thread this does nothing (signals are the main thread's). A process
     started inside the block does *not* inherit the blocked SIGINT (multiprocessing's
@@ -269,14 +271,22 @@ def deferred_interrupts() -> Iterator[None]:
         yield
         return
     caught: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    held = {signal.SIGINT}
+    if callable(signal.getsignal(signal.SIGTERM)):  # a handler of Python code's: hold it too
+        held.add(signal.SIGTERM)
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum))
+                for s in held}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, held)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a held SIGINT lands in `caught`
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a held signal lands in `caught`
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         if caught:
+            handler = previous[signal.Signals(caught[-1])]
+            if callable(handler):
+                handler(caught[-1], None)  # raises KeyboardInterrupt, as a rule
             raise KeyboardInterrupt
 
 

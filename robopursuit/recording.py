@@ -63,8 +63,10 @@ time series and the event log) is saved in the same file.
 from __future__ import annotations
 
 import functools
+import os
 import sys
 import time
+import warnings
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING
@@ -275,6 +277,8 @@ class Recorder:
         self._obs_idx, self._tgt_idx = np.nonzero(~np.eye(n, dtype=bool))  # (observer, target)
         self._buffer = self._new_buffer()
         self._closed = False
+        #: The ``.rrd`` file written (set by `open`): `close` checks that it is complete.
+        self.path: Path | None = None
         stream.set_log_time_enabled(False)
         self._log_static()
 
@@ -340,7 +344,9 @@ class Recorder:
             raise RecordingError(f"{path}: {exc}") from None
         if spawn:
             kwargs.setdefault("flush_interval_s", 0.5)  # a live viewer sees steps as they come
-        return cls(world, stream, **kwargs)  # type: ignore[arg-type]
+        recorder = cls(world, stream, **kwargs)  # type: ignore[arg-type]
+        recorder.path = None if path is None else Path(path)
+        return recorder
 
     def __enter__(self) -> Recorder:
         return self
@@ -745,21 +751,35 @@ class Recorder:
             ).partition(missed[:, i].sum(axis=1)))
 
     def close(self) -> None:
-        """Send what is buffered and close the stream (the file gets its footer)."""
+        """Send what is buffered and close the stream (the file gets its footer), then
+        check that the file (`path`) is complete.
+
+        Raises:
+            RecordingError: the file could not be written to its end (a full disk, a
+                file-size limit): it is renamed ``NAME.incomplete.rrd`` (see
+                `finish_recording_file`), and the message says so.
+        """
         if self._closed:
             return
         self._closed = True
         try:
             self.flush()
         finally:
-            # Bounded, and a viewer that went away (closed, or crashed for lack of a GPU)
-            # must not fail the run: the file sink is finished by disconnect() either way.
+            # Bounded. A sink that failed (a viewer that went away, a file that could not
+            # be written) makes this raise; which one it was, the file's check tells.
+            sink_error: RuntimeError | None = None
             try:
                 self.stream.flush(timeout_sec=10.0)
             except RuntimeError as exc:
-                print(f"robopursuit: the Rerun viewer is gone ({exc}); a file recording is "
-                      "complete all the same", file=sys.stderr)
+                sink_error = exc
             self.stream.disconnect()
+            if self.path is not None:
+                finish_recording_file(self.path)
+            if sink_error is not None:
+                what = ("; the file recording is complete all the same"
+                        if self.path is not None else "")
+                print(f"robopursuit: the Rerun viewer is gone ({sink_error}){what}",
+                      file=sys.stderr)
 
     # -- convenience ------------------------------------------------------------------
 
@@ -778,6 +798,50 @@ class Recorder:
             rec = sim.step()
             self.log_step(rec)
         return sim.result()
+
+
+def incomplete_name(path: Path) -> Path:
+    """Where `finish_recording_file` moves an incomplete ``NAME.rrd``:
+    ``NAME.incomplete.rrd`` beside it."""
+    return path.with_name(f"{path.stem}.incomplete.rrd")
+
+
+def finish_recording_file(path: str | Path) -> None:
+    """Check that a closed recording file is complete, or name it as incomplete.
+
+    Rerun writes the file from a thread of its own; when a write fails (a full disk:
+    "No space left on device"; a file-size limit) that thread stops and the file ends
+    without its footer, which ``RrdReader(path).store()`` and ``rerun rrd verify``
+    refuse. Such a file is renamed `incomplete_name` (what was written can still be read
+    with ``RrdReader(p).stream()``), so that no complete-looking ``NAME.rrd`` is left.
+
+    Raises:
+        RecordingError: naming the file, the renamed file and the free space left.
+    """
+    from rerun.chunk import RrdReader
+
+    path = Path(path)
+    try:
+        with warnings.catch_warnings():  # "no footer" also warns; the error says it
+            warnings.simplefilter("ignore")
+            RrdReader(path).store()  # reads the footer's manifest only (~10 ms)
+        return
+    except Exception:  # any failure to read it back: not a complete recording
+        pass
+    try:
+        free = os.statvfs(path.parent)
+        space = f"{free.f_bavail * free.f_frsize:,} bytes free on its file system"
+    except OSError:
+        space = "free space unknown"
+    moved = incomplete_name(path)
+    try:
+        os.replace(path, moved)
+        kept = f"what was written is kept as {moved}"
+    except OSError:
+        path.unlink(missing_ok=True)
+        kept = "it was removed"
+    raise RecordingError(f"{path}: the recording is incomplete: it could not be written to "
+                         f"its end ({space}: a full disk, or a file-size limit?); {kept}")
 
 
 # -- blueprint ---------------------------------------------------------------------------

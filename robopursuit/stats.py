@@ -1,6 +1,8 @@
 """Small statistics used to report results honestly: means with confidence intervals and
-tests of difference (scipy does the distributions; scipy.stats, ~0.8 s to import, is
-imported where a statistic needs it, not with this module)."""
+tests of difference (scipy does the distributions; scipy.stats, ~0.8-1.5 s to import, is
+imported where a test needs it, not with this module; a confidence interval needs only
+Student's t quantile, `scipy.special.stdtrit`, which is what ``scipy.stats.t.ppf`` computes
+it with, bit for bit, at a fraction of the import)."""
 
 from __future__ import annotations
 
@@ -35,6 +37,15 @@ class MeanCI:
         return f"{self.mean:.1f} ± {self.half_width:.1f}"
 
 
+def t_quantile(q: float, df: int) -> float:
+    """The `q` quantile of Student's t distribution with `df` degrees of freedom: the value
+    of ``scipy.stats.t.ppf(q, df)`` (which calls the same `scipy.special.stdtrit`; checked
+    identical for df 1-4999 at five levels in tests), without importing scipy.stats."""
+    from scipy.special import stdtrit
+
+    return float(stdtrit(df, q))
+
+
 def mean_ci(values: Sequence[float] | np.ndarray, level: float = 0.95) -> MeanCI:
     """Mean and Student-t confidence half-width (0 for fewer than two values)."""
     x = np.asarray(values, dtype=float)
@@ -43,10 +54,8 @@ def mean_ci(values: Sequence[float] | np.ndarray, level: float = 0.95) -> MeanCI
         return MeanCI(float("nan"), float("nan"), 0, level)
     if n < 2:
         return MeanCI(float(x.mean()), float("nan"), 1, level)
-    from scipy import stats
-
     sem = x.std(ddof=1) / np.sqrt(n)
-    return MeanCI(float(x.mean()), float(stats.t.ppf(0.5 + level / 2, n - 1) * sem), n, level)
+    return MeanCI(float(x.mean()), float(t_quantile(0.5 + level / 2, n - 1) * sem), n, level)
 
 
 def pooled_mean_ci(sums: Sequence[float] | np.ndarray, counts: Sequence[int] | np.ndarray,
@@ -68,10 +77,8 @@ def pooled_mean_ci(sums: Sequence[float] | np.ndarray, counts: Sequence[int] | n
     mean = float(s.sum() / total)
     if groups < 2:
         return MeanCI(mean, float("nan"), 1, level)
-    from scipy import stats
-
     variance = groups / (groups - 1) * float(((s - mean * n) ** 2).sum()) / total ** 2
-    half = float(stats.t.ppf(0.5 + level / 2, groups - 1) * math.sqrt(variance))
+    half = float(t_quantile(0.5 + level / 2, groups - 1) * math.sqrt(variance))
     return MeanCI(mean, half, groups, level)
 
 

@@ -45,6 +45,7 @@ from robopursuit.experiments import (
     slug,
     write_job_files,
 )
+from robopursuit.files import write_atomic, write_text_atomic
 from robopursuit.jobs import Job, deferred_interrupts, results_folder, run_jobs
 from robopursuit.learning import write_json_atomic
 from robopursuit.stats import format_mean_ci, mean_ci, strict_json
@@ -237,7 +238,7 @@ def run_sweep(sweep: Sweep, backend: str = "local", address: str | None = None,
         summary = _summary(sweep, results, backend, time.perf_counter() - start)
         with deferred_interrupts():  # Ctrl-C now waits for whole files
             write_json_atomic(out / "summary.json", summary)
-            (out / "results.md").write_text(sweep_markdown(summary), encoding="utf-8")
+            write_text_atomic(out / "results.md", sweep_markdown(summary))
             plot_sweep(summary, out / "sweep.png")
     return summary
 
@@ -330,5 +331,5 @@ def plot_sweep(summary: Mapping[str, Any], path: Path) -> None:
     ax.set_ylabel("evaluation score (mean ± 95 % CI)")
     ax.set_title(f"sweep {summary['name']} on {Path(str(summary['world'])).stem}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110))
     plt.close(fig)

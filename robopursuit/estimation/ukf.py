@@ -607,8 +607,13 @@ def _estimator_predict_kernel(x, p, init, dt, phi, q, forget_m2, prior_x,
     for t in range(x.shape[0]):
         if init[t] and p[t, 0, 0] + p[t, 1, 1] > forget_m2:
             init[t] = False
-            x[t] = prior_x[t]
-            p[t] = prior_p[t]
+            # Element by element: a row assignment (``x[t] = prior_x[t]``) makes numba
+            # compile its shape-mismatch message, string formatting that was 3-5 s of
+            # the first run's compile (measured), for a copy whose shapes always match.
+            for a in range(x.shape[1]):
+                x[t, a] = prior_x[t, a]
+                for b in range(p.shape[2]):
+                    p[t, a, b] = prior_p[t, a, b]
 
 @njit(cache=True)
 def _estimator_update_kernel(x, p, init, own, z_r, z_b, sigma_r, status, var_b, wm, wc,

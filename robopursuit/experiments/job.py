@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -23,7 +22,7 @@ from robopursuit.experiments.episodes import (
     episode_row,
     evaluate_pairing,
 )
-from robopursuit.files import write_json_atomic
+from robopursuit.files import write_json_atomic, write_text_atomic
 from robopursuit.learning import LearnerTeam
 from robopursuit.world import Role, World
 
@@ -106,9 +105,7 @@ def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(buf.getvalue(), encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, buf.getvalue())
 
 
 def job_file_config(config: Mapping[str, Any]) -> dict[str, Any]:

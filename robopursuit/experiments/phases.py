@@ -21,7 +21,7 @@ from robopursuit.experiments.configs import (
 from robopursuit.experiments.job import job_file_config, run_job, slug, write_job_files
 from robopursuit.experiments.plots import plot_learning_curves
 from robopursuit.experiments.report import results_markdown, summarize_experiment
-from robopursuit.files import write_json_atomic
+from robopursuit.files import write_json_atomic, write_text_atomic
 from robopursuit.jobs import Job, deferred_interrupts, results_folder, run_jobs
 
 
@@ -183,7 +183,7 @@ def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: st
                                        workers if backend == "local" else None, command)
         with deferred_interrupts():  # Ctrl-C now waits for whole files
             write_json_atomic(out / "summary.json", summary)
-            (out / "results.md").write_text(results_markdown(summary), encoding="utf-8")
+            write_text_atomic(out / "results.md", results_markdown(summary))
             plot_learning_curves(summary, results, out)
     return summary
 

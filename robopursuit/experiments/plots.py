@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -10,6 +11,7 @@ import numpy as np
 
 from robopursuit.experiments.configs import ABLATION_ESTIMATORS
 from robopursuit.experiments.job import slug
+from robopursuit.files import write_atomic
 from robopursuit.stats import mean_ci
 
 
@@ -73,7 +75,7 @@ def plot_learning_curves(summary: Mapping[str, Any], results: Sequence[Mapping[s
         ax.legend(fontsize=7, loc="best")
         fig.tight_layout()
         path = out / f"learning_curve_{slug(name)}.png"
-        fig.savefig(path, dpi=120)
+        write_atomic(path, partial(fig.savefig, dpi=120))
         plt.close(fig)
         written.append(path)
         probe_runs = [r for r in runs if r["probes"]]
@@ -97,7 +99,7 @@ def plot_learning_curves(summary: Mapping[str, Any], results: Sequence[Mapping[s
             ax.legend(fontsize=7)
             fig.tight_layout()
             path = out / f"probes_{slug(name)}.png"
-            fig.savefig(path, dpi=120)
+            write_atomic(path, partial(fig.savefig, dpi=120))
             plt.close(fig)
             written.append(path)
     if summary["kind"] == "ablation" and trained:
@@ -129,6 +131,6 @@ def _plot_ablation(summary: Mapping[str, Any], trained: Mapping[str, Sequence[Ma
     fig.suptitle(f"ablation on {Path(summary['world']).stem}: learned pursuers by estimator")
     fig.tight_layout()
     path = out / "learning_curves_ablation.png"
-    fig.savefig(path, dpi=120)
+    write_atomic(path, partial(fig.savefig, dpi=120))
     plt.close(fig)
     return path

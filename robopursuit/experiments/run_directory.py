@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from robopursuit.experiments.configs import ExperimentError, build_world, learning_roles
-from robopursuit.files import read_json_object
+from robopursuit.files import read_json_object, write_text_atomic
 from robopursuit.learning import LearnerTeam, WeightsError
 from robopursuit.world import Role, World, WorldError, world_from_params
 
@@ -183,9 +183,7 @@ def _truncate_csv(path: Path, rows: int) -> None:
         return
     lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
     keep = lines[:1 + rows] if rows else []
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("".join(keep), encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, "".join(keep))
 
 
 @dataclass(frozen=True)

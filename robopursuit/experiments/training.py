@@ -32,7 +32,7 @@ from robopursuit.experiments.run_directory import (
     read_run_json,
     saved_world,
 )
-from robopursuit.files import write_json_atomic
+from robopursuit.files import write_json_atomic, writing
 from robopursuit.learning import LearnerTeam, LearningDiverged, WeightsError
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.world import Role, World, params_to_json
@@ -193,7 +193,10 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
                 raise ExperimentError(_diverged(world, k, checkpoint_path)) from None
             _check_finite(teams, world, k, checkpoint_path)
             row = episode_row(k, result, sim, teams, hyper)
-            with metrics_path.open("a", encoding="utf-8", newline="") as f:
+            # A row cut short by a full disk is an error naming the file (a resume drops
+            # it: `_truncate_csv` keeps only the checkpoint's rows).
+            with writing(metrics_path), metrics_path.open("a", encoding="utf-8",
+                                                          newline="") as f:
                 writer = csv.DictWriter(f, fieldnames=fields or list(row), lineterminator="\n")
                 if fields is None:
                     fields = list(row)
