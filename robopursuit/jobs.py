@@ -191,7 +191,8 @@ def normalized(result: dict[str, Any]) -> dict[str, Any]:
 def run_jobs(jobs: Sequence[Job], fn: JobFn, *, backend: str = "local", workers: int = 2,
              address: str | None = None, store: ResultStore | None = None,
              on_result: Callable[[Job, dict[str, Any]], None] | None = None,
-             progress: bool = True, desc: str = "jobs") -> list[dict[str, Any]]:
+             progress: bool = True, desc: str = "jobs",
+             check: Callable[[Job, Any], str | None] | None = None) -> list[dict[str, Any]]:
     """Run `jobs` and return their results in job order.
 
     Args:
@@ -207,8 +208,11 @@ def run_jobs(jobs: Sequence[Job], fn: JobFn, *, backend: str = "local", workers:
             caller writes the job's files; a job counts as done once its result is saved).
         progress: show a tqdm bar over jobs on stderr.
         desc: the bar's label.
+        check: ``check(job, saved)``: what makes a result found in `store` not one of
+            `job`'s (a file edited by hand), or None; such a result is refused, not used.
 
     Raises:
+        OutputError: a saved result that `check` refuses, naming its file.
         JobError: a job failed (the others are stopped).
         BackendError: Ray not installed, or `address` not answering.
         KeyboardInterrupt: Ctrl-C; workers and tasks are stopped first.
@@ -224,8 +228,14 @@ def run_jobs(jobs: Sequence[Job], fn: JobFn, *, backend: str = "local", workers:
     if store is not None:
         for job in jobs:
             saved = store.load(job.key)
-            if saved is not None:
-                results[job.key] = saved
+            if saved is None:
+                continue
+            problem = check(job, saved) if check is not None else None
+            if problem is not None:
+                raise OutputError(f"{store.path(job.key)}: not a result of job {job.key} "
+                                  f"({problem}); remove it to run the job again, or start "
+                                  "afresh with --force")
+            results[job.key] = saved
     pending = [job for job in jobs if job.key not in results]
     bar = tqdm(total=len(jobs), initial=len(results), file=sys.stderr, disable=not progress,
                desc=desc, unit="job", dynamic_ncols=True)

@@ -47,6 +47,7 @@ from robopursuit.estimation import Beliefs, Estimator, make_estimator, truth_bel
 from robopursuit.game import Game, GameStep, Outcome
 from robopursuit.navigation import Move, navigation_grid
 from robopursuit.physics import Physics
+from robopursuit.registry.base import UserCodeError
 from robopursuit.sensors import Board, Measurements, OwnState, Sensor
 from robopursuit.world import World, WorldError, load_world
 
@@ -244,6 +245,8 @@ class Simulation:
                 continue
             try:
                 self.controllers.append(make_controller(robot.controller, ctx))
+            except UserCodeError:
+                raise  # found, but failed: not the world file's name at fault
             except KeyError as exc:
                 table = "evader" if robot.role == "evader" else "pursuers"
                 raise WorldError(world.source, f"{table}.controller", exc.args[0]) from None

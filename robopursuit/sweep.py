@@ -38,6 +38,7 @@ from typing import Any
 from robopursuit import registry
 from robopursuit.experiments import (
     build_world,
+    check_saved_result,
     job_config,
     job_file_config,
     portable_config,
@@ -123,6 +124,9 @@ def load_sweep(path: str | Path) -> Sweep:
         raise SweepError(f"{path}: cannot read the file ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{path}: not valid TOML: {exc}") from None
+    if not data:  # nothing at all (a file emptied, the wrong file): no default sweep
+        raise SweepError(f"{path}: the file is empty; a sweep file has a [sweep] table (see "
+                         "sweeps/noise.toml) and a [grid] of world keys to vary")
     unknown = set(data) - {"sweep", "grid"}
     if unknown:
         raise SweepError(f"{path}: unknown table [{sorted(unknown)[0]}]; a sweep file has "
@@ -139,6 +143,10 @@ def load_sweep(path: str | Path) -> Sweep:
             raise SweepError(f"{path}: [sweep] {key}: expected "
                              f"{'a whole number >= 0' if kind is int else 'a string'}, got {v!r}")
         values[key] = v
+    if any(c in values["name"] for c in "/\\\0") or values["name"] in (".", ".."):
+        # The name goes into the results folder's name (runs/sweep__<name>__<time>).
+        raise SweepError(f"{path}: [sweep] name: {values['name']!r} is not a plain name (no "
+                         "'/' or '\\'): it names the results folder under runs/")
     for key in ("seeds", "eval_episodes"):  # no seed or no episode: nothing to summarize
         if values[key] < 1:
             raise SweepError(f"{path}: [sweep] {key}: expected a whole number >= 1, got "
@@ -172,6 +180,12 @@ def load_sweep(path: str | Path) -> Sweep:
                              "'table.key' of a world file (see `robopursuit worlds --schema`)")
         if not isinstance(options, list) or not options:
             raise SweepError(f"{path}: [grid] {dotted!r}: expected a non-empty list of values")
+        seen: set[str] = set()
+        for value in options:  # each value is a job (and a folder) of its own
+            if str(value) in seen:
+                raise SweepError(f"{path}: [grid] {dotted!r}: the value {value!r} is given "
+                                 "twice; list each value once ([sweep] seeds repeats every point)")
+            seen.add(str(value))
         grid[dotted] = tuple(options)
     sweep = Sweep(str(path), values["name"] or path.stem, world,
                   tuple(range(values["first_seed"], values["first_seed"] + values["seeds"])),
@@ -233,7 +247,7 @@ def run_sweep(sweep: Sweep, backend: str = "local", address: str | None = None,
         start = time.perf_counter()
         results = run_jobs(jobs, run_job, backend=backend, workers=workers, address=address,
                            store=store, progress=progress, desc=desc,
-                           on_result=lambda job, r: write_job_files(
+                           check=check_saved_result, on_result=lambda job, r: write_job_files(
                                store.root / job.key, job_file_config(job.config), r))
         summary = _summary(sweep, results, backend, time.perf_counter() - start)
         with deferred_interrupts():  # Ctrl-C now waits for whole files

@@ -16,8 +16,11 @@ A controller a world file, a command, an env's ``opponents=`` or a scenario scri
 
 A command is a `Move` (an int 0..4) or a velocity (vx, vy) in m/s. Every command of user
 code is checked (`simulation.check_command`): a bad one stops the run with one
-`SpecError` naming the spec and the robot. The built-in controllers are not wrapped, so
-their hot path pays nothing.
+`SpecError` naming the spec and the robot. So does an exception raised inside user code
+(`user_code_failed`: one line with the spec, the call, the exception and the file and line
+it came from; the original is its ``__cause__``), and a policy function that cannot be
+called with one argument is refused when the controller is built. The built-in
+controllers are not wrapped, so their hot path pays nothing.
 
 A behavior spec names a factory ``(BehaviorContext) -> behavior`` (a class taking the
 context is one); what it builds must have ``costs(obs, here, options)``, one cost per
@@ -35,6 +38,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -42,12 +46,23 @@ import numpy as np
 
 from robopursuit.contract import Command, Controller, ControllerContext, Decision, Observation
 from robopursuit.registry import SpecError
+from robopursuit.registry.base import UserCodeError
 from robopursuit.simulation import CommandError, check_command
 from robopursuit.world import World
 
 #: What an estimator a user's factory builds must have (a user's class is checked for
 #: its methods by its registry, `Registry.check_target`, before it gets here).
 _ESTIMATOR_NEEDS = ("reset", "predict", "update", "beliefs")
+
+
+def user_code_failed(what: str, exc: Exception) -> UserCodeError:
+    """The `SpecError` for an exception `exc` raised inside user code: `what` (e.g.
+    ``pursuer controller 'mine:Policy': decide(obs)``), the exception, and the innermost
+    file and line it was raised at (a one-line error where a traceback would be)."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" (at {frames[-1].filename}:{frames[-1].lineno}, in {frames[-1].name})" \
+        if frames else ""
+    return UserCodeError(f"{what} raised {type(exc).__name__}: {exc}{where}")
 
 
 class CheckedController(Controller):
@@ -79,17 +94,31 @@ class CheckedController(Controller):
         decision = self.inner.last_decision if self._reports else None
         return decision if isinstance(decision, Decision) else None
 
+    def _what(self, call: str) -> str:
+        return f"{self.world.robots[self.index].role} controller {self.label!r}: {call}"
+
     def reset(self, rng: np.random.Generator) -> None:
         self.rng = rng
         if self._reset is not None:
-            self._reset(rng)
+            try:
+                self._reset(rng)
+            except Exception as exc:
+                raise user_code_failed(self._what("reset(rng)"), exc) from exc
 
     def decide(self, obs: Observation) -> Command:
-        return checked_command(self.world, self.index, self.inner.decide(obs), self.label)
+        try:
+            command = self.inner.decide(obs)
+        except Exception as exc:
+            raise user_code_failed(self._what("decide(obs)"), exc) from exc
+        return checked_command(self.world, self.index, command, self.label)
 
     def feedback(self, reward: float, obs: Observation, done: bool) -> None:
         if self._feedback is not None:
-            self._feedback(reward, obs, done)
+            try:
+                self._feedback(reward, obs, done)
+            except Exception as exc:
+                raise user_code_failed(self._what("feedback(reward, obs, done)"), exc
+                                       ) from exc
 
 
 class FunctionController(Controller):
@@ -112,7 +141,32 @@ class FunctionController(Controller):
         self.index = ctx.index
 
     def decide(self, obs: Observation) -> Command:
-        return checked_command(self.world, self.index, self.policy(obs), self.label)
+        try:
+            command = self.policy(obs)
+        except Exception as exc:
+            role = self.world.robots[self.index].role
+            raise user_code_failed(f"{role} controller {self.label!r}: the policy "
+                                   "function", exc) from exc
+        return checked_command(self.world, self.index, command, self.label)
+
+
+def check_policy_signature(policy: Callable[..., Any], label: str) -> None:
+    """Refuse a policy function that cannot be called as ``policy(obs)``.
+
+    Raises:
+        SpecError: naming the spec and the signature it has.
+    """
+    try:
+        signature = inspect.signature(policy)
+    except (TypeError, ValueError):  # a builtin without a signature: it will tell
+        return
+    try:
+        signature.bind(None)
+    except TypeError:
+        raise UserCodeError(f"controller {label!r}: a policy function is called with one "
+                        f"argument, the Observation, but its signature is {signature}; "
+                        "a factory takes one argument named ctx (or annotated "
+                        "ControllerContext)") from None
 
 
 def checked_command(world: World, index: int, command: object, label: str) -> Command:
@@ -167,20 +221,30 @@ def controller_factory(target: Any, label: str, params_table: str | None = None
     def keywords(ctx: ControllerContext) -> dict[str, Any]:
         return dict(ctx.world.params.get(params_table, {})) if params_table else {}
 
+    def built(make: Callable[..., Any], ctx: ControllerContext) -> Any:
+        try:
+            return make(ctx, **keywords(ctx))
+        except SpecError:
+            raise
+        except Exception as exc:
+            raise user_code_failed(f"controller {label!r}: building it for "
+                                   f"{ctx.world.robots[ctx.index].name}", exc) from exc
+
     if isinstance(target, type):
-        return lambda ctx: CheckedController(target(ctx, **keywords(ctx)), label, ctx)
+        return lambda ctx: CheckedController(built(target, ctx), label, ctx)
     if not callable(target):  # a scenario's value (a spec was refused by its registry)
         raise SpecError(f"controller {label!r}: {type(target).__name__} is not callable; "
                         "expected a controller class, a factory taking the "
                         "ControllerContext, or a function Observation -> command")
     if takes_context(target):
         def build(ctx: ControllerContext) -> Controller:
-            made = target(ctx, **keywords(ctx))
+            made = built(target, ctx)
             if not callable(getattr(made, "decide", None)):
                 raise SpecError(f"controller {label!r}: the factory returned "
                                 f"{type(made).__name__}, which has no decide(obs) method")
             return CheckedController(made, label, ctx)  # type: ignore[return-value]
         return build
+    check_policy_signature(target, label)
     return lambda ctx: FunctionController(target, label, ctx)  # type: ignore[return-value]
 
 
@@ -208,7 +272,12 @@ class CheckedBehavior:
             self._reset()
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
-        return checked_costs(self.inner.costs(obs, here, options), len(options), self.label)
+        try:
+            costs = self.inner.costs(obs, here, options)
+        except Exception as exc:
+            raise user_code_failed(f"behavior {self.label!r}: costs(obs, here, options)",
+                                   exc) from exc
+        return checked_costs(costs, len(options), self.label)
 
     def acts_on_something(self, obs: Observation, here: int) -> bool:
         return True if self._acts is None else bool(self._acts(obs, here))

@@ -60,6 +60,15 @@ TABLE_BUDGET_ENV = "ROBOPURSUIT_TABLE_BUDGET_MB"
 #: small machine (the bundled worlds need at most 44 MiB).
 DEFAULT_TABLE_BUDGET_MB = 1024.0
 
+#: Environment variable holding the budget of physics steps per episode.
+STEP_BUDGET_ENV = "ROBOPURSUIT_STEP_BUDGET"
+#: The budget when the variable is unset: the physics steps of an episode that runs to its
+#: time limit, (time_limit_s / control_dt_s) × substeps. The bundled worlds need at most
+#: 4,500; ten million is a few hours of one core at the loop's few thousand control steps
+#: a second, so a setting such as ``control_dt_s = 1e-9`` (1.5e11 steps: the run would
+#: never end) is refused up front instead of hanging.
+DEFAULT_STEP_BUDGET = 10_000_000
+
 MAP_ALPHABET = {"%": "wall", ".": "pellet", "o": "power pellet", "P": "evader start",
                 "G": "pursuer start", " ": "free"}
 
@@ -473,7 +482,17 @@ class World:
                                  f"{', '.join(SCHEMA)}")
             merged.setdefault(table, {}).update(values)
         labels = {(t, k): source for t, v in tables.items() for k in v} if source else {}
-        return _build(_unflatten(merged), self.source, text="", labels=labels)
+        try:
+            return _build(_unflatten(merged), self.source, text="", labels=labels)
+        except WorldError as exc:
+            if not source or exc.path != self.source:
+                raise  # about a value the source gave: it names the source already
+            # A key the source did not set, made invalid by one it did (a finer cell_m
+            # puts a start inside a wall): the source's doing, said with its values.
+            given = ", ".join(f"{t}.{k}={v!r}" for t, vs in tables.items()
+                              for k, v in vs.items())
+            raise WorldError(source, exc.key, f"{exc.message} (with {given} on "
+                             f"{self.source})") from None
 
 
 # --------------------------------------------------------------------------------------
@@ -493,13 +512,18 @@ def bundled_worlds() -> dict[str, Path]:
 
 
 def resolve_world_path(world: str | Path) -> Path:
-    """A bundled world's name or a path to a TOML file → the file's path."""
+    """A bundled world's name or a path to a TOML file → the file's path.
+
+    A bundled world's bare name (``classic``) is the bundled world even when a file or
+    folder of that name is in the working directory (a run folder named ``classic`` must
+    not hide it); a path to such a file says so with a folder (``./classic``).
+    """
     path = Path(world)
+    worlds = bundled_worlds()
+    if str(world) in worlds and path.name == str(world):  # no folder in it: the bundled one
+        return worlds[str(world)]
     if path.suffix == ".toml" or path.exists():
         return path
-    worlds = bundled_worlds()
-    if str(world) in worlds:
-        return worlds[str(world)]
     raise WorldError(str(world), "", "no such file and no bundled world of that name; "
                      f"bundled worlds are {', '.join(sorted(worlds))}")
 
@@ -981,7 +1005,52 @@ def _build(data: dict[str, Any], source: str, text: str,
         source=source, seed=t["world"]["seed"], arena=arena, robots=tuple(robots),
         sensor=SensorSpec(**t["sensor"]), physics=PhysicsSpec(**t["physics"]),
         game=GameSpec(**t["game"]), params=t)
+    _check_step_budget(check, world)
     return world
+
+
+def step_budget() -> int:
+    """The physics steps an episode may take: `STEP_BUDGET_ENV`, else
+    `DEFAULT_STEP_BUDGET`.
+
+    Raises:
+        WorldError: a value of the variable that is not a whole number > 0.
+    """
+    text = os.environ.get(STEP_BUDGET_ENV, "").strip()
+    if not text:
+        return DEFAULT_STEP_BUDGET
+    try:
+        steps = int(float(text)) if math.isfinite(float(text)) else 0
+    except ValueError:
+        steps = 0
+    if steps < 1:
+        raise WorldError(STEP_BUDGET_ENV, "", f"expected a whole number of steps > 0, got "
+                         f"{text!r}")
+    return steps
+
+
+def episode_physics_steps(world: World) -> int:
+    """Physics steps of an episode that runs to the time limit: control steps
+    (time_limit_s / control_dt_s, rounded up) × substeps."""
+    return math.ceil(world.game.time_limit_s / world.physics.control_dt_s - 1e-9) \
+        * world.substeps
+
+
+def _check_step_budget(check: _Checker, world: World) -> None:
+    """Refuse, before anything runs, a world whose episode could take more physics steps
+    than `step_budget` (a tiny control step, a huge time limit or substeps), naming the
+    key that was changed (an override's, else the control step) and the figure."""
+    budget, need = step_budget(), episode_physics_steps(world)
+    if need <= budget:
+        return
+    keys = [("physics", "control_dt_s"), ("game", "time_limit_s"), ("physics", "substeps")]
+    table, key = next((k for k in keys if k in check.labels), keys[0])
+    raise check.fail(table, key, f"an episode could take {need:,} physics steps "
+                     f"(time_limit_s {world.game.time_limit_s:g} s / control_dt_s "
+                     f"{world.physics.control_dt_s:g} s × {world.substeps} substeps), more "
+                     f"than the budget of {budget:,}; choose a longer control step, a "
+                     f"shorter time limit or fewer substeps, or raise the budget with the "
+                     f"environment variable {STEP_BUDGET_ENV}")
 
 
 def _check_playable(check: _Checker, robots: list[RobotSpec], blocked: np.ndarray, cell: float,

@@ -17,7 +17,6 @@ from robopursuit.envs import (
     pursuit_motion_v0,
     pursuit_v0,
 )
-from robopursuit.envs._adapter import IgnoredResetOptionsWarning
 
 with warnings.catch_warnings():
     # `import pettingzoo.test` imports connect_four, which warns about its deprecation.
@@ -28,6 +27,7 @@ with warnings.catch_warnings():
         parallel_api_test,
         parallel_seed_test,
         render_test,
+        seed_test,
     )
 
 CONSTRUCTORS: dict[str, Callable[..., object]] = {"behavior": BehaviorParallelEnv,
@@ -37,11 +37,10 @@ MODULES = {"behavior": pursuit_v0, "motion": pursuit_motion_v0}
 
 @contextlib.contextmanager
 def strict_warnings() -> Iterator[None]:
-    """Warnings as errors, but PettingZoo's API test resets with an arbitrary option
-    (``{"options": 1}``), which the envs warn they ignore."""
+    """Every warning an error, with no filter (PettingZoo's API tests reset with an
+    arbitrary option, ``{"options": 1}``, which the envs accept and ignore)."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        warnings.simplefilter("ignore", IgnoredResetOptionsWarning)
         yield
 
 
@@ -213,6 +212,7 @@ def test_the_module_style_envs_pass_every_pettingzoo_test(level: str) -> None:
         parallel_api_test(mod.parallel_env(world="small"), num_cycles=300)
         api_test(mod.env(world="small"), num_cycles=300)
         parallel_seed_test(lambda: mod.parallel_env(world="small"))
+        seed_test(lambda: mod.env(world="small"), num_cycles=100)
         max_cycles_test(mod)
         render_test(lambda render_mode=None: mod.env(world="small", render_mode=render_mode))
 
@@ -286,7 +286,14 @@ def test_hold_steps_carry_the_behaviors_out_and_sum_the_rewards() -> None:
         BehaviorParallelEnv("small", hold_steps=0)
 
 
-def test_reset_options_are_not_silently_ignored() -> None:
-    env = MotionParallelEnv("small")
-    with pytest.warns(IgnoredResetOptionsWarning, match="sim_seed"):
-        env.reset(seed=0, options={"sim_seed": 3})
+def test_reset_options_are_accepted_and_ignored_without_a_warning() -> None:
+    """PettingZoo's convention (its own API tests pass an arbitrary option): the same
+    episode as without options, and no warning at all (`-W error` CI passes)."""
+    with_options, without = MotionParallelEnv("small"), MotionParallelEnv("small")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        obs, _ = with_options.reset(seed=0, options={"sim_seed": 3, "options": 1})
+    plain, _ = without.reset(seed=0)
+    assert obs.keys() == plain.keys()
+    for agent in obs:
+        np.testing.assert_array_equal(obs[agent], plain[agent])

@@ -9,7 +9,6 @@ estimates or learns; the encodings only rescale what the estimator already belie
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -29,6 +28,7 @@ from robopursuit.contract import (
 )
 from robopursuit.controllers import make_controller
 from robopursuit.navigation import Move, navigation_grid
+from robopursuit.registry.base import UserCodeError
 from robopursuit.simulation import Simulation, StepRecord
 from robopursuit.usercode import FunctionController
 from robopursuit.world import (
@@ -101,14 +101,10 @@ def configure_world(world: WorldArg, estimator: str | None = None,
             or not math.isfinite(sensor_noise) or sensor_noise < 0):
         raise WorldError("keyword sensor_noise", "", f"expected a finite number >= 0 (a "
                          f"factor on the world's sensor noise σ), got {sensor_noise!r}")
-    overrides: dict[str, dict[str, object]] = {}
-    if estimator is not None:
-        overrides["estimation"] = {"method": estimator}
+    if estimator is not None:  # each keyword applied on its own, named in its errors
+        w = w.with_overrides(source="keyword estimator", estimation={"method": estimator})
     if n_pursuers is not None:
-        overrides["pursuers"] = {"count": n_pursuers}
-    if not overrides and sensor_noise == 1.0:
-        return w
-    w = w.with_overrides(source="keyword estimator", **overrides) if overrides else w
+        w = w.with_overrides(source="keyword n_pursuers", pursuers={"count": n_pursuers})
     if sensor_noise != 1.0:
         sensor = w.params["sensor"]
         scaled = {k: float(sensor[k]) * float(sensor_noise) for k in NOISE_FIELDS}
@@ -158,20 +154,6 @@ def check_reset_options(options: Mapping[str, object] | None) -> None:
         raise ValueError(f"reset() takes no options (got {sorted(options)}); set the episode "
                          "with reset(seed=...) and everything else when making the env "
                          "(world, estimator, sensor_noise, opponents, ...)")
-
-
-class IgnoredResetOptionsWarning(UserWarning):
-    """A PettingZoo env was reset with options, which it does not use."""
-
-
-def warn_reset_options(options: Mapping[str, object] | None) -> None:
-    """Warn about `reset` options in the PettingZoo envs, which take none. A warning, not
-    the gymnasium envs' error: PettingZoo's own `parallel_api_test` resets with an
-    arbitrary option and expects the env to accept it."""
-    if options:
-        warnings.warn(f"reset() takes no options; ignored {sorted(options)} (set the "
-                      "episode with reset(seed=...) and everything else when making the "
-                      "env)", IgnoredResetOptionsWarning, stacklevel=3)
 
 
 def robot_index(world: World, robot: str | None, role: str) -> int:
@@ -249,8 +231,11 @@ def build_simulation(world: World, driven: Iterable[int], opponents: Opponents =
             try:
                 controllers[i] = make_controller(
                     opponent, ControllerContext(world, navigation, i, shared))
-            except KeyError as exc:
-                raise WorldError(world.source, f"opponents.{robot.name}", exc.args[0]) from None
+            except UserCodeError:
+                raise  # found, but failed: its message says so
+            except KeyError as exc:  # the keyword's value, not the world file's
+                raise WorldError("keyword opponents", f"opponents.{robot.name}",
+                                 exc.args[0]) from None
         elif _is_controller(opponent):
             controllers[i] = opponent  # type: ignore[assignment]
         elif callable(opponent):
@@ -347,11 +332,11 @@ def motion_command(action: object, action_type: str, max_speed_mps: float,
                              f"got {action!r}")
         return move
     v = np.asarray(action, dtype=float) if _numeric(action) else np.empty(0)
-    if v.size != 2 or not (np.all(np.abs(v) <= 1.0)):  # False for NaN too
+    # The shape exactly (2,), as `Box.contains` asks: a (1, 2) batch of one is refused.
+    if v.shape != (2,) or not (np.all(np.abs(v) <= 1.0)):  # False for NaN too
         raise ValueError(f"{robot}: a continuous motion action is a velocity (vx, vy) in "
                          f"units of the top speed, each a finite number in [-1, 1]; got "
                          f"{action!r}")
-    v = v.reshape(2)
     norm = float(np.hypot(v[0], v[1]))
     if norm > 1.0:
         v = v / norm
@@ -599,20 +584,28 @@ def agents_info(sim: Simulation, indices: Sequence[int | None]) -> list[dict[str
     return infos
 
 
-def open_recording(world: World, path: str | Path | None) -> Recorder | None:
+def open_recording(world: World, path: str | Path | None, overwrite: bool = False
+                   ) -> Recorder | None:
     """The `record` option of every env: a `recording.Recorder` writing to `path` (rerun
     is imported only then), or None.
 
     The env starts an episode in it at each reset and logs the record of every control
     step, as ``robopursuit run --record`` does; the behavior a caller chooses is in the
-    records' decisions, so the recording shows it. ``close()`` finishes the file.
+    records' decisions, so the recording shows it. ``close()`` finishes the file. A file
+    that exists is refused unless `overwrite` (the env's ``record_overwrite=True``), as
+    ``robopursuit run --record`` refuses one without ``--force``.
 
     Raises:
-        RecordingError: for a path that is not a writable ``.rrd`` file.
+        RecordingError: for a path that exists (without `overwrite`), or that is not a
+            writable ``.rrd`` file.
     """
     if path is None:
         return None
-    from robopursuit.recording import Recorder
+    from robopursuit.recording import Recorder, RecordingError
+
+    if not overwrite and Path(path).exists():
+        raise RecordingError(f"record: {path} exists; pass record_overwrite=True to replace "
+                             "it, or choose another file name")
 
     return Recorder.open(world, path)
 

@@ -62,7 +62,7 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
                  robot: str | None = None, estimator: str | None = None,
                  sensor_noise: float = 1.0, opponents: Opponents = None,
                  render_mode: str | None = None, record: str | Path | None = None,
-                 n_pursuers: int | None = None) -> None:
+                 n_pursuers: int | None = None, record_overwrite: bool = False) -> None:
         if role not in ("pursuer", "evader"):
             raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -79,7 +79,7 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         self.metadata = {**type(self).metadata,
                          "render_fps": render_fps(self.world, self.hold_steps)}
         self._window: HumanRenderer | None = None  # human mode, opened on first render
-        self._recorder = open_recording(self.world, record)
+        self._recorder = open_recording(self.world, record, record_overwrite)
 
     _spec: EnvSpec | None = None
 

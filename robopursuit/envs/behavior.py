@@ -81,7 +81,7 @@ class BehaviorEnv(SingleRobotEnv):
     import robopursuit
     env = gym.make("robopursuit/Pursuer-v0", world="classic", robot=None, behaviors=None,
                    hold_steps=1, estimator=None, sensor_noise=1.0, opponents=None,
-                   render_mode=None, record=None, n_pursuers=None)
+                   render_mode=None, record=None, n_pursuers=None, record_overwrite=False)
     ```
 
     * `world`: a bundled world's name or a TOML path or a `World`; errors raise
@@ -116,10 +116,10 @@ class BehaviorEnv(SingleRobotEnv):
                  hold_steps: int = 1, estimator: str | None = None,
                  sensor_noise: float = 1.0, opponents: Opponents = None,
                  render_mode: str | None = None, record: str | Path | None = None,
-                 n_pursuers: int | None = None) -> None:
+                 n_pursuers: int | None = None, record_overwrite: bool = False) -> None:
         self.hold_steps = check_hold_steps(hold_steps)
         super().__init__(role, world, robot, estimator, sensor_noise, opponents, render_mode,
-                         record, n_pursuers)
+                         record, n_pursuers, record_overwrite)
         self.behaviors = BehaviorSet(self.world, self.sim.navigation, self.index,
                                      None if behaviors is None else tuple(behaviors))
         self.features = FeatureMap(self.world, self.sim.navigation, self.index)

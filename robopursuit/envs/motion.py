@@ -107,7 +107,8 @@ class MotionEnv(SingleRobotEnv):
     import robopursuit
     env = gym.make("robopursuit/PursuerMotion-v0", world="classic", robot=None,
                    action_type="discrete", estimator=None, sensor_noise=1.0,
-                   opponents=None, render_mode=None, record=None, n_pursuers=None)
+                   opponents=None, render_mode=None, record=None, n_pursuers=None,
+                   record_overwrite=False)
     ```
 
     * `world`: a bundled world's name (``classic``, ``small``, ``corridors``, ``open``)
@@ -131,7 +132,9 @@ class MotionEnv(SingleRobotEnv):
     * `record`: a ``.rrd`` path: every control step of the episodes played is written
       to a Rerun recording, the one ``robopursuit run --record`` writes (for a behavior
       env with the caller's chosen behaviors); `close()` finishes the file. A copy of
-      the env (pickle, deepcopy) does not record.
+      the env (pickle, deepcopy) does not record. A file that exists is refused
+      (`RecordingError`) unless ``record_overwrite=True``, as the command line refuses
+      one without ``--force``.
 
     ## Info
 
@@ -149,11 +152,12 @@ class MotionEnv(SingleRobotEnv):
                  robot: str | None = None, action_type: ActionType = "discrete",
                  estimator: str | None = None, sensor_noise: float = 1.0,
                  opponents: Opponents = None, render_mode: str | None = None,
-                 record: str | Path | None = None, n_pursuers: int | None = None) -> None:
+                 record: str | Path | None = None, n_pursuers: int | None = None,
+                 record_overwrite: bool = False) -> None:
         self.action_type = action_type
         self.action_space = motion_action_space(action_type)
         super().__init__(role, world, robot, estimator, sensor_noise, opponents, render_mode,
-                         record, n_pursuers)
+                         record, n_pursuers, record_overwrite)
         self._encoder = MotionObservation(self.world, self.index)
         self.observation_space = self._encoder.space
         #: Name of each observation entry.

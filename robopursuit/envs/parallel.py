@@ -47,7 +47,6 @@ from robopursuit.envs._adapter import (
     motion_command,
     open_recording,
     render_fps,
-    warn_reset_options,
 )
 from robopursuit.features import FeatureMap
 
@@ -81,7 +80,7 @@ class RobotsParallelEnv(ParallelEnv):
     def __init__(self, world: WorldArg = "classic", estimator: str | None = None,
                  sensor_noise: float = 1.0, render_mode: str | None = None,
                  max_cycles: int | None = None, shared_spaces: bool = False,
-                 record: str | Path | None = None) -> None:
+                 record: str | Path | None = None, record_overwrite: bool = False) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}; got {render_mode!r}")
@@ -109,7 +108,7 @@ class RobotsParallelEnv(ParallelEnv):
         self.state_names = self._state.names
         self._np_random: np.random.Generator | None = None
         self._cycles = 0
-        self._recorder = open_recording(self.world, record)
+        self._recorder = open_recording(self.world, record, record_overwrite)
 
     def _set_spaces(self, observation_spaces: list[spaces.Box], names: list[tuple[str, ...]],
                     action_spaces: list[spaces.Space]) -> None:
@@ -195,9 +194,13 @@ class RobotsParallelEnv(ParallelEnv):
         each reset continues the generator's stream, so episodes differ (a copy's
         start a stream of their own: see `__setstate__`).
 
-        `options` are not used: the env warns `IgnoredResetOptionsWarning` for any.
+        `options` are accepted and not used, PettingZoo's convention: its envs take the
+        options they know and ignore the rest, and its own API tests reset with an
+        arbitrary one (``{"options": 1}``), so a warning would fail them under
+        ``-W error``. (The gymnasium envs, whose checker resets with ``options={}`` only,
+        refuse any option instead: `check_reset_options`.)
         """
-        warn_reset_options(options)
+        del options  # nothing here reads options (see above)
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
         seeds = self._np_random.integers(0, SEED_BOUND, size=1 + self.world.n_robots)
@@ -339,15 +342,17 @@ class MotionParallelEnv(RobotsParallelEnv):
 
     ``MotionParallelEnv(world="classic", action_type="discrete", estimator=None,
     sensor_noise=1.0, render_mode=None, max_cycles=None, shared_spaces=False,
-    record=None)``; `max_cycles`: steps after which the episode is truncated (None: the
-    world's time limit); `shared_spaces`: the ``role`` entry (see `RobotsParallelEnv`);
-    the rest mean what they mean for `MotionEnv` (`record`: a ``.rrd`` file that gets
-    every control step of the episodes played, as ``robopursuit run --record`` writes).
+    record=None, record_overwrite=False)``; `max_cycles`: steps after which the episode is
+    truncated (None: the world's time limit); `shared_spaces`: the ``role`` entry (see
+    `RobotsParallelEnv`); the rest mean what they mean for `MotionEnv` (`record`: a
+    ``.rrd`` file that gets every control step of the episodes played, as ``robopursuit
+    run --record`` writes; one that exists is refused unless ``record_overwrite=True``).
 
     ## Version History
 
     * v0: initial version; agents renamed ``<role>_<k>`` (``evader`` → ``evader_0``),
-      `max_cycles`, `shared_spaces`, ``reset(options=...)`` rejected.
+      `max_cycles`, `shared_spaces`, ``reset(options=...)`` accepted and ignored
+      (PettingZoo's convention).
     """
 
     metadata: ClassVar[dict[str, Any]] = {**RobotsParallelEnv.metadata,
@@ -357,9 +362,9 @@ class MotionParallelEnv(RobotsParallelEnv):
                  action_type: ActionType = "discrete", estimator: str | None = None,
                  sensor_noise: float = 1.0, render_mode: str | None = None,
                  max_cycles: int | None = None, shared_spaces: bool = False,
-                 record: str | Path | None = None) -> None:
+                 record: str | Path | None = None, record_overwrite: bool = False) -> None:
         super().__init__(world, estimator, sensor_noise, render_mode, max_cycles,
-                         shared_spaces, record)
+                         shared_spaces, record, record_overwrite)
         self.action_type = action_type
         self._encoders = [MotionObservation(self.world, i) for i in range(self.world.n_robots)]
         action_space = motion_action_space(action_type)
@@ -419,9 +424,9 @@ class BehaviorParallelEnv(RobotsParallelEnv):
 
     ``BehaviorParallelEnv(world="classic", behaviors=None, hold_steps=1, estimator=None,
     sensor_noise=1.0, render_mode=None, max_cycles=None, shared_spaces=False,
-    record=None)``. `behaviors` maps a role ("pursuer", "evader") to the names its agents
-    choose from. `hold_steps`: control steps each step's behaviors are carried out for
-    (the project's learners use ``[learning] persistence_steps``, 5);
+    record=None, record_overwrite=False)``. `behaviors` maps a role ("pursuer", "evader")
+    to the names its agents choose from. `hold_steps`: control steps each step's behaviors
+    are carried out for (the project's learners use ``[learning] persistence_steps``, 5);
     ``metadata["render_fps"]`` is 1 / (control step × `hold_steps`), one ``rgb_array``
     frame a step in real time. `max_cycles`, `shared_spaces` and `record` as for
     `MotionParallelEnv`; the rest mean what they mean for `MotionEnv`.
@@ -436,7 +441,7 @@ class BehaviorParallelEnv(RobotsParallelEnv):
 
     * v0: initial version; agents renamed ``<role>_<k>`` (``evader`` → ``evader_0``),
       `hold_steps`, `max_cycles`, `shared_spaces`, ``action_mask``,
-      ``reset(options=...)`` rejected.
+      ``reset(options=...)`` accepted and ignored (PettingZoo's convention).
     """
 
     metadata: ClassVar[dict[str, Any]] = {**RobotsParallelEnv.metadata, "name": "pursuit_v0"}
@@ -445,10 +450,11 @@ class BehaviorParallelEnv(RobotsParallelEnv):
                  behaviors: Mapping[str, Sequence[str]] | None = None, hold_steps: int = 1,
                  estimator: str | None = None, sensor_noise: float = 1.0,
                  render_mode: str | None = None, max_cycles: int | None = None,
-                 shared_spaces: bool = False, record: str | Path | None = None) -> None:
+                 shared_spaces: bool = False, record: str | Path | None = None,
+                 record_overwrite: bool = False) -> None:
         self.hold_steps = check_hold_steps(hold_steps)
         super().__init__(world, estimator, sensor_noise, render_mode, max_cycles,
-                         shared_spaces, record)
+                         shared_spaces, record, record_overwrite)
         chosen = dict(behaviors or {})
         unknown = set(chosen) - {"pursuer", "evader"}
         if unknown:

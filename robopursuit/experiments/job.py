@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -84,6 +85,45 @@ def _probe(world: World, teams: Mapping[Role, LearnerTeam], episode: int, episod
         rows.append({"episode": episode, "role": role, "score": float(np.mean(scores)),
                      "capture_rate": float(np.mean([e["captured"] for e in eps]))})
     return rows
+
+
+def result_problem(config: Mapping[str, Any], seed: int, result: Any) -> str | None:
+    """What makes `result` (read back from a job's result.json, on ``--resume``) not the
+    result `run_job(config, seed)` returns, or None when it is one: not an object, another
+    job's, evaluations or training rows missing or not as many episodes as the config
+    asks, or a score that is not a finite number (a file edited or cut by hand: a real one
+    holds finite scores, since NaN is not JSON)."""
+    if not isinstance(result, dict):
+        return "not a JSON object"
+    if result.get("name") != config["name"] or result.get("seed") != seed:
+        return (f"it is the result of {result.get('name')!r} seed {result.get('seed')!r}, "
+                f"not of {config['name']!r} seed {seed}")
+    names = [e["name"] for e in config.get("evaluations") or [{"name": config["name"]}]]
+    evaluations = result.get("eval")
+    if not isinstance(evaluations, dict) or sorted(evaluations) != sorted(names):
+        got = sorted(evaluations) if isinstance(evaluations, dict) else evaluations
+        return f"its evaluations are {got!r}, the job's are {sorted(names)!r}"
+    train = result.get("train")
+    parts = {f"evaluation {n!r}": (evaluations[n], config["eval_episodes"]) for n in names}
+    parts["training"] = (train, config["train_episodes"] if learning_roles(config) else 0)
+    for what, (rows, expected) in parts.items():
+        if not isinstance(rows, list) or len(rows) != expected:
+            got = len(rows) if isinstance(rows, list) else repr(rows)
+            return f"its {what} has {got} episodes, the job's config {expected}"
+        for k, row in enumerate(rows):
+            score = row.get("score") if isinstance(row, dict) else None
+            if (isinstance(score, bool) or not isinstance(score, int | float)
+                    or not math.isfinite(score)):
+                return f"its {what} episode {k} has score {score!r}, not a finite number"
+    weights = result.get("weights")
+    if not isinstance(weights, dict) or sorted(weights) != sorted(learning_roles(config)):
+        return "its learned weights are not those of the job's learners"
+    return None
+
+
+def check_saved_result(job: Any, saved: Any) -> str | None:
+    """`jobs.run_jobs`'s ``check`` for `run_job` jobs: `result_problem` of a saved result."""
+    return result_problem(job.config, job.seed, saved)
 
 
 def write_job_files(path: Path, config: Mapping[str, Any], result: Mapping[str, Any]) -> None:

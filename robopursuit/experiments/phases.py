@@ -18,7 +18,13 @@ from robopursuit.experiments.configs import (
     job_config,
     portable_config,
 )
-from robopursuit.experiments.job import job_file_config, run_job, slug, write_job_files
+from robopursuit.experiments.job import (
+    check_saved_result,
+    job_file_config,
+    run_job,
+    slug,
+    write_job_files,
+)
 from robopursuit.experiments.plots import plot_learning_curves
 from robopursuit.experiments.report import results_markdown, summarize_experiment
 from robopursuit.files import write_json_atomic, write_text_atomic
@@ -174,7 +180,7 @@ def run_experiment(kind: str, world: str, seeds: int, episodes: int, out_dir: st
                         force=force, same=EXPERIMENT_IDENTITY) as store:
         start = time.perf_counter()
         results = run_jobs(jobs, run_job, backend=backend, workers=workers, address=address,
-                           store=store, progress=progress,
+                           store=store, progress=progress, check=check_saved_result,
                            on_result=lambda job, r: write_job_files(
                                store.root / job.key, job_file_config(job.config), r),
                            desc=f"{kind} {Path(world).stem}")

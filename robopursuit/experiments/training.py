@@ -145,6 +145,13 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
                                           "episodes (a whole number >= 0)")
                 for role, team in teams.items():
                     team.load_dict(ck["teams"][role], str(checkpoint_path))
+                    learned = sorted({q.episodes for q in team.learners})
+                    if learned != [done]:  # before metrics.csv is cut to `done` rows
+                        raise ExperimentError(
+                            f"{checkpoint_path}: not a checkpoint of this run: episodes_done "
+                            f"= {done}, but its {role} learners have learned "
+                            f"{', '.join(map(str, learned))} episodes (edited by hand?); "
+                            "--force starts the run afresh")
             except WeightsError as exc:
                 raise ExperimentError(str(exc)) from None
             except (TypeError, ValueError, KeyError) as exc:

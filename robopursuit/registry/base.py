@@ -57,6 +57,13 @@ class SpecError(KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+class UserCodeError(SpecError):
+    """User code that was found but failed: built or called with the wrong signature, or
+    raised while it ran. Its message names the spec; it is passed on as it is, never
+    reported as a bad name in the world file (which other `SpecError` errors of a
+    controller being built are)."""
+
+
 @dataclass(frozen=True)
 class Param:
     """One world-file field: its kind, allowed values, default and meaning.
