@@ -3,6 +3,7 @@ line run in this process (`robopursuit`)."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,6 +11,14 @@ from pathlib import Path
 import pytest
 
 from robopursuit.world import World, bundled_worlds, load_world
+
+#: The tree under test. Subprocesses (the CLI tests' ``python -m robopursuit``, pool
+#: workers) import it too, not an installed copy: the code tested is the code in this
+#: tree, and its numba kernels compile once for the whole suite (an installed copy keeps
+#: a cache of its own, next to its own files, and would compile them all again).
+REPO = Path(__file__).resolve().parent.parent
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    [str(REPO), *[p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]])
 
 
 @pytest.fixture(scope="session")
