@@ -27,12 +27,20 @@ full refresh first. The machine code, and so every result, is the same either wa
 change applies only to robopursuit's kernels, and only while numba's
 ``Cache.load_overload`` is the method it replaces (checked by the names it uses); with
 any other numba the kernels load as numba loads them.
+
+`QuickLoadCache` also compiles each kernel once across processes: on a cache miss it
+takes a lock file beside the kernel's cache index (``fcntl.flock``), looks in the cache
+again (another process may have just compiled it), and keeps the lock until the kernel
+is saved. So the two pool workers of a first ``experiment``, or a test suite's xdist
+workers, compile each kernel once between them instead of once each; the second waits
+and loads it. A compile that fails releases the lock (`CompileLockRelease`).
 """
 
 from __future__ import annotations
 
 import atexit
 import contextlib
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -95,22 +103,90 @@ event.register("numba:compile", NOTICE)
 atexit.register(NOTICE.report)
 
 
+#: Compile locks this process holds, by lock-file path → open file (see `QuickLoadCache`).
+_HELD_LOCKS: dict[str, Any] = {}
+
+
 class QuickLoadCache(FunctionCache):
-    """numba's on-disk cache of one kernel, loading without the compiler's set-up.
+    """numba's on-disk cache of one kernel, loading without the compiler's set-up, and
+    compiled by one process at a time (see the module docstring).
 
     numba's `Cache.load_overload` is ``target_context.refresh()`` followed by this method's
     body; the refresh is what a compile needs, and a compile (a cache miss) still does it.
     """
 
     def load_overload(self, sig: Any, target_context: Any) -> Any:
-        """Load the cached kernel of signature `sig` (None when the cache has none)."""
+        """Load the cached kernel of signature `sig`; on a miss, wait for this kernel's
+        compile lock and look again (None: compile it now, holding the lock)."""
         from numba.core.runtime import rtsys
 
         rtsys.initialize(target_context)  # once per process; what the machine code calls
         import numba.cpython.hashing  # noqa: F401  (adds its hash-secret linker symbols)
 
         with self._guard_against_spurious_io_errors():
-            return self._load_overload(sig, target_context)
+            loaded = self._load_overload(sig, target_context)
+        if loaded is not None or not self._enabled or not self._take_lock():
+            return loaded
+        with self._guard_against_spurious_io_errors():
+            loaded = self._load_overload(sig, target_context)  # compiled while we waited?
+        if loaded is not None:
+            self.release_lock()
+        return loaded
+
+    def save_overload(self, sig: Any, data: Any) -> None:
+        """Save the compiled kernel, then let other processes load it."""
+        try:
+            super().save_overload(sig, data)
+        finally:
+            self.release_lock()
+
+    def _lock_path(self) -> str:
+        return os.path.join(self._cache_path, f"{self._cache_file._index_name}.lock")
+
+    def _take_lock(self) -> bool:
+        """Wait for and take this kernel's compile lock; False when there is none to take
+        (held by this process already, no fcntl, a cache folder that cannot be written)."""
+        path = self._lock_path()
+        if path in _HELD_LOCKS:  # a compile of this kernel in this process: no deadlock
+            return False
+        try:
+            import fcntl
+
+            os.makedirs(self._cache_path, exist_ok=True)
+            f = open(path, "a")  # noqa: SIM115 - held open until the kernel is saved
+        except (ImportError, OSError):
+            return False
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX)
+        except OSError:
+            f.close()
+            return False
+        _HELD_LOCKS[path] = f
+        return True
+
+    def release_lock(self) -> None:
+        """Release this kernel's compile lock, if this process holds it."""
+        f = _HELD_LOCKS.pop(self._lock_path(), None)
+        if f is not None:
+            f.close()  # closing the file releases its flock
+
+
+class CompileLockRelease(event.Listener):
+    """Releases a kernel's compile lock when its compile fails (no save follows)."""
+
+    def on_start(self, ev: event.Event) -> None:
+        pass
+
+    def on_end(self, ev: event.Event) -> None:
+        # The exception of a failed compile (None when it succeeded; numba 0.68's
+        # `Event.is_failed` reads it the wrong way round, so it is read directly).
+        if getattr(ev, "_exc_details", None) is not None:
+            cache = getattr((ev.data or {}).get("dispatcher"), "_cache", None)
+            if isinstance(cache, QuickLoadCache):
+                cache.release_lock()
+
+
+event.register("numba:compile", CompileLockRelease())
 
 
 #: numba's method that `QuickLoadCache` replaces, recognised by the names it uses.

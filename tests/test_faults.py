@@ -454,3 +454,41 @@ def test_a_run_does_not_import_scipy_stats(tmp_path: Path) -> None:
                           env={**os.environ, "PYTHONPATH": str(REPO)})
     assert done.returncode == 0, done.stderr
     assert done.stdout.splitlines()[-1] == "False"
+
+
+KERNEL = """
+import pathlib, sys, time
+from robopursuit.compiling import njit
+
+@njit(cache=True)
+def kernel(x):
+    total = 0.0
+    for i in range(x.shape[0]):
+        total += x[i] * x[i]
+    return total
+
+if __name__ == "__main__":
+    import numpy as np
+    here = pathlib.Path(__file__).parent
+    (here / f"ready_{sys.argv[1]}").touch()
+    while len(list(here.glob("ready_*"))) < 2:  # start compiling together
+        time.sleep(0.01)
+    kernel(np.ones(3))
+    print(sum(kernel._cache_misses.values()))
+"""
+
+
+def test_two_processes_compile_a_kernel_once_between_them(tmp_path: Path) -> None:
+    """The compile lock (`compiling.QuickLoadCache`): of two processes that miss the cache
+    at once, one compiles and the other waits and loads (xdist workers, pool workers)."""
+    (tmp_path / "kernel_mod.py").write_text(KERNEL, encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(tmp_path)])}
+    procs = [subprocess.Popen([sys.executable, str(tmp_path / "kernel_mod.py"), str(k)],
+                              cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for k in range(2)]
+    misses = []
+    for proc in procs:
+        out, err = proc.communicate(timeout=TIMEOUT_S)
+        assert proc.returncode == 0, err
+        misses.append(int(out.split()[-1]))
+    assert sorted(misses) == [0, 1]
