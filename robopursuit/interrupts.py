@@ -86,6 +86,13 @@ def on_interrupt(signum: int, frame: FrameType | None) -> None:
         raise KeyboardInterrupt
 
 
+def note_signal(signum: int) -> None:
+    """Note the signal of an interrupt raised elsewhere (`jobs.deferred_interrupts` holds
+    both and raises `KeyboardInterrupt` after its block), for `last_signal`."""
+    global _signal
+    _signal = signal.Signals(signum)
+
+
 def last_signal() -> signal.Signals:
     """The signal of the last interrupt the command line took: SIGINT (Ctrl-C), or
     SIGTERM."""

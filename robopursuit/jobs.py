@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from robopursuit import interrupts
 from robopursuit.files import read_json_object, write_json_atomic
 
 if TYPE_CHECKING:  # the pool's modules load when a pool runs (the CLI starts without them)
@@ -269,8 +270,8 @@ def run_jobs(jobs: Sequence[Job], fn: JobFn, *, backend: str = "local", workers:
 @contextmanager
 def deferred_interrupts() -> Iterator[None]:
     """Hold Ctrl-C (and SIGTERM, when the command line handles it) until the block ends,
-    then raise `KeyboardInterrupt`, through the handler that was in place when it has one
-    (the command line's notes which signal it was).
+    then raise `KeyboardInterrupt` (a SIGTERM noted for the exit status:
+    `interrupts.note_signal`).
 
     Outside the main thread this does nothing (signals are the main thread's). A process
     started inside the block does *not* inherit the blocked SIGINT (multiprocessing's
@@ -294,9 +295,7 @@ def deferred_interrupts() -> Iterator[None]:
         for s, handler in previous.items():
             signal.signal(s, handler)
         if caught:
-            handler = previous[signal.Signals(caught[-1])]
-            if callable(handler):
-                handler(caught[-1], None)  # raises KeyboardInterrupt, as a rule
+            interrupts.note_signal(caught[-1])
             raise KeyboardInterrupt
 
 
