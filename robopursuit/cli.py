@@ -521,13 +521,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.resume and not args.out:
         raise UsageError("--resume needs the --out directory of the run to continue")
     _check_record_every(args)
+    check_code_options(args)
     for role, flag, value in (("pursuer", "--pursuers", args.pursuers),
                               ("evader", "--evader", args.evader)):
         if value and role in LEARNERS[args.learners]:  # as `evaluate` refuses it
             raise UsageError(f"{flag}: the {role}s learn in this run (--learners "
                              f"{args.learners}); {flag} names the controller of a side that "
                              "does not learn")
-    check_code_options(args)
     kw = {k: v for k, v in (("pursuers", args.pursuers), ("evader", args.evader)) if v}
     config = train_config(args.world, args.learners, args.episodes, args.seed,
                           _parse_overrides(args.overrides), args.estimator, **kw)
