@@ -492,3 +492,41 @@ def test_two_processes_compile_a_kernel_once_between_them(tmp_path: Path) -> Non
         assert proc.returncode == 0, err
         misses.append(int(out.split()[-1]))
     assert sorted(misses) == [0, 1]
+
+
+def test_the_ukf_fallback_kernel_gives_what_one_pass_gives(small) -> None:
+    """The fused UKF update leaves a pair whose covariance has no Cholesky factor to a
+    kernel of its own (compiled only when needed, so a first run does not compile
+    ``np.linalg.eigh``): the result is the one pass of the robust code over every pair."""
+    from robopursuit.estimation import ukf
+
+    est = ukf.UKFEstimator(small)
+    bank, n = est.bank, small.n_robots
+    rng = np.random.default_rng(0)
+    t_count = n * n
+    x = rng.normal(5.0, 1.0, (t_count, 4))
+    a = rng.normal(size=(t_count, 4, 4))
+    p = a @ a.transpose(0, 2, 1) + np.eye(4)
+    p[1] = np.diag([0.01, 0.01, -0.5, 1.0])  # pair (0, 1): not positive definite
+    status = np.ones((n, n), np.int8)
+    status[0, 1] = status[1, 0] = status[0, 2 % n] = 0
+    np.fill_diagonal(status, 1)
+    state = (x, p, np.ones(t_count, bool))
+    rest = (rng.uniform(1, 3, (n, 2)), rng.uniform(1, 4, (n, n)), rng.uniform(-3, 3, (n, n)),
+            np.full((n, n), 0.2), status, 0.01, bank.wm, bank.wc, bank.scale, est.dominance,
+            est.gate_nis, np.full(t_count, 0.5))
+
+    def run(*kernels) -> list[np.ndarray]:
+        xs, ps, init = (s.copy() for s in state)
+        nis, failed = np.full((n, n), np.nan), np.zeros(t_count, bool)
+        if len(kernels) == 1:  # every pair through the robust code, in turn
+            failed[:] = True
+        counts = [k(xs, ps, init, *rest, nis, failed) for k in kernels]
+        assert not failed.any()
+        return [xs, ps, init, nis, np.array(counts[:1])]
+
+    split = run(ukf._estimator_update_kernel, ukf._estimator_update_fallback_kernel)
+    whole = run(ukf._estimator_update_fallback_kernel)
+    assert split[-1][0] == 1  # the one pair left to the fallback
+    for a_, b_ in zip(split[:-1], whole[:-1], strict=True):
+        np.testing.assert_array_equal(a_, b_)

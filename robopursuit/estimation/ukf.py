@@ -520,19 +520,40 @@ def _update_scratch():  # pragma: no cover - compiled
             np.empty(9), np.empty(9), np.empty((4, 2)))
 
 @njit(cache=True)
-def _update_one(x, p, t, ox, oy, z_r, z_b, var_r, var_b, wm, wc, scale, m, chol, dx, dz,
-                r, th, gain):  # pragma: no cover - compiled
-    """UKF update of track t in place (scratch arrays passed in); returns its NIS."""
-    pi = np.pi
-    two_pi = 2.0 * np.pi
+def _track_sqrt(p, t, scale, m, chol):  # pragma: no cover - compiled
+    """The sigma points' square root of track t's scaled covariance into `chol` (its
+    Cholesky factor; `m` scratch); False when it is not positive definite."""
     for i in range(4):
         for j in range(4):
             m[i, j] = scale * 0.5 * (p[t, i, j] + p[t, j, i])
-    if not _chol4(m, chol):
-        w, v = np.linalg.eigh(m)
-        for i in range(4):
-            for k in range(4):
-                chol[i, k] = v[i, k] * np.sqrt(max(w[k], 1e-9))
+    return _chol4(m, chol)
+
+@njit(cache=True)
+def _eigen_sqrt(m, chol):  # pragma: no cover - compiled
+    """The square root of `m` from its eigen-decomposition (eigenvalues floored at 1e-9)
+    into `chol`: the fallback where the Cholesky factor does not exist. A kernel of its
+    own, compiled only when a run needs it: ``np.linalg.eigh`` is ~1.5 s of compile, and
+    a run rarely needs it (none of 20 episodes of `classic` or `small` did)."""
+    w, v = np.linalg.eigh(m)
+    for i in range(4):
+        for k in range(4):
+            chol[i, k] = v[i, k] * np.sqrt(max(w[k], 1e-9))
+
+@njit(cache=True)
+def _update_one(x, p, t, ox, oy, z_r, z_b, var_r, var_b, wm, wc, scale, m, chol, dx, dz,
+                r, th, gain):  # pragma: no cover - compiled
+    """UKF update of track t in place (scratch arrays passed in); returns its NIS."""
+    if not _track_sqrt(p, t, scale, m, chol):
+        _eigen_sqrt(m, chol)
+    return _update_from_sqrt(x, p, t, ox, oy, z_r, z_b, var_r, var_b, wm, wc, chol, dx, dz,
+                             r, th, gain)
+
+@njit(cache=True)
+def _update_from_sqrt(x, p, t, ox, oy, z_r, z_b, var_r, var_b, wm, wc, chol, dx, dz, r,
+                      th, gain):  # pragma: no cover - compiled
+    """`_update_one` once the square root is in `chol`."""
+    pi = np.pi
+    two_pi = 2.0 * np.pi
     for i in range(4):
         dx[0, i] = 0.0
         for k in range(4):
@@ -616,61 +637,128 @@ def _estimator_predict_kernel(x, p, init, dt, phi, q, forget_m2, prior_x,
                     p[t, a, b] = prior_p[t, a, b]
 
 @njit(cache=True)
+def _pair_begin(p, init, z_r, z_b, sigma_r, status, var_b, dominance, nis, i, j,
+                n):  # pragma: no cover - compiled
+    """The start of `UKFEstimator.update` for pair (i, j): 0 when i did not see j, else
+    whether its track is updated (1) or restarted from the measurement (2); a track whose
+    prediction is far broader than the measurement is restarted (`dominance`)."""
+    t = i * n + j
+    if status[i, j] != 0:
+        nis[i, j] = np.nan
+        return 0
+    zr = z_r[i, j]
+    zb = z_b[i, j]
+    vr = sigma_r[i, j] * sigma_r[i, j]
+    c = np.cos(zb)
+    s = np.sin(zb)
+    lat = var_b * zr * zr
+    nis[i, j] = np.nan
+    if init[t] and dominance > 0:
+        # Largest eigenvalue of the measurement's Cartesian covariance vs the
+        # smallest of the prediction's position covariance.
+        a00 = vr * c * c + lat * s * s
+        a11 = vr * s * s + lat * c * c
+        a01 = (vr - lat) * c * s
+        tr = a00 + a11
+        big = 0.5 * tr + np.sqrt(max(0.25 * tr * tr - (a00 * a11 - a01 * a01), 0.0))
+        tr = p[t, 0, 0] + p[t, 1, 1]
+        det = p[t, 0, 0] * p[t, 1, 1] - p[t, 0, 1] * p[t, 1, 0]
+        small = 0.5 * tr - np.sqrt(max(0.25 * tr * tr - det, 0.0))
+        if small > dominance * big:
+            init[t] = False
+    return 1 if init[t] else 2
+
+@njit(cache=True)
+def _pair_end(x, p, init, own, z_r, z_b, sigma_r, var_b, speed_var, i, j,
+              n):  # pragma: no cover - compiled
+    """The end of `UKFEstimator.update` for pair (i, j): a track not started (or just
+    given up) starts from the measurement."""
+    t = i * n + j
+    if init[t]:
+        return
+    zr = z_r[i, j]
+    zb = z_b[i, j]
+    vr = sigma_r[i, j] * sigma_r[i, j]
+    c = np.cos(zb)
+    s = np.sin(zb)
+    vb = var_b + 1e-12
+    lat = vb * zr * zr
+    x[t, 0] = own[i, 0] + zr * c
+    x[t, 1] = own[i, 1] + zr * s
+    x[t, 2] = 0.0
+    x[t, 3] = 0.0
+    for a in range(4):
+        for b in range(4):
+            p[t, a, b] = 0.0
+    p[t, 0, 0] = vr * c * c + lat * s * s + 1e-12
+    p[t, 1, 1] = vr * s * s + lat * c * c + 1e-12
+    p[t, 0, 1] = (vr - lat) * c * s
+    p[t, 1, 0] = p[t, 0, 1]
+    p[t, 2, 2] = speed_var[t]
+    p[t, 3, 3] = speed_var[t]
+    init[t] = True
+
+@njit(cache=True)
 def _estimator_update_kernel(x, p, init, own, z_r, z_b, sigma_r, status, var_b, wm, wc,
-                             scale, dominance, gate, speed_var, nis
+                             scale, dominance, gate, speed_var, nis, failed
                              ):  # pragma: no cover - compiled
-    """`UKFEstimator.update` fused: the same decisions as its NumPy path, per pair."""
+    """`UKFEstimator.update` fused: the same decisions as its NumPy path, per pair.
+
+    A pair whose covariance has no Cholesky factor is left as it was, marked in `failed`
+    (T,), for `_estimator_update_fallback_kernel`; returns how many there are. The pairs
+    are independent of each other (pair (i, j) reads and writes only track i·n + j), so
+    doing those afterwards gives the same numbers as doing them in turn.
+    """
+    n = own.shape[0]
+    m, chol, dx, dz, r, th, gain = _update_scratch()
+    count = 0
+    for i in range(n):
+        for j in range(n):
+            what = _pair_begin(p, init, z_r, z_b, sigma_r, status, var_b, dominance, nis,
+                               i, j, n)
+            if what == 0:
+                continue
+            t = i * n + j
+            if what == 1:
+                if not _track_sqrt(p, t, scale, m, chol):
+                    failed[t] = True
+                    count += 1
+                    continue
+                vr = sigma_r[i, j] * sigma_r[i, j]
+                v = _update_from_sqrt(x, p, t, own[i, 0], own[i, 1], z_r[i, j], z_b[i, j],
+                                      vr + 1e-12, var_b + 1e-12, wm, wc, chol, dx, dz, r,
+                                      th, gain)
+                nis[i, j] = v
+                if v > gate:
+                    init[t] = False
+            _pair_end(x, p, init, own, z_r, z_b, sigma_r, var_b, speed_var, i, j, n)
+    return count
+
+@njit(cache=True)
+def _estimator_update_fallback_kernel(x, p, init, own, z_r, z_b, sigma_r, status, var_b,
+                                      wm, wc, scale, dominance, gate, speed_var, nis,
+                                      failed):  # pragma: no cover - compiled
+    """`_estimator_update_kernel` for the pairs it left in `failed` (cleared here), with
+    the eigen-decomposition square root where the Cholesky factor does not exist."""
     n = own.shape[0]
     m, chol, dx, dz, r, th, gain = _update_scratch()
     for i in range(n):
         for j in range(n):
             t = i * n + j
-            if status[i, j] != 0:
-                nis[i, j] = np.nan
+            if not failed[t]:
                 continue
-            zr = z_r[i, j]
-            zb = z_b[i, j]
-            vr = sigma_r[i, j] * sigma_r[i, j]
-            c = np.cos(zb)
-            s = np.sin(zb)
-            lat = var_b * zr * zr
-            nis[i, j] = np.nan
-            if init[t] and dominance > 0:
-                # Largest eigenvalue of the measurement's Cartesian covariance vs the
-                # smallest of the prediction's position covariance.
-                a00 = vr * c * c + lat * s * s
-                a11 = vr * s * s + lat * c * c
-                a01 = (vr - lat) * c * s
-                tr = a00 + a11
-                big = 0.5 * tr + np.sqrt(max(0.25 * tr * tr - (a00 * a11 - a01 * a01), 0.0))
-                tr = p[t, 0, 0] + p[t, 1, 1]
-                det = p[t, 0, 0] * p[t, 1, 1] - p[t, 0, 1] * p[t, 1, 0]
-                small = 0.5 * tr - np.sqrt(max(0.25 * tr * tr - det, 0.0))
-                if small > dominance * big:
-                    init[t] = False
-            if init[t]:
-                v = _update_one(x, p, t, own[i, 0], own[i, 1], zr, zb, vr + 1e-12,
-                                var_b + 1e-12, wm, wc, scale, m, chol, dx, dz, r, th, gain)
+            failed[t] = False
+            what = _pair_begin(p, init, z_r, z_b, sigma_r, status, var_b, dominance, nis,
+                               i, j, n)
+            if what == 1:
+                vr = sigma_r[i, j] * sigma_r[i, j]
+                v = _update_one(x, p, t, own[i, 0], own[i, 1], z_r[i, j], z_b[i, j],
+                                vr + 1e-12, var_b + 1e-12, wm, wc, scale, m, chol, dx, dz,
+                                r, th, gain)
                 nis[i, j] = v
                 if v > gate:
                     init[t] = False
-            if not init[t]:
-                vb = var_b + 1e-12
-                lat = vb * zr * zr
-                x[t, 0] = own[i, 0] + zr * c
-                x[t, 1] = own[i, 1] + zr * s
-                x[t, 2] = 0.0
-                x[t, 3] = 0.0
-                for a in range(4):
-                    for b in range(4):
-                        p[t, a, b] = 0.0
-                p[t, 0, 0] = vr * c * c + lat * s * s + 1e-12
-                p[t, 1, 1] = vr * s * s + lat * c * c + 1e-12
-                p[t, 0, 1] = (vr - lat) * c * s
-                p[t, 1, 0] = p[t, 0, 1]
-                p[t, 2, 2] = speed_var[t]
-                p[t, 3, 3] = speed_var[t]
-                init[t] = True
+            _pair_end(x, p, init, own, z_r, z_b, sigma_r, var_b, speed_var, i, j, n)
 
 @njit(cache=True)
 def _beliefs_kernel(x, p, own_pos, own_vel, mean, vel, cov):  # pragma: no cover
@@ -753,6 +841,9 @@ class UKFEstimator:
         self._prior_p[:, 2, 2] = self._prior_p[:, 3, 3] = self._speed_sigma ** 2
         self._initialized = np.zeros(t, dtype=bool)
         self._nis = np.full((n, n), np.nan)
+        #: Pairs the fused update left for its eigen-decomposition fallback (all False
+        #: between updates).
+        self._sqrt_failed = np.zeros(n * n, bool)
         self._own: OwnState | None = None
         self._diag = np.arange(n)
         self._forget_m2 = (w * w + h * h) / 12
@@ -798,11 +889,13 @@ class UKFEstimator:
         if self._fused:
             bank = self.bank
             assert isinstance(bank, BatchedUKF)
-            _estimator_update_kernel(
-                bank.x, bank.P, self._initialized, own.position_m, measurements.range_m,
-                measurements.bearing_rad, measurements.range_sigma_m, measurements.status,
-                measurements.bearing_sigma_rad ** 2, bank.wm, bank.wc, bank.scale,
-                self.dominance, self.gate_nis, self._speed_var, self._nis)
+            args = (bank.x, bank.P, self._initialized, own.position_m, measurements.range_m,
+                    measurements.bearing_rad, measurements.range_sigma_m,
+                    measurements.status, measurements.bearing_sigma_rad ** 2, bank.wm,
+                    bank.wc, bank.scale, self.dominance, self.gate_nis, self._speed_var,
+                    self._nis, self._sqrt_failed)
+            if _estimator_update_kernel(*args):  # rare: compiled only when it happens
+                _estimator_update_fallback_kernel(*args)
             return
         seen = measurements.seen.reshape(-1)
         z_r = measurements.range_m.reshape(-1)
