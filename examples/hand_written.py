@@ -2,7 +2,7 @@
 
     robopursuit run examples/hand_written.py --episodes 5
 
-A scenario script sets `world` and `controllers` (see README, Scenario scripts). The
+A scenario script sets `world` and `controllers` (see docs/python.md, Scenario scripts). The
 controller is a class: it is built once per robot with the robot's `ControllerContext`
 (the world, its navigation grid of free cells and path distances, the robot's index) and
 asked for a command every control step (0.1 s). A command is a `Move` (the paper's five:

@@ -2,7 +2,7 @@
 
 Disk robots in a walled 2D arena (pymunk) measure range and bearing to each other through
 noisy sensors, track each other with Bayesian estimators, and choose behaviors with
-linear Q-learning. See README.md for the commands and DESIGN.md for the stages.
+linear Q-learning. See README.md and docs/ for the commands and docs/design.md for the stages.
 
 Importing the package is light (no numba, pymunk, scipy, gymnasium or rerun): the public
 names below load their module on first use (PEP 562), as do the submodules (``import

@@ -107,12 +107,12 @@ def check_code_options(args: argparse.Namespace) -> None:
 
 def _code_help(what: str, reg: Registry) -> str:
     return (f"{what}: {', '.join(reg.names())}, or a module:attr spec naming your own "
-            "(see README, Your own code)")
+            "(see docs/python.md, Your own code)")
 
 
 def _add_world_argument(p: argparse.ArgumentParser, scripts: bool = False) -> None:
     script = (", or a scenario script SCRIPT.py (a Python file setting `world` and "
-              "`controllers`; see README, Scenario scripts)") if scripts else ""
+              "`controllers`; see docs/python.md, Scenario scripts)") if scripts else ""
     p.add_argument("world", nargs="?", default=DEFAULT_WORLD,
                    help=f"bundled world name or path to a TOML file (default: {DEFAULT_WORLD}; "
                         f"`robopursuit worlds` lists the bundled ones){script}")

@@ -1,6 +1,6 @@
 """Stage 7 — the game: true positions → pellets eaten, captures, score, rewards, episode end.
 
-Scoring follows the Berkeley Pac-Man simulator from the evader's side (DESIGN.md §3):
+Scoring follows the Berkeley Pac-Man simulator from the evader's side (docs/design.md, The game):
 +10 a pellet, −1 a *move* (continuous time is charged at `time_penalty_per_move` per
 `World.move_time_s`, the time the evader needs to cross one cell at top speed), +500 for
 the last pellet, −500 on capture, and +200 for touching a scared pursuer, which then

@@ -1,6 +1,6 @@
 """The control loop: wires stages 1–7 into `Simulation.step()`; it holds no maths of its own.
 
-One control step, in order (DESIGN.md §1):
+One control step, in order (docs/design.md, One control step):
 
 1. every robot decides a command from its current observation (behavior/action selection,
    or a command given by the caller, e.g. a gymnasium agent);

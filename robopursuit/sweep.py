@@ -215,7 +215,7 @@ def run_sweep(sweep: Sweep, backend: str = "local", address: str | None = None,
         The summary.
 
     Raises:
-        OutputError, BackendError, JobError (see `jobs.run_jobs`).
+        OutputError, BackendError, JobError: see `jobs.run_jobs`.
     """
     jobs = sweep_jobs(sweep)
     desc = f"sweep {sweep.name}"

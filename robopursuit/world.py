@@ -1,8 +1,8 @@
 """Stage 0 — world spec: a TOML file becomes a validated, immutable `World`.
 
 Every parameter of a run lives in the world file. `SCHEMA` below is the single source of
-truth for each field's type, allowed range, default and meaning; the README's reference
-table is generated from it (`robopursuit worlds --schema`). It is assembled from this
+truth for each field's type, allowed range, default and meaning; the documentation's
+reference table is generated from it (`robopursuit worlds --schema`). It is assembled from this
 module's own tables and the registries' (`robopursuit.registry`): a key that picks code
 (``[pursuers] controller``, ``[estimation] method``, ``[behaviors] pursuer``) lists the
 registered names and also takes a ``module:attr`` spec, imported when the file is checked,
@@ -384,7 +384,7 @@ class PhysicsSpec:
 
 @dataclass(frozen=True)
 class GameSpec:
-    """Pac-Man scoring from the evader's side (DESIGN.md §3)."""
+    """Pac-Man scoring from the evader's side (docs/design.md, The game)."""
 
     pellet_points: float
     clear_points: float
@@ -447,7 +447,7 @@ class World:
         if self.physics.substeps > 0:
             return self.physics.substeps
         # pymunk has no continuous collision detection: a substep's travel within one radius
-        # never tunnels (LIBRARY-NOTES), and a contact is only resolved once shapes overlap,
+        # never tunnels (docs/library-notes.md), and a contact is only resolved once shapes overlap,
         # so the travel per substep also bounds how deep a robot sinks into a wall. A
         # quarter radius keeps that sinking small.
         travel = max(r.max_speed_mps for r in self.robots) * self.physics.control_dt_s

@@ -1,4 +1,4 @@
-"""The CLI's guarantees on bad input, outputs and run directories (README "Reliability"):
+"""The CLI's guarantees on bad input, outputs and run directories (docs/reliability.md):
 one clear message naming its source and exit status 2, nothing overwritten without
 --force, nothing left half-made. In-process (`cli.main`) where the process boundary does
 not matter, so each test pays no interpreter start-up."""

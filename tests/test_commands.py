@@ -41,7 +41,7 @@ def test_a_bad_command_is_one_error_naming_the_robot_and_nothing_moves(
 
 
 def test_tuples_lists_and_arrays_are_velocities_and_integers_moves(sim: Simulation) -> None:
-    """The README says "move or velocity": every spelling of one gives the same step."""
+    """The manual says "move or velocity": every spelling of one gives the same step."""
     steps = []
     for command in ((1.0, 0.5), [1.0, 0.5], np.array([1.0, 0.5], dtype=np.float32)):
         sim.reset(seed=4)

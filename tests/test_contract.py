@@ -31,7 +31,7 @@ PACKAGE = Path(robopursuit.__file__).parent
 
 
 class Towards(Controller):
-    """Only `decide`: heads for where it believes the evader is (the README's example)."""
+    """Only `decide`: heads for where it believes the evader is (the example of docs/python.md)."""
 
     def decide(self, obs: Observation) -> np.ndarray:
         evader = self.ctx.world.evader_index

@@ -96,7 +96,7 @@ def test_evaluation_scores_every_estimator_on_the_same_samples(small) -> None:
 
 
 def test_on_open_the_ukf_beats_raw_and_is_consistent(worlds) -> None:
-    """The acceptance figure of issue 3, on a few episodes (the README has 20)."""
+    """The acceptance figure of issue 3, on a few episodes (docs/results.md has 20)."""
     world = worlds["open"]
     traces = record_episodes(world, 3, seed=100)
     raw, ukf = evaluate(world, ["raw", "ukf"], traces)
@@ -167,7 +167,7 @@ def test_every_estimator_drives_a_simulation_deterministically(small, name: str)
 
 
 def test_the_error_by_age_tool_splits_every_sample_once(capsys, monkeypatch) -> None:
-    """tools/estimation_by_age.py (the README's table of where the error comes from)."""
+    """tools/estimation_by_age.py (the table of where the error comes from, docs/results.md)."""
     import runpy
 
     tool = Path(__file__).resolve().parent.parent / "tools" / "estimation_by_age.py"

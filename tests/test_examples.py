@@ -1,4 +1,4 @@
-"""Every scenario script in examples/ runs, as the README shows it."""
+"""Every scenario script in examples/ runs, as the README and docs/python.md show it."""
 
 from __future__ import annotations
 
@@ -11,7 +11,9 @@ import pytest
 from robopursuit.cli import main
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
-README = (EXAMPLES.parent / "README.md").read_text(encoding="utf-8")
+#: The README and the documentation pages, where the examples are shown.
+README = "\n".join(p.read_text(encoding="utf-8") for p in
+                   [EXAMPLES.parent / "README.md", *(EXAMPLES.parent / "docs").glob("*.md")])
 
 
 @pytest.fixture(autouse=True)

@@ -5,7 +5,7 @@
 * ``import robopursuit`` and ``import robopursuit.world`` load none of the heavy
   libraries (checked in a fresh interpreter's ``sys.modules``; nothing is timed);
 * every compiled kernel announces its first compile (`robopursuit.compiling`);
-* CI runs exactly the README's test command.
+* CI runs exactly the README's test command, then builds the docs strictly.
 """
 
 from __future__ import annotations
@@ -187,9 +187,11 @@ def test_ci_runs_the_readmes_test_command() -> None:
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     command = re.search(r"Run the lint and the tests.*?```\n(.*?)\n```", readme, re.S)
     assert command is not None
-    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()[-1]
-    assert ci == command.group(1).strip()
-    assert "ruff check" in ci
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()
+    assert command.group(1).strip() in ci
+    assert "ruff check" in command.group(1)
+    # ... and then builds the documentation, warnings as errors.
+    assert ci.index(command.group(1).strip()) < ci.index("mkdocs build --strict")
 
 
 def test_the_version_is_pyprojects() -> None:

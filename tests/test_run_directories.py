@@ -1,4 +1,4 @@
-"""Run directories are self-contained and honest (README "Reliability"): `evaluate` and
+"""Run directories are self-contained and honest (docs/reliability.md): `evaluate` and
 `train --resume` need only the directory, a resume that would not continue the same run is
 refused naming the difference, and learning that goes non-finite stops with the last good
 checkpoint intact. Through `cli.main`, in-process."""

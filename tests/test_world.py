@@ -52,7 +52,7 @@ def test_warren_is_larger_than_classic_and_the_pursuers_start_out_of_sight(world
     assert nav.distance_m[centre, house] > 5.0
 
 
-#: What `classic.toml` sets on purpose away from the default (README, *How many particles
+#: What `classic.toml` sets on purpose away from the default (docs/results.md, *How many particles
 #: on `classic`*: its small maze needs fewer particles than the default's 128 / 32).
 CLASSIC_TUNED = {("estimation", "particle_count"): 40,
                  ("estimation", "particle_count_seen"): 24}

@@ -1,4 +1,4 @@
-"""Screenshot of a recording in the Rerun web viewer, taken headless (for the README).
+"""Screenshot of a recording in the Rerun web viewer, taken headless (for the README and the docs).
 
 Records the first `--steps` steps of one episode, serves the file with the web viewer
 bundled in rerun-sdk (`robopursuit.recording.serve_web_viewer`), loads the page in headless

@@ -82,7 +82,7 @@ class MotionEnv(SingleRobotEnv):
 
     ## Rewards
 
-    The game's score change from the robot's side (DESIGN.md §3). The evader gets it
+    The game's score change from the robot's side (docs/design.md, The game). The evader gets it
     as is: +10 a pellet, +500 for the last one, −500 on capture, +200 for touching a
     scared pursuer, and −1 per move-time (−0.2 a control step on the bundled worlds).
     A pursuer gets its negative (the pursuers' shared team reward).

@@ -44,7 +44,7 @@ _CELL_JITTER = np.random.default_rng(20240614).random((_N_SAMPLES, 2)) - 0.5
 #: Smallest kernel σ (m) of a particle belief's density (`particle_kernel_variance`).
 #: Resampling collapses a cloud the sensor keeps in sight onto few distinct particles on
 #: the lane's centre line, while the robots stray from it (the lane model leaves their
-#: lateral error out). Measured on `classic` (3 episodes, README "Estimation"): with
+#: lateral error out). Measured on `classic` (3 episodes, docs/results.md, Estimation): with
 #: 0.05 m the truth falls in the belief's 90 % region in 76 % of the samples, with
 #: 0.15 m in 95 %, with 0.1 m in 91 %.
 PARTICLE_KERNEL_FLOOR_M = 0.1

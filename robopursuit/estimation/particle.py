@@ -123,7 +123,7 @@ SEEN_FLOOR = 1e-3
 #: its belief, a probability below this (a respawned target keeps being missed where it
 #: was: each miss there has the dropout probability, and normalizing alone would keep the
 #: belief there). With 5 % dropout: five misses in full view, half a second. Measured on
-#: `classic` (10 episodes, README "Estimation"): 1e-3 gives the best log-likelihood but
+#: `classic` (10 episodes, docs/results.md, Estimation): 1e-3 gives the best log-likelihood but
 #: spreads beliefs that were nearly right (RMSE 1.85 m), 1e-6 and 1e-12 agree (1.79 m).
 LOST_EVIDENCE = 1e-6
 #: Share of a lost pursuer's particles restarted at its own start, where the game respawns an

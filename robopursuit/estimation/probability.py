@@ -1,6 +1,6 @@
 """Probabilities of a bivariate Gaussian position belief, batched and deterministic.
 
-These are what features are made of (DESIGN.md §2): P(target within r of a point),
+These are what features are made of (docs/design.md, Mathematics): P(target within r of a point),
 P(target nearer to a than to b), P(target in a set of grid cells). All functions broadcast
 over leading axes, draw no random numbers and are smooth in their inputs (no Monte-Carlo
 jitter in the features a learner sees).

@@ -1,6 +1,6 @@
 """The ``ukf`` estimator: an unscented Kalman filter per (observer, target) pair.
 
-Model (DESIGN.md §2):
+Model (docs/design.md, Mathematics):
 
 * state x = (x, y, vx, vy) of the target in the world frame (m, m/s);
 * process: constant velocity with piecewise-constant white acceleration of σ_a per axis,
@@ -11,7 +11,7 @@ Model (DESIGN.md §2):
   robots' velocities decorrelate within about half a second (they re-decide their move at
   every cell), φ̂ is 0.80 on `open` and 0.89 on `classic`, and with φ = 1 the filter
   extrapolates stale velocities through every occlusion (position RMSE on `open`: 0.46 m
-  with the fitted τ, 0.65 m with τ = ∞, raw measurements 0.51 m; README "Estimation");
+  with the fitted τ, 0.65 m with τ = ∞, raw measurements 0.51 m; docs/results.md, Estimation);
 * measurement z = (range, bearing) from the observer's own position o:
   h(x) = (‖p − o‖, atan2(p_y − o_y, p_x − o_x)), R = diag(σ_r², σ_θ²) taken from the
   measurement itself (`Measurements.range_sigma_m`, `bearing_sigma_rad`);
@@ -43,7 +43,7 @@ Implementations, agreeing to ≤ 1e-9 on x and P (tests/test_estimation_ukf.py):
 
 * `FilterpyUKFBank`: one `filterpy.kalman.UnscentedKalmanFilter` per track, with
   `MerweScaledSigmaPoints(sqrt_method=robust_sqrt, subtract=...)`, ``residual_x``,
-  ``residual_z``, ``z_mean_fn`` and ``state_add`` (LIBRARY-NOTES §6). The readable reference.
+  ``residual_z``, ``z_mean_fn`` and ``state_add`` (docs/library-notes.md). The readable reference.
 * `BatchedUKF(backend="numpy")`: all tracks in a few NumPy array operations per step
   (closed-form linear prediction, batched Cholesky, `unscented_update` with closed-form
   2×2 innovation algebra).
