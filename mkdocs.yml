@@ -31,6 +31,8 @@ plugins:
         python:
           paths: [.]
           options:
+            extensions:
+              - docs/hooks/griffe_rst_tables.py:RstSimpleTables
             docstring_style: google
             docstring_options:
               # The code's docstrings document several parameters on one line (`x, y: ...`)
