@@ -20,7 +20,7 @@ from robopursuit.version import __version__
 
 #: The public names, by the module each comes from (imported when first used).
 _PUBLIC = {
-    "CommandError": "robopursuit.simulation",
+    "CommandError": "robopursuit.contract",
     "Controller": "robopursuit.contract",
     "ControllerContext": "robopursuit.contract",
     "Decision": "robopursuit.contract",

@@ -2,7 +2,9 @@
 
 This is the module to read before writing a controller. It sits below every stage that
 decides (features, behaviors, learning, the baselines in `controllers`, the envs), which
-all import these names from here; it imports only the beliefs' types.
+all import these names from here; it imports only the beliefs' types, and loads neither
+numba, scipy nor pymunk. A command given from outside (an env's, a user controller's) is
+checked here too (`check_command`, `CommandError`).
 
 A controller turns what its robot knows (an `Observation`) into a `Command` once per
 control step. Write one by subclassing `Controller` and defining `decide`::
@@ -56,17 +58,34 @@ controller is built with, one per arena.
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeVar, runtime_checkable
+from enum import IntEnum
+from numbers import Integral, Real
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
-from robopursuit.estimation.belief import Belief, Beliefs
+# The beliefs' types: `Belief` and `BeliefRow` are importable from here, as before.
+from robopursuit.estimation.belief import Belief as Belief
+from robopursuit.estimation.belief import BeliefRow as BeliefRow
+from robopursuit.estimation.belief import Beliefs
 
 if TYPE_CHECKING:
     from robopursuit.navigation import NavigationGrid
     from robopursuit.world import Role, World
+
+
+class Move(IntEnum):
+    """The paper's five actions (also `robopursuit.navigation.Move`)."""
+
+    STAY = 0
+    NORTH = 1
+    SOUTH = 2
+    EAST = 3
+    WEST = 4
+
 
 #: A command is a `Move` (an int 0..4: stay, north, south, east, west) or a desired
 #: velocity (2,) in m/s.
@@ -75,99 +94,60 @@ Command = int | np.ndarray
 T = TypeVar("T")
 
 
-class BeliefRow(NamedTuple):
-    """What one robot believes of every robot: row `observer` of a `Beliefs` batch.
+class CommandError(ValueError):
+    """A command given to `Simulation.step` that no robot can carry out: an unknown robot,
+    a move outside the five, or a velocity that is not two finite numbers."""
 
-    The same questions as `Beliefs`, without the observer axis: every array has the
-    targets on axis 0 (entry `observer` is the robot's own state). Nothing in a row (or
-    in the `Observation` that carries it) is another robot's belief.
 
-    Immutable and cheap to build (a named tuple: the loop makes one per robot and
-    step). The arrays are read-only by contract: they are NumPy views of the
-    step's estimate, not copies (copying them for every robot at every step made the
-    whole loop about 7 % slower; Python cannot hide memory from code that goes looking
-    through a view's ``.base``).
+def check_command(world: World, index: object, command: object) -> int | np.ndarray:
+    """A caller's command for robot `index`, checked where it enters the simulation.
 
-    Attributes:
-        observer: whose beliefs these are (the robot's index).
-        mean_m: (N, 2) believed position of each robot.
-        velocity_mps: (N, 2) believed velocity (zeros for estimators without one).
-        cov_m2: (N, 2, 2) position covariance.
-        point_m: (N, 2) the single point where each robot is believed to be
-            (`Beliefs.point_m`: the mean, or the mode of a grid or particle belief).
-        cell_mass: (N, ny, nx) grid belief, or None.
-        cell_m: cell edge of `cell_mass`.
-        particles_m: (N, P, 2) particles of a particle belief, or None.
-        particle_weights: (N, P) their weights, or None.
-        age_s: (N,) seconds since the robot last measured each robot (``inf``: never,
-            or not since it respawned), or None when not kept (counts as fresh).
+    Args:
+        world: the simulation's world.
+        index: the robot's index in `World.robots`.
+        command: a `Move` (an integer 0..4) or a desired velocity (vx, vy) in m/s as a
+            tuple, list or (2,) array of finite numbers (a speed above the robot's top
+            speed is limited to it by the motors, as a controller's would be).
+
+    Returns:
+        The move as an int, or the velocity as a (2,) float array (the caller's own when
+        it is one already).
+
+    Raises:
+        CommandError: naming the robot and the value.
     """
-
-    observer: int
-    mean_m: np.ndarray
-    velocity_mps: np.ndarray
-    cov_m2: np.ndarray
-    point_m: np.ndarray
-    cell_mass: np.ndarray | None = None
-    cell_m: float = 1.0
-    particles_m: np.ndarray | None = None
-    particle_weights: np.ndarray | None = None
-    age_s: np.ndarray | None = None
-
-    @classmethod
-    def from_beliefs(cls, beliefs: Beliefs, observer: int) -> BeliefRow:
-        """Row `observer` of a batch (views of its arrays, see the class docstring)."""
-        i = observer
-        mass, parts, weights = beliefs.cell_mass, beliefs.particles_m, beliefs.particle_weights
-        age = beliefs.age_s
-        # tuple.__new__ directly: the loop builds one row per robot and step, and the
-        # named tuple's own __new__ (a Python function) would double the cost.
-        return tuple.__new__(cls, (
-            i, beliefs.mean_m[i], beliefs.velocity_mps[i], beliefs.cov_m2[i],
-            beliefs.point_m[i], None if mass is None else mass[i], beliefs.cell_m,
-            None if parts is None else parts[i], None if weights is None else weights[i],
-            None if age is None else age[i]))
-
-    @property
-    def n(self) -> int:
-        """Number of robots (targets)."""
-        return self.mean_m.shape[0]
-
-    @property
-    def batch(self) -> Beliefs:
-        """This row as a one-observer `Beliefs` batch (observer 0), for code written
-        against the batched API; it holds nothing but this row (built on each use)."""
-        def lift(a: np.ndarray | None) -> np.ndarray | None:
-            return None if a is None else a[None]
-
-        return Beliefs(self.mean_m[None], self.velocity_mps[None], self.cov_m2[None],
-                       lift(self.cell_mass), self.cell_m, lift(self.particles_m),
-                       lift(self.particle_weights), lift(self.age_s))
-
-    def age_of(self, target: int) -> float:
-        """Seconds since this robot last measured `target` (0 when ages are not kept)."""
-        return 0.0 if self.age_s is None else float(self.age_s[target])
-
-    def of(self, target: int) -> Belief:
-        """The belief about one target."""
-        return self.batch.of(0, target)
-
-    def prob_within(self, point_m: np.ndarray, radius_m: float | np.ndarray) -> np.ndarray:
-        """(N,) P(‖target − point‖ < radius) for every target (`Beliefs.prob_within`)."""
-        return self.batch.prob_within(0, point_m, radius_m)
-
-    def prob_nearer(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
-        """(N,) P(target nearer to a than to b) for every target."""
-        return self.batch.prob_nearer(0, a_m, b_m)
-
-    def prob_in_cells(self, cells: np.ndarray) -> np.ndarray:
-        """(N,) P(target in the cells of a (ny, nx) bool mask) for every target."""
-        return self.batch.prob_in_cells(0, cells)
-
-    def samples(self, n_samples: int = 256, rng: np.random.Generator | None = None
-                ) -> np.ndarray:
-        """(N, S, 2) position samples of every target (deterministic unless `rng`)."""
-        return self.batch.samples(0, n_samples, rng)
+    n = world.n_robots
+    # Fast paths first (an env's command every step): a plain index with a float array or
+    # a plain int move; everything else goes through the general checks below.
+    if type(index) is int and 0 <= index < n:
+        if (type(command) is np.ndarray and command.shape == (2,)
+                and command.dtype.kind == "f"):
+            x, y = command.tolist()
+            if math.isfinite(x) and math.isfinite(y):
+                return command
+        elif type(command) is int and 0 <= command < len(Move):
+            return command
+    if isinstance(index, bool) or not isinstance(index, Integral) or not 0 <= index < n:
+        names = ", ".join(f"{i} ({r.name})" for i, r in enumerate(world.robots))
+        raise CommandError(f"no robot {index!r}: commands are keyed by robot index, one of "
+                           f"{names}")
+    robot = f"robot {index} ({world.robots[int(index)].name})"
+    if isinstance(command, np.ndarray) and command.shape == () and command.dtype.kind in "iu":
+        command = int(command)
+    if isinstance(command, Integral) and not isinstance(command, bool):
+        if not 0 <= command < len(Move):
+            raise CommandError(f"{robot}: move {command!r} is not one of the five moves "
+                               f"0..{len(Move) - 1} ({', '.join(m.name for m in Move)})")
+        return int(command)
+    if isinstance(command, np.ndarray) and command.shape == (2,) and command.dtype.kind in "fiu":
+        command = command.tolist()
+    if (isinstance(command, (tuple, list)) and len(command) == 2
+            and all(isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in command)):
+        return np.array([float(command[0]), float(command[1])])
+    raise CommandError(f"{robot}: command {command!r} is neither a move (an integer "
+                       f"0..{len(Move) - 1}) nor a velocity (vx, vy) of two finite numbers "
+                       "in m/s")
 
 
 @dataclass(frozen=True, eq=False)
@@ -386,13 +366,17 @@ def check_controller(controller: object, where: str) -> ControllerProtocol:
 
 __all__ = [
     "CONTRACT_MEMBERS",
+    "Belief",
     "BeliefRow",
     "Command",
+    "CommandError",
     "Controller",
     "ControllerContext",
     "ControllerProtocol",
     "Decision",
+    "Move",
     "Observation",
     "Shared",
+    "check_command",
     "check_controller",
 ]

@@ -20,25 +20,15 @@ import math
 import weakref
 from collections import OrderedDict
 from collections.abc import Callable
-from enum import IntEnum
 from typing import TypeVar
 
 import numpy as np
 
 from robopursuit.compiling import njit
+from robopursuit.contract import Move as Move  # the contract's five moves, named here too
 from robopursuit.world import Arena
 
 T = TypeVar("T")
-
-
-class Move(IntEnum):
-    """The paper's five actions."""
-
-    STAY = 0
-    NORTH = 1
-    SOUTH = 2
-    EAST = 3
-    WEST = 4
 
 
 #: Unit direction of each move, indexed by `Move`, shape (5, 2).

@@ -22,10 +22,8 @@ seed give the same episode bit for bit.
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
@@ -42,10 +40,12 @@ from robopursuit.contract import (
     Shared,
     check_controller,
 )
+from robopursuit.contract import CommandError as CommandError
+from robopursuit.contract import check_command as check_command
 from robopursuit.controllers import make_controller
 from robopursuit.estimation import Beliefs, Estimator, make_estimator, truth_beliefs
 from robopursuit.game import Game, GameStep, Outcome
-from robopursuit.navigation import Move, navigation_grid
+from robopursuit.navigation import navigation_grid
 from robopursuit.physics import Physics
 from robopursuit.sensors import Board, Measurements, OwnState, Sensor
 from robopursuit.world import World, WorldError, load_world
@@ -53,61 +53,8 @@ from robopursuit.world import World, WorldError, load_world
 # Order of the per-episode random streams spawned from the episode's seed.
 _SENSOR_STREAM, _ESTIMATOR_STREAM, _CONTROLLER_STREAMS = 0, 1, 2
 
-
-class CommandError(ValueError):
-    """A command given to `Simulation.step` that no robot can carry out: an unknown robot,
-    a move outside the five, or a velocity that is not two finite numbers."""
-
-
-def check_command(world: World, index: object, command: object) -> int | np.ndarray:
-    """A caller's command for robot `index`, checked where it enters the simulation.
-
-    Args:
-        world: the simulation's world.
-        index: the robot's index in `World.robots`.
-        command: a `Move` (an integer 0..4) or a desired velocity (vx, vy) in m/s as a
-            tuple, list or (2,) array of finite numbers (a speed above the robot's top
-            speed is limited to it by the motors, as a controller's would be).
-
-    Returns:
-        The move as an int, or the velocity as a (2,) float array (the caller's own when
-        it is one already).
-
-    Raises:
-        CommandError: naming the robot and the value.
-    """
-    n = world.n_robots
-    # Fast paths first (an env's command every step): a plain index with a float array or
-    # a plain int move; everything else goes through the general checks below.
-    if type(index) is int and 0 <= index < n:
-        if (type(command) is np.ndarray and command.shape == (2,)
-                and command.dtype.kind == "f"):
-            x, y = command.tolist()
-            if math.isfinite(x) and math.isfinite(y):
-                return command
-        elif type(command) is int and 0 <= command < len(Move):
-            return command
-    if isinstance(index, bool) or not isinstance(index, Integral) or not 0 <= index < n:
-        names = ", ".join(f"{i} ({r.name})" for i, r in enumerate(world.robots))
-        raise CommandError(f"no robot {index!r}: commands are keyed by robot index, one of "
-                           f"{names}")
-    robot = f"robot {index} ({world.robots[int(index)].name})"
-    if isinstance(command, np.ndarray) and command.shape == () and command.dtype.kind in "iu":
-        command = int(command)
-    if isinstance(command, Integral) and not isinstance(command, bool):
-        if not 0 <= command < len(Move):
-            raise CommandError(f"{robot}: move {command!r} is not one of the five moves "
-                               f"0..{len(Move) - 1} ({', '.join(m.name for m in Move)})")
-        return int(command)
-    if isinstance(command, np.ndarray) and command.shape == (2,) and command.dtype.kind in "fiu":
-        command = command.tolist()
-    if (isinstance(command, (tuple, list)) and len(command) == 2
-            and all(isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v)
-                    for v in command)):
-        return np.array([float(command[0]), float(command[1])])
-    raise CommandError(f"{robot}: command {command!r} is neither a move (an integer "
-                       f"0..{len(Move) - 1}) nor a velocity (vx, vy) of two finite numbers "
-                       "in m/s")
+# `CommandError` and `check_command` are the contract's (command checking sits next to
+# `Command`); imported above under their own names, they stay importable from here.
 
 
 def advance_age(age_s: np.ndarray, dt_s: float, seen: np.ndarray,

@@ -15,7 +15,7 @@ A controller a world file, a command, an env's ``opponents=`` or a scenario scri
   every control step.
 
 A command is a `Move` (an int 0..4) or a velocity (vx, vy) in m/s. Every command of user
-code is checked (`simulation.check_command`): a bad one stops the run with one
+code is checked (`contract.check_command`): a bad one stops the run with one
 `SpecError` naming the spec and the robot. The built-in controllers are not wrapped, so
 their hot path pays nothing.
 
@@ -40,9 +40,16 @@ from typing import Any
 
 import numpy as np
 
-from robopursuit.contract import Command, Controller, ControllerContext, Decision, Observation
+from robopursuit.contract import (
+    Command,
+    CommandError,
+    Controller,
+    ControllerContext,
+    Decision,
+    Observation,
+    check_command,
+)
 from robopursuit.registry import SpecError
-from robopursuit.simulation import CommandError, check_command
 from robopursuit.world import World
 
 #: What an estimator a user's factory builds must have (a user's class is checked for

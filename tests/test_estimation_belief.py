@@ -234,3 +234,66 @@ def test_beliefs_built_without_an_age_are_fresh() -> None:
     assert aged.age_of(0, 1) == 4.0 and aged.age_of(1, 0) == np.inf
     own = OwnState(np.ones((2, 2)), np.zeros((2, 2)))
     assert aged.with_self(own).age_of(0, 1) == 4.0
+
+
+def _grid_and_particle_batch() -> list[Beliefs]:
+    rng = np.random.default_rng(3)
+    n = 3
+    mean = rng.random((n, n, 2)) * 4
+    cov = np.tile(np.eye(2) * 0.3, (n, n, 1, 1))
+    vel = rng.standard_normal((n, n, 2))
+    mass = rng.random((n, n, 4, 5))
+    mass /= mass.sum(axis=(-2, -1), keepdims=True)
+    parts = rng.random((n, n, 16, 2)) * 4
+    weights = rng.random((n, n, 16))
+    weights /= weights.sum(axis=-1, keepdims=True)
+    age = rng.random((n, n))
+    return [Beliefs(mean, vel, cov, age_s=age),
+            Beliefs(mean, vel, cov, cell_mass=mass, cell_m=1.0, age_s=age),
+            Beliefs(mean, vel, cov, particles_m=parts, particle_weights=weights, age_s=age)]
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "grid", "particle"])
+def test_rows_and_pairs_are_views_of_the_batch_with_its_fields(kind: str) -> None:
+    from dataclasses import fields
+
+    from robopursuit.estimation.belief import VIEW_FIELDS, Belief, BeliefRow
+
+    batch = _grid_and_particle_batch()[["gaussian", "grid", "particle"].index(kind)]
+    # The fields are declared once, by the batch: the views take theirs from it.
+    assert tuple("point_m" if f.name == "points_m" else f.name
+                                for f in fields(Beliefs)) == VIEW_FIELDS
+    assert BeliefRow._fields == ("observer", *VIEW_FIELDS) and Belief._fields == VIEW_FIELDS
+    point = np.asarray(batch.point_m)
+    for i in range(batch.n):
+        row = batch.row(i)
+        assert isinstance(row, BeliefRow) and row.observer == i
+        for name in VIEW_FIELDS:
+            whole = point if name == "point_m" else getattr(batch, name)
+            if isinstance(whole, np.ndarray):
+                assert np.shares_memory(getattr(row, name), whole)  # a view, not a copy
+                np.testing.assert_array_equal(getattr(row, name), whole[i])
+        for j in range(batch.n):
+            pair = batch.of(i, j)
+            assert isinstance(pair, Belief)
+            np.testing.assert_array_equal(pair.point_m, point[i, j])
+            assert pair.age_s == batch.age_s[i, j]
+            # one pair against all of a row at once: equal but for the last bit
+            np.testing.assert_allclose(pair.prob_within(np.ones(2), 1.5),
+                                       batch.prob_within(i, np.ones(2), 1.5)[j], rtol=1e-12)
+            assert row.of(j).prob_nearer(np.zeros(2), np.ones(2)) == pair.prob_nearer(
+                np.zeros(2), np.ones(2))
+        np.testing.assert_array_equal(row.prob_in_cells(np.ones((4, 5), bool)),
+                                      batch.prob_in_cells(i, np.ones((4, 5), bool)))
+
+
+def test_a_row_or_pair_built_by_hand_gets_its_point() -> None:
+    from robopursuit.estimation.belief import Belief, BeliefRow
+
+    grid = _grid_and_particle_batch()[1]
+    by_hand = BeliefRow(1, grid.mean_m[1], grid.velocity_mps[1], grid.cov_m2[1],
+                        cell_mass=grid.cell_mass[1])
+    np.testing.assert_array_equal(by_hand.point_m[0], grid.point_m[1, 0])  # a grid's mode
+    pair = Belief(grid.mean_m[0, 2], grid.velocity_mps[0, 2], grid.cov_m2[0, 2])
+    np.testing.assert_array_equal(pair.point_m, grid.mean_m[0, 2])  # a Gaussian's mean
+    assert pair.age_s is None and pair.cell_m == 1.0

@@ -1,9 +1,12 @@
 """The house: how the package's modules depend on each other, and what importing it costs.
 
 * no import cycles among robopursuit's modules, function-level (lazy) imports included;
-* nothing in stage 3 (robopursuit/estimation) imports the simulation above it;
-* ``import robopursuit`` and ``import robopursuit.world`` load none of the heavy
-  libraries (checked in a fresh interpreter's ``sys.modules``; nothing is timed);
+* nothing below the simulation reaches it at run time, counting as edges both imports and
+  the ``module:attr`` strings by which the registries name code (their built-ins and the
+  adapters that wrap user code), which are imported when used;
+* ``import robopursuit``, ``import robopursuit.world`` and ``import robopursuit.contract``
+  load none of the heavy libraries (checked in a fresh interpreter's ``sys.modules``;
+  nothing is timed);
 * every compiled kernel announces its first compile (`robopursuit.compiling`);
 * CI runs exactly the README's test command.
 """
@@ -76,6 +79,35 @@ def imports_of(module: str, type_checking: bool = False) -> set[str]:
     return {m for m in found if m in MODULES and m != module}
 
 
+#: A string naming code in the package by entry-point syntax: ``"robopursuit.x.y:attr"``
+#: (or its module part, ``"robopursuit.x.y:"``, that an attribute is appended to).
+_SPEC_STRING = re.compile(r"(robopursuit(?:\.[A-Za-z_]\w*)*):(?:[A-Za-z_][\w.]*)?")
+
+
+def spec_targets_of(module: str) -> set[str]:
+    """The robopursuit modules `module` names in ``module:attr`` strings (what a registry
+    imports when one of its entries or its adapter is used)."""
+    tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
+    found = {m.group(1) for node in ast.walk(tree)
+             if isinstance(node, ast.Constant) and isinstance(node.value, str)
+             and (m := _SPEC_STRING.fullmatch(node.value))}
+    return {m for m in found if m in MODULES and m != module}
+
+
+def reaches(module: str, strings: bool = True) -> set[str]:
+    """Every module that running `module` may load: its imports and (with `strings`) the
+    modules its ``module:attr`` strings name, and theirs, transitively."""
+    seen: set[str] = set()
+    todo = [module]
+    while todo:
+        m = todo.pop()
+        for n in imports_of(m) | (spec_targets_of(m) if strings else set()):
+            if n not in seen:
+                seen.add(n)
+                todo.append(n)
+    return seen - {module}
+
+
 def import_cycles() -> list[frozenset[str]]:
     """The strongly connected components of the import graph with more than one module."""
     graph = {m: imports_of(m) for m in MODULES}
@@ -127,6 +159,31 @@ def test_nothing_in_estimation_imports_the_simulation() -> None:
     assert offenders == []
 
 
+def test_the_registries_strings_are_edges_of_the_graph() -> None:
+    # Every module a registry names (its entries' targets, its adapter) is seen as an edge.
+    from robopursuit import registry
+
+    named = set()
+    for reg in registry.REGISTRIES:
+        targets = [reg.entry(n).target for n in reg.builtin_names()] + [reg._adapter]
+        named |= {t.partition(":")[0] for t in targets if isinstance(t, str)}
+    assert "robopursuit.usercode" in named and "robopursuit.learning" in named
+    edges = set().union(*(spec_targets_of(m) for m in MODULES
+                          if m.startswith("robopursuit.registry")))
+    assert named <= edges
+
+
+def test_nothing_below_the_simulation_reaches_it_at_run_time() -> None:
+    # Below: what the simulation imports. None of it may load the simulation back, by an
+    # import or by a registry's string (``estimation.make_estimator("my_mod:make")`` goes
+    # through `usercode`, which once imported the simulation for its command check).
+    below = reaches("robopursuit.simulation", strings=False)
+    assert {"robopursuit.estimation", "robopursuit.registry", "robopursuit.contract"} <= below
+    offenders = {m: sorted(reaches(m) & {"robopursuit.simulation"}) for m in sorted(below)}
+    assert {m: r for m, r in offenders.items() if r} == {}
+    assert "robopursuit.simulation" not in reaches("robopursuit.usercode")
+
+
 def test_importing_the_package_and_the_world_loads_nothing_heavy() -> None:
     code = ("import json, sys\n"
             f"heavy = {HEAVY!r}\n"
@@ -145,6 +202,20 @@ def test_importing_the_package_and_the_world_loads_nothing_heavy() -> None:
     assert result["world"] == []  # loading a bundled world too
     assert {"Simulation", "World", "load_world", "WorldError", "CommandError",
             "EpisodeResult", "StepRecord"} <= set(result["names"])
+
+
+def test_importing_the_contract_loads_nothing_heavy() -> None:
+    # The module a controller author reads first: no numba, scipy or pymunk with it.
+    code = ("import json, sys\n"
+            "import numpy as np\n"
+            "from robopursuit.contract import Beliefs\n"
+            "beliefs = Beliefs(np.zeros((2, 2, 2)), np.zeros((2, 2, 2)),\n"
+            "                  np.tile(np.eye(2), (2, 2, 1, 1)))\n"
+            "assert beliefs.row(0).point_m.shape == (2, 2)  # the types work\n"
+            "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120, cwd=ROOT)
+    assert set(json.loads(out.stdout)) & set(HEAVY) == set()
 
 
 def test_public_names_load_on_first_use() -> None:

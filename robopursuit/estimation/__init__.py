@@ -20,76 +20,41 @@ registered in `registry.estimators`, with their keys):
 Estimator quality (RMSE, NEES, NIS against the truth: `robopursuit.estimator_quality`) and
 calibration (maximum-likelihood process noise: `robopursuit.calibration`) run whole
 simulations, so they live above the simulation, not in this stage.
+
+The names below load their modules when first used (`robopursuit.lazy`), so that the
+belief types (``robopursuit.estimation.belief``, which the controller contract imports)
+come without numba, scipy or the estimators.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from robopursuit.lazy import lazy_names
 
-import numpy as np
+#: The public names, by the submodule each comes from.
+_PUBLIC = {
+    "ESTIMATOR_FACTORIES": ".factories",
+    "Belief": ".belief",
+    "Beliefs": ".belief",
+    "Estimator": ".base",
+    "GridEstimator": ".grid",
+    "ParticleEstimator": ".particle",
+    "PolarEstimator": ".polar",
+    "RawEstimator": ".base",
+    "ReportsInnovations": ".base",
+    "UKFEstimator": ".ukf",
+    "initial_beliefs": ".base",
+    "make_estimator": ".factories",
+    "truth_beliefs": ".base",
+    "EstimatorFactory": ".factories",
+    "raw_estimator": ".factories",
+    "polar_estimator": ".factories",
+    "ukf_estimator": ".factories",
+    "grid_estimator": ".factories",
+    "particle_estimator": ".factories",
+    "BeliefRow": ".belief",
+}
 
-from robopursuit import registry
-from robopursuit.estimation.base import (
-    Estimator,
-    RawEstimator,
-    ReportsInnovations,
-    initial_beliefs,
-    truth_beliefs,
-)
-from robopursuit.estimation.belief import Belief, Beliefs
-from robopursuit.estimation.grid import GridEstimator
-from robopursuit.estimation.particle import ParticleEstimator
-from robopursuit.estimation.polar import PolarEstimator
-from robopursuit.estimation.ukf import UKFEstimator
-from robopursuit.world import World
-
-EstimatorFactory = Callable[[World, np.random.Generator], Estimator]
-
-
-# The built-in entries' targets (registered in `registry.estimators`).
-def raw_estimator(world: World, rng: np.random.Generator) -> Estimator:
-    """``raw``: believe the last measurement."""
-    return RawEstimator(world)
-
-
-def polar_estimator(world: World, rng: np.random.Generator) -> Estimator:
-    """``polar``: the paper's Gaussians over distance and direction."""
-    return PolarEstimator(world)
-
-
-def ukf_estimator(world: World, rng: np.random.Generator) -> Estimator:
-    """``ukf``: the unscented Kalman filter, in the world's ``ukf_backend``."""
-    return UKFEstimator(world, backend=world.params["estimation"]["ukf_backend"])
-
-
-def grid_estimator(world: World, rng: np.random.Generator) -> Estimator:
-    """``grid``: the histogram filter."""
-    return GridEstimator(world)
-
-
-def particle_estimator(world: World, rng: np.random.Generator) -> Estimator:
-    """``particle``: the particle filter (draws from `rng`)."""
-    return ParticleEstimator(world, rng)
-
-
-#: Estimators by name: a read-only view of `registry.estimators` (without ``truth``,
-#: which the simulation handles); a ``module:attr`` spec is in it too.
-ESTIMATOR_FACTORIES = registry.estimators.factories()
-
-
-def make_estimator(name: str, world: World, rng: np.random.Generator) -> Estimator:
-    """Build a registered estimator by name, or a ``module:attr`` spec naming a factory
-    ``(world, rng) -> Estimator`` (``truth`` is handled by the simulation).
-
-    Raises:
-        registry.SpecError: (a `KeyError`) for an unknown name, listing the known ones, or
-            a spec that cannot be used, naming it.
-    """
-    if name == "truth":
-        raise registry.SpecError("the truth estimator is the simulation's own: it has no "
-                                 "factory")
-    return registry.estimators.factory(name)(world, rng)
-
+__getattr__, __dir__ = lazy_names(__name__, _PUBLIC, submodules=True)
 
 __all__ = [
     "ESTIMATOR_FACTORIES",

@@ -1,7 +1,9 @@
 """Beliefs: what estimators produce and everything downstream reads.
 
-`Beliefs` is the batch (observer on axis 0, target on axis 1); `Belief` is one pair's
-view. Both answer the probability questions that features are built from:
+`Beliefs` is the batch (observer on axis 0, target on axis 1), and declares the fields;
+`BeliefRow` is one observer's row of it and `Belief` one pair's: views with the same
+fields, without the leading axes (`Beliefs.row`, `Beliefs.of`). All answer the
+probability questions that features are built from:
 
 * ``prob_within``: P(‖target − point‖ < r);
 * ``prob_nearer``: P(target nearer to point a than to point b);
@@ -21,17 +23,20 @@ Nothing here draws episode randomness unless a generator is passed to ``samples`
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, replace
+from collections import namedtuple
+from dataclasses import MISSING, dataclass, fields, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robopursuit.compiling import njit
 from robopursuit.estimation.probability import (
     gaussian_cell_masses,
     gaussian_prob_nearer,
     gaussian_prob_within,
 )
-from robopursuit.sensors import OwnState
+
+if TYPE_CHECKING:
+    from robopursuit.sensors import OwnState
 
 #: Fixed standard-normal draws for samples of Gaussian beliefs. A fixed, antithetic set
 #: (128 draws, then their negatives) makes sample-based statistics deterministic and
@@ -112,21 +117,11 @@ class Beliefs:
         """
         if self.points_m is not None:
             return self.points_m
-        if self.particles_m is not None and self.particle_weights is not None:
-            n, m, p, _ = self.particles_m.shape
-            modes = particle_modes(self.particles_m.reshape(n * m, p, 2),
-                                   self.particle_weights.reshape(n * m, p), self.cell_m)
-            point = modes.reshape(n, m, 2)
-            own = np.arange(min(n, m))
+        point = _believed_points(self.mean_m, self.cell_mass, self.cell_m, self.particles_m,
+                                 self.particle_weights)
+        if point is not self.mean_m:
+            own = np.arange(min(point.shape[:2]))
             point[own, own] = self.mean_m[own, own]
-            return point
-        if self.cell_mass is None:
-            return self.mean_m
-        n, m, _, nx = self.cell_mass.shape
-        iy, ix = np.divmod(self.cell_mass.reshape(n, m, -1).argmax(axis=-1), nx)
-        point = np.stack([(ix + 0.5) * self.cell_m, (iy + 0.5) * self.cell_m], axis=-1)
-        own = np.arange(min(n, m))
-        point[own, own] = self.mean_m[own, own]
         return point
 
     def with_self(self, own: OwnState) -> Beliefs:
@@ -164,14 +159,16 @@ class Beliefs:
         aged.__dict__["age_s"] = age_s
         return aged
 
+    def row(self, observer: int) -> BeliefRow:
+        """What `observer` believes of every robot (the row view, `BeliefRow`)."""
+        return BeliefRow.from_beliefs(self, observer)
+
     def of(self, observer: int, target: int) -> Belief:
-        """One observer's belief about one target."""
-        mass = None if self.cell_mass is None else self.cell_mass[observer, target]
-        parts = None if self.particles_m is None else self.particles_m[observer, target]
-        weights = (None if self.particle_weights is None
-                   else self.particle_weights[observer, target])
-        return Belief(self.mean_m[observer, target], self.velocity_mps[observer, target],
-                      self.cov_m2[observer, target], mass, self.cell_m, parts, weights)
+        """One observer's belief about one target (the pair view, `Belief`)."""
+        i, j = observer, target
+        return tuple.__new__(Belief, tuple(
+            v[i, j] if isinstance(v, np.ndarray) else v
+            for v in (getattr(self, n) for n in VIEW_FIELDS)))
 
     def _particles_of(self, observer: int) -> tuple[np.ndarray, np.ndarray] | None:
         """(N, P, 2) particles and (N, P) weights of one observer, or None."""
@@ -275,24 +272,163 @@ class Beliefs:
         return self.mean_m[observer][:, None, :] + z @ np.swapaxes(chol, -1, -2)
 
 
-@dataclass(frozen=True, eq=False)
-class Belief:
-    """One target as one observer believes it to be (see `Beliefs` for the queries)."""
+def _believed_points(mean_m: np.ndarray, cell_mass: np.ndarray | None, cell_m: float,
+                     particles_m: np.ndarray | None, particle_weights: np.ndarray | None
+                     ) -> np.ndarray:
+    """(N, M, 2) `Beliefs.point_m` before each robot's belief of itself is set: `mean_m`
+    itself for Gaussian beliefs, else a new array (see `Beliefs.point_m`)."""
+    if particles_m is not None and particle_weights is not None:
+        from robopursuit.estimation.belief_kernels import particle_modes  # numba
 
-    mean_m: np.ndarray
-    velocity_mps: np.ndarray
-    cov_m2: np.ndarray
-    cell_mass: np.ndarray | None = None
-    cell_m: float = 1.0
-    particles_m: np.ndarray | None = None
-    particle_weights: np.ndarray | None = None
+        n, m, p, _ = particles_m.shape
+        modes = particle_modes(particles_m.reshape(n * m, p, 2),
+                               particle_weights.reshape(n * m, p), cell_m)
+        return modes.reshape(n, m, 2)
+    if cell_mass is None:
+        return mean_m
+    n, m, _, nx = cell_mass.shape
+    iy, ix = np.divmod(cell_mass.reshape(n, m, -1).argmax(axis=-1), nx)
+    return np.stack([(ix + 0.5) * cell_m, (iy + 0.5) * cell_m], axis=-1)
+
+
+# ----------------------------------------------------------------------------------------
+# The row and pair views: `Beliefs`' fields, without its leading axes
+# ----------------------------------------------------------------------------------------
+
+#: The fields of a view, in order: `Beliefs`' own (declared there, once), with
+#: ``points_m`` (what an estimator may hand in) as ``point_m`` (in a view always filled).
+VIEW_FIELDS: tuple[str, ...] = tuple("point_m" if f.name == "points_m" else f.name
+                                     for f in fields(Beliefs))
+#: The defaults of the fields that have one (`Beliefs`' own; None for ``point_m``).
+_VIEW_DEFAULTS = tuple(f.default for f in fields(Beliefs) if f.default is not MISSING)
+
+
+def _lift(value: Any, axes: tuple[None, ...]) -> Any:
+    """An array field with leading axes added back (None and numbers unchanged)."""
+    return value[axes] if isinstance(value, np.ndarray) else value
+
+
+class _View:
+    """What a row and a pair view share: back to a one-observer batch, and its queries."""
+
+    __slots__ = ()
+    _AXES: tuple[None, ...] = ()
 
     def _batch(self) -> Beliefs:
-        mass = None if self.cell_mass is None else self.cell_mass[None, None]
-        parts = None if self.particles_m is None else self.particles_m[None, None]
-        weights = None if self.particle_weights is None else self.particle_weights[None, None]
-        return Beliefs(self.mean_m[None, None], self.velocity_mps[None, None],
-                       self.cov_m2[None, None], mass, self.cell_m, parts, weights)
+        """This view as a batch with one observer (and, for a pair, one target)."""
+        values = self._asdict()  # type: ignore[attr-defined]
+        return Beliefs(*(_lift(values[n], self._AXES) for n in VIEW_FIELDS))
+
+
+class BeliefRow(_View, namedtuple("BeliefRow", ("observer", *VIEW_FIELDS),
+                                  defaults=_VIEW_DEFAULTS)):
+    """What one robot believes of every robot: row `observer` of a `Beliefs` batch
+    (`Beliefs.row`).
+
+    The fields are `Beliefs`' (see there), each without the observer axis: every array
+    has the targets on axis 0 (entry `observer` is the robot's own state); `point_m` is
+    `Beliefs.point_m`'s row. The same questions as `Beliefs`, for this observer. Nothing
+    in a row (or in the `Observation` that carries it) is another robot's belief.
+
+    Immutable and cheap to build (a named tuple: the loop makes one per robot and
+    step). The arrays are read-only by contract: they are NumPy views of the
+    step's estimate, not copies (copying them for every robot at every step made the
+    whole loop about 7 % slower; Python cannot hide memory from code that goes looking
+    through a view's ``.base``).
+
+    Attributes:
+        observer: whose beliefs these are (the robot's index).
+        mean_m, velocity_mps, cov_m2, cell_mass, cell_m, particles_m, particle_weights,
+            age_s, point_m: `Beliefs`' fields, row `observer` of each (``point_m``
+            derived when built without one).
+    """
+
+    __slots__ = ()
+    _AXES = (None,)
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> BeliefRow:
+        row = super().__new__(cls, *args, **kwargs)
+        if row.point_m is None:  # built by hand: the point its beliefs give
+            lifted = row._batch()
+            point = _believed_points(lifted.mean_m, lifted.cell_mass, row.cell_m,
+                                     lifted.particles_m, lifted.particle_weights)[0]
+            if point is not row.mean_m:
+                point[row.observer] = row.mean_m[row.observer]  # its belief of itself
+            row = row._replace(point_m=point)
+        return row
+
+    @classmethod
+    def from_beliefs(cls, beliefs: Beliefs, observer: int) -> BeliefRow:
+        """Row `observer` of a batch (views of its arrays, see the class docstring)."""
+        i = observer
+        mass, parts, weights = beliefs.cell_mass, beliefs.particles_m, beliefs.particle_weights
+        age = beliefs.age_s
+        # tuple.__new__ directly: the loop builds one row per robot and step, and the
+        # named tuple's own __new__ (a Python function) would double the cost.
+        return tuple.__new__(cls, (
+            i, beliefs.mean_m[i], beliefs.velocity_mps[i], beliefs.cov_m2[i],
+            None if mass is None else mass[i], beliefs.cell_m,
+            None if parts is None else parts[i], None if weights is None else weights[i],
+            None if age is None else age[i], beliefs.point_m[i]))
+
+    @property
+    def n(self) -> int:
+        """Number of robots (targets)."""
+        return self.mean_m.shape[0]
+
+    @property
+    def batch(self) -> Beliefs:
+        """This row as a one-observer `Beliefs` batch (observer 0), for code written
+        against the batched API; it holds nothing but this row (built on each use)."""
+        return self._batch()
+
+    def age_of(self, target: int) -> float:
+        """Seconds since this robot last measured `target` (0 when ages are not kept)."""
+        return 0.0 if self.age_s is None else float(self.age_s[target])
+
+    def of(self, target: int) -> Belief:
+        """The belief about one target (the pair view)."""
+        return self._batch().of(0, target)
+
+    def prob_within(self, point_m: np.ndarray, radius_m: float | np.ndarray) -> np.ndarray:
+        """(N,) P(‖target − point‖ < radius) for every target (`Beliefs.prob_within`)."""
+        return self._batch().prob_within(0, point_m, radius_m)
+
+    def prob_nearer(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
+        """(N,) P(target nearer to a than to b) for every target."""
+        return self._batch().prob_nearer(0, a_m, b_m)
+
+    def prob_in_cells(self, cells: np.ndarray) -> np.ndarray:
+        """(N,) P(target in the cells of a (ny, nx) bool mask) for every target."""
+        return self._batch().prob_in_cells(0, cells)
+
+    def samples(self, n_samples: int = 256, rng: np.random.Generator | None = None
+                ) -> np.ndarray:
+        """(N, S, 2) position samples of every target (deterministic unless `rng`)."""
+        return self._batch().samples(0, n_samples, rng)
+
+
+class Belief(_View, namedtuple("Belief", VIEW_FIELDS,
+                               defaults=_VIEW_DEFAULTS)):
+    """One target as one observer believes it to be: entry [observer, target] of a
+    `Beliefs` batch (`Beliefs.of`).
+
+    The fields are `Beliefs`' (see there), each without the observer and target axes
+    (``age_s`` a number, or None; ``point_m`` derived when built without one); the
+    queries are `Beliefs`', for this one pair, each answering a number.
+    """
+
+    __slots__ = ()
+    _AXES = (None, None)
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> Belief:
+        pair = super().__new__(cls, *args, **kwargs)
+        if pair.point_m is None:  # built by hand: the point its belief gives
+            lifted = pair._batch()
+            pair = pair._replace(point_m=_believed_points(
+                lifted.mean_m, lifted.cell_mass, pair.cell_m, lifted.particles_m,
+                lifted.particle_weights)[0, 0])
+        return pair
 
     def samples(self, n_samples: int = _N_SAMPLES,
                 rng: np.random.Generator | None = None) -> np.ndarray:
@@ -310,6 +446,16 @@ class Belief:
     def prob_in_cells(self, cells: np.ndarray) -> float:
         """P(target in the cells of a (ny, nx) bool mask)."""
         return float(self._batch().prob_in_cells(0, cells)[0])
+
+
+def __getattr__(name: str) -> Any:
+    """`particle_modes`, importable from here as before (it lives in `belief_kernels`,
+    with numba)."""
+    if name == "particle_modes":
+        from robopursuit.estimation.belief_kernels import particle_modes
+
+        return particle_modes
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _standard_normal(n_samples: int) -> np.ndarray:
@@ -417,66 +563,5 @@ def particle_kernel_variance(particles_m: np.ndarray, weights: np.ndarray) -> np
     return np.maximum(n_eff ** (-1.0 / 3.0) * spread, PARTICLE_KERNEL_FLOOR_M ** 2)
 
 
-def particle_modes(particles_m: np.ndarray, weights: np.ndarray, cell_m: float) -> np.ndarray:
-    """The most probable place of each of K particle beliefs.
-
-    Args:
-        particles_m: (K, P, 2) positions (inside the arena: coordinates ≥ 0).
-        weights: (K, P) weights.
-        cell_m: edge of the cells over which the weight is summed.
-
-    Returns:
-        (K, 2): in the cell of edge `cell_m` holding the largest weight (the first such
-        cell in particle order on a tie), the weighted mean of its particles.
-    """
-    out = np.empty((particles_m.shape[0], 2))
-    _modes_kernel(np.ascontiguousarray(particles_m, dtype=np.float64),
-                  np.ascontiguousarray(weights, dtype=np.float64), 1.0 / cell_m, out)
-    return out
-
-
-@njit(cache=True)
-def _modes_kernel(parts, weights, inv_cell, out):  # pragma: no cover - compiled
-    """`particle_modes`: per belief, sum the weight per cell, keep the best cell."""
-    k_n, p_n = weights.shape
-    width = 1
-    height = 1
-    for k in range(k_n):
-        for p in range(p_n):
-            width = max(width, int(parts[k, p, 0] * inv_cell) + 1)
-            height = max(height, int(parts[k, p, 1] * inv_cell) + 1)
-    mass = np.zeros(width * height)
-    sx = np.zeros(width * height)
-    sy = np.zeros(width * height)
-    keys = np.empty(p_n, dtype=np.int64)
-    for k in range(k_n):
-        for p in range(p_n):
-            c = (max(int(parts[k, p, 1] * inv_cell), 0) * width
-                 + max(int(parts[k, p, 0] * inv_cell), 0))
-            keys[p] = c
-            mass[c] += weights[k, p]
-            sx[c] += weights[k, p] * parts[k, p, 0]
-            sy[c] += weights[k, p] * parts[k, p, 1]
-        best = -1.0
-        best_key = keys[0]
-        for p in range(p_n):
-            if mass[keys[p]] > best:
-                best = mass[keys[p]]
-                best_key = keys[p]
-        if best > 0.0:
-            out[k, 0] = sx[best_key] / best
-            out[k, 1] = sy[best_key] / best
-        else:  # no weight at all: the plain mean
-            out[k, 0] = 0.0
-            out[k, 1] = 0.0
-            for p in range(p_n):
-                out[k, 0] += parts[k, p, 0] / p_n
-                out[k, 1] += parts[k, p, 1] / p_n
-        for p in range(p_n):
-            mass[keys[p]] = 0.0
-            sx[keys[p]] = 0.0
-            sy[keys[p]] = 0.0
-
-
-__all__ = ["PARTICLE_KERNEL_FLOOR_M", "STANDARD_SAMPLES", "Belief", "Beliefs",
-           "particle_kernel_variance", "particle_modes"]
+__all__ = ["PARTICLE_KERNEL_FLOOR_M", "STANDARD_SAMPLES", "VIEW_FIELDS", "Belief",
+           "BeliefRow", "Beliefs", "particle_kernel_variance"]

@@ -20,7 +20,7 @@ estimators = Registry(
     class_needs=("reset(own)", "predict(own, dt_s)", "update(own, measurements)",
                  "beliefs()"))
 
-_E = "robopursuit.estimation:"
+_E = "robopursuit.estimation.factories:"
 
 estimators.builtin("truth", None, doc="the true state (the omniscient bound; the "
                    "simulation's own)")
