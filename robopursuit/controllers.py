@@ -30,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 
 from robopursuit import registry
+from robopursuit.assembly import build_controller
 from robopursuit.compiling import njit
 
 # The contract's names, re-exported: code written against this module keeps working.
@@ -222,10 +223,10 @@ def make_controller(name: str, ctx: ControllerContext) -> Controller:
     """Build the controller `name` for robot `ctx.index`: a name registered for the
     robot's role, or a ``module:attr`` spec (a controller class or a factory taking the
     context, or a function ``Observation -> command``; see `robopursuit.usercode`).
+    `assembly.build_controller` (which this is, for names) takes every other kind too.
 
     Raises:
         registry.SpecError: (a `KeyError`) for a name not registered for the robot's role,
             listing the known ones, or a spec that cannot be used, naming it.
     """
-    role = ctx.world.robots[ctx.index].role
-    return registry.controllers(role).factory(name)(ctx)
+    return build_controller(name, ctx)  # type: ignore[return-value]

@@ -15,7 +15,8 @@ API (stable; the gymnasium/PettingZoo adapters and the experiments build on it):
 * ``BehaviorController(ctx, choice)``: a fixed behavior (``choice`` a name) or a uniformly
   random one every k steps (``choice=None``): the baselines of phase 2.
 * ``LearnerTeam(world, role)``: the learners of one role (one shared θ or one per robot),
-  its controllers (``controllers(navigation, learning=True, uses_truth=False)``), and
+  its controllers' factories for a simulation's assembly (``factories(learning=True,
+  uses_truth=False)``) or the controllers themselves (``controllers(navigation, ...)``), and
   self-describing weights files: ``save(path)``,
   ``LearnerTeam.load(path, world, role)`` (``WeightsError`` when the file does not match).
 
@@ -36,15 +37,23 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from robopursuit.assembly import build_controller
 from robopursuit.behaviors import BehaviorSet
-from robopursuit.contract import Command, Controller, ControllerContext, Decision, Observation
+from robopursuit.contract import (
+    Command,
+    Controller,
+    ControllerContext,
+    Decision,
+    Observation,
+    Shared,
+)
 from robopursuit.features import FEATURE_NAMES, FeatureMap
 from robopursuit.files import read_json_object, write_json_atomic
 from robopursuit.navigation import NavigationGrid
@@ -482,21 +491,45 @@ class LearnerTeam:
         """Episodes the team has learned from."""
         return self.learners[0].episodes
 
-    def controllers(self, navigation: NavigationGrid, learning: bool = True,
-                    uses_truth: bool = False) -> dict[int, LearningController]:
-        """A fresh `LearningController` for every robot of the role, by index.
+    def factories(self, learning: bool = True, uses_truth: bool = False
+                  ) -> dict[int, Callable[[ControllerContext], LearningController]]:
+        """A factory ``ctx -> LearningController`` for every robot of the role, by index:
+        what a simulation's assembly builds (``Simulation(world, controllers=...)``).
 
-        Build them once per simulation: each registers with its learner, which counts an
-        episode once all its controllers have finished it. `uses_truth` feeds them the
-        true state instead of beliefs.
+        Call it once per simulation: each controller registers with its learner, which
+        counts an episode once all its controllers have finished it. A shared learner
+        is put in the context's `contract.Shared` (the key `make_learning_controller`
+        reads), so a robot of the same simulation named ``learning`` uses it too.
+        `uses_truth` feeds them the true state instead of beliefs.
         """
         for q in self.learners:
             q._members.clear()
             q._finished.clear()
-        return {i: LearningController(ControllerContext(self.world, navigation, i),
-                                      self.learner_of(i), learning=learning,
-                                      uses_truth=uses_truth)
-                for i in self.indices}
+
+        def factory(index: int) -> Callable[[ControllerContext], LearningController]:
+            def build(ctx: ControllerContext) -> LearningController:
+                learner = self.learner_of(index)
+                if self.shared and self.role == "pursuer":
+                    kept = ctx.shared.get(shared_learner_key(self.role), lambda: learner)
+                    if kept is not learner:
+                        raise ValueError(
+                            "the pursuers share one learner (share_pursuers), but another "
+                            "was built for this simulation before this team's; give the "
+                            "team every learning pursuer")
+                return LearningController(ctx, learner, learning=learning,
+                                          uses_truth=uses_truth)
+            return build
+
+        return {i: factory(i) for i in self.indices}
+
+    def controllers(self, navigation: NavigationGrid, learning: bool = True,
+                    uses_truth: bool = False) -> dict[int, LearningController]:
+        """A fresh `LearningController` for every robot of the role, by index (`factories`,
+        built for one simulation: ``Simulation(world, controllers=team.controllers(nav))``).
+        """
+        shared = Shared()
+        return {i: build_controller(f, ControllerContext(self.world, navigation, i, shared))
+                for i, f in self.factories(learning, uses_truth).items()}  # type: ignore[misc]
 
     # -- weights files -----------------------------------------------------------------
 
@@ -579,6 +612,11 @@ class LearnerTeam:
 # The "learning" entry of the controller registries
 # ----------------------------------------------------------------------------------------
 
+def shared_learner_key(role: Role) -> tuple[str, Role]:
+    """The key of a role's shared `LinearQ` in a simulation's `contract.Shared`."""
+    return ("learning.LinearQ", role)
+
+
 def make_learning_controller(ctx: ControllerContext) -> LearningController:
     """A learning controller starting from θ = 0 and learning online (the registry's
     ``learning``). Pursuers of one simulation share a learner when the world says so:
@@ -588,7 +626,7 @@ def make_learning_controller(ctx: ControllerContext) -> LearningController:
     names = FEATURE_NAMES[role], tuple(ctx.world.params["behaviors"][role])
     q0 = params.initial_q(role)
     if role == "pursuer" and params.share_pursuers:
-        learner = ctx.shared.get(("learning.LinearQ", role),
+        learner = ctx.shared.get(shared_learner_key(role),
                                  lambda: LinearQ(*names, params, initial_q=q0))
     else:
         learner = LinearQ(*names, params, initial_q=q0)
@@ -606,5 +644,6 @@ __all__ = [
     "make_learning_controller",
     "read_json_object",
     "schedule",
+    "shared_learner_key",
     "write_json_atomic",
 ]

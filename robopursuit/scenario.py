@@ -30,8 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from robopursuit import registry
-from robopursuit.contract import Controller, ControllerContext, Shared
-from robopursuit.navigation import navigation_grid
+from robopursuit.contract import Controller, ControllerContext
 from robopursuit.registry import SpecError
 from robopursuit.simulation import Simulation
 from robopursuit.usercode import controller_factory
@@ -63,12 +62,10 @@ class Scenario:
         return Scenario(self.path, world, self.factories)
 
     def simulation(self, seed: int | None = None) -> Simulation:
-        """A simulation of the world with the scenario's controllers."""
-        navigation = navigation_grid(self.world.arena)
-        shared = Shared()  # one simulation's controllers share it (e.g. a learner team)
-        built = {i: f(ControllerContext(self.world, navigation, i, shared))
-                 for i, f in self.factories.items()}
-        return Simulation(self.world, seed=seed, controllers=built)
+        """A simulation of the world with the scenario's controllers (built by the
+        simulation's assembly, with its one `Shared`: a pursuer the scenario names
+        ``learning`` shares its learner with the world's learning pursuers)."""
+        return Simulation(self.world, seed=seed, controllers=self.factories)
 
 
 def is_scenario_path(world: object) -> bool:

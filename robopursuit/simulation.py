@@ -29,20 +29,17 @@ from pathlib import Path
 import numpy as np
 
 from robopursuit import interrupts
+from robopursuit.assembly import ControllerSpec, build_controllers
 from robopursuit.contract import (
     BeliefRow,
     Command,
-    Controller,
-    ControllerContext,
     ControllerProtocol,
     Decision,
     Observation,
     Shared,
-    check_controller,
 )
 from robopursuit.contract import CommandError as CommandError
 from robopursuit.contract import check_command as check_command
-from robopursuit.controllers import make_controller
 from robopursuit.estimation import Beliefs, Estimator, make_estimator, truth_beliefs
 from robopursuit.game import Game, GameStep, Outcome
 from robopursuit.navigation import navigation_grid
@@ -155,20 +152,22 @@ class Simulation:
         world: a validated world.
         seed: seed of the first episode (default: the world's).
         estimator: estimator name overriding the world's `[estimation] method`.
-        controllers: robots (by index) whose controller the caller supplies instead of
-            the world's: a controller (a `Controller`, or any object following
-            `contract.ControllerProtocol`; e.g. a learning controller kept across
-            episodes), or a `Controller` subclass, which is built with the robot's
-            `ControllerContext`.
+        controllers: robots (by index) whose controller the caller names instead of
+            the world's, each an `assembly.ControllerSpec`: a controller (a `Controller`,
+            or any object following `contract.ControllerProtocol`; e.g. a learning
+            controller kept across episodes), a `Controller` subclass or a factory taking
+            the `ControllerContext` (built with the robot's, whose `Shared` is this
+            simulation's), a registered name or ``module:attr`` spec, or a function
+            ``Observation -> command``.
 
     Raises:
         TypeError: for a supplied controller that does not follow the contract (naming
             the robot and what is missing).
+        WorldError: for a name or spec that cannot be used.
     """
 
     def __init__(self, world: World, seed: int | None = None, estimator: str | None = None,
-                 controllers: Mapping[int, ControllerProtocol | type[Controller]] | None = None
-                 ) -> None:
+                 controllers: Mapping[int, ControllerSpec] | None = None) -> None:
         interrupts.shield()  # a Ctrl-C never lands inside pymunk (see `interrupts`)
         self.world = world
         #: The arena's grid, shared with every other user of the same arena.
@@ -180,20 +179,10 @@ class Simulation:
         self.roles = tuple(r.role for r in world.robots)
         self.estimator_name = estimator or world.params["estimation"]["method"]
         self._estimator: Estimator | None = None
-        self.controllers: list[ControllerProtocol] = []
-        for i, robot in enumerate(world.robots):
-            ctx = ControllerContext(world, self.navigation, i, self.shared)
-            if controllers and i in controllers:
-                given = controllers[i]
-                if isinstance(given, type) and issubclass(given, Controller):
-                    given = given(ctx)
-                self.controllers.append(check_controller(given, f"robot {i} ({robot.name})"))
-                continue
-            try:
-                self.controllers.append(make_controller(robot.controller, ctx))
-            except KeyError as exc:
-                table = "evader" if robot.role == "evader" else "pursuers"
-                raise WorldError(world.source, f"{table}.controller", exc.args[0]) from None
+        #: Every robot's controller (`assembly.build_controllers`: the caller's, else the
+        #: world's), all built with this simulation's `shared`.
+        self.controllers: list[ControllerProtocol] = build_controllers(
+            world, self.navigation, self.shared, controllers)
         #: Which robots are fed the truth (`Controller.uses_truth`, read once, here).
         self.fed_truth: tuple[bool, ...] = tuple(bool(c.uses_truth) for c in self.controllers)
         self.seed = world.seed if seed is None else seed

@@ -17,20 +17,16 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from gymnasium import spaces
 
+from robopursuit.assembly import is_controller
 from robopursuit.compiling import njit
 from robopursuit.contract import (
     Command,
     Controller,
-    ControllerContext,
-    ControllerProtocol,
     Decision,
     Observation,
-    Shared,
 )
-from robopursuit.controllers import make_controller
-from robopursuit.navigation import Move, navigation_grid
+from robopursuit.navigation import Move
 from robopursuit.simulation import Simulation, StepRecord
-from robopursuit.usercode import FunctionController
 from robopursuit.world import (
     World,
     WorldError,
@@ -49,7 +45,7 @@ FRAME_SIZE_PX = 480
 #: A policy for a robot the caller does not drive: its observation → a command.
 Policy = Callable[[Observation], Command]
 #: How a robot that the caller does not drive is controlled: a registered controller's
-#: name or a ``module:attr`` spec (`controllers.make_controller`; see `robopursuit.registry`
+#: name or a ``module:attr`` spec (`assembly.build_controller`; see `robopursuit.registry`
 #: and `robopursuit.usercode`), a `Controller`, or a `Policy`.
 Opponent = str | Controller | Policy
 #: `opponents` option of every env: one `Opponent` for all the other robots, or a mapping
@@ -226,7 +222,7 @@ class DrivenByCaller(Controller):
 
 def _is_controller(x: object) -> bool:
     """Whether an opponent is a controller object (rather than a name or a policy)."""
-    return isinstance(x, (Controller, ControllerProtocol))
+    return is_controller(x)
 
 
 def build_simulation(world: World, driven: Iterable[int], opponents: Opponents = None
@@ -238,30 +234,24 @@ def build_simulation(world: World, driven: Iterable[int], opponents: Opponents =
         ValueError: for an `opponents` key that names no robot, or names a driven robot.
     """
     driven = set(driven)
-    controllers: dict[int, Controller] = {
-        i: DrivenByCaller(world.robots[i].name) for i in driven}
+    controllers: dict[int, object] = {i: DrivenByCaller(world.robots[i].name) for i in driven}
     chosen = _assign_opponents(world, driven, opponents)
-    navigation = navigation_grid(world.arena)
-    shared = Shared()  # what the opponents share (e.g. one learner of pursuers)
     for i, opponent in chosen.items():
-        robot = world.robots[i]
-        if isinstance(opponent, str):
-            try:
-                controllers[i] = make_controller(
-                    opponent, ControllerContext(world, navigation, i, shared))
-            except KeyError as exc:
-                raise WorldError(world.source, f"opponents.{robot.name}", exc.args[0]) from None
-        elif _is_controller(opponent):
-            controllers[i] = opponent  # type: ignore[assignment]
-        elif callable(opponent):
-            controllers[i] = FunctionController(  # its commands checked, as a spec's
-                opponent, getattr(opponent, "__name__", type(opponent).__name__),
-                ControllerContext(world, navigation, i, shared))
-        else:
-            raise ValueError(f"opponent for {robot.name} must be a baseline name, a "
-                             f"Controller or a callable Observation -> command; got "
+        if not (isinstance(opponent, str) or callable(opponent) or _is_controller(opponent)):
+            raise ValueError(f"opponent for {world.robots[i].name} must be a baseline name, "
+                             f"a Controller or a callable Observation -> command; got "
                              f"{type(opponent).__name__}")
-    return Simulation(world, controllers=controllers)
+        controllers[i] = opponent
+    # The simulation assembles every robot's controller (`assembly.build_controllers`),
+    # so the opponents and the world's own share one `Shared` (one learner of pursuers).
+    try:
+        return Simulation(world, controllers=controllers)
+    except WorldError as exc:  # name the env's keyword, not the simulation's
+        for i in chosen:
+            name = world.robots[i].name
+            if exc.key == f"controllers.{name}":
+                raise WorldError(exc.path, f"opponents.{name}", exc.message) from None
+        raise
 
 
 def _assign_opponents(world: World, driven: set[int], opponents: Opponents

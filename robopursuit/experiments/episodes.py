@@ -5,36 +5,41 @@ held-out seeds, and the summary of evaluated episodes.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from robopursuit.contract import Controller, ControllerContext
+from robopursuit.assembly import ControllerSpec
+from robopursuit.contract import ControllerContext
 from robopursuit.experiments.configs import EVAL_SEED_OFFSET, _indices
 from robopursuit.learning import BehaviorController, LearnerTeam, LearningController
-from robopursuit.navigation import NavigationGrid, navigation_grid
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci
 from robopursuit.world import Role, World
 
 
-def _controllers(world: World, nav: NavigationGrid, specs: Mapping[Role, str],
-                 teams: Mapping[Role, LearnerTeam], learning: bool,
-                 truth_fed: Sequence[Role] = ()) -> dict[int, Controller]:
-    """Controllers for robots whose spec is not a plain registered name."""
-    out: dict[int, Controller] = {}
+def _controllers(world: World, specs: Mapping[Role, str], teams: Mapping[Role, LearnerTeam],
+                 learning: bool, truth_fed: Sequence[Role] = ()) -> dict[int, ControllerSpec]:
+    """What the simulation's assembly builds for robots whose spec is not a plain
+    registered name: the teams' learners, fixed behaviors."""
+    out: dict[int, ControllerSpec] = {}
     for role, spec in specs.items():
         if spec == "learning":
-            team = teams[role]
             # Truth-fed learners observe the true state (a constructor choice).
-            out.update(team.controllers(nav, learning=learning, uses_truth=role in truth_fed))
+            out.update(teams[role].factories(learning=learning, uses_truth=role in truth_fed))
         elif spec.startswith("behavior:"):
             choice = spec.split(":", 1)[1]
             for i in _indices(world, role):
-                out[i] = BehaviorController(ControllerContext(world, nav, i),
-                                            None if choice == "uniform" else choice)
+                out[i] = functools.partial(_behavior_controller,
+                                           choice=None if choice == "uniform" else choice)
     return out
+
+
+def _behavior_controller(ctx: ControllerContext, choice: str | None) -> BehaviorController:
+    """A fixed (or, with None, uniformly random) behavior for the robot of `ctx`."""
+    return BehaviorController(ctx, choice)
 
 
 def _world_for(world: World, specs: Mapping[Role, str]) -> World:
@@ -47,8 +52,7 @@ def _world_for(world: World, specs: Mapping[Role, str]) -> World:
 def _simulation(world: World, specs: Mapping[Role, str], teams: Mapping[Role, LearnerTeam],
                 learning: bool, truth_fed: Sequence[Role] = ()) -> Simulation:
     w = _world_for(world, specs)
-    nav = navigation_grid(w.arena)  # the simulation's own: one per arena content
-    return Simulation(w, seed=w.seed, controllers=_controllers(w, nav, specs, teams, learning,
+    return Simulation(w, seed=w.seed, controllers=_controllers(w, specs, teams, learning,
                                                                truth_fed))
 
 
