@@ -15,8 +15,9 @@ level it sets
   `robopursuit.usercode`). Robots not mentioned keep the world's controllers.
 
 The script runs once, as a module named ``robopursuit_scenario_<stem>``, with its folder
-first on ``sys.path`` (as ``python scenario.py`` has it), so it can import modules next to
-it; an ``if __name__ == "__main__":`` block does not run.
+searched first while it runs (as ``python scenario.py`` has it; ``sys.path`` itself is
+left alone), so it can import modules next to it; an ``if __name__ == "__main__":`` block
+does not run.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from typing import Any
 from robopursuit import registry
 from robopursuit.contract import Controller, ControllerContext
 from robopursuit.registry import SpecError
+from robopursuit.registry.base import importable_from
 from robopursuit.simulation import Simulation
 from robopursuit.usercode import controller_factory
 from robopursuit.world import World, WorldError, load_world
@@ -100,24 +102,25 @@ def load_scenario(path: str | Path, without: tuple[str, ...] = ()) -> Scenario:
         raise ScenarioError(f"{path}: `controllers` is of type {type(chosen).__name__}; expected a "
                             "dict {robot name, index or role: controller}")
     factories: dict[int, ControllerFactory] = {}
-    for i in _robots(path, world, chosen, without):
-        key = _key_of(world, i, chosen)
-        factories[i] = _factory(path, world, key, chosen[key], i)
+    with importable_from(path.resolve().parent, first=True):  # its specs may name them
+        for i in _robots(path, world, chosen, without):
+            key = _key_of(world, i, chosen)
+            factories[i] = _factory(path, world, key, chosen[key], i)
     return Scenario(path, world, factories)
 
 
 def _run(path: Path) -> Any:
     name = "robopursuit_scenario_" + "".join(c if c.isalnum() else "_" for c in path.stem)
-    folder = str(path.resolve().parent)
-    if folder not in sys.path:
-        sys.path.insert(0, folder)
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
         raise ScenarioError(f"{path}: cannot be loaded as a Python file")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # dataclasses and pickling look classes up by module
     try:
-        spec.loader.exec_module(module)
+        # Its folder is searched first while it runs (as ``python scenario.py`` has it),
+        # without touching sys.path.
+        with importable_from(path.resolve().parent, first=True):
+            spec.loader.exec_module(module)
     except Exception as exc:  # the user's script failed: where, and what it raised
         del sys.modules[name]
         lines = [f.lineno for f in traceback.extract_tb(exc.__traceback__)

@@ -14,7 +14,10 @@ Standard library only.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import importlib.abc
+import importlib.machinery
 import itertools
 import os
 import re
@@ -97,12 +100,58 @@ class Param:
         return text
 
 
+class _FolderFinder(importlib.abc.MetaPathFinder):
+    """Finds top-level modules and packages in one folder (a package's submodules are
+    found through its own ``__path__``, as always)."""
+
+    def __init__(self, folder: str) -> None:
+        self.folder = folder
+
+    def find_spec(self, name: str, path: Any = None, target: Any = None) -> Any:
+        if path is not None or "." in name:
+            return None
+        return importlib.machinery.PathFinder.find_spec(name, [self.folder])
+
+
+@contextlib.contextmanager
+def importable_from(folder: str | os.PathLike[str], first: bool = False) -> Iterator[None]:
+    """While the block runs, top-level modules in `folder` can be imported, without
+    touching ``sys.path``: a finder for the folder is added to ``sys.meta_path`` and
+    taken away after. A module imported then stays in ``sys.modules``.
+
+    Args:
+        folder: the directory.
+        first: search it before ``sys.path`` (as ``python script.py`` has the script's
+            folder: a module there shadows an installed one of the same name), rather
+            than after everything else (the current directory, for specs).
+    """
+    folder = os.path.abspath(folder)
+    if not first and ("" in sys.path or folder in sys.path):
+        yield  # already importable, and in the order Python has it
+        return
+    finder = _FolderFinder(folder)
+    if first:  # before the path finder, after the built-in and frozen importers
+        at = next((k for k, f in enumerate(sys.meta_path)
+                   if f is importlib.machinery.PathFinder), len(sys.meta_path))
+        sys.meta_path.insert(at, finder)
+    else:
+        sys.meta_path.append(finder)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(ValueError):
+            sys.meta_path.remove(finder)
+
+
 def load_attr(spec: str, what: str = "spec") -> Any:
     """Import ``module:attr`` and return the attribute.
 
-    The module is imported as Python imports any module, with the current directory on
-    the path as well (as ``python -m`` has it; appended, so it never shadows an installed
-    module): ``tactics:Ambusher`` finds a ``tactics.py`` next to where the command runs.
+    The module is imported as Python imports any module, and also found in the current
+    directory (as ``python -m`` has it; after everything else, so it never shadows an
+    installed module): ``tactics:Ambusher`` finds a ``tactics.py`` (or a ``tactics``
+    package) next to where the command runs, and what that module imports next to it
+    while it is imported. ``sys.path`` is left as it is: the directory is searched only
+    while the spec is imported (`importable_from`).
 
     Args:
         spec: ``module.path:attr.path``.
@@ -116,11 +165,9 @@ def load_attr(spec: str, what: str = "spec") -> Any:
         raise SpecError(f"{what} {spec!r}: expected a registered name or a 'module:attr' "
                         "spec, e.g. 'my_tactics:Ambusher'")
     module_name, _, attr = spec.partition(":")
-    cwd = os.getcwd()
-    if "" not in sys.path and cwd not in sys.path:
-        sys.path.append(cwd)
     try:
-        obj: Any = importlib.import_module(module_name)
+        with importable_from(os.getcwd()):
+            obj: Any = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         if exc.name is not None and (module_name == exc.name
                                      or module_name.startswith(exc.name + ".")):
@@ -316,21 +363,45 @@ class Registry:
         """The world-file table holding entry `name`'s keys."""
         return self.params_table.format(name=name)
 
-    def selector(self) -> Param:
+    def selector(self, builtin_only: bool = False) -> Param:
         """The `Param` of ``[table] key``, its choices the registered names (a ``names``
-        selector without a default defaults to every built-in name)."""
+        selector without a default defaults to every built-in name); with
+        `builtin_only`, the package's own names only."""
         default = self._selector.default
         if default is None and self._selector.kind == "names":
             default = list(self.builtin_names())
         return Param(default, self._selector.doc, self._selector.kind,
-                     choices=self.names(), registry=self)
+                     choices=self.builtin_names() if builtin_only else self.names(),
+                     registry=self)
 
-    def tables(self) -> dict[str, dict[str, Param]]:
-        """The keys the entries read, ``{table: {key: Param}}``, in declaration order."""
+    def tables(self, builtin_only: bool = False) -> dict[str, dict[str, Param]]:
+        """The keys the entries read, ``{table: {key: Param}}``, in declaration order
+        (with `builtin_only`, those of the package's own entries and shared keys)."""
         out: dict[str, dict[str, Param]] = {}
+        users = self.user_keys() if builtin_only else {}
         for owner, key, param in self._declared:
-            out.setdefault(self.table_of(owner), {})[key] = param
+            if owner not in users:
+                out.setdefault(self.table_of(owner), {})[key] = param
         return out
+
+    def user_keys(self) -> dict[str, set[tuple[str, str]]]:
+        """The world-file keys of users' entries: entry name → {(table, key)}."""
+        out: dict[str, set[tuple[str, str]]] = {}
+        for owner, key, _ in self._declared:
+            entry = self._entries.get(owner)
+            if entry is not None and not entry.builtin:
+                out.setdefault(owner, set()).add((self.table_of(owner), key))
+        return out
+
+    def snapshot(self) -> Callable[[], None]:
+        """A function that puts this registry back as it is now (its entries and keys)."""
+        entries, loaded, declared = dict(self._entries), dict(self._loaded), list(self._declared)
+
+        def restore() -> None:
+            self._entries, self._loaded, self._declared = (dict(entries), dict(loaded),
+                                                           list(declared))
+            _bump()
+        return restore
 
     def unknown(self, value: str) -> str:
         """The message for a name that is neither registered nor a spec."""
