@@ -99,7 +99,7 @@ class WorldWarning(UserWarning):
 # --------------------------------------------------------------------------------------
 
 
-def _robot_table(role: Role) -> dict[str, Param]:
+def _robot_table(role: Role, builtin_only: bool = False) -> dict[str, Param]:
     many = role == "pursuer"
     return {
         "count": Param(-1 if many else 1,
@@ -117,7 +117,7 @@ def _robot_table(role: Role) -> dict[str, Param]:
         "mass_kg": Param(1.0, "mass", "float", 0.0, 1000.0, True),
         "max_speed_mps": Param(2.0, "top speed", "float", 0.0, 100.0, True),
         "max_force_n": Param(20.0, "largest force the motors can apply", "float", 0.0, 1e5, True),
-        "controller": registry.controllers(role).selector(),
+        "controller": registry.controllers(role).selector(builtin_only),
     }
 
 
@@ -242,27 +242,29 @@ _OWN_TABLES: dict[str, dict[str, Param]] = {
 }
 
 
-def _assemble() -> dict[str, dict[str, Param]]:
-    """Every table in file order: this module's, and the registries' keys in between."""
-    own = _OWN_TABLES
+def _assemble(builtin_only: bool = False) -> dict[str, dict[str, Param]]:
+    """Every table in file order: this module's, and the registries' keys in between
+    (with `builtin_only`, the package's own entries only)."""
+    own, b = _OWN_TABLES, builtin_only
     est, pb, eb = registry.estimators, registry.pursuer_behaviors, registry.evader_behaviors
     tables: dict[str, dict[str, Param]] = {
         "world": own["world"], "arena": own["arena"],
-        "pursuers": _robot_table("pursuer"), "evader": _robot_table("evader"),
+        "pursuers": _robot_table("pursuer", b), "evader": _robot_table("evader", b),
         "sensor": own["sensor"], "physics": own["physics"], "game": own["game"],
-        est.table: {est.key: est.selector()},
+        est.table: {est.key: est.selector(b)},
     }
     for reg in (est, registry.pursuer_controllers, registry.evader_controllers):
-        _merge(tables, reg)
-    tables[pb.table] = {pb.key: pb.selector(), eb.key: eb.selector()}
+        _merge(tables, reg, b)
+    tables[pb.table] = {pb.key: pb.selector(b), eb.key: eb.selector(b)}
     for reg in (pb, eb):
-        _merge(tables, reg)
+        _merge(tables, reg, b)
     tables["features"], tables["learning"] = own["features"], own["learning"]
     return tables
 
 
-def _merge(tables: dict[str, dict[str, Param]], reg: registry.Registry) -> None:
-    for table, params in reg.tables().items():
+def _merge(tables: dict[str, dict[str, Param]], reg: registry.Registry,
+           builtin_only: bool = False) -> None:
+    for table, params in reg.tables(builtin_only).items():
         into = tables.setdefault(table, {})
         for key, param in params.items():
             if into.get(key, param) is not param:
@@ -293,8 +295,30 @@ class _Schema(Mapping[str, Mapping[str, Param]]):
         return len(self._current())
 
 
-#: Every table and key a world file may hold, ``{table: {key: Param}}`` in file order.
+#: Every table and key a world file may hold, ``{table: {key: Param}}`` in file order:
+#: the built-in entries' and those of every entry registered so far.
 SCHEMA: Mapping[str, Mapping[str, Param]] = _Schema()
+
+
+@functools.cache
+def builtin_schema() -> Mapping[str, Mapping[str, Param]]:
+    """The package's own schema: `SCHEMA` without anything a user registered, the same
+    whatever ran before (what the reference table of the documentation is made from)."""
+    return _assemble(builtin_only=True)
+
+
+def _unused_user_keys(tables: dict[str, dict[str, Any]], raw: Mapping[str, Mapping[str, Any]]
+                      ) -> set[tuple[str, str]]:
+    """The (table, key) of users' entries that a world neither names nor sets: left out
+    of its tables, so that a registration changes nothing for the worlds not using it."""
+    unused: set[tuple[str, str]] = set()
+    for reg in registry.REGISTRIES:
+        chosen = tables.get(reg.table, {}).get(reg.key)
+        names = set(chosen) if isinstance(chosen, list) else {chosen}
+        for owner, keys in reg.user_keys().items():
+            if owner not in names:
+                unused |= {(t, k) for t, k in keys if k not in raw.get(t, {})}
+    return unused
 
 
 # --------------------------------------------------------------------------------------
@@ -653,7 +677,11 @@ class _Checker:
                 raise self.fail(name, "", f"unknown table; known tables are {known}")
             if not isinstance(value, dict):
                 raise self.fail(name, "", "expected a table, e.g. [" + name + "]")
-        return {name: self.table(name, flat.get(name, {})) for name in SCHEMA}
+        tables = {name: self.table(name, flat.get(name, {})) for name in SCHEMA}
+        for table, key in _unused_user_keys(tables, flat):
+            del tables[table][key]
+        return {name: values for name, values in tables.items()
+                if values or name in flat or name in builtin_schema()}
 
     def table(self, name: str, raw: dict[str, Any]) -> dict[str, Any]:
         schema = SCHEMA[name]
@@ -1198,6 +1226,7 @@ __all__ = [
     "World",
     "WorldError",
     "WorldWarning",
+    "builtin_schema",
     "bundled_worlds",
     "load_world",
     "params_from_json",
