@@ -25,14 +25,16 @@ hash-secret symbols that ``numba.cpython.hashing`` gives the linker. `QuickLoadC
 with just those; when the cache misses, numba compiles as always, and its compiler does the
 full refresh first. The machine code, and so every result, is the same either way. The
 change applies only to robopursuit's kernels, and only while numba's
-``Cache.load_overload`` is the method it replaces (checked by the names it uses); with
-any other numba the kernels load as numba loads them.
+``Cache.load_overload`` is the method it replaces: a numba release it was checked against
+(`CHECKED_NUMBA`) whose method uses the same names; with any other numba the kernels
+load as numba loads them (and the test suite fails, asking for the check).
 """
 
 from __future__ import annotations
 
 import atexit
 import contextlib
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -113,8 +115,25 @@ class QuickLoadCache(FunctionCache):
             return self._load_overload(sig, target_context)
 
 
-#: numba's method that `QuickLoadCache` replaces, recognised by the names it uses.
-_KNOWN_LOAD = (Cache.load_overload.__code__.co_names
+#: The numba releases (major, minor) whose `Cache.load_overload` `QuickLoadCache` has been
+#: read against. Measured on 0.68.1 (a process importing the loop and playing 20 steps of
+#: `classic` from a warm cache, four runs each): 0.60-0.62 s CPU with it, 0.92-0.99 s
+#: without, where numba's refresh imports scipy.linalg. Another release loads the kernels
+#: as numba does until its method has been read and its version added here
+#: (tests/test_compiling.py fails on such a numba, saying so).
+CHECKED_NUMBA: tuple[tuple[int, int], ...] = ((0, 68),)
+
+
+def _numba_release(version: str) -> tuple[int, int]:
+    """(major, minor) of a numba version string (``"0.68.1"`` -> (0, 68))."""
+    found = re.match(r"(\d+)\.(\d+)", version)
+    return (int(found.group(1)), int(found.group(2))) if found else (0, 0)
+
+
+#: numba's method that `QuickLoadCache` replaces, recognised by its release and by the
+#: names it uses (both: a release can change the body while keeping the names' order).
+_KNOWN_LOAD = (_numba_release(numba.__version__) in CHECKED_NUMBA
+               and Cache.load_overload.__code__.co_names
                == ("refresh", "_guard_against_spurious_io_errors", "_load_overload"))
 
 
@@ -137,4 +156,4 @@ def njit(*args: Any, **kwargs: Any) -> Any:
     return decorate
 
 
-__all__ = ["NOTICE", "CompileNotice", "QuickLoadCache", "njit"]
+__all__ = ["CHECKED_NUMBA", "NOTICE", "CompileNotice", "QuickLoadCache", "njit"]

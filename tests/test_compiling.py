@@ -39,11 +39,33 @@ def test_nothing_compiled_nothing_said(capsys) -> None:
 
 
 def test_robopursuits_kernels_load_from_the_cache_without_numbas_compiler_set_up() -> None:
-    from robopursuit.compiling import _KNOWN_LOAD, QuickLoadCache
+    import numba
+    from numba.core.caching import Cache
+
+    from robopursuit.compiling import _KNOWN_LOAD, CHECKED_NUMBA, QuickLoadCache, _numba_release
     from robopursuit.navigation import _hop_counts
 
-    assert _KNOWN_LOAD, "numba's Cache.load_overload changed: check QuickLoadCache against it"
+    release = _numba_release(numba.__version__)
+    assert release in CHECKED_NUMBA, (
+        f"numba {numba.__version__} is not a release QuickLoadCache was checked against "
+        f"({CHECKED_NUMBA}): read numba's Cache.load_overload (numba/core/caching.py); if "
+        "it is still target_context.refresh() and then QuickLoadCache's body, add "
+        f"{release} to robopursuit.compiling.CHECKED_NUMBA, else change QuickLoadCache")
+    names = Cache.load_overload.__code__.co_names
+    assert names == ("refresh", "_guard_against_spurious_io_errors", "_load_overload"), (
+        f"numba {numba.__version__}'s Cache.load_overload changed (it uses {names}): check "
+        "QuickLoadCache against it")
+    assert _KNOWN_LOAD
     assert type(_hop_counts._cache) is QuickLoadCache
+
+
+def test_a_numba_release_is_read_as_major_and_minor() -> None:
+    from robopursuit.compiling import _numba_release
+
+    assert _numba_release("0.68.1") == (0, 68)
+    assert _numba_release("0.70.0rc1") == (0, 70)
+    assert _numba_release("0.71rc1") == (0, 71)
+    assert _numba_release("1.0") == (1, 0)
 
 
 KERNEL_MODULE = '''
