@@ -26,6 +26,11 @@ one held back from pymunk, or one that something caught and dropped (before, `ru
 to its last episode after a Ctrl-C in a few runs of a hundred).
 (Re-delivering a dropped one from the hook with ``_thread.interrupt_main`` does not work:
 Python handles the signal before the hook returns, inside the finalizer again.)
+
+An application that embeds robopursuit and owns the process's signal handling opts out
+with `leave_signals_alone` (before or after building simulations): no `Simulation`
+installs the shield from then on, and what an earlier one installed is taken out again
+(`allow_shield` undoes the choice). The command line keeps its own `install`.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ from types import FrameType
 from typing import Any
 
 _lost = False
+#: Whether `shield` may install anything (`leave_signals_alone` turns it off).
+_shield_allowed = True
 
 
 def _keep_lost_interrupt(unraisable: Any) -> None:
@@ -115,14 +122,37 @@ def shield() -> bool:
     an RL loop stopped with Ctrl-C can die with "Aborting due to Chipmunk error: ...
     !space->locked" or a segmentation fault (`tests/interrupt_storm.py env-plain`: 5 of 5
     storms of 1,500 interrupted env resets and steps did).
-    Returns whether it put the handler in."""
-    if threading.current_thread() is not threading.main_thread():
+    Returns whether it put the handler in (never after `leave_signals_alone`)."""
+    if not _shield_allowed or threading.current_thread() is not threading.main_thread():
         return False
     if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         return False
     signal.signal(signal.SIGINT, on_interrupt_in_library)
     catch_lost_interrupts()
     return True
+
+
+def leave_signals_alone() -> None:
+    """Opt out of `shield`, for an application that owns SIGINT and `sys.unraisablehook`:
+    no `Simulation` built from now on installs them, and what `shield` installed is
+    taken out (Python's own SIGINT handler and the hook that was there before are put
+    back; a handler or hook someone set since is left as it is). Main thread only, as
+    every change of a signal handler. A Ctrl-C can then land inside pymunk's code, as
+    without robopursuit's shield (see the module docstring).
+    """
+    global _shield_allowed, _lost
+    _shield_allowed = False
+    if signal.getsignal(signal.SIGINT) is on_interrupt_in_library:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if sys.unraisablehook is _keep_lost_interrupt:
+        sys.unraisablehook = _previous_hook
+    _lost = False
+
+
+def allow_shield() -> None:
+    """Undo `leave_signals_alone`: the next `Simulation` built shields again."""
+    global _shield_allowed
+    _shield_allowed = True
 
 
 def raise_if_lost() -> None:

@@ -274,6 +274,31 @@ def test_a_simulation_shields_only_pythons_own_handler_in_the_main_thread(
     assert signal.getsignal(signal.SIGINT) is users_own  # a handler someone set stays
 
 
+def test_an_application_opts_out_of_the_shield_before_or_after_a_simulation(
+        pythons_own_sigint) -> None:
+    from robopursuit import Simulation
+
+    interrupts = pythons_own_sigint
+    hook = sys.unraisablehook
+    try:
+        Simulation.from_world("small", seed=1)
+        assert signal.getsignal(signal.SIGINT) is interrupts.on_interrupt_in_library
+        interrupts.leave_signals_alone()  # after: what the shield installed is taken out
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert sys.unraisablehook is not interrupts._keep_lost_interrupt
+        sim = Simulation.from_world("small", seed=1)  # before: nothing is installed
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert not interrupts.shield()
+        with pytest.raises(KeyboardInterrupt):  # Python's own handler, as without us
+            signal.raise_signal(signal.SIGINT)
+        sim.step()
+    finally:
+        interrupts.allow_shield()
+        sys.unraisablehook = hook
+    Simulation.from_world("small", seed=1)
+    assert signal.getsignal(signal.SIGINT) is interrupts.on_interrupt_in_library
+
+
 def test_a_shielded_ctrl_c_the_caller_caught_is_not_raised_again(pythons_own_sigint) -> None:
     import pymunk
 
