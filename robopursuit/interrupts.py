@@ -145,7 +145,9 @@ def leave_signals_alone() -> None:
     if signal.getsignal(signal.SIGINT) is on_interrupt_in_library:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     if sys.unraisablehook is _keep_lost_interrupt:
-        sys.unraisablehook = _previous_hook
+        previous = _previous_hook
+        sys.unraisablehook = (sys.__unraisablehook__ if previous is _keep_lost_interrupt
+                              else previous)
     _lost = False
 
 

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 import json
 import re
 import subprocess
@@ -53,7 +54,8 @@ def _type_checking_only(tree: ast.Module) -> set[int]:
     return inside
 
 
-def imports_of(module: str, type_checking: bool = False) -> set[str]:
+@functools.cache
+def imports_of(module: str, type_checking: bool = False) -> frozenset[str]:
     """The robopursuit modules `module` imports anywhere in its code (module level and
     inside functions); ``from pkg import name`` counts as importing ``pkg.name`` when that
     is a module. With `type_checking`, imports only for type checkers count too."""
@@ -84,14 +86,15 @@ def imports_of(module: str, type_checking: bool = False) -> set[str]:
 _SPEC_STRING = re.compile(r"(robopursuit(?:\.[A-Za-z_]\w*)*):(?:[A-Za-z_][\w.]*)?")
 
 
-def spec_targets_of(module: str) -> set[str]:
+@functools.cache
+def spec_targets_of(module: str) -> frozenset[str]:
     """The robopursuit modules `module` names in ``module:attr`` strings (what a registry
     imports when one of its entries or its adapter is used)."""
     tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
     found = {m.group(1) for node in ast.walk(tree)
              if isinstance(node, ast.Constant) and isinstance(node.value, str)
              and (m := _SPEC_STRING.fullmatch(node.value))}
-    return {m for m in found if m in MODULES and m != module}
+    return frozenset(m for m in found if m in MODULES and m != module)
 
 
 def reaches(module: str, strings: bool = True) -> set[str]:
