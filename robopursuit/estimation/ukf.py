@@ -226,10 +226,118 @@ def _hx(x: np.ndarray, own_m: np.ndarray) -> np.ndarray:
     return range_bearing(x, own_m)
 
 
-class FilterpyUKFBank:
+class TrackBank:
+    """What `UKFEstimator` asks of a bank of UKF tracks, beyond the filter's own
+    ``predict``/``update``/``set_state``: a step's track management (see the module
+    docstring) over all N² (observer, target) tracks, laid out observer-major (track
+    i·N + j is target j seen from robot i). Here in array code over the bank's own
+    operations; `BatchedUKF`'s numba backend runs the same decisions compiled.
+
+    A subclass provides ``x`` (T, 4), ``P`` (T, 4, 4), ``predict(dt_s, mask)``,
+    ``update(own_m, range_m, bearing_rad, range_var_m2, bearing_var_rad2, mask)`` and
+    ``set_state(mask, x, p)``.
+    """
+
+    x: np.ndarray
+    P: np.ndarray
+
+    def predict(self, dt_s: float, mask: np.ndarray | None = None) -> None:
+        raise NotImplementedError
+
+    def update(self, own_m: np.ndarray, range_m: np.ndarray, bearing_rad: np.ndarray,
+               range_var_m2: np.ndarray, bearing_var_rad2: float,
+               mask: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def set_state(self, mask: np.ndarray, x: np.ndarray, p: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def predict_tracks(self, dt_s: float, initialized: np.ndarray, forget_m2: float,
+                       prior_x: np.ndarray, prior_p: np.ndarray) -> None:
+        """Predict the started tracks by `dt_s`; one whose position variance exceeds
+        `forget_m2` goes back to the prior (`prior_x` (T, 4), `prior_p` (T, 4, 4)) and
+        is marked not started in `initialized` ((T,) bool, changed in place)."""
+        init = initialized
+        self.predict(dt_s, None if init.all() else init)
+        p = self.P
+        lost = init & (p[:, 0, 0] + p[:, 1, 1] > forget_m2)
+        if lost.any():
+            # Less informative than knowing the target is in the arena: back to that prior.
+            self.set_state(lost, prior_x[lost], prior_p[lost])
+            init &= ~lost
+
+    def update_tracks(self, own_m: np.ndarray, measurements: Measurements,
+                      initialized: np.ndarray, dominance: float, gate_nis: float,
+                      speed_sigma_mps: np.ndarray, nis: np.ndarray) -> None:
+        """Fuse the step's measurements, restarting tracks from their measurement where
+        the module docstring says so, and starting the tracks measured for the first
+        time.
+
+        Args:
+            own_m: (N, 2) the observers' positions.
+            measurements: the step's (N, N) measurements.
+            initialized: (T,) bool, which tracks have started (changed in place).
+            dominance: `DOMINANCE` (0: never restart on it).
+            gate_nis: restart a track whose innovation's NIS exceeds this.
+            speed_sigma_mps: (T,) per-axis velocity σ of a track started afresh.
+            nis: (N, N) filled with each pair's NIS (NaN where it was not updated).
+        """
+        n = own_m.shape[0]
+        seen = measurements.seen.reshape(-1)
+        z_r = measurements.range_m.reshape(-1)
+        z_b = measurements.bearing_rad.reshape(-1)
+        var_r = measurements.range_sigma_m.reshape(-1) ** 2
+        var_b = measurements.bearing_sigma_rad ** 2
+        own_t = np.repeat(own_m, n, axis=0)  # track i*n+j is seen from robot i
+        init = initialized
+        upd = seen & init
+        if dominance > 0 and upd.any():
+            # A prediction far broader than the measurement adds nothing to it but a
+            # sigma-point spread wider than the range: start again from the measurement.
+            p = self.P
+            _, meas_cov = polar_to_cartesian(own_t, np.where(seen, z_r, 0.0), z_b,
+                                             var_r, var_b)
+            small = _eig_min(p[:, :2, :2])
+            big = _eig_max(meas_cov)
+            swamped = upd & (small > dominance * big)
+            if swamped.any():
+                init &= ~swamped
+                upd &= ~swamped
+        track_nis = self.update(own_t, z_r, z_b, var_r, var_b, upd)
+        if gate_nis < math.inf:
+            # An innovation this implausible means the model broke (a respawned target,
+            # robots passing through each other): restart the track from the measurement.
+            broken = upd & (track_nis > gate_nis)
+            if broken.any():
+                init &= ~broken
+        first = seen & ~init
+        if first.any():
+            x0, p0 = measurement_init(own_t[first], z_r[first], z_b[first], var_r[first],
+                                      var_b + VARIANCE_FLOOR, speed_sigma_mps[first])
+            self.set_state(first, x0, p0)
+            init |= first
+        nis[...] = track_nis.reshape(n, n)
+
+    def track_beliefs(self, own: OwnState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, N, 2) means, (N, N, 2) velocities and (N, N, 2, 2) position covariances
+        of every track, each robot's own entry its own state (new arrays)."""
+        n = own.position_m.shape[0]
+        d = np.arange(n)
+        x = self.x.reshape(n, n, DIM_X)
+        p = self.P.reshape(n, n, DIM_X, DIM_X)
+        mean = np.ascontiguousarray(x[..., :2])
+        vel = np.ascontiguousarray(x[..., 2:])
+        cov = np.ascontiguousarray(p[..., :2, :2])
+        mean[d, d] = own.position_m
+        vel[d, d] = own.velocity_mps
+        cov[d, d] = np.eye(2) * 1e-12
+        return mean, vel, cov
+
+
+class FilterpyUKFBank(TrackBank):
     """One filterpy `UnscentedKalmanFilter` per track: the readable reference.
 
-    Same interface as `BatchedUKF`.
+    Same interface as `BatchedUKF` (`TrackBank`'s).
 
     Args:
         n_tracks: number of tracks T.
@@ -351,14 +459,16 @@ def unscented_update(x: np.ndarray, p: np.ndarray, z: np.ndarray, r_diag: np.nda
     return x, p, nis
 
 
-class BatchedUKF:
+class BatchedUKF(TrackBank):
     """T independent UKF tracks advanced together.
 
     Args:
         n_tracks: number of tracks T.
         params: the UKF tuning.
         backend: "numba" (the fast path; "auto" means it too) or "numpy" (the same algebra
-            as array operations, the reference the compiled one is tested against).
+            as array operations, the reference the compiled one is tested against). With
+            "numba", `TrackBank`'s track management runs compiled too: a step is one call
+            for the prediction, one for the update and one for the beliefs.
 
     Attributes:
         x: (T, 4) states, updated in place.
@@ -378,6 +488,7 @@ class BatchedUKF:
         self.wm, self.wc, self.scale = merwe_weights(params)
         self._nis = np.full(n_tracks, np.nan)
         self._q_cache: tuple[float, np.ndarray] | None = None
+        self._speed_var_cache: tuple[np.ndarray, np.ndarray] | None = None
 
     def _q(self, dt_s: float) -> np.ndarray:
         if self._q_cache is None or self._q_cache[0] != dt_s:
@@ -440,6 +551,43 @@ class BatchedUKF:
             return self._nis
         return self._update_numpy(own_m, range_m, bearing_rad, range_var_m2,
                                   bearing_var_rad2, mask)
+
+    def predict_tracks(self, dt_s: float, initialized: np.ndarray, forget_m2: float,
+                       prior_x: np.ndarray, prior_p: np.ndarray) -> None:
+        if self.backend != "numba":
+            super().predict_tracks(dt_s, initialized, forget_m2, prior_x, prior_p)
+            return
+        _estimator_predict_kernel(self.x, self.P, initialized, dt_s, self.params.decay(dt_s),
+                                  self._q(dt_s), forget_m2, prior_x, prior_p)
+
+    def update_tracks(self, own_m: np.ndarray, measurements: Measurements,
+                      initialized: np.ndarray, dominance: float, gate_nis: float,
+                      speed_sigma_mps: np.ndarray, nis: np.ndarray) -> None:
+        if self.backend != "numba":
+            super().update_tracks(own_m, measurements, initialized, dominance, gate_nis,
+                                  speed_sigma_mps, nis)
+            return
+        _estimator_update_kernel(
+            self.x, self.P, initialized, own_m, measurements.range_m,
+            measurements.bearing_rad, measurements.range_sigma_m, measurements.status,
+            measurements.bearing_sigma_rad ** 2, self.wm, self.wc, self.scale, dominance,
+            gate_nis, self._speed_var(speed_sigma_mps), nis)
+
+    def _speed_var(self, speed_sigma_mps: np.ndarray) -> np.ndarray:
+        """speed_sigma_mps², kept while the same array is passed (every step)."""
+        cached = self._speed_var_cache
+        if cached is None or cached[0] is not speed_sigma_mps:
+            cached = self._speed_var_cache = (speed_sigma_mps, speed_sigma_mps ** 2)
+        return cached[1]
+
+    def track_beliefs(self, own: OwnState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self.backend != "numba":
+            return super().track_beliefs(own)
+        n = own.position_m.shape[0]
+        mean, vel = np.empty((n, n, 2)), np.empty((n, n, 2))
+        cov = np.empty((n, n, 2, 2))
+        _beliefs_kernel(self.x, self.P, own.position_m, own.velocity_mps, mean, vel, cov)
+        return mean, vel, cov
 
     def _update_numpy(self, own_m: np.ndarray, range_m: np.ndarray, bearing_rad: np.ndarray,
                       range_var_m2: np.ndarray, bearing_var_rad2: float,
@@ -735,7 +883,8 @@ class UKFEstimator:
         n = world.n_robots
         self.n = n
         t = n * n
-        self.bank: BatchedUKF | FilterpyUKFBank = (
+        #: The tracks, behind `TrackBank`'s interface whatever the backend.
+        self.bank: TrackBank = (
             FilterpyUKFBank(t, self.params) if backend == "filterpy"
             else BatchedUKF(t, self.params, backend))
         w, h = world.arena.width_m, world.arena.height_m
@@ -749,14 +898,9 @@ class UKFEstimator:
         self._initialized = np.zeros(t, dtype=bool)
         self._nis = np.full((n, n), np.nan)
         self._own: OwnState | None = None
-        self._diag = np.arange(n)
         self._forget_m2 = (w * w + h * h) / 12
         self.dominance = DOMINANCE
         self.gate_nis = world.params["estimation"]["ukf_gate_nis"]
-        # The numba backend runs each step's whole track logic in one compiled call per
-        # stage; the NumPy and filterpy backends run the same decisions as array code.
-        self._fused = isinstance(self.bank, BatchedUKF) and self.bank.backend == "numba"
-        self._speed_var = self._speed_sigma ** 2
 
     @property
     def initialized(self) -> np.ndarray:
@@ -771,87 +915,18 @@ class UKFEstimator:
 
     def predict(self, own: OwnState, dt_s: float) -> None:
         self._own = own
-        init = self._initialized
-        if self._fused:
-            bank = self.bank
-            assert isinstance(bank, BatchedUKF)
-            _estimator_predict_kernel(bank.x, bank.P, init, dt_s, self.params.decay(dt_s),
-                                      bank._q(dt_s), self._forget_m2, self._prior_x,
-                                      self._prior_p)
-            return
-        self.bank.predict(dt_s, None if init.all() else init)
-        p = self.bank.P
-        lost = init & (p[:, 0, 0] + p[:, 1, 1] > self._forget_m2)
-        if lost.any():
-            # Less informative than knowing the target is in the arena: back to that prior.
-            self.bank.set_state(lost, self._prior_x[lost], self._prior_p[lost])
-            init &= ~lost
+        self.bank.predict_tracks(dt_s, self._initialized, self._forget_m2, self._prior_x,
+                                 self._prior_p)
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
-        n = self.n
-        if self._fused:
-            bank = self.bank
-            assert isinstance(bank, BatchedUKF)
-            _estimator_update_kernel(
-                bank.x, bank.P, self._initialized, own.position_m, measurements.range_m,
-                measurements.bearing_rad, measurements.range_sigma_m, measurements.status,
-                measurements.bearing_sigma_rad ** 2, bank.wm, bank.wc, bank.scale,
-                self.dominance, self.gate_nis, self._speed_var, self._nis)
-            return
-        seen = measurements.seen.reshape(-1)
-        z_r = measurements.range_m.reshape(-1)
-        z_b = measurements.bearing_rad.reshape(-1)
-        var_r = measurements.range_sigma_m.reshape(-1) ** 2
-        var_b = measurements.bearing_sigma_rad ** 2
-        own_t = np.repeat(own.position_m, n, axis=0)  # track i*n+j is seen from robot i
-        init = self._initialized
-        upd = seen & init
-        if self.dominance > 0 and upd.any():
-            # A prediction far broader than the measurement adds nothing to it but a
-            # sigma-point spread wider than the range: start again from the measurement.
-            p = self.bank.P
-            _, meas_cov = polar_to_cartesian(own_t, np.where(seen, z_r, 0.0), z_b,
-                                             var_r, var_b)
-            small = _eig_min(p[:, :2, :2])
-            big = _eig_max(meas_cov)
-            swamped = upd & (small > self.dominance * big)
-            if swamped.any():
-                init &= ~swamped
-                upd &= ~swamped
-        nis = self.bank.update(own_t, z_r, z_b, var_r, var_b, upd)
-        if self.gate_nis < math.inf:
-            # An innovation this implausible means the model broke (a respawned target,
-            # robots passing through each other): restart the track from the measurement.
-            broken = upd & (nis > self.gate_nis)
-            if broken.any():
-                init &= ~broken
-        first = seen & ~init
-        if first.any():
-            x0, p0 = measurement_init(own_t[first], z_r[first], z_b[first], var_r[first],
-                                      var_b + VARIANCE_FLOOR, self._speed_sigma[first])
-            self.bank.set_state(first, x0, p0)
-            init |= first
-        self._nis[...] = nis.reshape(n, n)
+        self.bank.update_tracks(own.position_m, measurements, self._initialized,
+                                self.dominance, self.gate_nis, self._speed_sigma, self._nis)
 
     def beliefs(self) -> Beliefs:
         own = self._own
         assert own is not None, "reset() first"
-        n, d = self.n, self._diag
-        if self._fused:
-            mean, vel = np.empty((n, n, 2)), np.empty((n, n, 2))
-            cov = np.empty((n, n, 2, 2))
-            _beliefs_kernel(self.bank.x, self.bank.P, own.position_m, own.velocity_mps,
-                            mean, vel, cov)
-            return Beliefs(mean, vel, cov, None, self.world.arena.cell_m)
-        x = self.bank.x.reshape(n, n, DIM_X)
-        p = self.bank.P.reshape(n, n, DIM_X, DIM_X)
-        mean = np.ascontiguousarray(x[..., :2])
-        vel = np.ascontiguousarray(x[..., 2:])
-        cov = np.ascontiguousarray(p[..., :2, :2])
-        mean[d, d] = own.position_m
-        vel[d, d] = own.velocity_mps
-        cov[d, d] = np.eye(2) * 1e-12
+        mean, vel, cov = self.bank.track_beliefs(own)
         return Beliefs(mean, vel, cov, None, self.world.arena.cell_m)
 
     def innovation_nis(self) -> np.ndarray:
@@ -868,6 +943,7 @@ __all__ = [
     "BACKENDS",
     "BatchedUKF",
     "FilterpyUKFBank",
+    "TrackBank",
     "UKFEstimator",
     "UKFParams",
     "cv_process_noise",
