@@ -256,7 +256,9 @@ class ControllerContext:
             one per arena content (`navigation.navigation_grid`), shared by everyone.
         index: the robot's index in `World.robots`.
         shared: what the controllers of one simulation share (`Shared`); contexts built
-            for one simulation must be given the same one.
+            for one simulation must be given the same one, as the simulation's assembly
+            (`assembly.build_controllers`) does. A context built by hand without one gets
+            a `Shared` of its own: its controller shares nothing (not even a learner).
     """
 
     world: World
