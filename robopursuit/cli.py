@@ -106,15 +106,17 @@ def check_code_options(args: argparse.Namespace) -> None:
 
 
 def _code_help(what: str, reg: Registry) -> str:
-    return (f"{what}: {', '.join(reg.names())}, or a module:attr spec naming your own "
-            "(see README, Your own code)")
+    families = "".join(f", {f.prefix}:NAME" for f in reg.families())
+    return (f"{what}: {', '.join(reg.names())}{families}, or a module:attr spec naming your "
+            "own (see README, Your own code)")
 
 
 def _add_world_argument(p: argparse.ArgumentParser, scripts: bool = False) -> None:
     script = (", or a scenario script SCRIPT.py (a Python file setting `world` and "
               "`controllers`; see README, Scenario scripts)") if scripts else ""
     p.add_argument("world", nargs="?", default=DEFAULT_WORLD,
-                   help=f"bundled world name or path to a TOML file (default: {DEFAULT_WORLD}; "
+                   help=f"bundled world name, path to a TOML file or generated maze "
+                        f"generated:WxH:SEED[:key=value...] (default: {DEFAULT_WORLD}; "
                         f"`robopursuit worlds` lists the bundled ones){script}")
 
 
@@ -371,6 +373,64 @@ def schema_markdown() -> str:
                 default = "inf"
             lines.append(f"| `[{table}]` | `{key}` | `{default}` | {p.expectation()} | {p.doc} |")
     return "\n".join(lines)
+
+
+# -- maze --------------------------------------------------------------------------------
+
+
+def _add_maze(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("maze", help="write a generated Berkeley-style maze as a world file",
+                       description="Write the world file of a maze generated from a size and "
+                       "a seed (the world every command also takes as generated:WxH:SEED, "
+                       "with each option given as :key=value). The same size, seed and "
+                       "options give the same file, bit for bit.")
+    p.add_argument("size", metavar="WxH", help="map width and height in cells, e.g. 20x11 "
+                   "(at least 12x7; borders included)")
+    p.add_argument("--seed", type=_natural_int, default=0, help="the maze's seed (default 0)")
+    p.add_argument("--out", metavar="FILE.toml", default=None,
+                   help="write the world file there (default: print it)")
+    p.add_argument("--symmetric", action=argparse.BooleanOptionalAction, default=None,
+                   help="mirror the maze about its vertical axis, as Berkeley's are "
+                        "(default: yes)")
+    for key, what in (("corridor", "corridor width in cells (default 1)"),
+                      ("braid", "chance a dead end is opened (default 1: no dead ends)"),
+                      ("loops", "chance an inner wall between corridors is opened "
+                                "(default 0.1)"),
+                      ("power", "power pellets, 0-4, at the corners (default 2)"),
+                      ("pursuers", "pursuers in the house, 1-8 (default 4)")):
+        p.add_argument(f"--{key}", metavar="N" if key in ("corridor", "power", "pursuers")
+                       else "P", default=None, help=what)
+    _add_force(p, "an existing --out file")
+
+
+def _cmd_maze(args: argparse.Namespace) -> int:
+    from robopursuit import mazes
+    from robopursuit.world import parse_world
+
+    name = f"{mazes.PREFIX}{args.size}:{args.seed}"
+    try:
+        options = {k: mazes.parse_option(k, str(v)) for k in mazes.OPTIONS
+                   if (v := getattr(args, k)) is not None}
+        spec = mazes.parse_maze_name(name)
+        spec = mazes.with_options(spec, **options)
+    except mazes.MazeError as exc:
+        raise UsageError(f"{exc}") from None
+    from robopursuit.world import read_world_text
+
+    text, source, _ = read_world_text(spec.name)
+    parse_world(text, source)  # valid, or a WorldError (exit 2)
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    if os.path.exists(args.out) and not args.force:
+        raise UsageError(f"--out: {args.out} exists; add --force to overwrite it")
+    try:
+        with open(args.out, "w", encoding="utf-8") as f:
+            f.write(text)
+    except OSError as exc:
+        raise UsageError(f"--out: cannot write {args.out} ({exc.strerror})") from None
+    print(f"robopursuit maze: wrote {spec.name} to {args.out}", file=sys.stderr)
+    return 0
 
 
 # -- train / evaluate / experiment (logic in robopursuit.experiments) ---------------------
@@ -808,6 +868,7 @@ COMMANDS: dict[str, tuple[Callable[[argparse._SubParsersAction], None],
                           Callable[[argparse.Namespace], int]]] = {
     "run": (_add_run, _cmd_run),
     "worlds": (_add_worlds, _cmd_worlds),
+    "maze": (_add_maze, _cmd_maze),
     "calibrate": (_add_calibrate, _cmd_calibrate),
     "estimate": (_add_estimate, _cmd_estimate),
     "view": (_add_view, _cmd_view),

@@ -505,11 +505,36 @@ def resolve_world_path(world: str | Path) -> Path:
 
 
 def load_world(world: str | Path) -> World:
-    """Read, validate and build a world from a bundled name or a TOML path.
+    """Read, validate and build a world from a bundled name, a TOML path or a generated
+    maze's name (``generated:WxH:SEED[:key=value...]``, see `robopursuit.mazes`).
 
     Raises:
         WorldError: naming the file, table, key (and line) of the first problem found.
     """
+    text, source, name = read_world_text(world)
+    return parse_world(text, source, default_name=name)
+
+
+def read_world_text(world: str | Path) -> tuple[str, str, str]:
+    """The TOML text of a world named as `load_world` takes it, with the source its
+    errors name and its default name: ``(text, source, name)``.
+
+    A generated maze's text is written from its name (the same text in every process);
+    its source is the name itself.
+
+    Raises:
+        WorldError: an unreadable file, an unknown name or a bad maze name.
+    """
+    if not isinstance(world, Path) and str(world).startswith("generated:"):
+        from robopursuit import mazes  # world data too; imported only when named
+
+        try:
+            spec = mazes.parse_maze_name(str(world))
+            base = resolve_world_path(mazes.BASE_WORLD)
+            return (mazes.maze_toml(spec, base.read_text(encoding="utf-8")), str(world),
+                    spec.name)
+        except mazes.MazeError as exc:
+            raise WorldError(str(world), "", str(exc)) from None
     path = resolve_world_path(world)
     try:
         text = path.read_text(encoding="utf-8")
@@ -517,7 +542,7 @@ def load_world(world: str | Path) -> World:
         raise WorldError(str(path), "", "file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise WorldError(str(path), "", f"cannot read the file ({exc})") from None
-    return parse_world(text, str(path), default_name=path.stem)
+    return text, str(path), path.stem
 
 
 def parse_world(text: str, source: str = "<string>", default_name: str = "world") -> World:
@@ -748,7 +773,7 @@ def _check_code(p: Param, value: str, unknown: str) -> None:
     """A value of a key that names code and is not a registered name: a ``module:attr``
     spec that imports to something callable (the code is not run), else `_Invalid`."""
     assert p.registry is not None
-    if not registry.is_spec(value):
+    if not registry.is_spec(value) and p.registry.family_of(value) is None:
         raise _Invalid(unknown)
     try:
         p.registry.check(value)
@@ -1203,6 +1228,7 @@ __all__ = [
     "params_from_json",
     "params_to_json",
     "parse_world",
+    "read_world_text",
     "resolve_world_path",
     "world_from_params",
     "worlds_dir",

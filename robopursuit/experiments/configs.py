@@ -15,11 +15,10 @@ from typing import Any
 from robopursuit.world import (
     Role,
     World,
-    WorldError,
     load_world,
     params_from_json,
     parse_world,
-    resolve_world_path,
+    read_world_text,
 )
 
 EVAL_SEED_OFFSET = 1_000_000
@@ -89,7 +88,8 @@ def build_world(config: Mapping[str, Any], source: str | None = None) -> World:
     """The config's world with its overrides (and estimator) applied.
 
     The world is read from ``config["world_text"]`` when the config carries it (see
-    `portable_config`), else from ``config["world"]`` (a bundled name or a path).
+    `portable_config`), else from ``config["world"]`` (a bundled name, a path or a
+    generated maze's name).
 
     Args:
         config: a config with ``world``, ``overrides`` (non-finite floats may be stored
@@ -115,12 +115,8 @@ def portable_config(config: Mapping[str, Any]) -> dict[str, Any]:
     Raises:
         WorldError: the world file cannot be read.
     """
-    path = resolve_world_path(config["world"])
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise WorldError(str(path), "", f"cannot read the file ({exc})") from None
-    return {**config, "world_text": text, "world_source": str(path), "world_name": path.stem}
+    text, source, name = read_world_text(config["world"])
+    return {**config, "world_text": text, "world_source": source, "world_name": name}
 
 
 def learning_roles(config: Mapping[str, Any]) -> tuple[Role, ...]:
