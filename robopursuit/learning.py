@@ -443,6 +443,24 @@ class BehaviorController(Controller):
         del reward, obs, done  # scripted: nothing to learn
 
 
+def behavior_controller(ctx: ControllerContext, choice: str) -> BehaviorController:
+    """The controller ``behavior:CHOICE`` names (``--pursuers behavior:flank``, a world's
+    ``controller = "behavior:flank"``, the experiments' fixed rows): always behavior
+    `choice`, or with ``uniform`` a uniformly random one every `persistence_steps` steps.
+
+    The robot's behavior set is the world's list for its role, so ``behavior:NAME`` plays
+    exactly what the experiments' ``behavior:NAME`` rows play; a behavior the list lacks
+    gets a set of its own.
+    """
+    if choice == "uniform":
+        return BehaviorController(ctx, None)
+    names = ctx.world.params["behaviors"][ctx.world.robots[ctx.index].role]
+    if choice in names:
+        return BehaviorController(ctx, choice)
+    return BehaviorController(ctx, choice,
+                              BehaviorSet(ctx.world, ctx.navigation, ctx.index, (choice,)))
+
+
 # ----------------------------------------------------------------------------------------
 # Teams of learners and their weights files
 # ----------------------------------------------------------------------------------------
@@ -603,6 +621,7 @@ __all__ = [
     "LearningParams",
     "LinearQ",
     "WeightsError",
+    "behavior_controller",
     "make_learning_controller",
     "read_json_object",
     "schedule",

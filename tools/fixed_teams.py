@@ -25,7 +25,7 @@ from robopursuit import Simulation, load_world
 from robopursuit.contract import Controller, ControllerContext, Observation
 from robopursuit.experiments.configs import EVAL_SEED_OFFSET, SEED_STRIDE
 from robopursuit.features import map_tables
-from robopursuit.learning import BehaviorController
+from robopursuit.learning import BehaviorController, behavior_controller
 from robopursuit.navigation import navigation_grid
 from robopursuit.world import World
 
@@ -120,7 +120,8 @@ def main() -> None:
             "range_sigma_m", "range_sigma_per_m", "bearing_sigma_rad")})
     teams: dict[str, Callable[[ControllerContext, int], Controller]] = {}
     for name, names in FIXED.items():
-        teams[name] = lambda ctx, k, names=names: BehaviorController(ctx, names[k % len(names)])
+        # What `--pursuers behavior:NAME` builds (the registry's `behavior:` family).
+        teams[name] = lambda ctx, k, names=names: behavior_controller(ctx, names[k % len(names)])
     for name, rule in RULES.items():
         teams[name] = lambda ctx, k, rule=rule: RuleController(ctx, rule)
     for name, make in teams.items():

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from robopursuit.contract import Controller, ControllerContext
-from robopursuit.experiments.configs import EVAL_SEED_OFFSET, _indices
-from robopursuit.learning import BehaviorController, LearnerTeam, LearningController
+from robopursuit.contract import Controller
+from robopursuit.experiments.configs import EVAL_SEED_OFFSET
+from robopursuit.learning import LearnerTeam, LearningController
 from robopursuit.navigation import NavigationGrid, navigation_grid
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci
@@ -22,25 +22,24 @@ from robopursuit.world import Role, World
 def _controllers(world: World, nav: NavigationGrid, specs: Mapping[Role, str],
                  teams: Mapping[Role, LearnerTeam], learning: bool,
                  truth_fed: Sequence[Role] = ()) -> dict[int, Controller]:
-    """Controllers for robots whose spec is not a plain registered name."""
+    """Controllers for the robots of a ``learning`` spec (the job's own teams); every other
+    spec is a controller name the world carries (`_world_for`)."""
+    del world  # the teams know their robots
     out: dict[int, Controller] = {}
     for role, spec in specs.items():
         if spec == "learning":
             team = teams[role]
             # Truth-fed learners observe the true state (a constructor choice).
             out.update(team.controllers(nav, learning=learning, uses_truth=role in truth_fed))
-        elif spec.startswith("behavior:"):
-            choice = spec.split(":", 1)[1]
-            for i in _indices(world, role):
-                out[i] = BehaviorController(ControllerContext(world, nav, i),
-                                            None if choice == "uniform" else choice)
     return out
 
 
 def _world_for(world: World, specs: Mapping[Role, str]) -> World:
-    """The world with plain registered controller names applied."""
+    """The world with the configs' controller names applied: registered names, specs and
+    ``behavior:NAME`` (built by the controller registry, as ``--pursuers behavior:NAME``
+    is)."""
     tables = {("pursuers" if r == "pursuer" else "evader"): {"controller": s}
-              for r, s in specs.items() if s != "learning" and not s.startswith("behavior:")}
+              for r, s in specs.items() if s != "learning"}
     return world.with_overrides(**tables) if tables else world
 
 

@@ -162,6 +162,25 @@ class Entry:
     builtin: bool = False
 
 
+@dataclass(frozen=True)
+class Family:
+    """Names ``PREFIX:ARG`` that a registry accepts besides its entries: one factory for a
+    whole family of values (``behavior:flank``, ``behavior:chase``, ...).
+
+    Attributes:
+        prefix: the part before the first ``:`` (``"behavior"``).
+        target: ``module:attr`` of ``target(ctx, arg) -> object``, imported on first use.
+        check: ``arg -> None`` for a usable argument, else the message saying why not
+            (what the argument may be).
+        doc: one line about the family, ``ARG`` naming the argument.
+    """
+
+    prefix: str
+    target: str
+    check: Callable[[str], str | None]
+    doc: str = ""
+
+
 #: Builds code for a registry from a user's target: ``adapter(target, label, params_table)``
 #: → a factory of the registry's kind (e.g. ``ctx -> Controller`` with its commands checked).
 Adapter = Callable[[Any, str, "str | None"], Callable[..., Any]]
@@ -198,6 +217,7 @@ class Registry:
         self._entries: dict[str, Entry] = {}
         self._loaded: dict[str, Any] = {}
         self._declared: list[tuple[str, str, Param]] = []  # (entry, key, param) in order
+        self._families: dict[str, Family] = {}
 
     # -- registering -------------------------------------------------------------------
 
@@ -227,6 +247,33 @@ class Registry:
         """Register one of the package's own entries (as `register`; its code is trusted,
         so nothing is wrapped around it)."""
         return self._add(name, target, params or {}, doc, builtin=True)
+
+    def builtin_family(self, prefix: str, target: str, check: Callable[[str], str | None],
+                       doc: str = "") -> Family:
+        """Accept every value ``PREFIX:ARG`` whose ARG `check` passes, built by
+        ``target(ctx, ARG)`` (see `Family`). The package's own: trusted like `builtin`.
+
+        Raises:
+            ValueError: a prefix that is taken or not an identifier.
+        """
+        if not prefix.isidentifier() or prefix in self._families:
+            raise ValueError(f"{self.kind} family {prefix!r}: taken or not an identifier")
+        family = Family(prefix, target, check, doc)
+        self._families[prefix] = family
+        _bump()
+        return family
+
+    def family_of(self, value: object) -> Family | None:
+        """The family a value ``PREFIX:ARG`` belongs to (None for any other value: a
+        spec's module is never a family's prefix)."""
+        if not isinstance(value, str):
+            return None
+        prefix, sep, _ = value.partition(":")
+        return self._families.get(prefix) if sep else None
+
+    def families(self) -> tuple[Family, ...]:
+        """The registered families, in registration order."""
+        return tuple(self._families.values())
 
     def declare(self, params: Mapping[str, Param], owner: str | None = None) -> None:
         """Add world-file keys to `params_table` after those declared so far.
@@ -334,8 +381,9 @@ class Registry:
 
     def unknown(self, value: str) -> str:
         """The message for a name that is neither registered nor a spec."""
-        return (f"unknown {self.kind} {value!r}; known: {', '.join(sorted(self._entries))} "
-                "(or a 'module:attr' spec naming your own)")
+        families = "".join(f", {f.prefix}:ARG" for f in self._families.values())
+        return (f"unknown {self.kind} {value!r}; known: {', '.join(sorted(self._entries))}"
+                f"{families} (or a 'module:attr' spec naming your own)")
 
     # -- resolving ---------------------------------------------------------------------
 
@@ -343,6 +391,12 @@ class Registry:
         """Raise `SpecError` unless `value` is a registered name or a spec that imports
         to something callable (the world file's check; the code is not run)."""
         if value in self._entries:
+            return
+        family = self.family_of(value)
+        if family is not None:
+            problem = family.check(value.partition(":")[2])
+            if problem is not None:
+                raise SpecError(f"{self.kind} {value!r}: {problem}")
             return
         if not is_spec(value):
             raise SpecError(self.unknown(value))
@@ -370,6 +424,11 @@ class Registry:
             SpecError: naming the value.
         """
         entry = self._entries.get(value)
+        family = self.family_of(value) if entry is None else None
+        if family is not None:
+            self.check(value)
+            return _FamilyFactory(load_attr(family.target, f"{self.kind} {family.prefix!r}"),
+                                  value.partition(":")[2])
         if entry is None:
             self.check(value)
             target, table = load_attr(value, self.kind), None
@@ -412,6 +471,17 @@ class _KeywordFactory:
         return self.target(ctx, **dict(ctx.world.params.get(self.table, {})))
 
 
+@dataclass(frozen=True)
+class _FamilyFactory:
+    """``ctx -> target(ctx, arg)``: one member of a `Family`."""
+
+    target: Callable[..., Any]
+    arg: str
+
+    def __call__(self, ctx: Any) -> Any:
+        return self.target(ctx, self.arg)
+
+
 class FactoryView(Mapping[str, Callable[..., Any]]):
     """The factories of a `Registry` as a mapping: iterates the registered names (those
     with code: not ``truth``), and also holds every ``module:attr`` spec, which
@@ -425,7 +495,7 @@ class FactoryView(Mapping[str, Callable[..., Any]]):
 
     def __contains__(self, value: object) -> bool:
         return (value in self.registry and self.registry.entry(value).target is not None
-                ) or is_spec(value)  # type: ignore[arg-type]
+                ) or is_spec(value) or self.registry.family_of(value) is not None
 
     def __iter__(self) -> Iterator[str]:
         return (n for n in self.registry.names() if self.registry.entry(n).target is not None)

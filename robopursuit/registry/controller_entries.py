@@ -9,7 +9,10 @@ keys are the world file's ``[controllers.<name>]`` table. The built-ins are desc
 
 from __future__ import annotations
 
-from robopursuit.registry.base import Param, Registry
+from collections.abc import Callable
+
+from robopursuit.registry.base import Param, Registry, is_spec
+from robopursuit.registry.behavior_entries import behaviors
 
 #: Wraps user code: classes, context factories and plain ``Observation -> command``
 #: functions become controllers whose commands are checked.
@@ -47,6 +50,28 @@ evader_controllers.builtin(
                                      "float", 0.0, 1e4)})
 evader_controllers.builtin("learning", "robopursuit.learning:make_learning_controller",
                            doc="linear Q-learning over the behaviors, online from θ = 0")
+
+
+def _behavior_check(role: str) -> Callable[[str], str | None]:
+    """Whether ARG of ``behavior:ARG`` names a behavior of `role` (None) or why not."""
+
+    def check(arg: str) -> str | None:
+        reg = behaviors(role)
+        if arg == "uniform" or arg in reg or is_spec(arg):
+            return None
+        return (f"unknown {role} behavior {arg!r}; behavior:NAME takes {', '.join(reg.names())}"
+                ", uniform (a random one every persistence_steps steps) or a 'module:attr' "
+                "spec naming your own")
+    return check
+
+
+# ``behavior:NAME``: a robot that always plays one behavior (the experiments' fixed rows);
+# ``behavior:uniform``: a uniformly random behavior every `persistence_steps` steps.
+for _role, _reg in (("pursuer", pursuer_controllers), ("evader", evader_controllers)):
+    _reg.builtin_family("behavior", "robopursuit.learning:behavior_controller",
+                        _behavior_check(_role),
+                        doc=f"always the {_role} behavior ARG (uniform: a random one every "
+                            "persistence_steps steps)")
 
 
 def controllers(role: str) -> Registry:
