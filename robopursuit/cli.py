@@ -664,6 +664,14 @@ def _add_experiment(sub: argparse._SubParsersAction) -> None:
     _add_controller_options(p, "phase1: the pursuers the evader learns against (default "
                             "directional)", "phase2 and ablation: the evader the pursuers "
                             "learn against (default greedy)")
+    p.add_argument("--worlds", nargs="+", metavar="WORLD", default=None,
+                   help="run over a family of worlds instead of WORLD: names, paths or "
+                        "generated mazes, a seed range or list standing for several "
+                        "(generated:20x11:1-10); reported with CIs over seeds and over "
+                        "worlds")
+    p.add_argument("--held-out", nargs="+", metavar="WORLD", default=[],
+                   help="with --worlds: worlds the learners never train on, where every "
+                        "trained learner (and every fixed pairing) is also evaluated")
     _add_runner_options(p)
     _add_overrides(p)
 
@@ -724,6 +732,10 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
 
     _check_runner_options(args)
     check_code_options(args)
+    if args.held_out and not args.worlds:
+        raise UsageError("--held-out goes with --worlds (the family the learners train on)")
+    if args.worlds:
+        return _family_experiment(args)
     out = args.out or f"runs/{run_name(args.world, args.kind, args.first_seed)}"
     summary = _experiment_call(lambda: run_experiment(
         args.kind, args.world, args.seeds, args.episodes, out, workers=args.workers,
@@ -737,6 +749,33 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
                 "capture_rate": v["capture_rate"]}
             for k, v in summary["rows"].items()}  # type: ignore[index]
     print(json.dumps(rows, ensure_ascii=False))  # "ukf ×1", not "ukf \u00d71"
+    return 0
+
+
+def _family_experiment(args: argparse.Namespace) -> int:
+    """``experiment KIND --worlds ... [--held-out ...]`` (`experiments.families`)."""
+    from robopursuit.experiments import run_name
+    from robopursuit.experiments.families import family_worlds, run_family_experiment
+
+    worlds = _experiment_call(lambda: family_worlds(args.worlds))
+    held_out = _experiment_call(lambda: family_worlds(args.held_out))
+    for world in [*worlds, *held_out]:  # every world loads before any job starts
+        load_world(world)
+    out = args.out or f"runs/{run_name(worlds[0], args.kind + '-family', args.first_seed)}"
+    summary = _experiment_call(lambda: run_family_experiment(
+        args.kind, worlds, held_out, args.seeds, args.episodes, out, workers=args.workers,
+        eval_episodes=args.eval_episodes, first_seed=args.first_seed,
+        overrides=_parse_overrides(args.overrides), estimator=args.estimator,
+        progress=not args.no_progress, command=recorded_command(sys.argv[1:]),
+        backend=args.backend, address=args.address, resume=args.resume, force=args.force,
+        pursuers=args.pursuers, evader=args.evader))
+    print(f"{out}/results.md")
+    rows = {name: {where: {"score_mean": r["score_mean"], "ci95_seeds": r["score_ci95_seeds"],
+                           "ci95_worlds": r["score_ci95_worlds"],
+                           "capture_rate": r["capture_rate"]}
+                   for where, r in by_where.items()}
+            for name, by_where in summary["rows"].items()}  # type: ignore[index]
+    print(json.dumps(rows, ensure_ascii=False))
     return 0
 
 

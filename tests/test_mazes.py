@@ -55,7 +55,7 @@ def test_every_generated_maze_is_a_valid_playable_connected_world(spec: mazes.Ma
         rows = mazes.maze_rows(spec)
     except mazes.MazeError as exc:
         # Only a lattice or house that does not fit is refused, and only for wide corridors.
-        assert spec.corridor > 1 and "too" in str(exc) or "room for" in str(exc)
+        assert spec.corridor > 1 and ("too" in str(exc) or "room for" in str(exc))
         return
     assert len(rows) == spec.height and {len(r) for r in rows} == {spec.width}
     text = "".join(rows)
@@ -238,3 +238,59 @@ def test_a_world_file_names_a_behavior_controller(tmp_path: Path,
     world = load_world(path)
     assert world.robots[world.evader_index].controller == "behavior:hide"
     assert robopursuit("run", str(path), "--episodes", "1").returncode == 0
+
+
+# -- experiments over a family of mazes ---------------------------------------------------
+
+
+def test_families_expand_in_world_lists() -> None:
+    from robopursuit.experiments.configs import ExperimentError
+    from robopursuit.experiments.families import family_worlds
+
+    assert family_worlds(["generated:16x9:1-2", "small", "generated:16x9:2"]) == [
+        "generated:16x9:1", "generated:16x9:2", "small"]
+    with pytest.raises(ExperimentError, match="range ends before"):
+        family_worlds(["generated:16x9:5-2"])
+
+
+def test_family_summary_has_cis_over_seeds_and_over_worlds() -> None:
+    from robopursuit.experiments.families import summarize_family
+
+    def job(seed: int, scores: dict[str, list[float]]) -> dict:
+        return {"seed": seed, "eval": {k: [{"score": v, "captured": 1} for v in vs]
+                                       for k, vs in scores.items()}}
+
+    results = [job(0, {"learned": [1.0, 3.0], "learned @ h": [10.0]}),
+               job(1, {"learned": [5.0], "learned @ h": [20.0]}),
+               job(0, {"learned": [7.0], "learned @ h": [30.0]}),
+               job(1, {"learned": [9.0], "learned @ h": [40.0]})]
+    s = summarize_family("phase2", ["a", "b"], ["h"], results, ["a", "a", "b", "b"], 1.0)
+    seen, held = s["rows"]["learned"]["seen"], s["rows"]["learned"]["held_out"]
+    assert seen["world_means"] == {"a": 3.5, "b": 8.0}  # a: seeds 2.0 and 5.0
+    assert seen["seed_means"] == {"0": 4.5, "1": 7.0}
+    assert seen["score_mean"] == pytest.approx(5.75)
+    assert seen["score_ci95_seeds"] > 0 and seen["score_ci95_worlds"] > 0
+    # A held-out world's cell pools the jobs of every training world.
+    assert held["world_means"] == {"h": 25.0} and held["score_ci95_worlds"] is None
+    assert held["seed_means"] == {"0": 20.0, "1": 30.0}
+
+
+def test_experiment_over_a_family_with_held_out_mazes(tmp_path: Path,
+                                                      robopursuit: Robopursuit) -> None:
+    out = tmp_path / "fam"
+    proc = robopursuit("experiment", "phase1", "--worlds", "generated:16x9:1-2",
+                       "--held-out", "generated:16x9:9", "--seeds", "2", "--episodes", "1",
+                       "--eval-episodes", "1", "--workers", "1", "--no-progress",
+                       "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    learned = summary["rows"]["learned"]
+    assert learned["seen"]["worlds"] == 2 and learned["seen"]["seeds"] == 2
+    assert learned["held_out"]["worlds"] == 1
+    assert summary["rows"]["behavior:flee"]["held_out"]["seeds"] == 2
+    assert "95 % CI over worlds" in (out / "results.md").read_text()
+    bad = robopursuit("experiment", "phase1", "--worlds", "generated:16x9:1",
+                      "--held-out", "generated:16x9:1", "--out", str(tmp_path / "x"))
+    assert bad.returncode == 2 and "also a training world" in bad.stderr
+    alone = robopursuit("experiment", "phase1", "--held-out", "generated:16x9:1")
+    assert alone.returncode == 2 and "--held-out goes with --worlds" in alone.stderr

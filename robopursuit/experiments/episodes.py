@@ -100,11 +100,12 @@ def _eval_seed(base: int, k: int) -> int:
 def evaluate_pairing(world: World, specs: Mapping[Role, str],
                      teams: Mapping[Role, LearnerTeam], episodes: int, base_seed: int,
                      truth_fed: Sequence[Role] = ()) -> list[dict[str, Any]]:
-    """Play `episodes` held-out episodes with frozen learners (ε = 0)."""
+    """Play `episodes` held-out episodes with frozen learners (ε = 0), on `world` (the
+    world they trained on, or another with the same robots: a held-out maze)."""
     frozen = {}
     for role in specs:
         if specs[role] == "learning":
-            copy = LearnerTeam(teams[role].world, role)
+            copy = LearnerTeam(world, role)
             copy.load_dict(teams[role].to_dict(), check_world=False)
             frozen[role] = copy
     sim = _simulation(world, specs, frozen, learning=False, truth_fed=truth_fed)

@@ -65,6 +65,12 @@ def run_job(config: dict, seed: int) -> dict:
         ev_specs: dict[Role, str] = {"pursuer": ev["pursuers"], "evader": ev["evader"]}
         results[ev["name"]] = evaluate_pairing(world, ev_specs, teams, config["eval_episodes"],
                                                base, truth_fed)
+        for other in config.get("eval_worlds") or ():
+            # A held-out world (a maze of the family the job did not train on): the same
+            # episode seeds, the same overrides and estimator.
+            held = build_world({**config, "world": other, "world_text": None})
+            results[f"{ev['name']} @ {other}"] = evaluate_pairing(
+                held, ev_specs, teams, config["eval_episodes"], base, truth_fed)
     out = {"name": config["name"], "seed": seed, "train": train_rows, "probes": probes,
            "eval": results, "weights": {r: t.to_dict() for r, t in teams.items()},
            "wall_s": time.perf_counter() - start}

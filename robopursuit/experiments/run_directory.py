@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import os
+import re
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -221,5 +222,12 @@ def load_run(run_dir: str | Path) -> TrainedRun:
 
 
 def run_name(world: str, experiment: str, seed: int) -> str:
-    """CleanRL-style run directory name ``{world}__{experiment}__{seed}__{unix time}``."""
-    return f"{Path(world).stem}__{experiment}__{seed}__{int(time.time())}"
+    """CleanRL-style run directory name ``{world}__{experiment}__{seed}__{unix time}``.
+
+    A generated maze's name gives its parts joined by ``-`` (``generated-20x11-3``): a
+    ``:`` has no place in a portable file name, and ``Path.stem`` would cut
+    ``loops=0.3`` at its dot.
+    """
+    maze = world.startswith("generated:")
+    stem = re.sub(r"[^\w.\-]+", "-", world) if maze else Path(world).stem
+    return f"{stem}__{experiment}__{seed}__{int(time.time())}"
