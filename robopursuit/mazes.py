@@ -53,8 +53,13 @@ _STREAM = 0x6D617A65  # "maze"
 BASE_WORLD = "classic"
 
 #: World-file values a generated world sets over `BASE_WORLD`'s: ``{(table, key): value}``.
-#: Chosen by measuring every estimator on generated mazes (docs/drafts/mazes.md).
-GENERATED_DEFAULTS: dict[tuple[str, str], object] = {}
+#: Chosen by measuring every estimator on 20 generated mazes, 12x7 to 32x32, 20 episodes
+#: each (tools/maze_defaults.py; docs/drafts/mazes.md): with `particle` beliefs the default
+#: robots score within 1 point of true beliefs on average (-170 against -169) and capture
+#: in >= 95 % of the episodes on every maze but 12x7's single loop, where no estimator
+#: does (truth 0 %); `ukf`'s beliefs lose the evader on the large mazes (capture 65-80 %
+#: on 28x27 and 32x32, mean score +350).
+GENERATED_DEFAULTS: dict[tuple[str, str], object] = {("estimation", "method"): "particle"}
 
 #: Smallest and largest map size accepted (cells); the smallest holds a house of four.
 MIN_WIDTH, MIN_HEIGHT = 12, 7
@@ -382,7 +387,12 @@ def _set(text: str, table: str, key: str, value: str) -> str:
     m = line.search(text, head.end(), stop)
     if m is None:
         raise AssertionError(f"{BASE_WORLD}.toml has no {key} in [{table}]")
-    return text[:m.start(2)] + value + text[m.end(2):]
+    if not m.group(4):
+        return text[:m.start(2)] + value + text[m.end(2):]
+    # Keep the comment in its column (at least one space after the value).
+    column = m.start(4) - m.start(2)
+    return (text[:m.start(2)] + value + " " * max(1, column - len(value))
+            + text[m.start(4):])
 
 
 def maze_toml(spec: MazeSpec, base_text: str) -> str:
@@ -403,8 +413,13 @@ def maze_toml(spec: MazeSpec, base_text: str) -> str:
     description = (f"generated Berkeley-style maze {spec.width}x{spec.height}, seed "
                    f"{spec.seed} ({how}), {spec.pursuers} pursuers, 1 evader, {n_power} "
                    "power pellets")
-    text = re.sub(r"\A(#[^\n]*\n)", f"# {spec.name} — written by `robopursuit maze` "
-                  f"(robopursuit.mazes) over {BASE_WORLD}'s settings.\n", base_text)
+    changed = ", ".join(f"[{t}] {k} = {_toml_value(v)}" for (t, k), v in
+                        GENERATED_DEFAULTS.items())
+    header = (f"# {spec.name} — written by `robopursuit maze` (robopursuit.mazes) over "
+              f"{BASE_WORLD}'s settings.\n" + (f"# Changed from {BASE_WORLD}'s, as measured "
+                                               f"on generated mazes: {changed}.\n"
+                                               if changed else ""))
+    text = re.sub(r"\A(#[^\n]*\n)", lambda _: header, base_text)
     text = _set(text, "world", "name", json.dumps(spec.name))
     text = _set(text, "world", "description", json.dumps(description))
     for (table, key), value in GENERATED_DEFAULTS.items():

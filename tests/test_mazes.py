@@ -117,6 +117,17 @@ def test_a_maze_is_pinned_bit_for_bit() -> None:
         "%%%%%%%%%%%%%%%%%%%%"]
 
 
+def test_generated_worlds_take_classic_settings_but_the_measured_defaults(worlds) -> None:
+    generated = load_world("generated:24x13:4")
+    classic = worlds["classic"]
+    changed = {(t, k) for t in classic.params for k in classic.params[t]
+               if generated.params[t][k] != classic.params[t][k]}
+    assert changed == {("world", "name"), ("world", "description"), ("arena", "map"),
+                       *mazes.GENERATED_DEFAULTS}
+    assert generated.params["estimation"]["method"] == "particle"
+    assert "particle" in read_world_text("generated:24x13:4")[0].splitlines()[1]
+
+
 def test_seeds_and_options_make_different_mazes() -> None:
     base = mazes.maze_rows(mazes.parse_maze_name("generated:24x24:1"))
     assert mazes.maze_rows(mazes.parse_maze_name("generated:24x24:2")) != base
