@@ -305,3 +305,16 @@ def test_experiment_over_a_family_with_held_out_mazes(tmp_path: Path,
     assert bad.returncode == 2 and "also a training world" in bad.stderr
     alone = robopursuit("experiment", "phase1", "--held-out", "generated:16x9:1")
     assert alone.returncode == 2 and "--held-out goes with --worlds" in alone.stderr
+
+
+def test_train_and_evaluate_on_a_generated_world(tmp_path: Path,
+                                                 robopursuit: Robopursuit) -> None:
+    run = tmp_path / "run"
+    trained = robopursuit("train", "generated:16x9:1", "--episodes", "2", "--out", str(run),
+                          "--no-progress")
+    assert trained.returncode == 0, trained.stderr
+    config = json.loads((run / "config.json").read_text())
+    assert config["world"] == "generated:16x9:1"
+    evaluated = robopursuit("evaluate", str(run), "--episodes", "1", "--no-progress")
+    assert evaluated.returncode == 0, evaluated.stderr
+    assert json.loads(evaluated.stdout)["estimator"] == "particle"  # the generated default
