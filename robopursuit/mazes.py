@@ -102,13 +102,15 @@ class MazeSpec:
                                 ("pursuers", 1, 8)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-                raise MazeError(f"{name}: expected a whole number in {low}..{high}, got {v!r}")
+                raise MazeError(f"maze {name}: expected a whole number in {low}..{high}, "
+                                f"got {v!r}")
         for name in ("braid", "loops"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
-                raise MazeError(f"{name}: expected a number in [0, 1], got {v!r}")
+                raise MazeError(f"maze {name}: expected a number in [0, 1], got {v!r}")
         if not isinstance(self.symmetric, bool):
-            raise MazeError(f"symmetric: expected true or false, got {self.symmetric!r}")
+            raise MazeError(f"maze symmetric: expected true or false, got "
+                            f"{self.symmetric!r}")
 
     @property
     def name(self) -> str:
