@@ -274,8 +274,9 @@ def maze_rows(spec: MazeSpec) -> list[str]:
     last_x = mid if spec.symmetric else nx - 2  # nodes drawn; the rest mirrored
 
     def mirror() -> None:
+        # Both ways: braiding a node of the middle column may open a wall right of it.
         if spec.symmetric:
-            open_[:, mid + 1:] = open_[:, :mid][:, ::-1] | open_[:, mid + 1:]
+            open_[:] |= open_[:, ::-1]
 
     # A perfect maze of the nodes (odd, odd) up to `last_x`: the growing tree algorithm.
     nodes = [(y, x) for y in range(1, ny - 1, 2) for x in range(1, last_x + 1, 2)]

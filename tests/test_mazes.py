@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from robopursuit import mazes
@@ -49,6 +49,8 @@ specs = st.builds(
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(spec=specs)
+# Braiding a dead end of the middle column once opened a wall on its right only.
+@example(spec=mazes.MazeSpec(12, 9, 9, braid=0.5, loops=0.0, power=0, pursuers=1))
 def test_every_generated_maze_is_a_valid_playable_connected_world(spec: mazes.MazeSpec
                                                                   ) -> None:
     try:
