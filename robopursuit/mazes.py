@@ -55,10 +55,10 @@ BASE_WORLD = "classic"
 #: World-file values a generated world sets over `BASE_WORLD`'s: ``{(table, key): value}``.
 #: Chosen by measuring every estimator on 20 generated mazes, 12x7 to 32x32, 20 episodes
 #: each (tools/maze_defaults.py; docs/drafts/mazes.md): with `particle` beliefs the default
-#: robots score within 1 point of true beliefs on average (-170 against -169) and capture
-#: in >= 95 % of the episodes on every maze but 12x7's single loop, where no estimator
-#: does (truth 0 %); `ukf`'s beliefs lose the evader on the large mazes (capture 65-80 %
-#: on 28x27 and 32x32, mean score +350).
+#: robots score as with true beliefs on average (-170 against -165; held out -161 against
+#: -173) and capture in >= 95 % of the episodes on every maze but 12x7's single loop, where
+#: true beliefs do not either (0 %); `ukf`'s beliefs lose the evader on the large mazes
+#: (capture 65-85 % on 28x27 and 32x32, mean score +370).
 GENERATED_DEFAULTS: dict[tuple[str, str], object] = {("estimation", "method"): "particle"}
 
 #: Smallest and largest map size accepted (cells); the smallest holds a house of four.
