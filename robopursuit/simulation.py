@@ -1,6 +1,6 @@
 """The control loop: wires stages 1–7 into `Simulation.step()`; it holds no maths of its own.
 
-One control step, in order (DESIGN.md §1):
+One control step, in order (docs/design.md, One control step):
 
 1. every robot decides a command from its current observation (behavior/action selection,
    or a command given by the caller, e.g. a gymnasium agent);
@@ -22,93 +22,36 @@ seed give the same episode bit for bit.
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
 
 from robopursuit import interrupts
+from robopursuit.assembly import ControllerSpec, build_controllers
 from robopursuit.contract import (
     BeliefRow,
     Command,
-    Controller,
-    ControllerContext,
     ControllerProtocol,
     Decision,
     Observation,
     Shared,
-    check_controller,
 )
-from robopursuit.controllers import make_controller
+from robopursuit.contract import CommandError as CommandError
+from robopursuit.contract import check_command as check_command
 from robopursuit.estimation import Beliefs, Estimator, make_estimator, truth_beliefs
 from robopursuit.game import Game, GameStep, Outcome
-from robopursuit.navigation import Move, navigation_grid
+from robopursuit.navigation import navigation_grid
 from robopursuit.physics import Physics
-from robopursuit.registry.base import UserCodeError
 from robopursuit.sensors import Board, Measurements, OwnState, Sensor
 from robopursuit.world import World, WorldError, load_world
 
 # Order of the per-episode random streams spawned from the episode's seed.
 _SENSOR_STREAM, _ESTIMATOR_STREAM, _CONTROLLER_STREAMS = 0, 1, 2
 
-
-class CommandError(ValueError):
-    """A command given to `Simulation.step` that no robot can carry out: an unknown robot,
-    a move outside the five, or a velocity that is not two finite numbers."""
-
-
-def check_command(world: World, index: object, command: object) -> int | np.ndarray:
-    """A caller's command for robot `index`, checked where it enters the simulation.
-
-    Args:
-        world: the simulation's world.
-        index: the robot's index in `World.robots`.
-        command: a `Move` (an integer 0..4) or a desired velocity (vx, vy) in m/s as a
-            tuple, list or (2,) array of finite numbers (a speed above the robot's top
-            speed is limited to it by the motors, as a controller's would be).
-
-    Returns:
-        The move as an int, or the velocity as a (2,) float array (the caller's own when
-        it is one already).
-
-    Raises:
-        CommandError: naming the robot and the value.
-    """
-    n = world.n_robots
-    # Fast paths first (an env's command every step): a plain index with a float array or
-    # a plain int move; everything else goes through the general checks below.
-    if type(index) is int and 0 <= index < n:
-        if (type(command) is np.ndarray and command.shape == (2,)
-                and command.dtype.kind == "f"):
-            x, y = command.tolist()
-            if math.isfinite(x) and math.isfinite(y):
-                return command
-        elif type(command) is int and 0 <= command < len(Move):
-            return command
-    if isinstance(index, bool) or not isinstance(index, Integral) or not 0 <= index < n:
-        names = ", ".join(f"{i} ({r.name})" for i, r in enumerate(world.robots))
-        raise CommandError(f"no robot {index!r}: commands are keyed by robot index, one of "
-                           f"{names}")
-    robot = f"robot {index} ({world.robots[int(index)].name})"
-    if isinstance(command, np.ndarray) and command.shape == () and command.dtype.kind in "iu":
-        command = int(command)
-    if isinstance(command, Integral) and not isinstance(command, bool):
-        if not 0 <= command < len(Move):
-            raise CommandError(f"{robot}: move {command!r} is not one of the five moves "
-                               f"0..{len(Move) - 1} ({', '.join(m.name for m in Move)})")
-        return int(command)
-    if isinstance(command, np.ndarray) and command.shape == (2,) and command.dtype.kind in "fiu":
-        command = command.tolist()
-    if (isinstance(command, (tuple, list)) and len(command) == 2
-            and all(isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v)
-                    for v in command)):
-        return np.array([float(command[0]), float(command[1])])
-    raise CommandError(f"{robot}: command {command!r} is neither a move (an integer "
-                       f"0..{len(Move) - 1}) nor a velocity (vx, vy) of two finite numbers "
-                       "in m/s")
+# `CommandError` and `check_command` are the contract's (command checking sits next to
+# `Command`); imported above under their own names, they stay importable from here.
 
 
 def advance_age(age_s: np.ndarray, dt_s: float, seen: np.ndarray,
@@ -209,20 +152,22 @@ class Simulation:
         world: a validated world.
         seed: seed of the first episode (default: the world's).
         estimator: estimator name overriding the world's `[estimation] method`.
-        controllers: robots (by index) whose controller the caller supplies instead of
-            the world's: a controller (a `Controller`, or any object following
-            `contract.ControllerProtocol`; e.g. a learning controller kept across
-            episodes), or a `Controller` subclass, which is built with the robot's
-            `ControllerContext`.
+        controllers: robots (by index) whose controller the caller names instead of
+            the world's, each an `assembly.ControllerSpec`: a controller (a `Controller`,
+            or any object following `contract.ControllerProtocol`; e.g. a learning
+            controller kept across episodes), a `Controller` subclass or a factory taking
+            the `ControllerContext` (built with the robot's, whose `Shared` is this
+            simulation's), a registered name or ``module:attr`` spec, or a function
+            ``Observation -> command``.
 
     Raises:
         TypeError: for a supplied controller that does not follow the contract (naming
             the robot and what is missing).
+        WorldError: for a name or spec that cannot be used.
     """
 
     def __init__(self, world: World, seed: int | None = None, estimator: str | None = None,
-                 controllers: Mapping[int, ControllerProtocol | type[Controller]] | None = None
-                 ) -> None:
+                 controllers: Mapping[int, ControllerSpec] | None = None) -> None:
         interrupts.shield()  # a Ctrl-C never lands inside pymunk (see `interrupts`)
         self.world = world
         #: The arena's grid, shared with every other user of the same arena.
@@ -234,22 +179,10 @@ class Simulation:
         self.roles = tuple(r.role for r in world.robots)
         self.estimator_name = estimator or world.params["estimation"]["method"]
         self._estimator: Estimator | None = None
-        self.controllers: list[ControllerProtocol] = []
-        for i, robot in enumerate(world.robots):
-            ctx = ControllerContext(world, self.navigation, i, self.shared)
-            if controllers and i in controllers:
-                given = controllers[i]
-                if isinstance(given, type) and issubclass(given, Controller):
-                    given = given(ctx)
-                self.controllers.append(check_controller(given, f"robot {i} ({robot.name})"))
-                continue
-            try:
-                self.controllers.append(make_controller(robot.controller, ctx))
-            except UserCodeError:
-                raise  # found, but failed: not the world file's name at fault
-            except KeyError as exc:
-                table = "evader" if robot.role == "evader" else "pursuers"
-                raise WorldError(world.source, f"{table}.controller", exc.args[0]) from None
+        #: Every robot's controller (`assembly.build_controllers`: the caller's, else the
+        #: world's), all built with this simulation's `shared`.
+        self.controllers: list[ControllerProtocol] = build_controllers(
+            world, self.navigation, self.shared, controllers)
         #: Which robots are fed the truth (`Controller.uses_truth`, read once, here).
         self.fed_truth: tuple[bool, ...] = tuple(bool(c.uses_truth) for c in self.controllers)
         self.seed = world.seed if seed is None else seed

@@ -1,8 +1,8 @@
 """Stage 0 — world spec: a TOML file becomes a validated, immutable `World`.
 
 Every parameter of a run lives in the world file. `SCHEMA` below is the single source of
-truth for each field's type, allowed range, default and meaning; the README's reference
-table is generated from it (`robopursuit worlds --schema`). It is assembled from this
+truth for each field's type, allowed range, default and meaning; the documentation's
+reference table is generated from it (`robopursuit worlds --schema`). It is assembled from this
 module's own tables and the registries' (`robopursuit.registry`): a key that picks code
 (``[pursuers] controller``, ``[estimation] method``, ``[behaviors] pursuer``) lists the
 registered names and also takes a ``module:attr`` spec, imported when the file is checked,
@@ -108,7 +108,7 @@ class WorldWarning(UserWarning):
 # --------------------------------------------------------------------------------------
 
 
-def _robot_table(role: Role) -> dict[str, Param]:
+def _robot_table(role: Role, builtin_only: bool = False) -> dict[str, Param]:
     many = role == "pursuer"
     return {
         "count": Param(-1 if many else 1,
@@ -126,7 +126,7 @@ def _robot_table(role: Role) -> dict[str, Param]:
         "mass_kg": Param(1.0, "mass", "float", 0.0, 1000.0, True),
         "max_speed_mps": Param(2.0, "top speed", "float", 0.0, 100.0, True),
         "max_force_n": Param(20.0, "largest force the motors can apply", "float", 0.0, 1e5, True),
-        "controller": registry.controllers(role).selector(),
+        "controller": registry.controllers(role).selector(builtin_only),
     }
 
 
@@ -251,27 +251,29 @@ _OWN_TABLES: dict[str, dict[str, Param]] = {
 }
 
 
-def _assemble() -> dict[str, dict[str, Param]]:
-    """Every table in file order: this module's, and the registries' keys in between."""
-    own = _OWN_TABLES
+def _assemble(builtin_only: bool = False) -> dict[str, dict[str, Param]]:
+    """Every table in file order: this module's, and the registries' keys in between
+    (with `builtin_only`, the package's own entries only)."""
+    own, b = _OWN_TABLES, builtin_only
     est, pb, eb = registry.estimators, registry.pursuer_behaviors, registry.evader_behaviors
     tables: dict[str, dict[str, Param]] = {
         "world": own["world"], "arena": own["arena"],
-        "pursuers": _robot_table("pursuer"), "evader": _robot_table("evader"),
+        "pursuers": _robot_table("pursuer", b), "evader": _robot_table("evader", b),
         "sensor": own["sensor"], "physics": own["physics"], "game": own["game"],
-        est.table: {est.key: est.selector()},
+        est.table: {est.key: est.selector(b)},
     }
     for reg in (est, registry.pursuer_controllers, registry.evader_controllers):
-        _merge(tables, reg)
-    tables[pb.table] = {pb.key: pb.selector(), eb.key: eb.selector()}
+        _merge(tables, reg, b)
+    tables[pb.table] = {pb.key: pb.selector(b), eb.key: eb.selector(b)}
     for reg in (pb, eb):
-        _merge(tables, reg)
+        _merge(tables, reg, b)
     tables["features"], tables["learning"] = own["features"], own["learning"]
     return tables
 
 
-def _merge(tables: dict[str, dict[str, Param]], reg: registry.Registry) -> None:
-    for table, params in reg.tables().items():
+def _merge(tables: dict[str, dict[str, Param]], reg: registry.Registry,
+           builtin_only: bool = False) -> None:
+    for table, params in reg.tables(builtin_only).items():
         into = tables.setdefault(table, {})
         for key, param in params.items():
             if into.get(key, param) is not param:
@@ -302,8 +304,30 @@ class _Schema(Mapping[str, Mapping[str, Param]]):
         return len(self._current())
 
 
-#: Every table and key a world file may hold, ``{table: {key: Param}}`` in file order.
+#: Every table and key a world file may hold, ``{table: {key: Param}}`` in file order:
+#: the built-in entries' and those of every entry registered so far.
 SCHEMA: Mapping[str, Mapping[str, Param]] = _Schema()
+
+
+@functools.cache
+def builtin_schema() -> Mapping[str, Mapping[str, Param]]:
+    """The package's own schema: `SCHEMA` without anything a user registered, the same
+    whatever ran before (what the reference table of the documentation is made from)."""
+    return _assemble(builtin_only=True)
+
+
+def _unused_user_keys(tables: dict[str, dict[str, Any]], raw: Mapping[str, Mapping[str, Any]]
+                      ) -> set[tuple[str, str]]:
+    """The (table, key) of users' entries that a world neither names nor sets: left out
+    of its tables, so that a registration changes nothing for the worlds not using it."""
+    unused: set[tuple[str, str]] = set()
+    for reg in registry.REGISTRIES:
+        chosen = tables.get(reg.table, {}).get(reg.key)
+        names = set(chosen) if isinstance(chosen, list) else {chosen}
+        for owner, keys in reg.user_keys().items():
+            if owner not in names:
+                unused |= {(t, k) for t, k in keys if k not in raw.get(t, {})}
+    return unused
 
 
 # --------------------------------------------------------------------------------------
@@ -393,7 +417,7 @@ class PhysicsSpec:
 
 @dataclass(frozen=True)
 class GameSpec:
-    """Pac-Man scoring from the evader's side (DESIGN.md §3)."""
+    """Pac-Man scoring from the evader's side (docs/design.md, The game)."""
 
     pellet_points: float
     clear_points: float
@@ -456,7 +480,7 @@ class World:
         if self.physics.substeps > 0:
             return self.physics.substeps
         # pymunk has no continuous collision detection: a substep's travel within one radius
-        # never tunnels (LIBRARY-NOTES), and a contact is only resolved once shapes overlap,
+        # never tunnels (docs/library-notes.md), and a contact is only resolved once shapes overlap,
         # so the travel per substep also bounds how deep a robot sinks into a wall. A
         # quarter radius keeps that sinking small.
         travel = max(r.max_speed_mps for r in self.robots) * self.physics.control_dt_s
@@ -529,11 +553,36 @@ def resolve_world_path(world: str | Path) -> Path:
 
 
 def load_world(world: str | Path) -> World:
-    """Read, validate and build a world from a bundled name or a TOML path.
+    """Read, validate and build a world from a bundled name, a TOML path or a generated
+    maze's name (``generated:WxH:SEED[:key=value...]``, see `robopursuit.mazes`).
 
     Raises:
         WorldError: naming the file, table, key (and line) of the first problem found.
     """
+    text, source, name = read_world_text(world)
+    return parse_world(text, source, default_name=name)
+
+
+def read_world_text(world: str | Path) -> tuple[str, str, str]:
+    """The TOML text of a world named as `load_world` takes it, with the source its
+    errors name and its default name: ``(text, source, name)``.
+
+    A generated maze's text is written from its name (the same text in every process);
+    its source is the name itself.
+
+    Raises:
+        WorldError: an unreadable file, an unknown name or a bad maze name.
+    """
+    if not isinstance(world, Path) and str(world).startswith("generated:"):
+        from robopursuit import mazes  # world data too; imported only when named
+
+        try:
+            spec = mazes.parse_maze_name(str(world))
+            base = resolve_world_path(mazes.BASE_WORLD)
+            return (mazes.maze_toml(spec, base.read_text(encoding="utf-8")), str(world),
+                    spec.name)
+        except mazes.MazeError as exc:
+            raise WorldError(str(world), "", str(exc)) from None
     path = resolve_world_path(world)
     try:
         text = path.read_text(encoding="utf-8")
@@ -541,7 +590,7 @@ def load_world(world: str | Path) -> World:
         raise WorldError(str(path), "", "file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise WorldError(str(path), "", f"cannot read the file ({exc})") from None
-    return parse_world(text, str(path), default_name=path.stem)
+    return text, str(path), path.stem
 
 
 def parse_world(text: str, source: str = "<string>", default_name: str = "world") -> World:
@@ -677,7 +726,11 @@ class _Checker:
                 raise self.fail(name, "", f"unknown table; known tables are {known}")
             if not isinstance(value, dict):
                 raise self.fail(name, "", "expected a table, e.g. [" + name + "]")
-        return {name: self.table(name, flat.get(name, {})) for name in SCHEMA}
+        tables = {name: self.table(name, flat.get(name, {})) for name in SCHEMA}
+        for table, key in _unused_user_keys(tables, flat):
+            del tables[table][key]
+        return {name: values for name, values in tables.items()
+                if values or name in flat or name in builtin_schema()}
 
     def table(self, name: str, raw: dict[str, Any]) -> dict[str, Any]:
         schema = SCHEMA[name]
@@ -772,7 +825,7 @@ def _check_code(p: Param, value: str, unknown: str) -> None:
     """A value of a key that names code and is not a registered name: a ``module:attr``
     spec that imports to something callable (the code is not run), else `_Invalid`."""
     assert p.registry is not None
-    if not registry.is_spec(value):
+    if not registry.is_spec(value) and p.registry.family_of(value) is None:
         raise _Invalid(unknown)
     try:
         p.registry.check(value)
@@ -1267,11 +1320,13 @@ __all__ = [
     "World",
     "WorldError",
     "WorldWarning",
+    "builtin_schema",
     "bundled_worlds",
     "load_world",
     "params_from_json",
     "params_to_json",
     "parse_world",
+    "read_world_text",
     "resolve_world_path",
     "world_from_params",
     "worlds_dir",

@@ -10,45 +10,40 @@ from typing import Any
 
 import numpy as np
 
-from robopursuit.contract import Controller, ControllerContext
-from robopursuit.experiments.configs import EVAL_SEED_OFFSET, _indices
-from robopursuit.learning import BehaviorController, LearnerTeam, LearningController
-from robopursuit.navigation import NavigationGrid, navigation_grid
+from robopursuit.assembly import ControllerSpec
+from robopursuit.experiments.configs import EVAL_SEED_OFFSET
+from robopursuit.learning import LearnerTeam, LearningController
 from robopursuit.simulation import EpisodeResult, Simulation
 from robopursuit.stats import mean_ci
 from robopursuit.world import Role, World
 
 
-def _controllers(world: World, nav: NavigationGrid, specs: Mapping[Role, str],
-                 teams: Mapping[Role, LearnerTeam], learning: bool,
-                 truth_fed: Sequence[Role] = ()) -> dict[int, Controller]:
-    """Controllers for robots whose spec is not a plain registered name."""
-    out: dict[int, Controller] = {}
+def _controllers(specs: Mapping[Role, str], teams: Mapping[Role, LearnerTeam],
+                 learning: bool, truth_fed: Sequence[Role] = ()) -> dict[int, ControllerSpec]:
+    """What the simulation's assembly builds for the robots of a ``learning`` spec (the
+    job's own teams); every other spec is a controller name the world carries
+    (`_world_for`)."""
+    out: dict[int, ControllerSpec] = {}
     for role, spec in specs.items():
         if spec == "learning":
-            team = teams[role]
             # Truth-fed learners observe the true state (a constructor choice).
-            out.update(team.controllers(nav, learning=learning, uses_truth=role in truth_fed))
-        elif spec.startswith("behavior:"):
-            choice = spec.split(":", 1)[1]
-            for i in _indices(world, role):
-                out[i] = BehaviorController(ControllerContext(world, nav, i),
-                                            None if choice == "uniform" else choice)
+            out.update(teams[role].factories(learning=learning, uses_truth=role in truth_fed))
     return out
 
 
 def _world_for(world: World, specs: Mapping[Role, str]) -> World:
-    """The world with plain registered controller names applied."""
+    """The world with the configs' controller names applied: registered names, specs and
+    ``behavior:NAME`` (built by the controller registry, as ``--pursuers behavior:NAME``
+    is)."""
     tables = {("pursuers" if r == "pursuer" else "evader"): {"controller": s}
-              for r, s in specs.items() if s != "learning" and not s.startswith("behavior:")}
+              for r, s in specs.items() if s != "learning"}
     return world.with_overrides(**tables) if tables else world
 
 
 def _simulation(world: World, specs: Mapping[Role, str], teams: Mapping[Role, LearnerTeam],
                 learning: bool, truth_fed: Sequence[Role] = ()) -> Simulation:
     w = _world_for(world, specs)
-    nav = navigation_grid(w.arena)  # the simulation's own: one per arena content
-    return Simulation(w, seed=w.seed, controllers=_controllers(w, nav, specs, teams, learning,
+    return Simulation(w, seed=w.seed, controllers=_controllers(specs, teams, learning,
                                                                truth_fed))
 
 
@@ -101,11 +96,12 @@ def _eval_seed(base: int, k: int) -> int:
 def evaluate_pairing(world: World, specs: Mapping[Role, str],
                      teams: Mapping[Role, LearnerTeam], episodes: int, base_seed: int,
                      truth_fed: Sequence[Role] = ()) -> list[dict[str, Any]]:
-    """Play `episodes` held-out episodes with frozen learners (ε = 0)."""
+    """Play `episodes` held-out episodes with frozen learners (ε = 0), on `world` (the
+    world they trained on, or another with the same robots: a held-out maze)."""
     frozen = {}
     for role in specs:
         if specs[role] == "learning":
-            copy = LearnerTeam(teams[role].world, role)
+            copy = LearnerTeam(world, role)
             copy.load_dict(teams[role].to_dict(), check_world=False)
             frozen[role] = copy
     sim = _simulation(world, specs, frozen, learning=False, truth_fed=truth_fed)

@@ -14,7 +14,10 @@ Standard library only.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import importlib.abc
+import importlib.machinery
 import itertools
 import os
 import re
@@ -104,12 +107,58 @@ class Param:
         return text
 
 
+class _FolderFinder(importlib.abc.MetaPathFinder):
+    """Finds top-level modules and packages in one folder (a package's submodules are
+    found through its own ``__path__``, as always)."""
+
+    def __init__(self, folder: str) -> None:
+        self.folder = folder
+
+    def find_spec(self, name: str, path: Any = None, target: Any = None) -> Any:
+        if path is not None or "." in name:
+            return None
+        return importlib.machinery.PathFinder.find_spec(name, [self.folder])
+
+
+@contextlib.contextmanager
+def importable_from(folder: str | os.PathLike[str], first: bool = False) -> Iterator[None]:
+    """While the block runs, top-level modules in `folder` can be imported, without
+    touching ``sys.path``: a finder for the folder is added to ``sys.meta_path`` and
+    taken away after. A module imported then stays in ``sys.modules``.
+
+    Args:
+        folder: the directory.
+        first: search it before ``sys.path`` (as ``python script.py`` has the script's
+            folder: a module there shadows an installed one of the same name), rather
+            than after everything else (the current directory, for specs).
+    """
+    folder = os.path.abspath(folder)
+    if not first and ("" in sys.path or folder in sys.path):
+        yield  # already importable, and in the order Python has it
+        return
+    finder = _FolderFinder(folder)
+    if first:  # before the path finder, after the built-in and frozen importers
+        at = next((k for k, f in enumerate(sys.meta_path)
+                   if f is importlib.machinery.PathFinder), len(sys.meta_path))
+        sys.meta_path.insert(at, finder)
+    else:
+        sys.meta_path.append(finder)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(ValueError):
+            sys.meta_path.remove(finder)
+
+
 def load_attr(spec: str, what: str = "spec") -> Any:
     """Import ``module:attr`` and return the attribute.
 
-    The module is imported as Python imports any module, with the current directory on
-    the path as well (as ``python -m`` has it; appended, so it never shadows an installed
-    module): ``tactics:Ambusher`` finds a ``tactics.py`` next to where the command runs.
+    The module is imported as Python imports any module, and also found in the current
+    directory (as ``python -m`` has it; after everything else, so it never shadows an
+    installed module): ``tactics:Ambusher`` finds a ``tactics.py`` (or a ``tactics``
+    package) next to where the command runs, and what that module imports next to it
+    while it is imported. ``sys.path`` is left as it is: the directory is searched only
+    while the spec is imported (`importable_from`).
 
     Args:
         spec: ``module.path:attr.path``.
@@ -123,11 +172,9 @@ def load_attr(spec: str, what: str = "spec") -> Any:
         raise SpecError(f"{what} {spec!r}: expected a registered name or a 'module:attr' "
                         "spec, e.g. 'my_tactics:Ambusher'")
     module_name, _, attr = spec.partition(":")
-    cwd = os.getcwd()
-    if "" not in sys.path and cwd not in sys.path:
-        sys.path.append(cwd)
     try:
-        obj: Any = importlib.import_module(module_name)
+        with importable_from(os.getcwd()):
+            obj: Any = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         if exc.name is not None and (module_name == exc.name
                                      or module_name.startswith(exc.name + ".")):
@@ -169,6 +216,25 @@ class Entry:
     builtin: bool = False
 
 
+@dataclass(frozen=True)
+class Family:
+    """Names ``PREFIX:ARG`` that a registry accepts besides its entries: one factory for a
+    whole family of values (``behavior:flank``, ``behavior:chase``, ...).
+
+    Attributes:
+        prefix: the part before the first ``:`` (``"behavior"``).
+        target: ``module:attr`` of ``target(ctx, arg) -> object``, imported on first use.
+        check: ``arg -> None`` for a usable argument, else the message saying why not
+            (what the argument may be).
+        doc: one line about the family, ``ARG`` naming the argument.
+    """
+
+    prefix: str
+    target: str
+    check: Callable[[str], str | None]
+    doc: str = ""
+
+
 #: Builds code for a registry from a user's target: ``adapter(target, label, params_table)``
 #: → a factory of the registry's kind (e.g. ``ctx -> Controller`` with its commands checked).
 Adapter = Callable[[Any, str, "str | None"], Callable[..., Any]]
@@ -205,6 +271,7 @@ class Registry:
         self._entries: dict[str, Entry] = {}
         self._loaded: dict[str, Any] = {}
         self._declared: list[tuple[str, str, Param]] = []  # (entry, key, param) in order
+        self._families: dict[str, Family] = {}
 
     # -- registering -------------------------------------------------------------------
 
@@ -234,6 +301,33 @@ class Registry:
         """Register one of the package's own entries (as `register`; its code is trusted,
         so nothing is wrapped around it)."""
         return self._add(name, target, params or {}, doc, builtin=True)
+
+    def builtin_family(self, prefix: str, target: str, check: Callable[[str], str | None],
+                       doc: str = "") -> Family:
+        """Accept every value ``PREFIX:ARG`` whose ARG `check` passes, built by
+        ``target(ctx, ARG)`` (see `Family`). The package's own: trusted like `builtin`.
+
+        Raises:
+            ValueError: a prefix that is taken or not an identifier.
+        """
+        if not prefix.isidentifier() or prefix in self._families:
+            raise ValueError(f"{self.kind} family {prefix!r}: taken or not an identifier")
+        family = Family(prefix, target, check, doc)
+        self._families[prefix] = family
+        _bump()
+        return family
+
+    def family_of(self, value: object) -> Family | None:
+        """The family a value ``PREFIX:ARG`` belongs to (None for any other value: a
+        spec's module is never a family's prefix)."""
+        if not isinstance(value, str):
+            return None
+        prefix, sep, _ = value.partition(":")
+        return self._families.get(prefix) if sep else None
+
+    def families(self) -> tuple[Family, ...]:
+        """The registered families, in registration order."""
+        return tuple(self._families.values())
 
     def declare(self, params: Mapping[str, Param], owner: str | None = None) -> None:
         """Add world-file keys to `params_table` after those declared so far.
@@ -323,26 +417,51 @@ class Registry:
         """The world-file table holding entry `name`'s keys."""
         return self.params_table.format(name=name)
 
-    def selector(self) -> Param:
+    def selector(self, builtin_only: bool = False) -> Param:
         """The `Param` of ``[table] key``, its choices the registered names (a ``names``
-        selector without a default defaults to every built-in name)."""
+        selector without a default defaults to every built-in name); with
+        `builtin_only`, the package's own names only."""
         default = self._selector.default
         if default is None and self._selector.kind == "names":
             default = list(self.builtin_names())
         return Param(default, self._selector.doc, self._selector.kind,
-                     choices=self.names(), registry=self)
+                     choices=self.builtin_names() if builtin_only else self.names(),
+                     registry=self)
 
-    def tables(self) -> dict[str, dict[str, Param]]:
-        """The keys the entries read, ``{table: {key: Param}}``, in declaration order."""
+    def tables(self, builtin_only: bool = False) -> dict[str, dict[str, Param]]:
+        """The keys the entries read, ``{table: {key: Param}}``, in declaration order
+        (with `builtin_only`, those of the package's own entries and shared keys)."""
         out: dict[str, dict[str, Param]] = {}
+        users = self.user_keys() if builtin_only else {}
         for owner, key, param in self._declared:
-            out.setdefault(self.table_of(owner), {})[key] = param
+            if owner not in users:
+                out.setdefault(self.table_of(owner), {})[key] = param
         return out
+
+    def user_keys(self) -> dict[str, set[tuple[str, str]]]:
+        """The world-file keys of users' entries: entry name → {(table, key)}."""
+        out: dict[str, set[tuple[str, str]]] = {}
+        for owner, key, _ in self._declared:
+            entry = self._entries.get(owner)
+            if entry is not None and not entry.builtin:
+                out.setdefault(owner, set()).add((self.table_of(owner), key))
+        return out
+
+    def snapshot(self) -> Callable[[], None]:
+        """A function that puts this registry back as it is now (its entries and keys)."""
+        entries, loaded, declared = dict(self._entries), dict(self._loaded), list(self._declared)
+
+        def restore() -> None:
+            self._entries, self._loaded, self._declared = (dict(entries), dict(loaded),
+                                                           list(declared))
+            _bump()
+        return restore
 
     def unknown(self, value: str) -> str:
         """The message for a name that is neither registered nor a spec."""
-        return (f"unknown {self.kind} {value!r}; known: {', '.join(sorted(self._entries))} "
-                "(or a 'module:attr' spec naming your own)")
+        families = "".join(f", {f.prefix}:ARG" for f in self._families.values())
+        return (f"unknown {self.kind} {value!r}; known: {', '.join(sorted(self._entries))}"
+                f"{families} (or a 'module:attr' spec naming your own)")
 
     # -- resolving ---------------------------------------------------------------------
 
@@ -350,6 +469,12 @@ class Registry:
         """Raise `SpecError` unless `value` is a registered name or a spec that imports
         to something callable (the world file's check; the code is not run)."""
         if value in self._entries:
+            return
+        family = self.family_of(value)
+        if family is not None:
+            problem = family.check(value.partition(":")[2])
+            if problem is not None:
+                raise SpecError(f"{self.kind} {value!r}: {problem}")
             return
         if not is_spec(value):
             raise SpecError(self.unknown(value))
@@ -377,6 +502,11 @@ class Registry:
             SpecError: naming the value.
         """
         entry = self._entries.get(value)
+        family = self.family_of(value) if entry is None else None
+        if family is not None:
+            self.check(value)
+            return _FamilyFactory(load_attr(family.target, f"{self.kind} {family.prefix!r}"),
+                                  value.partition(":")[2])
         if entry is None:
             self.check(value)
             target, table = load_attr(value, self.kind), None
@@ -419,6 +549,17 @@ class _KeywordFactory:
         return self.target(ctx, **dict(ctx.world.params.get(self.table, {})))
 
 
+@dataclass(frozen=True)
+class _FamilyFactory:
+    """``ctx -> target(ctx, arg)``: one member of a `Family`."""
+
+    target: Callable[..., Any]
+    arg: str
+
+    def __call__(self, ctx: Any) -> Any:
+        return self.target(ctx, self.arg)
+
+
 class FactoryView(Mapping[str, Callable[..., Any]]):
     """The factories of a `Registry` as a mapping: iterates the registered names (those
     with code: not ``truth``), and also holds every ``module:attr`` spec, which
@@ -432,7 +573,7 @@ class FactoryView(Mapping[str, Callable[..., Any]]):
 
     def __contains__(self, value: object) -> bool:
         return (value in self.registry and self.registry.entry(value).target is not None
-                ) or is_spec(value)  # type: ignore[arg-type]
+                ) or is_spec(value) or self.registry.family_of(value) is not None
 
     def __iter__(self) -> Iterator[str]:
         return (n for n in self.registry.names() if self.registry.entry(n).target is not None)
