@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from numbers import Integral, Real
 from pathlib import Path
@@ -292,6 +292,7 @@ class Simulation:
         self._age_s = never
         beliefs = self._estimate(self.own, measurements, positions, velocities, predict=False)
         self._observations = [None] * n
+        self._decided = ()
         self.record = StepRecord(
             0, 0.0, positions, velocities, np.zeros((n, 2)), np.full(n, -1), measurements,
             beliefs, None, np.zeros(n), board.pellets_left, board.power_left,
@@ -354,7 +355,7 @@ class Simulation:
     _truth_cache: Beliefs | None = None
 
     def step(self, commands: Mapping[int, Command] | None = None) -> StepRecord:
-        """Advance one control step.
+        """Advance one control step: `decide`, `advance`, `learn`.
 
         Args:
             commands: commands for robots the caller drives (by index: a `Move` or a
@@ -370,28 +371,90 @@ class Simulation:
                 (see `interrupts`).
         """
         interrupts.raise_if_lost()
+        self._check_running()
+        checked: dict[int, Command] = {}
+        if commands:
+            # Checked before anyone decides: a refused step leaves the episode as it was.
+            for i, c in commands.items():
+                checked[int(i)] = check_command(self.world, i, c)  # type: ignore[call-overload]
+        decided = self.decide(checked)
+        record = self._advance([checked[i] if i in checked else decided[i]
+                                for i in range(self.world.n_robots)])
+        self.learn(record)
+        return record
+
+    def _check_running(self) -> None:
         rec = self.record
         if rec is None or rec.done:
             raise RuntimeError("the episode is over; call reset() first")
-        if commands:
-            # Checked before anyone decides: a refused step leaves the episode as it was.
-            checked: dict[int, Command] = {}
-            for i, c in commands.items():
-                checked[int(i)] = check_command(self.world, i, c)  # type: ignore[call-overload]
-            commands = checked
+
+    def decide(self, driven: Collection[int] = ()) -> dict[int, Command]:
+        """The commands of the robots the simulation's controllers drive, now.
+
+        Every robot not in `driven` asks its controller for a command from its
+        `observation`, in world order. The robots that decided here are the ones `learn`
+        gives feedback to after the next `advance`.
+
+        Args:
+            driven: indices of the robots the caller commands itself (not asked).
+
+        Returns:
+            {robot index: command} for every robot not in `driven`, in world order.
+
+        Raises:
+            RuntimeError: when the episode is over (call `reset` first).
+        """
+        self._check_running()
+        decided: dict[int, Command] = {}
+        for i in range(self.world.n_robots):
+            if i not in driven:
+                decided[i] = self.controllers[i].decide(self.observation(i))
+        self._decided = tuple(decided)
+        return decided
+
+    _decided: tuple[int, ...] = ()
+
+    def advance(self, commands: Mapping[int, Command]) -> StepRecord:
+        """Carry out one command per robot: physics → game → sensing → estimation → ages.
+
+        What every client of the loop shares: `step` (with `decide` and `learn` around
+        it), the envs, and the batched core's reference. No controller is asked and none
+        learns here.
+
+        Args:
+            commands: a command for every robot (by index: a `Move` or a velocity (vx, vy)
+                in m/s, see `check_command`), e.g. `decide`'s merged with the caller's.
+
+        Returns:
+            The step's record (also kept as `self.record`).
+
+        Raises:
+            CommandError: a command no robot can carry out, or a robot without one
+                (nothing has moved then).
+            RuntimeError: when the episode is over.
+        """
+        interrupts.raise_if_lost()
+        self._check_running()
+        checked = {int(i): check_command(self.world, i, c)  # type: ignore[call-overload]
+                   for i, c in commands.items()}
+        missing = [i for i in range(self.world.n_robots) if i not in checked]
+        if missing:
+            names = ", ".join(f"{i} ({self.world.robots[i].name})" for i in missing)
+            raise CommandError(f"advance() needs a command for every robot; none for "
+                               f"{names} (decide() gives the controllers' commands)")
+        return self._advance([checked[i] for i in range(self.world.n_robots)])
+
+    def _advance(self, commands: list[Command]) -> StepRecord:
+        """`advance` of checked commands, one per robot in world order."""
+        rec = self.record
+        assert rec is not None
         n = self.world.n_robots
         speeds = self._speeds
         # Per-robot rows in plain lists, made arrays once: cheaper than item assignment.
         desired_rows: list[object] = [None] * n
         move_list = [-1] * n
-        observations: list[Observation | None] = [None] * n
         own_xy = self.own.position_m.tolist()
-        for i in range(n):
-            if commands is not None and i in commands:
-                command = commands[i]
-            else:
-                observations[i] = self.observation(i)
-                command = self.controllers[i].decide(observations[i])
+        for i, command in enumerate(commands):
             if isinstance(command, np.ndarray) and command.shape == (2,):
                 desired_rows[i] = command
             else:
@@ -418,12 +481,28 @@ class Simulation:
             beliefs, outcome, rewards, board.pellets_left, board.power_left,
             self.game.scared_s.copy(),
             tuple(c.last_decision for c in self.controllers))
-        done = self.record.done
-        for i in range(n):
-            controller = self.controllers[i]
-            if observations[i] is not None and controller.learns:
-                controller.feedback(float(rewards[i]), self.observation(i), done)
         return self.record
+
+    def learn(self, record: StepRecord) -> None:
+        """The learners' feedback for the step `record` is of: each robot that `decide`
+        asked before it gets its reward and the observation the step led to (controllers
+        that do not learn are skipped).
+
+        Args:
+            record: the record `advance` just returned (the current `self.record`).
+
+        Raises:
+            ValueError: for a record that is not the simulation's current one.
+        """
+        if record is not self.record:
+            raise ValueError("learn() takes the record advance() just returned")
+        decided, self._decided = self._decided, ()
+        done = record.done
+        rewards = record.rewards
+        for i in decided:
+            controller = self.controllers[i]
+            if controller.learns:
+                controller.feedback(float(rewards[i]), self.observation(i), done)
 
     def run_episode(self, seed: int | None = None) -> EpisodeResult:
         """Reset with `seed` and play until the episode ends."""

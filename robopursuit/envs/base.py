@@ -9,7 +9,7 @@ the first reset) at the control rate (real time); without a display it warns
 
 A subclass says how an action becomes a `Command` (`_command`) and how an `Observation`
 becomes the observation vector (`_encode`); everything else, in particular the one step
-loop (`Simulation.step`), is here and identical for every env.
+loop (`Simulation.decide`, `advance`, `learn`), is here and identical for every env.
 """
 
 from __future__ import annotations
@@ -156,7 +156,12 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
         terminated = truncated = False
         for _ in range(self.hold_steps):
             command = self._command(action, self.sim.observation(self.index))
-            rec = self.sim.step(commands={self.index: command})
+            # The loop's seam: the opponents decide, the world advances, their learners
+            # learn (`Simulation.step` is these three calls).
+            commands = self.sim.decide((self.index,))
+            commands[self.index] = command
+            rec = self.sim.advance(commands)
+            self.sim.learn(rec)
             reward += float(rec.rewards[self.index])
             if self._recorder is not None:
                 self._recorder.log_step(rec)

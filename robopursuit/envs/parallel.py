@@ -226,7 +226,9 @@ class RobotsParallelEnv(ParallelEnv):
         for _ in range(self.hold_steps):
             commands = {i: self._command(i, action, self.sim.observation(i))
                         for i, action in chosen}
-            rec = self.sim.step(commands=commands)
+            commands.update(self.sim.decide(commands))  # robots no agent drives
+            rec = self.sim.advance(commands)
+            self.sim.learn(rec)
             summed += rec.rewards
             if self._recorder is not None:
                 self._recorder.log_step(rec)
