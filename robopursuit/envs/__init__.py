@@ -8,7 +8,8 @@ registers the gymnasium ids:
   observe its features (`BehaviorEnv`); ``robopursuit/LonePursuer-v0``: the same for the
   only pursuer (``n_pursuers=1``), against the evader;
 * ``robopursuit/PursuerMotion-v0``, ``robopursuit/EvaderMotion-v0``: move one robot,
-  observe its beliefs (`MotionEnv`).
+  observe its beliefs (`MotionEnv`); ``gym.make_vec`` of these builds `MotionVectorEnv`,
+  B worlds on the batched core (`robopursuit.batch`).
 
 gymnasium 1.x loads no plugin entry points; ``gym.make("robopursuit.envs:robopursuit/...")``
 imports this module first (the older ``"robopursuit:robopursuit/..."`` works too). The
@@ -36,12 +37,23 @@ ENV_IDS: dict[str, tuple[str, dict[str, object]]] = {
 }
 
 
+#: The ids whose `gym.make_vec` builds one batched vector env (`MotionVectorEnv` on
+#: `robopursuit.batch`) rather than a vector of single envs; gymnasium uses it by default
+#: and for ``vectorization_mode="vector_entry_point"`` (``"sync"`` and ``"async"`` still
+#: vectorize single envs).
+VECTOR_ENTRY_POINTS: dict[str, str] = {
+    "robopursuit/PursuerMotion-v0": "robopursuit.envs.vector:MotionVectorEnv",
+    "robopursuit/EvaderMotion-v0": "robopursuit.envs.vector:MotionVectorEnv",
+}
+
+
 def register_envs() -> None:
     """Register the gymnasium ids (idempotent: ids already registered are kept)."""
     for env_id, (entry_point, kwargs) in ENV_IDS.items():
         if env_id not in gym.registry:
             # No max_episode_steps: the game truncates at its own time limit.
-            gym.register(id=env_id, entry_point=entry_point, kwargs=dict(kwargs))
+            gym.register(id=env_id, entry_point=entry_point, kwargs=dict(kwargs),
+                         vector_entry_point=VECTOR_ENTRY_POINTS.get(env_id))
 
 
 register_envs()
@@ -51,6 +63,7 @@ _LAZY = {
     "BehaviorEnv": "robopursuit.envs.behavior",
     "MotionParallelEnv": "robopursuit.envs.parallel",
     "BehaviorParallelEnv": "robopursuit.envs.parallel",
+    "MotionVectorEnv": "robopursuit.envs.vector",
 }
 
 
@@ -58,5 +71,5 @@ _LAZY = {
 __getattr__, __dir__ = lazy_names(__name__, _LAZY)
 
 
-__all__ = ["ENV_IDS", "BehaviorEnv", "BehaviorParallelEnv", "MotionEnv", "MotionParallelEnv",
-           "register_envs"]
+__all__ = ["ENV_IDS", "VECTOR_ENTRY_POINTS", "BehaviorEnv", "BehaviorParallelEnv", "MotionEnv",
+           "MotionParallelEnv", "MotionVectorEnv", "register_envs"]
