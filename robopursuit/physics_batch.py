@@ -265,13 +265,16 @@ class BatchPhysics:
         chosen[worlds] = True
         for sp in self.spaces:
             mine = chosen[sp.worlds]
+            if not mine.any():
+                continue  # untouched (another thread may be stepping it)
             if mine.all():
                 sp.build()
             else:
                 for k in np.flatnonzero(mine).tolist():
                     sp.restart(k)
                 sp.read()
-        self._gather()
+            self.positions_m[sp.worlds] = sp.position
+            self.velocities_mps[sp.worlds] = sp.velocity
 
     def place(self, world: int, index: int, position_m: np.ndarray) -> None:
         """Teleport robot `index` of world `world` and stop it (a respawn)."""
@@ -308,6 +311,18 @@ class BatchPhysics:
             for fut in futures:
                 fut.result()
         self._gather()
+
+    def step_space(self, space: int, desired_velocity_mps: np.ndarray,
+                   max_speed_mps: np.ndarray) -> None:
+        """One control step of the worlds of pymunk space `space` only (what a thread of
+        the batched core runs; the arrays are the whole batch's (B, N, 2) and (B, N))."""
+        sp = self.spaces[space]
+        d = np.ascontiguousarray(desired_velocity_mps[sp.worlds], dtype=np.float64)
+        lim = np.ascontiguousarray(max_speed_mps[sp.worlds], dtype=np.float64)
+        sp.step(d.reshape(-1, 2), lim.reshape(-1), self._gain[space], self._max_force[space],
+                self.substeps, self._sub_dt)
+        self.positions_m[sp.worlds] = sp.position
+        self.velocities_mps[sp.worlds] = sp.velocity
 
     def close(self) -> None:
         """Stop the stepping threads (idempotent)."""

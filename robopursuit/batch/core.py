@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,6 +160,67 @@ class BatchRecord:
         return self.terminated | self.truncated
 
 
+#: `_StepBuffers` fields and the `BatchRecord` fields they become.
+_RECORD_FIELD = {"moves": "moves", "desired": "desired_velocity_mps", "delta": "rewards",
+                 "eaten": "respawned", "terminated": "terminated", "truncated": "truncated",
+                 "outcome": "outcome"}
+
+
+@dataclass(eq=False)
+class _StepBuffers:
+    """The arrays one step (or reset) fills, world rows by world rows (a thread per
+    pymunk space fills its own worlds' rows)."""
+
+    moves: np.ndarray
+    desired: np.ndarray
+    delta: np.ndarray
+    eaten: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    outcome: np.ndarray
+    own_pos: np.ndarray
+    own_vel: np.ndarray
+    noise: np.ndarray
+    uniform: np.ndarray
+    z_d: np.ndarray
+    z_b: np.ndarray
+    sigma: np.ndarray
+    status: np.ndarray
+    mean: np.ndarray
+    bvel: np.ndarray
+    cov: np.ndarray
+    point: np.ndarray
+    active: np.ndarray
+    per_world_point: bool = False
+
+    @classmethod
+    def empty(cls, b: int, n: int, p: int) -> _StepBuffers:
+        del p
+        nan = np.full((b, n, n), np.nan)
+        return cls(moves=np.full((b, n), -1, np.int64), desired=np.zeros((b, n, 2)),
+                   delta=np.zeros(b), eaten=np.zeros((b, n), np.bool_),
+                   terminated=np.zeros(b, np.bool_), truncated=np.zeros(b, np.bool_),
+                   outcome=np.zeros(b, np.int8), own_pos=np.zeros((b, n, 2)),
+                   own_vel=np.zeros((b, n, 2)), noise=np.empty((b, 2, n, n)),
+                   uniform=np.empty((b, n, n)), z_d=nan, z_b=nan.copy(), sigma=nan.copy(),
+                   status=np.ones((b, n, n), np.int8), mean=np.zeros((b, n, n, 2)),
+                   bvel=np.zeros((b, n, n, 2)), cov=np.zeros((b, n, n, 2, 2)),
+                   point=np.zeros((b, n, n, 2)), active=np.ones(b, np.bool_))
+
+    def copy_state(self, sim: BatchSimulation) -> None:
+        """Start from the batch's current state (what held worlds keep)."""
+        rec = sim.record
+        self.per_world_point = sim.estimator_name not in BATCH_ESTIMATORS
+        if rec is None:
+            return
+        self.own_pos = rec.own_position_m.copy()
+        self.own_vel = rec.own_velocity_mps.copy()
+        self.z_d, self.z_b = rec.range_m.copy(), rec.bearing_rad.copy()
+        self.sigma, self.status = rec.range_sigma_m.copy(), rec.status.copy()
+        self.mean, self.bvel = rec.mean_m.copy(), rec.belief_velocity_mps.copy()
+        self.cov, self.point = rec.cov_m2.copy(), rec.point_m.copy()
+
+
 class BatchSimulation:
     """B worlds of one world file stepped together (see `robopursuit.batch`).
 
@@ -237,6 +299,9 @@ class BatchSimulation:
                              f"lighter estimator, or raise {BATCH_BUDGET_ENV} (MiB)")
         self._state_arrays()
         self.physics = BatchPhysics(w, b, n_spaces)
+        self._pool = (ThreadPoolExecutor(self.physics.n_spaces,
+                                         thread_name_prefix="robopursuit-batch")
+                      if self.physics.n_spaces > 1 else None)
         if self.estimator_name == "ukf":
             self._ukf_setup()
         self._estimators: list = [None] * b
@@ -396,11 +461,18 @@ class BatchSimulation:
         never = np.full((n, n), np.inf)
         np.fill_diagonal(never, 0.0)
         self._age[mask] = never
-        zeros_b = np.zeros(b)
-        self._record(mask, predict=False, delta=zeros_b, respawned=np.zeros((b, n), np.bool_),
-                     terminated=np.zeros(b, np.bool_), truncated=np.zeros(b, np.bool_),
-                     outcome=np.zeros(b, np.int8), desired=np.zeros((b, n, 2)),
-                     moves=np.full((b, n), -1, np.int64), stepped=np.zeros(b, np.bool_))
+        buf = _StepBuffers.empty(b, n, self._pellets.shape[1])
+        buf.copy_state(self)
+        buf.active = mask
+        prev = self.record
+        if prev is not None:  # the worlds not reset keep their last step's record
+            keep = ~mask
+            for name in ("moves", "desired", "eaten", "terminated", "truncated",
+                         "outcome"):
+                getattr(buf, name)[keep] = getattr(prev, _RECORD_FIELD[name])[keep]
+            buf.delta[keep] = prev.rewards[keep, self._evader]
+        self._advance_worlds(buf, mask, None, None, predict=False)
+        self._finish(buf, mask, predict=False, stepped=np.zeros(b, np.bool_))
         return self.record  # type: ignore[return-value]
 
     # -- the step ----------------------------------------------------------------------------
@@ -409,20 +481,25 @@ class BatchSimulation:
              active: np.ndarray | None = None) -> BatchRecord:
         """Advance every active world one control step.
 
+        With several pymunk spaces, the worlds of each space run the whole step —
+        decisions, physics, game, sensing, estimation — in a thread of their own (the
+        kernels and pymunk release the GIL); a world's result does not depend on it.
+
         Args:
             commands: the driven robots' commands, robots in `driven` order: a (B, D)
                 integer array of `Move`s, or a (B, D, 2) float array of desired velocities
                 in m/s (finite; a speed above the robot's top speed is limited by its
-                motors). None when nothing is driven.
+                motors). None when nothing is driven. Rows of held worlds are ignored.
             active: (B,) bool, the worlds to advance (default all); the others hold
-                (neither moves nor draws), e.g. worlds just reset by a vector env.
+                (neither move nor draw). Only a world at step 0 (just reset) can hold:
+                what a vector env's autoreset needs.
 
         Returns:
             The step's `BatchRecord` (also `self.record`).
 
         Raises:
             ValueError: for commands of the wrong shape or dtype, or not finite, naming
-                the world and robot.
+                the world and robot; a held world that is not at step 0.
             RuntimeError: for an active world whose episode is over (reset it first).
         """
         interrupts.raise_if_lost()
@@ -434,51 +511,87 @@ class BatchSimulation:
         if over.size:
             raise RuntimeError(f"world {int(over[0])}'s episode is over (worlds "
                                f"{over.tolist()[:8]}); reset(worlds=...) first")
-        moves = np.full((b, n), -1, np.int64)
-        desired = np.zeros((b, n, 2))
-        self._place_commands(commands, act, moves, desired)
-        self._refill_uniforms(act)
         rec = self.record
         assert rec is not None
-        neighbours, distance, nearest, inv_cell, cell_m = self._nav
-        kernels.decide_worlds(
-            act, self._kinds, self._truth_fed, self._greed, self._danger, self._hold_steps,
-            self._evader, self._pursuers, self._own_pos, self._point, rec.positions_m,
-            self._scared, self._pellets, self._power, self._pellet_cells, self._power_cells,
-            neighbours, distance, nearest, inv_cell, cell_m, self._speeds, self._mem_cell,
-            self._mem_move, self._mem_held, self._uniforms, self._cursor, moves, desired)
         held = ~act
+        if held.any() and (rec.step[held] != 0).any():
+            w = int(np.flatnonzero(held & (rec.step != 0))[0])
+            raise ValueError(f"world {w} is in an episode; only a world just reset can be "
+                             "held (active=False)")
+        buf = _StepBuffers.empty(b, n, self._pellets.shape[1])
+        buf.active = act
+        self._place_commands(commands, act, buf.moves, buf.desired)
+        buf.moves[held] = -1
+        buf.desired[held] = 0.0
+        self._refill_uniforms(act)
+        buf.copy_state(self)
+        truth_pos = rec.positions_m
+        if self._pool is None:
+            self._advance_worlds(buf, act, None, truth_pos, predict=True)
+        else:
+            spaces = np.arange(b) % self.physics.n_spaces
+            futures = [self._pool.submit(self._advance_worlds, buf, act & (spaces == s), s,
+                                         truth_pos, True)
+                       for s in range(self.physics.n_spaces)]
+            for fut in futures:
+                fut.result()
         if held.any():
-            moves[held] = rec.moves[held]
-            desired[held] = rec.desired_velocity_mps[held]
-        self.physics.step(np.where(held[:, None, None], 0.0, desired), self._speeds)
-        delta = np.zeros(b)
-        eaten = np.zeros((b, n), np.bool_)
-        terminated = np.zeros(b, np.bool_)
-        truncated = np.zeros(b, np.bool_)
-        outcome = np.zeros(b, np.int8)
-        pos = self.physics.positions_m
-        kernels.play_worlds(act, pos, self._evader, self._pursuers, self._contact_m,
-                            self.world.arena.pellets_m, self.world.arena.power_pellets_m,
-                            self._eat_r2, self._pellets, self._power, self._scared,
-                            self._steps, self._dt, self._rules, self._score, delta, eaten,
-                            terminated, truncated, outcome)
-        if eaten.any():
-            for world, p in zip(*np.nonzero(eaten), strict=True):
-                self.physics.place(int(world), int(p),
-                                   np.asarray(self.world.robots[int(p)].start_m))
-        if held.any():
-            # A held world must not have moved: put it back as it was (its bodies anew, at
-            # the reset state it holds, as `Physics.reset` leaves them).
-            self.physics.reset_worlds(np.flatnonzero(held))
-        scared = self._scared > 0
-        self._speeds = np.where(scared, self._base_speed * self._scared_factor,
+            buf.moves[held] = rec.moves[held]
+            buf.desired[held] = rec.desired_velocity_mps[held]
+        self._speeds = np.where(self._scared > 0, self._base_speed * self._scared_factor,
                                 self._base_speed)
-        self._done |= (terminated | truncated) & act
-        self._record(act, predict=True, delta=delta, respawned=eaten, terminated=terminated,
-                     truncated=truncated, outcome=outcome, desired=desired, moves=moves,
-                     stepped=act)
+        self._done |= (buf.terminated | buf.truncated) & act
+        self._finish(buf, act, predict=True, stepped=act)
         return self.record  # type: ignore[return-value]
+
+    def _advance_worlds(self, buf: _StepBuffers, mask: np.ndarray, space: int | None,
+                        truth_pos: np.ndarray, predict: bool) -> None:
+        """One step of the worlds in `mask` (those of pymunk space `space`, or all):
+        decide, physics, game, respawns, sensing and (batched or per-world) estimation,
+        into `buf`. Touches only those worlds' rows (and that space)."""
+        if predict:
+            neighbours, distance, nearest, inv_cell, cell_m = self._nav
+            kernels.decide_worlds(
+                mask, self._kinds, self._truth_fed, self._greed, self._danger,
+                self._hold_steps, self._evader, self._pursuers, buf.own_pos, buf.point,
+                truth_pos, self._scared, self._pellets, self._power, self._pellet_cells,
+                self._power_cells, neighbours, distance, nearest, inv_cell, cell_m,
+                self._speeds, self._mem_cell, self._mem_move, self._mem_held, self._uniforms,
+                self._cursor, buf.moves, buf.desired)
+            physics = self.physics
+            if space is None:
+                physics.step(buf.desired, self._speeds)
+            else:
+                physics.step_space(space, buf.desired, self._speeds)
+            kernels.play_worlds(mask, physics.positions_m, self._evader, self._pursuers,
+                                self._contact_m, self.world.arena.pellets_m,
+                                self.world.arena.power_pellets_m, self._eat_r2, self._pellets,
+                                self._power, self._scared, self._steps, self._dt, self._rules,
+                                self._score, buf.delta, buf.eaten, buf.terminated,
+                                buf.truncated, buf.outcome)
+            eaten = buf.eaten & mask[:, None]
+            if eaten.any():
+                for world, p in zip(*np.nonzero(eaten), strict=True):
+                    physics.place(int(world), int(p),
+                                  np.asarray(self.world.robots[int(p)].start_m))
+            held = np.flatnonzero(~buf.active & self._space_mask(space))
+            if held.size:
+                # A held world must not have moved: back to the state its reset left, in
+                # new bodies (as `Physics.reset` leaves them).
+                physics.reset_worlds(held)
+        self._sense(mask, buf)
+        name = self.estimator_name
+        if name == "ukf":
+            self._ukf_step(mask, predict, buf)
+        elif name not in ("truth", "raw"):
+            self._per_world(mask, predict, buf)
+
+    def _space_mask(self, space: int | None) -> np.ndarray:
+        """(B,) bool: the worlds of pymunk space `space` (all for None)."""
+        b = self.n_worlds
+        if space is None:
+            return np.ones(b, np.bool_)
+        return np.arange(b) % self.physics.n_spaces == space
 
     def _place_commands(self, commands: np.ndarray | None, act: np.ndarray,
                         moves: np.ndarray, desired: np.ndarray) -> None:
@@ -498,8 +611,8 @@ class BatchSimulation:
             bad = act[:, None] & ((c < 0) | (c > 4))
             if bad.any():
                 w, k = (int(v[0]) for v in np.nonzero(bad))
-                raise ValueError(f"world {w}, robot {self.driven[k]}: move {c[w, k].item()!r} is "
-                                 "not one of the five moves 0..4")
+                raise ValueError(f"world {w}, robot {self.driven[k]}: move {c[w, k].item()!r} "
+                                 "is not one of the five moves 0..4")
             moves[:, driven] = c
         elif c.shape == (b, d, 2) and c.dtype.kind in "fiu":
             v = c.astype(np.float64)
@@ -528,180 +641,150 @@ class BatchSimulation:
             buf[k - c:] = self._controller_rngs[world][i].random(c)
             self._cursor[world, i] = 0
 
-    def _sense(self, act: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> tuple:
-        """Own states and measurements of the active worlds, from each world's sensor
+    def _sense(self, mask: np.ndarray, buf: _StepBuffers) -> None:
+        """Own states and measurements of the worlds in `mask`, from each world's sensor
         stream in `Sensor`'s order (own position, own velocity, then the measurement
         draws)."""
         spec = self.world.sensor
-        b, n = self.n_worlds, self.n_robots
-        own_pos = self._own_pos.copy()
-        own_vel = self._own_vel.copy()
-        noise = np.empty((b, 2, n, n))
-        uniform = np.empty((b, n, n))
+        pos, vel = self.physics.positions_m, self.physics.velocities_mps
         sp, sv = spec.own_position_sigma_m, spec.own_velocity_sigma_mps
         rngs = self._sensor_rngs
+        chosen = np.flatnonzero(mask)
         if sp > 0 or sv > 0:
-            for world in np.flatnonzero(act).tolist():
+            for world in chosen.tolist():
                 rng = rngs[world]
                 p, v = pos[world], vel[world]
                 if sp > 0:
                     p = p + rng.normal(0.0, sp, p.shape)
                 if sv > 0:
                     v = v + rng.normal(0.0, sv, v.shape)
-                own_pos[world] = p
-                own_vel[world] = v
-                rng.standard_normal(out=noise[world])
-                rng.random(out=uniform[world])
+                buf.own_pos[world] = p
+                buf.own_vel[world] = v
+                rng.standard_normal(out=buf.noise[world])
+                rng.random(out=buf.uniform[world])
         else:
             # Noiseless odometry (the bundled worlds): the truth, and two draws a world.
-            own_pos[act] = pos[act]
-            own_vel[act] = vel[act]
-            for world in np.flatnonzero(act).tolist():
+            buf.own_pos[chosen] = pos[chosen]
+            buf.own_vel[chosen] = vel[chosen]
+            noise, uniform = buf.noise, buf.uniform
+            for world in chosen.tolist():
                 rng = rngs[world]
                 rng.standard_normal(out=noise[world])
                 rng.random(out=uniform[world])
-        z_d = np.full((b, n, n), np.nan)
-        z_b = np.full((b, n, n), np.nan)
-        sigma = np.full((b, n, n), np.nan)
-        status = np.ones((b, n, n), np.int8)
-        kernels.sense_worlds(act, np.ascontiguousarray(pos), self._edges, spec.max_range_m,
-                             spec.dropout_prob, spec.range_sigma_m, spec.range_sigma_per_m,
-                             spec.bearing_sigma_rad, noise, uniform, z_d, z_b, sigma, status)
-        return own_pos, own_vel, z_d, z_b, sigma, status
+        kernels.sense_worlds(mask, pos, self._edges, spec.max_range_m, spec.dropout_prob,
+                             spec.range_sigma_m, spec.range_sigma_per_m,
+                             spec.bearing_sigma_rad, buf.noise, buf.uniform, buf.z_d, buf.z_b,
+                             buf.sigma, buf.status)
 
-    def _record(self, act: np.ndarray, predict: bool, delta: np.ndarray,
-                respawned: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
-                outcome: np.ndarray, desired: np.ndarray, moves: np.ndarray,
+    def _finish(self, buf: _StepBuffers, act: np.ndarray, predict: bool,
                 stepped: np.ndarray) -> None:
-        """Sense, estimate and age the worlds in `act`; make the batch's record."""
+        """The ages, the array estimators (truth, raw) and the batch's record."""
         prev = self.record
         pos = self.physics.positions_m.copy()
         vel = self.physics.velocities_mps.copy()
-        own_pos, own_vel, z_d, z_b, sigma, status = self._sense(act, pos, vel)
-        if prev is not None:
-            keep = ~act
-            for new, old in ((z_d, prev.range_m), (z_b, prev.bearing_rad),
-                             (sigma, prev.range_sigma_m), (status, prev.status)):
-                new[keep] = old[keep]
-        seen = status == 0
+        seen = buf.status == 0
         n = self.n_robots
         eye = np.eye(n, dtype=np.bool_)
         # Ages, as `simulation.advance_age` (a respawn on the board: no old measurement holds).
         if predict:
             age = self._age + np.where(act, self._dt, 0.0)[:, None, None]
-            age = np.where((respawned & act[:, None])[:, None, :], np.inf, age)
+            age = np.where((buf.eaten & act[:, None])[:, None, :], np.inf, age)
         else:
             age = self._age.copy()
         age[(seen | eye) & act[:, None, None]] = 0.0
-        self._age = age
-        self._own_pos, self._own_vel = own_pos, own_vel
-        mean, bvel, cov, point = self._estimate(act, predict, pos, vel, own_pos, own_vel,
-                                                z_d, z_b, sigma, status, respawned)
-        self._point = point
-        rewards = delta[:, None] * self._signs
-        prev_steps = prev.step if prev is not None else np.zeros(self.n_worlds, np.int64)
-        self.record = BatchRecord(
-            step=np.where(act, self._steps, prev_steps).copy(),
-            time_s=self._steps * self._dt, seed=self.seeds.copy(), positions_m=pos,
-            velocities_mps=vel, own_position_m=own_pos, own_velocity_mps=own_vel,
-            desired_velocity_mps=desired, moves=moves, range_m=z_d, bearing_rad=z_b,
-            range_sigma_m=sigma, status=status, mean_m=mean, belief_velocity_mps=bvel,
-            cov_m2=cov, point_m=point, age_s=age.copy(), rewards=rewards,
-            score=self._score.copy(), pellets_left=self._pellets.copy(),
-            power_left=self._power.copy(), scared_s=self._scared.copy(),
-            respawned=respawned, terminated=terminated, truncated=truncated,
-            outcome=outcome, stepped=stepped)
-
-    def _estimate(self, act: np.ndarray, predict: bool, pos: np.ndarray, vel: np.ndarray,
-                  own_pos: np.ndarray, own_vel: np.ndarray, z_d: np.ndarray, z_b: np.ndarray,
-                  sigma: np.ndarray, status: np.ndarray, respawned: np.ndarray) -> tuple:
         name = self.estimator_name
-        n = self.n_robots
-        mean, bvel, cov = self._mean.copy(), self._bvel.copy(), self._cov.copy()
-        point = None
         if name == "truth":
-            mean[act] = pos[act][:, None, :, :]
-            bvel[act] = vel[act][:, None, :, :]
+            buf.mean[act] = pos[act][:, None, :, :]
+            buf.bvel[act] = vel[act][:, None, :, :]
             c = np.zeros((n, n, 2, 2))
             c[..., 0, 0] = c[..., 1, 1] = 1e-12
-            cov[act] = c
-            self._age[act] = 0.0
+            buf.cov[act] = c
+            age[act] = 0.0  # truth beliefs are never stale
         elif name == "raw":
-            self._raw(act, predict, own_pos, own_vel, z_d, z_b, sigma, status, mean, bvel, cov)
-        elif name == "ukf":
-            self._ukf_step(act, predict, own_pos, own_vel, z_d, z_b, sigma, status, mean,
-                           bvel, cov)
-        else:
-            point = self._point.copy() if self._point is not self._mean else mean.copy()
-            self._per_world(act, predict, own_pos, own_vel, z_d, z_b, sigma, status,
-                            respawned, mean, bvel, cov, point)
-        self._mean, self._bvel, self._cov = mean, bvel, cov
-        return mean, bvel, cov, (mean if point is None else point)
+            self._raw(act, predict, buf)
+        self._age = age
+        self._own_pos, self._own_vel = buf.own_pos, buf.own_vel
+        self._mean, self._bvel, self._cov = buf.mean, buf.bvel, buf.cov
+        point = buf.point if buf.per_world_point else buf.mean
+        self._point = point
+        rewards = buf.delta[:, None] * self._signs
+        prev_steps = prev.step if prev is not None else np.zeros(self.n_worlds, np.int64)
+        self.record = BatchRecord(
+            step=np.where(act, self._steps, prev_steps),
+            time_s=self._steps * self._dt, seed=self.seeds.copy(), positions_m=pos,
+            velocities_mps=vel, own_position_m=buf.own_pos, own_velocity_mps=buf.own_vel,
+            desired_velocity_mps=buf.desired, moves=buf.moves, range_m=buf.z_d,
+            bearing_rad=buf.z_b, range_sigma_m=buf.sigma, status=buf.status, mean_m=buf.mean,
+            belief_velocity_mps=buf.bvel, cov_m2=buf.cov, point_m=point, age_s=age.copy(),
+            rewards=rewards, score=self._score.copy(), pellets_left=self._pellets.copy(),
+            power_left=self._power.copy(), scared_s=self._scared.copy(), respawned=buf.eaten,
+            terminated=buf.terminated, truncated=buf.truncated, outcome=buf.outcome,
+            stepped=stepped)
 
-    def _raw(self, act, predict, own_pos, own_vel, z_d, z_b, sigma, status, mean, bvel,
-             cov) -> None:
+    def _raw(self, act: np.ndarray, predict: bool, buf: _StepBuffers) -> None:
         """`RawEstimator` on the (B, N, N) arrays (the same element-wise operations)."""
         w, h = self.world.arena.width_m, self.world.arena.height_m
+        mean, bvel, cov = buf.mean, buf.bvel, buf.cov
         if not predict:  # reset: `initial_beliefs`
             mean[act] = np.array([w / 2, h / 2])
             bvel[act] = 0.0
             cov[act] = np.diag([w * w / 12, h * h / 12])
-            self._with_self(act, own_pos, own_vel, mean, bvel, cov)
-        seen = (status == 0) & act[:, None, None]
-        r = np.where(seen, z_d, 0.0)
-        th = np.where(seen, z_b, 0.0)
-        var_r = np.where(seen, sigma, 0.0) ** 2 + VARIANCE_FLOOR
+            self._with_self(act, buf)
+        seen = (buf.status == 0) & act[:, None, None]
+        r = np.where(seen, buf.z_d, 0.0)
+        th = np.where(seen, buf.z_b, 0.0)
+        var_r = np.where(seen, buf.sigma, 0.0) ** 2 + VARIANCE_FLOOR
         var_b = self.world.sensor.bearing_sigma_rad ** 2 + VARIANCE_FLOOR
-        fix, c = polar_to_cartesian(own_pos[:, :, None, :], r, th, var_r, var_b)
+        fix, c = polar_to_cartesian(buf.own_pos[:, :, None, :], r, th, var_r, var_b)
         c += np.eye(2) * 1e-9
         mean[:] = np.where(seen[..., None], fix, mean)
         cov[:] = np.where(seen[..., None, None], c, cov)
-        self._with_self(act, own_pos, own_vel, mean, bvel, cov)
+        self._with_self(act, buf)
 
-    def _with_self(self, act, own_pos, own_vel, mean, bvel, cov) -> None:
+    def _with_self(self, act: np.ndarray, buf: _StepBuffers) -> None:
         """`Beliefs.with_self`: each robot's belief of itself is its own state."""
         idx = np.arange(self.n_robots)
         a = np.flatnonzero(act)
-        mean[a[:, None], idx, idx] = own_pos[a]
-        bvel[a[:, None], idx, idx] = own_vel[a]
-        cov[a[:, None], idx, idx] = np.eye(2) * 1e-12
+        buf.mean[a[:, None], idx, idx] = buf.own_pos[a]
+        buf.bvel[a[:, None], idx, idx] = buf.own_vel[a]
+        buf.cov[a[:, None], idx, idx] = np.eye(2) * 1e-12
 
-    def _ukf_step(self, act, predict, own_pos, own_vel, z_d, z_b, sigma, status, mean, bvel,
-                  cov) -> None:
+    def _ukf_step(self, mask: np.ndarray, predict: bool, buf: _StepBuffers) -> None:
         t = self.n_robots ** 2
         if not predict:  # `UKFEstimator.reset`
-            tracks = np.repeat(act, t)
+            tracks = np.repeat(mask, t)
             self._x[tracks] = self._prior_x[tracks]
             self._p[tracks] = self._prior_p[tracks]
             self._init[tracks] = False
-            self._nis[act] = np.nan
+            self._nis[mask] = np.nan
         wm, wc, scale, dominance, gate, phi, q, forget = self._ukf_consts
-        kernels.ukf_worlds(act, predict, self._x, self._p, self._init, own_pos, own_vel, z_d,
-                           z_b, sigma, status, self.world.sensor.bearing_sigma_rad ** 2, wm,
-                           wc, scale, dominance, gate, self._speed_var, self._nis, self._dt,
-                           phi, q, forget, self._prior_x, self._prior_p, mean, bvel, cov)
+        kernels.ukf_worlds(mask, predict, self._x, self._p, self._init, buf.own_pos,
+                           buf.own_vel, buf.z_d, buf.z_b, buf.sigma, buf.status,
+                           self.world.sensor.bearing_sigma_rad ** 2, wm, wc, scale,
+                           dominance, gate, self._speed_var, self._nis, self._dt, phi, q,
+                           forget, self._prior_x, self._prior_p, buf.mean, buf.bvel, buf.cov)
 
-    def _per_world(self, act, predict, own_pos, own_vel, z_d, z_b, sigma, status, respawned,
-                   mean, bvel, cov, point) -> None:
+    def _per_world(self, mask: np.ndarray, predict: bool, buf: _StepBuffers) -> None:
         """Estimators without a batched path: one estimator object per world."""
         spec = self.world.sensor
-        for world in np.flatnonzero(act).tolist():
+        for world in np.flatnonzero(mask).tolist():
             est = self._estimators[world]
-            own = OwnState(own_pos[world], own_vel[world])
+            own = OwnState(buf.own_pos[world].copy(), buf.own_vel[world].copy())
             board = Board(self._pellets[world].copy(), self._power[world].copy(),
-                          tuple(np.flatnonzero(respawned[world]).tolist()))
-            m = Measurements(z_d[world], z_b[world], sigma[world], spec.bearing_sigma_rad,
-                             status[world], board)
+                          tuple(np.flatnonzero(buf.eaten[world]).tolist()))
+            m = Measurements(buf.z_d[world].copy(), buf.z_b[world].copy(),
+                             buf.sigma[world].copy(), spec.bearing_sigma_rad,
+                             buf.status[world].copy(), board)
             if predict:
                 est.predict(own, self._dt)
             else:
                 est.reset(own)
             est.update(own, m)
             beliefs = est.beliefs()
-            mean[world] = beliefs.mean_m
-            bvel[world] = beliefs.velocity_mps
-            cov[world] = beliefs.cov_m2
-            point[world] = beliefs.point_m
+            buf.mean[world] = beliefs.mean_m
+            buf.bvel[world] = beliefs.velocity_mps
+            buf.cov[world] = beliefs.cov_m2
+            buf.point[world] = beliefs.point_m
 
     # -- one world as a single simulation sees it ----------------------------------------------
 
@@ -751,7 +834,10 @@ class BatchSimulation:
         return self._done.copy()
 
     def close(self) -> None:
-        """Stop the physics threads (idempotent)."""
+        """Stop the stepping threads (idempotent)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
         self.physics.close()
 
 

@@ -83,7 +83,7 @@ def _hypot(a: float, b: float) -> float:  # pragma: no cover - compiled
     return h / scale
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def sense_worlds(active, pos, edges, max_range, dropout, sigma0, sigma_per_m, sigma_b, noise,
                  uniform, z_d, z_b, sigma, status):  # pragma: no cover - compiled
     """`sensors.measurements_from` of every active world: (B, N, 2) positions, (B, 2, N,
@@ -94,7 +94,7 @@ def sense_worlds(active, pos, edges, max_range, dropout, sigma0, sigma_per_m, si
                           noise[b], uniform[b], z_d[b], z_b[b], sigma[b], status[b])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ukf_worlds(active, predict, x, p, init, own, own_vel, z_r, z_b, sigma_r, status, var_b,
                wm, wc, scale, dominance, gate, speed_var, nis, dt, phi, q, forget_m2,
                prior_x, prior_p, mean, vel, cov):  # pragma: no cover - compiled
@@ -115,7 +115,7 @@ def ukf_worlds(active, predict, x, p, init, own, own_vel, z_r, z_b, sigma_r, sta
         _beliefs_kernel(x[lo:hi], p[lo:hi], own[b], own_vel[b], mean[b], vel[b], cov[b])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def play_worlds(active, pos, evader, pursuers, contact_m, pellets_xy, power_xy, eat_r2,
                 pellets_left, power_left, scared_s, steps, dt, rules, score, delta_out,
                 eaten_out, terminated, truncated, outcome):  # pragma: no cover - compiled
@@ -222,7 +222,7 @@ def _pick(options, count, uniforms, cursor, b, i):  # pragma: no cover - compile
     return options[int(u * count)]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def decide_worlds(active, kind, truth_fed, greed, danger_m, hold_steps, evader, pursuers,
                   own_pos, point_m, true_pos, scared_s, pellets_left, power_left,
                   pellet_cells, power_cells, neighbours, distance_m, nearest_free,
