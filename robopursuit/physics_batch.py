@@ -161,6 +161,13 @@ class _Space:
                 rows[s] = r
         self.rows = rows.reshape(len(self.worlds), -1)     # (K, N)
         self.flat_rows = rows
+        # Rows in order (one world, or worlds added together and never restarted): read
+        # them as a view rather than by fancy indexing, as `Physics` does.
+        first = int(rows[0])
+        in_order = bool(np.array_equal(rows, np.arange(first, first + rows.size)))
+        self._read_rows: slice | np.ndarray = (slice(first, first + rows.size) if in_order
+                                               else rows)
+        self._at_origin = not self.offsets_m.any()
         if self.forces.shape[0] != len(order):
             self.forces = np.zeros((len(order), 2))
 
@@ -203,8 +210,11 @@ class _Space:
         self._state_buffer.clear()
         batch.get_space_bodies(self.space, _STATE_FIELDS, self._state_buffer)
         state = np.frombuffer(self._state_buffer.float_buf(), dtype=np.float64).reshape(-1, 4)
-        mine = state[self.rows]                              # (K, N, 4)
-        self.position[:] = mine[..., :2] - self.offsets_m[:, None, :]
+        mine = state[self._read_rows].reshape(self.position.shape[0], -1, 4)  # (K, N, 4)
+        if self._at_origin:
+            self.position[:] = mine[..., :2]
+        else:
+            self.position[:] = mine[..., :2] - self.offsets_m[:, None, :]
         self.velocity[:] = mine[..., 2:]
 
 
@@ -254,6 +264,11 @@ class BatchPhysics:
                       if self.n_spaces > 1 else None)
 
     def _gather(self) -> None:
+        if self.n_spaces == 1:
+            sp = self.spaces[0]
+            self.positions_m[:] = sp.position
+            self.velocities_mps[:] = sp.velocity
+            return
         for sp in self.spaces:
             self.positions_m[sp.worlds] = sp.position
             self.velocities_mps[sp.worlds] = sp.velocity
@@ -292,8 +307,14 @@ class BatchPhysics:
             desired_velocity_mps: (B, N, 2) what each robot asks for.
             max_speed_mps: (B, N) each robot's top speed now.
         """
-        desired = np.ascontiguousarray(desired_velocity_mps, dtype=np.float64)
-        limit = np.ascontiguousarray(max_speed_mps, dtype=np.float64)
+        desired = desired_velocity_mps
+        if type(desired) is not np.ndarray or desired.dtype != np.float64 \
+                or not desired.flags.c_contiguous:
+            desired = np.ascontiguousarray(desired, dtype=np.float64)
+        limit = max_speed_mps
+        if type(limit) is not np.ndarray or limit.dtype != np.float64 \
+                or not limit.flags.c_contiguous:
+            limit = np.ascontiguousarray(limit, dtype=np.float64)
         jobs = []
         for s, sp in enumerate(self.spaces):
             if self.n_spaces == 1:

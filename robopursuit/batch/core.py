@@ -207,6 +207,41 @@ class _StepBuffers:
                    bvel=np.zeros((b, n, n, 2)), cov=np.zeros((b, n, n, 2, 2)),
                    point=np.zeros((b, n, n, 2)), active=np.ones(b, np.bool_))
 
+    @classmethod
+    def start(cls, sim: BatchSimulation, everyone: bool = False) -> _StepBuffers:
+        """Buffers for one step of `sim`, starting from its current state (what held worlds
+        keep); with `everyone` (every world steps) the arrays that the step overwrites
+        whole are left unfilled."""
+        rec = sim.record
+        b, n = sim.n_worlds, sim.n_robots
+        if rec is None:
+            buf = cls.empty(b, n, 0)
+        elif everyone and sim.estimator_name in ("truth", "ukf"):
+            e = np.empty
+            buf = cls(moves=np.full((b, n), -1, np.int64), desired=np.zeros((b, n, 2)),
+                      delta=np.zeros(b), eaten=np.zeros((b, n), np.bool_),
+                      terminated=np.zeros(b, np.bool_), truncated=np.zeros(b, np.bool_),
+                      outcome=np.zeros(b, np.int8), own_pos=e((b, n, 2)),
+                      own_vel=e((b, n, 2)), noise=e((b, 2, n, n)), uniform=e((b, n, n)),
+                      z_d=e((b, n, n)), z_b=e((b, n, n)), sigma=e((b, n, n)),
+                      status=e((b, n, n), np.int8), mean=e((b, n, n, 2)),
+                      bvel=e((b, n, n, 2)), cov=e((b, n, n, 2, 2)), point=rec.point_m,
+                      active=np.ones(b, np.bool_))
+        else:
+            buf = cls(moves=np.full((b, n), -1, np.int64), desired=np.zeros((b, n, 2)),
+                      delta=np.zeros(b), eaten=np.zeros((b, n), np.bool_),
+                      terminated=np.zeros(b, np.bool_), truncated=np.zeros(b, np.bool_),
+                      outcome=np.zeros(b, np.int8), own_pos=rec.own_position_m.copy(),
+                      own_vel=rec.own_velocity_mps.copy(), noise=np.empty((b, 2, n, n)),
+                      uniform=np.empty((b, n, n)), z_d=rec.range_m.copy(),
+                      z_b=rec.bearing_rad.copy(), sigma=rec.range_sigma_m.copy(),
+                      status=rec.status.copy(), mean=rec.mean_m.copy(),
+                      bvel=rec.belief_velocity_mps.copy(), cov=rec.cov_m2.copy(),
+                      point=rec.point_m.copy() if sim.estimator_name not in BATCH_ESTIMATORS
+                      else rec.point_m, active=np.ones(b, np.bool_))
+        buf.per_world_point = sim.estimator_name not in BATCH_ESTIMATORS
+        return buf
+
     def copy_state(self, sim: BatchSimulation) -> None:
         """Start from the batch's current state (what held worlds keep)."""
         rec = sim.record
@@ -503,7 +538,7 @@ class BatchSimulation:
             RuntimeError: for an active world whose episode is over (reset it first).
         """
         interrupts.raise_if_lost()
-        b, n = self.n_worlds, self.n_robots
+        b = self.n_worlds
         act = np.ones(b, np.bool_) if active is None else np.asarray(active, np.bool_)
         if act.shape != (b,):
             raise ValueError(f"active is a ({b},) bool mask; got shape {act.shape}")
@@ -518,13 +553,14 @@ class BatchSimulation:
             w = int(np.flatnonzero(held & (rec.step != 0))[0])
             raise ValueError(f"world {w} is in an episode; only a world just reset can be "
                              "held (active=False)")
-        buf = _StepBuffers.empty(b, n, self._pellets.shape[1])
+        any_held = not act.all()
+        buf = _StepBuffers.start(self, everyone=not any_held)
         buf.active = act
         self._place_commands(commands, act, buf.moves, buf.desired)
-        buf.moves[held] = -1
-        buf.desired[held] = 0.0
+        if any_held:
+            buf.moves[held] = -1
+            buf.desired[held] = 0.0
         self._refill_uniforms(act)
-        buf.copy_state(self)
         truth_pos = rec.positions_m
         if self._pool is None:
             self._advance_worlds(buf, act, None, truth_pos, predict=True)
@@ -535,11 +571,13 @@ class BatchSimulation:
                        for s in range(self.physics.n_spaces)]
             for fut in futures:
                 fut.result()
-        if held.any():
+        if any_held:
             buf.moves[held] = rec.moves[held]
             buf.desired[held] = rec.desired_velocity_mps[held]
-        self._speeds = np.where(self._scared > 0, self._base_speed * self._scared_factor,
-                                self._base_speed)
+        scared = self._scared > 0
+        self._speeds = (np.where(scared, self._base_speed * self._scared_factor,
+                                 self._base_speed) if scared.any()
+                        else np.broadcast_to(self._base_speed, scared.shape).copy())
         self._done |= (buf.terminated | buf.truncated) & act
         self._finish(buf, act, predict=True, stepped=act)
         return self.record  # type: ignore[return-value]
@@ -550,14 +588,16 @@ class BatchSimulation:
         decide, physics, game, respawns, sensing and (batched or per-world) estimation,
         into `buf`. Touches only those worlds' rows (and that space)."""
         if predict:
+            before = self.record  # the decisions read the state the step starts from
+            assert before is not None
             neighbours, distance, nearest, inv_cell, cell_m = self._nav
             kernels.decide_worlds(
                 mask, self._kinds, self._truth_fed, self._greed, self._danger,
-                self._hold_steps, self._evader, self._pursuers, buf.own_pos, buf.point,
-                truth_pos, self._scared, self._pellets, self._power, self._pellet_cells,
-                self._power_cells, neighbours, distance, nearest, inv_cell, cell_m,
-                self._speeds, self._mem_cell, self._mem_move, self._mem_held, self._uniforms,
-                self._cursor, buf.moves, buf.desired)
+                self._hold_steps, self._evader, self._pursuers, before.own_position_m,
+                before.point_m, truth_pos, self._scared, self._pellets, self._power,
+                self._pellet_cells, self._power_cells, neighbours, distance, nearest,
+                inv_cell, cell_m, self._speeds, self._mem_cell, self._mem_move,
+                self._mem_held, self._uniforms, self._cursor, buf.moves, buf.desired)
             physics = self.physics
             if space is None:
                 physics.step(buf.desired, self._speeds)
@@ -605,15 +645,18 @@ class BatchSimulation:
             raise ValueError(f"step() needs the commands of the driven robots "
                              f"{list(self.driven)}: a ({b}, {d}) move array or a "
                              f"({b}, {d}, 2) velocity array")
-        c = np.asarray(commands)
-        driven = np.array(self.driven)
+        c = commands if type(commands) is np.ndarray else np.asarray(commands)
+        driven = self.driven[0] if d == 1 else list(self.driven)
         if c.shape == (b, d) and c.dtype.kind in "iu":
-            bad = act[:, None] & ((c < 0) | (c > 4))
+            if c.min() < 0 or c.max() > 4:
+                bad = act[:, None] & ((c < 0) | (c > 4))
+            else:
+                bad = np.zeros(1, np.bool_)
             if bad.any():
                 w, k = (int(v[0]) for v in np.nonzero(bad))
                 raise ValueError(f"world {w}, robot {self.driven[k]}: move {c[w, k].item()!r} "
                                  "is not one of the five moves 0..4")
-            moves[:, driven] = c
+            moves[:, driven] = c[:, 0] if d == 1 else c
         elif c.shape == (b, d, 2) and c.dtype.kind in "fiu":
             v = c.astype(np.float64)
             bad = act[:, None] & ~np.isfinite(v).all(axis=2)
@@ -621,7 +664,7 @@ class BatchSimulation:
                 w, k = (int(x[0]) for x in np.nonzero(bad))
                 raise ValueError(f"world {w}, robot {self.driven[k]}: velocity "
                                  f"{c[w, k].tolist()} is not two finite numbers (m/s)")
-            desired[:, driven] = v
+            desired[:, driven] = v[:, 0] if d == 1 else v
         else:
             raise ValueError(f"commands must be a ({b}, {d}) integer array of moves or a "
                              f"({b}, {d}, 2) float array of velocities in m/s; got shape "
@@ -631,9 +674,9 @@ class BatchSimulation:
         """Top up the uniform draws of robots that could run short this step (a decision
         takes at most 2); draws come from each robot's own stream, in order."""
         k = kernels.UNIFORM_BUFFER
-        low = (self._cursor > k - 2) & act[:, None]
-        if not low.any():
+        if self._cursor.max() <= k - 2:
             return
+        low = (self._cursor > k - 2) & act[:, None]
         for world, i in zip(*np.nonzero(low), strict=True):
             c = int(self._cursor[world, i])
             buf = self._uniforms[world, i]
@@ -664,8 +707,12 @@ class BatchSimulation:
                 rng.random(out=buf.uniform[world])
         else:
             # Noiseless odometry (the bundled worlds): the truth, and two draws a world.
-            buf.own_pos[chosen] = pos[chosen]
-            buf.own_vel[chosen] = vel[chosen]
+            if chosen.size == self.n_worlds:
+                buf.own_pos[:] = pos
+                buf.own_vel[:] = vel
+            else:
+                buf.own_pos[chosen] = pos[chosen]
+                buf.own_vel[chosen] = vel[chosen]
             noise, uniform = buf.noise, buf.uniform
             for world in chosen.tolist():
                 rng = rngs[world]
@@ -686,12 +733,15 @@ class BatchSimulation:
         n = self.n_robots
         eye = np.eye(n, dtype=np.bool_)
         # Ages, as `simulation.advance_age` (a respawn on the board: no old measurement holds).
+        everyone = bool(act.all())
         if predict:
-            age = self._age + np.where(act, self._dt, 0.0)[:, None, None]
-            age = np.where((buf.eaten & act[:, None])[:, None, :], np.inf, age)
+            age = self._age + (self._dt if everyone
+                               else np.where(act, self._dt, 0.0)[:, None, None])
+            if buf.eaten.any():
+                age = np.where((buf.eaten & act[:, None])[:, None, :], np.inf, age)
         else:
             age = self._age.copy()
-        age[(seen | eye) & act[:, None, None]] = 0.0
+        age[(seen | eye) if everyone else ((seen | eye) & act[:, None, None])] = 0.0
         name = self.estimator_name
         if name == "truth":
             buf.mean[act] = pos[act][:, None, :, :]

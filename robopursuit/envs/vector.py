@@ -138,6 +138,8 @@ class MotionVectorEnv(VectorEnv):
                           enc._board.pursuers, enc._board.scared_time_s,
                           enc._board.time_limit_s, enc.low, enc.high)
         self._started = False
+        self._everyone = np.ones(self.num_envs, dtype=bool)
+        self._everyone.setflags(write=False)
 
     # -- gymnasium API -----------------------------------------------------------------------
 
@@ -178,18 +180,23 @@ class MotionVectorEnv(VectorEnv):
         """
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        restart = self._autoreset.copy()
-        commands = self._commands(actions, ~restart)
+        restart = self._autoreset
+        live = ~restart
+        commands = self._commands(actions, live)
         if restart.any():
             self._reset_worlds(restart)
-        rec = self.core.step(commands, active=~restart)
-        terminated = rec.terminated & ~restart
-        truncated = rec.truncated & ~restart
-        rewards = np.where(restart, 0.0, rec.rewards[:, self.index])
+            rec = self.core.step(commands, active=live)
+            terminated = rec.terminated & live
+            truncated = rec.truncated & live
+            rewards = np.where(restart, 0.0, rec.rewards[:, self.index])
+        else:
+            rec = self.core.step(commands)
+            terminated, truncated = rec.terminated, rec.truncated
+            rewards = rec.rewards[:, self.index].copy()
         self._autoreset = terminated | truncated
         if self._recorder is not None and not restart[self.render_world]:
             self._recorder.log_step(self.core.world_record(self.render_world))
-        obs = self._observe(np.ones(self.num_envs, dtype=bool))
+        obs = self._observe(self._everyone)
         return obs, rewards, terminated, truncated, self._info()
 
     def render(self) -> np.ndarray | None:
@@ -229,11 +236,13 @@ class MotionVectorEnv(VectorEnv):
     def _commands(self, actions: Any, live: np.ndarray) -> np.ndarray:
         """The core's commands of the driven robot, (B, 1) moves or (B, 1, 2) m/s."""
         b = self.num_envs
-        a = np.asarray(actions)
+        a = actions if type(actions) is np.ndarray else np.asarray(actions)
         if self.action_type == "discrete":
             if a.shape != (b,) or a.dtype.kind not in "iu":
                 raise ValueError(f"actions must be a ({b},) integer array of moves (one "
                                  f"per world); got shape {a.shape} and dtype {a.dtype}")
+            if a.min() >= 0 and a.max() < len(Move):
+                return a.astype(np.int64)[:, None]  # every action a move: nothing to mask
             bad = live & ((a < 0) | (a >= len(Move)))
             if bad.any():
                 w = int(np.flatnonzero(bad)[0])
@@ -279,26 +288,32 @@ class MotionVectorEnv(VectorEnv):
         key with its ``_key`` mask)."""
         rec = self.core.record
         assert rec is not None
-        b = self.num_envs
+        # The record's arrays are new at every step and never written again: the info
+        # hands them out as they are.
         err = rec.mean_m[:, self.index] - rec.positions_m
-        outcome = np.empty(b, dtype=object)
-        outcome[:] = [OUTCOMES[c] for c in rec.outcome.tolist()]
-        outcome[rec.step == 0] = ""
+        codes = rec.outcome
+        outcome = self._outcomes[codes]
         info: dict[str, Any] = {
-            "score": np.where(rec.step == 0, 0.0, rec.score),
+            "score": rec.score,
             "outcome": outcome,
-            "seed": rec.seed.copy(),
-            "step": rec.step.copy(),
-            "time_s": rec.time_s.astype(np.float64),
-            "pellets_left": rec.pellets_left.sum(axis=1).astype(np.int64),
-            "positions_m": rec.positions_m.copy(),
-            "velocities_mps": rec.velocities_mps.copy(),
+            "seed": rec.seed,
+            "step": rec.step,
+            "time_s": rec.time_s,
+            "pellets_left": rec.pellets_left.sum(axis=1),
+            "positions_m": rec.positions_m,
+            "velocities_mps": rec.velocities_mps,
             "belief_error_m": np.hypot(err[..., 0], err[..., 1]),
         }
-        mask = np.ones(b, dtype=bool)
-        for key in list(info):
-            info[f"_{key}"] = mask
+        for key in _INFO_KEYS:
+            info[f"_{key}"] = self._everyone
         return info
+
+    _outcomes = np.array(OUTCOMES, dtype=object)
+
+
+#: The info keys of `MotionEnv` (`envs._adapter.step_info`), in its order.
+_INFO_KEYS = ("score", "outcome", "seed", "step", "time_s", "pellets_left", "positions_m",
+              "velocities_mps", "belief_error_m")
 
 
 def _opponent_names(world: Any, driven: int, opponents: Opponents) -> dict[int, str]:
