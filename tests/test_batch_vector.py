@@ -95,3 +95,53 @@ def test_default_make_vec_is_batched_and_sync_still_works() -> None:
                         world="small", estimator="truth")
     obs, _ = sync.reset(seed=0)
     assert obs.shape == (2, sync.single_observation_space.shape[0])
+
+
+def test_one_chosen_world_is_recorded_with_todays_entities(tmp_path) -> None:
+    from robopursuit import Simulation, load_world
+    from robopursuit.recording import Recorder
+    from tests.test_recording import Store
+
+    path = tmp_path / "batch.rrd"
+    env = _vec(3, world="small", estimator="ukf", record=str(path), render_world=1)
+    _, info = env.reset(seed=4)
+    steps = [(0, info["positions_m"][1])]
+    rng = np.random.default_rng(0)
+    while True:
+        _, _, terminated, truncated, info = env.step(rng.integers(0, 5, 3))
+        steps.append((int(info["step"][1]), info["positions_m"][1]))
+        if terminated[1] or truncated[1]:
+            break
+    env.close()
+    store = Store(path)
+    recorded = store.column("/world/robots/pursuer_0", "step")
+    assert recorded == [s for s, _ in steps]
+    positions = np.array(store.column("/world/robots/pursuer_0", "Points2D:positions"))[:, 0]
+    np.testing.assert_allclose(positions, np.array([p[0] for _, p in steps]), atol=1e-5)
+    single = tmp_path / "single.rrd"
+    world = load_world("small")
+    sim = Simulation(world, seed=0, estimator="ukf")
+    with Recorder.open(world, single) as recorder:
+        recorder.start_episode(0)
+        recorder.log_step(sim.record)
+        for _ in range(50):
+            recorder.log_step(sim.step())
+    assert Store(single).paths == store.paths
+
+
+def test_a_copy_continues_bit_for_bit() -> None:
+    import copy
+    import pickle
+
+    env = _vec(3, world="small", estimator="ukf")
+    env.reset(seed=5)
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        env.step(rng.integers(0, 5, 3))
+    twin = pickle.loads(pickle.dumps(env))
+    deep = copy.deepcopy(env)
+    for _ in range(40):
+        act = rng.integers(0, 5, 3)
+        a, b, c = env.step(act), twin.step(act), deep.step(act)
+        for x, y, z in zip(a[:4], b[:4], c[:4], strict=True):
+            assert np.array_equal(x, y) and np.array_equal(x, z)

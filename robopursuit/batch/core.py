@@ -33,6 +33,10 @@ BATCH_CONTROLLERS: dict[str, int] = {"random": kernels.RANDOM,
 #: Estimators with a batched path (the others run one estimator object per world).
 BATCH_ESTIMATORS = ("truth", "raw", "ukf")
 
+#: World-steps since the build a batch keeps the history of, for copies to replay (B
+#: bytes a step for move commands; 10⁷ world-steps is 10 MB of moves).
+COPY_LOG_WORLD_STEPS = 10_000_000
+
 #: Environment variable holding the batch's memory budget, in MiB.
 BATCH_BUDGET_ENV = "ROBOPURSUIT_BATCH_BUDGET_MB"
 #: The budget when the variable is unset.
@@ -348,7 +352,12 @@ class BatchSimulation:
                              f"{first.shape}")
         self.record: BatchRecord | None = None
         self.seeds = first.astype(np.int64).copy()
+        self._args = (w, b, first.copy(), estimator, self.driven,
+                      dict(controllers or {}), n_spaces)
+        self._log: list[tuple] | None = None
         self.reset(first)
+        self._log = []  # what happened since the build, for a copy to replay
+        self._logged_world_steps = 0
 
     # -- set-up ------------------------------------------------------------------------------
 
@@ -467,6 +476,8 @@ class BatchSimulation:
             if new.shape != chosen.shape:
                 raise ValueError(f"reset() needs one seed per reset world ({chosen.size}); "
                                  f"got {new.size}")
+        if self._log is not None:
+            self._log.append(("reset", new.copy(), chosen.copy()))
         n = self.n_robots
         for k, world in enumerate(chosen.tolist()):
             seed = int(new[k])
@@ -557,6 +568,7 @@ class BatchSimulation:
         buf = _StepBuffers.start(self, everyone=not any_held)
         buf.active = act
         self._place_commands(commands, act, buf.moves, buf.desired)
+        self._log_step(commands, act if any_held else None)
         if any_held:
             buf.moves[held] = -1
             buf.desired[held] = 0.0
@@ -835,6 +847,49 @@ class BatchSimulation:
             buf.bvel[world] = beliefs.velocity_mps
             buf.cov[world] = beliefs.cov_m2
             buf.point[world] = beliefs.point_m
+
+    # -- copies ----------------------------------------------------------------------------
+
+    def _log_step(self, commands: np.ndarray | None, active: np.ndarray | None) -> None:
+        """Keep the step's commands for a copy to replay (moves as int8: B bytes a step),
+        up to `COPY_LOG_WORLD_STEPS` world-steps since the build."""
+        if self._log is None:
+            return
+        self._logged_world_steps += self.n_worlds
+        if self._logged_world_steps > COPY_LOG_WORLD_STEPS:
+            self._log = None  # too long a history to keep: copies are refused from now on
+            return
+        c = None
+        if commands is not None:
+            c = np.asarray(commands)
+            c = c.astype(np.int8) if c.dtype.kind in "iu" else c.astype(np.float64)
+        self._log.append(("step", c, None if active is None else active.copy()))
+
+    def __getstate__(self) -> dict[str, object]:
+        """Pickling and `copy.deepcopy`: how the batch was built and every reset and step
+        since (pymunk spaces do not pickle, and Chipmunk keeps contact state it does not
+        expose); the copy replays them and continues bit for bit.
+
+        Raises:
+            TypeError: after more than `COPY_LOG_WORLD_STEPS` world-steps since the build
+                (the history is no longer kept; copy a batch earlier in its life).
+        """
+        if self._log is None:
+            raise TypeError(f"this batch has run more than {COPY_LOG_WORLD_STEPS:,} "
+                            "world-steps since it was built, and a copy replays them; "
+                            "copy (or pickle) it earlier, e.g. right after building it")
+        return {"args": self._args, "log": self._log}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__init__(*state["args"])  # type: ignore[misc]
+        for what, *rest in state["log"]:  # type: ignore[attr-defined]
+            if what == "reset":
+                self.reset(seeds=rest[0], worlds=rest[1])
+            else:
+                commands, active = rest
+                if commands is not None and commands.dtype == np.int8:
+                    commands = commands.astype(np.int64)
+                self.step(commands, active)
 
     # -- one world as a single simulation sees it ----------------------------------------------
 

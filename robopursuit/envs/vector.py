@@ -141,6 +141,11 @@ class MotionVectorEnv(VectorEnv):
         self._everyone = np.ones(self.num_envs, dtype=bool)
         self._everyone.setflags(write=False)
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling and `copy.deepcopy`: a copy continues bit for bit (the core replays
+        its history, `BatchSimulation.__getstate__`); it does not record."""
+        return {**self.__dict__, "_recorder": None}
+
     # -- gymnasium API -----------------------------------------------------------------------
 
     def reset(self, *, seed: int | list[int | None] | None = None,
