@@ -29,7 +29,6 @@ This module and `physics` are the only ones that import pymunk.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pymunk
@@ -51,11 +50,17 @@ from robopursuit.world import World
 TILE_GAP_M = 5.0
 
 
+#: Most worlds one pymunk space holds by default. Chipmunk's cost per world grows with the
+#: size of the space (measured on `classic`, one thread, CPU time: 35,000 world-steps/s in
+#: one space of 256 worlds, 54,000 in four of 64; 23,000 in one of 1,024, 55,000-61,000 in
+#: 16-64 spaces).
+WORLDS_PER_SPACE = 64
+
+
 def default_space_count(n_worlds: int) -> int:
-    """How many spaces (and threads) step `n_worlds` worlds: one per 64 worlds, at most
-    2 (measured on 2 cores: two threads step 1.8x one; more threads than cores only add
-    switching)."""
-    return max(1, min(2, n_worlds // 64))
+    """How many spaces hold `n_worlds` worlds: at most `WORLDS_PER_SPACE` in each (one
+    space up to 64 worlds, so a batch of one world is `Physics` bit for bit)."""
+    return max(1, -(-n_worlds // WORLDS_PER_SPACE))
 
 
 class _Space:
@@ -78,8 +83,8 @@ class _Space:
         self.space = space
         n = world.n_robots
         self.bodies: list[list[pymunk.Body]] = [[] for _ in self.worlds]
-        self._ids: dict[int, int] = {}       # id(body) → pymunk body id
-        self._slot_of: dict[int, int] = {}   # pymunk body id → k·N + robot index
+        # The pymunk body id of each robot slot k·N + robot index.
+        self._id_of_slot = np.zeros(len(self.worlds) * world.n_robots, dtype=np.int64)
         self.shapes: list[list[pymunk.Shape]] = [[] for _ in self.worlds]
         # Walls and robots of one world in `Physics._build`'s order, world by world.
         for k in range(len(self.worlds)):
@@ -137,13 +142,10 @@ class _Space:
             self.space.add(body, shape)
             bodies.append(body)
             shapes.append(shape)
-        for b in self.bodies[k]:
-            self._slot_of.pop(self._ids.pop(id(b)), None)
         self.bodies[k], self.shapes[k] = bodies, shapes
         n = world.n_robots
-        for index, b in enumerate(bodies):
-            self._ids[id(b)] = body_id = b.id
-            self._slot_of[body_id] = k * n + index
+        # pymunk's `Body.id` is a Python property: read once per body, kept by slot.
+        self._id_of_slot[k * n:(k + 1) * n] = [b.id for b in bodies]
         for index, robot in enumerate(world.robots):
             self.place(k, index, np.asarray(robot.start_m))
 
@@ -152,13 +154,14 @@ class _Space:
         ids = batch.Buffer()
         batch.get_space_bodies(self.space, batch.BodyFields.BODY_ID, ids)
         order = np.frombuffer(ids.int_buf(), dtype=np.int64)
-        # Body ids are read once per body (`_ids`): pymunk's `Body.id` is a Python property.
-        slot = self._slot_of
-        rows = np.empty(len(self.worlds) * self.world.n_robots, dtype=np.int64)
-        for r, i in enumerate(order.tolist()):
-            s = slot.get(i)
-            if s is not None:
-                rows[s] = r
+        # Which row holds each robot's body id: a sorted look-up, in array operations
+        # (the space holds thousands of bodies at large B).
+        by_id = np.argsort(self._id_of_slot, kind="stable")
+        sorted_ids = self._id_of_slot[by_id]
+        where = np.minimum(np.searchsorted(sorted_ids, order), sorted_ids.size - 1)
+        hit = sorted_ids[where] == order
+        rows = np.empty(self._id_of_slot.size, dtype=np.int64)
+        rows[by_id[where[hit]]] = np.flatnonzero(hit)
         self.rows = rows.reshape(len(self.worlds), -1)     # (K, N)
         self.flat_rows = rows
         # Rows in order (one world, or worlds added together and never restarted): read
@@ -171,10 +174,12 @@ class _Space:
         if self.forces.shape[0] != len(order):
             self.forces = np.zeros((len(order), 2))
 
-    def restart(self, k: int) -> None:
-        """World k back at its starts, at rest, with new bodies (the others untouched)."""
-        self.space.remove(*self.bodies[k], *self.shapes[k])
-        self._add_robots(k)
+    def restart(self, ks: list[int]) -> None:
+        """Worlds `ks` (of this space) back at their starts, at rest, with new bodies (the
+        others untouched)."""
+        for k in ks:
+            self.space.remove(*self.bodies[k], *self.shapes[k])
+            self._add_robots(k)
         self._map_rows()
 
     def place(self, k: int, index: int, position_m: np.ndarray) -> None:
@@ -224,8 +229,9 @@ class BatchPhysics:
     Args:
         world: the validated world.
         n_worlds: B.
-        n_spaces: how many spaces (and threads) share the worlds (default:
-            `default_space_count`); world b lives in space ``b % n_spaces``.
+        n_spaces: how many spaces share the worlds (default: `default_space_count`);
+            world b lives in space ``b % n_spaces``. `step` steps them one after the other
+            (the batched core steps groups of them in threads of its own: `step_space`).
 
     Attributes:
         positions_m, velocities_mps: (B, N, 2) true state (in each world's own frame),
@@ -260,8 +266,6 @@ class BatchPhysics:
         self.positions_m = np.zeros((n_worlds, n, 2))
         self.velocities_mps = np.zeros((n_worlds, n, 2))
         self._gather()
-        self._pool = (ThreadPoolExecutor(self.n_spaces, thread_name_prefix="robopursuit-physics")
-                      if self.n_spaces > 1 else None)
 
     def _gather(self) -> None:
         if self.n_spaces == 1:
@@ -285,8 +289,7 @@ class BatchPhysics:
             if mine.all():
                 sp.build()
             else:
-                for k in np.flatnonzero(mine).tolist():
-                    sp.restart(k)
+                sp.restart(np.flatnonzero(mine).tolist())
                 sp.read()
             self.positions_m[sp.worlds] = sp.position
             self.velocities_mps[sp.worlds] = sp.velocity
@@ -315,22 +318,13 @@ class BatchPhysics:
         if type(limit) is not np.ndarray or limit.dtype != np.float64 \
                 or not limit.flags.c_contiguous:
             limit = np.ascontiguousarray(limit, dtype=np.float64)
-        jobs = []
         for s, sp in enumerate(self.spaces):
             if self.n_spaces == 1:
                 d, lim = desired.reshape(-1, 2), limit.reshape(-1)
             else:
                 d = np.ascontiguousarray(desired[sp.worlds]).reshape(-1, 2)
                 lim = np.ascontiguousarray(limit[sp.worlds]).reshape(-1)
-            jobs.append((sp, d, lim, self._gain[s], self._max_force[s]))
-        if self._pool is None:
-            for sp, d, lim, g, f in jobs:
-                sp.step(d, lim, g, f, self.substeps, self._sub_dt)
-        else:
-            futures = [self._pool.submit(sp.step, d, lim, g, f, self.substeps, self._sub_dt)
-                       for sp, d, lim, g, f in jobs]
-            for fut in futures:
-                fut.result()
+            sp.step(d, lim, self._gain[s], self._max_force[s], self.substeps, self._sub_dt)
         self._gather()
 
     def step_space(self, space: int, desired_velocity_mps: np.ndarray,
@@ -346,10 +340,8 @@ class BatchPhysics:
         self.velocities_mps[sp.worlds] = sp.velocity
 
     def close(self) -> None:
-        """Stop the stepping threads (idempotent)."""
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        """Release the spaces (idempotent; the batch is not usable afterwards)."""
+        self.spaces = []
 
 
-__all__ = ["TILE_GAP_M", "BatchPhysics", "default_space_count"]
+__all__ = ["TILE_GAP_M", "WORLDS_PER_SPACE", "BatchPhysics", "default_space_count"]

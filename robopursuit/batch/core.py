@@ -37,6 +37,9 @@ BATCH_ESTIMATORS = ("truth", "raw", "ukf")
 #: bytes a step for move commands; 10⁷ world-steps is 10 MB of moves).
 COPY_LOG_WORLD_STEPS = 10_000_000
 
+#: Threads the pymunk spaces are stepped in: the machine this was measured on has 2 cores.
+DEFAULT_THREADS = 2
+
 #: Environment variable holding the batch's memory budget, in MiB.
 BATCH_BUDGET_ENV = "ROBOPURSUIT_BATCH_BUDGET_MB"
 #: The budget when the variable is unset.
@@ -273,8 +276,9 @@ class BatchSimulation:
         controllers: {robot index: controller name} overriding the world's controller
             of robots not in `driven`; every robot not driven runs a baseline
             (`BATCH_CONTROLLERS`).
-        n_spaces: pymunk spaces (and threads) the worlds are tiled into (default
-            `physics_batch.default_space_count`).
+        n_spaces: pymunk spaces the worlds are tiled into (default
+            `physics_batch.default_space_count`: at most 64 worlds a space).
+        n_threads: threads the spaces are stepped in (default: 2, or 1 with one space).
 
     Raises:
         ValueError: for B < 1, a driven index that is no robot, or a controller with no
@@ -286,7 +290,7 @@ class BatchSimulation:
     def __init__(self, world: str | World, n_worlds: int, seeds: Sequence[int] | None = None,
                  estimator: str | None = None, driven: Sequence[int] = (),
                  controllers: Mapping[int, str] | None = None,
-                 n_spaces: int | None = None) -> None:
+                 n_spaces: int | None = None, n_threads: int | None = None) -> None:
         interrupts.shield()  # a Ctrl-C never lands inside pymunk (see `interrupts`)
         w = world if isinstance(world, World) else load_world(world)
         if isinstance(n_worlds, bool) or not isinstance(n_worlds, (int, np.integer)) \
@@ -338,9 +342,14 @@ class BatchSimulation:
                              f"lighter estimator, or raise {BATCH_BUDGET_ENV} (MiB)")
         self._state_arrays()
         self.physics = BatchPhysics(w, b, n_spaces)
-        self._pool = (ThreadPoolExecutor(self.physics.n_spaces,
-                                         thread_name_prefix="robopursuit-batch")
-                      if self.physics.n_spaces > 1 else None)
+        spaces = self.physics.n_spaces
+        self.n_threads = max(1, min(spaces, DEFAULT_THREADS if n_threads is None
+                                    else int(n_threads)))
+        # Thread t steps spaces t, t + T, ...: each space is only ever stepped by one.
+        self._thread_spaces = [list(range(t, spaces, self.n_threads))
+                               for t in range(self.n_threads)]
+        self._pool = (ThreadPoolExecutor(self.n_threads, thread_name_prefix="robopursuit-batch")
+                      if self.n_threads > 1 else None)
         if self.estimator_name == "ukf":
             self._ukf_setup()
         self._estimators: list = [None] * b
@@ -353,7 +362,7 @@ class BatchSimulation:
         self.record: BatchRecord | None = None
         self.seeds = first.astype(np.int64).copy()
         self._args = (w, b, first.copy(), estimator, self.driven,
-                      dict(controllers or {}), n_spaces)
+                      dict(controllers or {}), n_spaces, n_threads)
         self._log: list[tuple] | None = None
         self.reset(first)
         self._log = []  # what happened since the build, for a copy to replay
@@ -577,10 +586,10 @@ class BatchSimulation:
         if self._pool is None:
             self._advance_worlds(buf, act, None, truth_pos, predict=True)
         else:
-            spaces = np.arange(b) % self.physics.n_spaces
-            futures = [self._pool.submit(self._advance_worlds, buf, act & (spaces == s), s,
-                                         truth_pos, True)
-                       for s in range(self.physics.n_spaces)]
+            futures = [self._pool.submit(self._advance_worlds, buf,
+                                         act & self._space_mask(spaces), spaces, truth_pos,
+                                         True)
+                       for spaces in self._thread_spaces]
             for fut in futures:
                 fut.result()
         if any_held:
@@ -594,11 +603,11 @@ class BatchSimulation:
         self._finish(buf, act, predict=True, stepped=act)
         return self.record  # type: ignore[return-value]
 
-    def _advance_worlds(self, buf: _StepBuffers, mask: np.ndarray, space: int | None,
+    def _advance_worlds(self, buf: _StepBuffers, mask: np.ndarray, spaces: list[int] | None,
                         truth_pos: np.ndarray, predict: bool) -> None:
-        """One step of the worlds in `mask` (those of pymunk space `space`, or all):
+        """One step of the worlds in `mask` (those of pymunk `spaces`, or all):
         decide, physics, game, respawns, sensing and (batched or per-world) estimation,
-        into `buf`. Touches only those worlds' rows (and that space)."""
+        into `buf`. Touches only those worlds' rows (and those spaces)."""
         if predict:
             before = self.record  # the decisions read the state the step starts from
             assert before is not None
@@ -611,10 +620,11 @@ class BatchSimulation:
                 inv_cell, cell_m, self._speeds, self._mem_cell, self._mem_move,
                 self._mem_held, self._uniforms, self._cursor, buf.moves, buf.desired)
             physics = self.physics
-            if space is None:
+            if spaces is None:
                 physics.step(buf.desired, self._speeds)
             else:
-                physics.step_space(space, buf.desired, self._speeds)
+                for space in spaces:
+                    physics.step_space(space, buf.desired, self._speeds)
             kernels.play_worlds(mask, physics.positions_m, self._evader, self._pursuers,
                                 self._contact_m, self.world.arena.pellets_m,
                                 self.world.arena.power_pellets_m, self._eat_r2, self._pellets,
@@ -626,7 +636,7 @@ class BatchSimulation:
                 for world, p in zip(*np.nonzero(eaten), strict=True):
                     physics.place(int(world), int(p),
                                   np.asarray(self.world.robots[int(p)].start_m))
-            held = np.flatnonzero(~buf.active & self._space_mask(space))
+            held = np.flatnonzero(~buf.active & self._space_mask(spaces))
             if held.size:
                 # A held world must not have moved: back to the state its reset left, in
                 # new bodies (as `Physics.reset` leaves them).
@@ -638,12 +648,12 @@ class BatchSimulation:
         elif name not in ("truth", "raw"):
             self._per_world(mask, predict, buf)
 
-    def _space_mask(self, space: int | None) -> np.ndarray:
-        """(B,) bool: the worlds of pymunk space `space` (all for None)."""
+    def _space_mask(self, spaces: list[int] | None) -> np.ndarray:
+        """(B,) bool: the worlds of pymunk `spaces` (all for None)."""
         b = self.n_worlds
-        if space is None:
+        if spaces is None:
             return np.ones(b, np.bool_)
-        return np.arange(b) % self.physics.n_spaces == space
+        return np.isin(np.arange(b) % self.physics.n_spaces, spaces)
 
     def _place_commands(self, commands: np.ndarray | None, act: np.ndarray,
                         moves: np.ndarray, desired: np.ndarray) -> None:

@@ -89,7 +89,8 @@ class MotionVectorEnv(VectorEnv):
         record: a ``.rrd`` path: world `render_world`'s steps are recorded, as the single
             env records its own.
         render_world: which world `render` draws and `record` writes (default 0).
-        n_spaces: pymunk spaces (and threads) of the physics (default: by B).
+        n_spaces, n_threads: pymunk spaces and threads of the core (default: at most 64
+            worlds a space, 2 threads; `BatchSimulation`).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10,
@@ -100,7 +101,8 @@ class MotionVectorEnv(VectorEnv):
                  estimator: str | None = None, sensor_noise: float = 1.0,
                  opponents: Opponents = None, render_mode: str | None = None,
                  record: str | Path | None = None, n_pursuers: int | None = None,
-                 render_world: int = 0, n_spaces: int | None = None) -> None:
+                 render_world: int = 0, n_spaces: int | None = None,
+                 n_threads: int | None = None) -> None:
         if role not in ("pursuer", "evader"):
             raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -119,7 +121,8 @@ class MotionVectorEnv(VectorEnv):
         self.observation_names = self._encoder.names
         controllers = _opponent_names(self.world, self.index, opponents)
         self.core = BatchSimulation(self.world, num_envs, driven=(self.index,),
-                                    controllers=controllers, n_spaces=n_spaces)
+                                    controllers=controllers, n_spaces=n_spaces,
+                                    n_threads=n_threads)
         self.num_envs = self.core.n_worlds
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
