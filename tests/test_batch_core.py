@@ -128,3 +128,21 @@ def test_lane_keeping_hypot_is_pythons() -> None:
     rng = np.random.default_rng(0)
     for x, y in rng.uniform(-3, 3, (20000, 2)).tolist():
         assert _hypot(x, y) == math.hypot(x, y)
+
+
+def test_threads_and_spaces_do_not_change_a_bit() -> None:
+    """130 worlds in 3 pymunk spaces, stepped in 2 threads or in 1: the same steps."""
+    def run(threads: int) -> list[bytes]:
+        batch = BatchSimulation("small", 130, estimator="ukf", driven=[0], n_threads=threads)
+        assert batch.physics.n_spaces == 3
+        rng = np.random.default_rng(0)
+        out = []
+        for _ in range(25):
+            rec = batch.step(rng.integers(0, 5, (130, 1)))
+            out.append(rec.positions_m.tobytes() + rec.mean_m.tobytes() + rec.rewards.tobytes())
+            if rec.done.any():
+                batch.reset(worlds=rec.done)
+        batch.close()
+        return out
+
+    assert run(2) == run(1)
