@@ -145,3 +145,44 @@ def test_a_copy_continues_bit_for_bit() -> None:
         a, b, c = env.step(act), twin.step(act), deep.step(act)
         for x, y, z in zip(a[:4], b[:4], c[:4], strict=True):
             assert np.array_equal(x, y) and np.array_equal(x, z)
+
+
+@pytest.mark.parametrize("action_type", ["discrete", "continuous"])
+def test_every_robot_an_agent_matches_the_parallel_env(action_type: str) -> None:
+    """`MotionParallelVectorEnv` at B = 1 is `MotionParallelEnv`: observations, rewards,
+    flags and the global state, bit for bit, to the episode's end."""
+    from robopursuit.envs import MotionParallelEnv
+    from robopursuit.envs.vector import MotionParallelVectorEnv
+
+    batched = MotionParallelVectorEnv(1, world="small", estimator="ukf",
+                                      action_type=action_type)
+    single = MotionParallelEnv(world="small", estimator="ukf", action_type=action_type)
+    obs_b, _ = batched.reset(seed=8)
+    obs_s, _ = single.reset(seed=8)
+    agents = single.possible_agents
+    assert batched.possible_agents == agents
+    rng = np.random.default_rng(3)
+    for _ in range(700):
+        for a in agents:
+            np.testing.assert_array_equal(obs_b[a][0], obs_s[a])
+        np.testing.assert_array_equal(batched.state()[0], single.state())
+        if action_type == "discrete":
+            acts = {a: rng.integers(0, 5, 1) for a in agents}
+            one = {a: int(v[0]) for a, v in acts.items()}
+        else:
+            acts = {a: rng.uniform(-1, 1, (1, 2)).astype(np.float32) for a in agents}
+            one = {a: v[0] for a, v in acts.items()}
+        obs_b, rew_b, term_b, trunc_b, info_b = batched.step(acts)
+        obs_s, rew_s, term_s, trunc_s, _ = single.step(one)
+        for a in agents:
+            assert rew_b[a][0] == rew_s[a]
+            assert term_b[a][0] == term_s[a] and trunc_b[a][0] == trunc_s[a]
+        if term_b[agents[0]][0] or trunc_b[agents[0]][0]:
+            break
+    else:
+        pytest.fail("the episode did not end")
+    obs_b, rew_b, *_ = batched.step({a: np.zeros(1, np.int64) if action_type == "discrete"
+                                     else np.zeros((1, 2)) for a in agents})
+    assert rew_b[agents[0]][0] == 0.0 and info_b[agents[0]]["step"][0] > 0
+    with pytest.raises(ValueError, match="missing"):
+        batched.step({})

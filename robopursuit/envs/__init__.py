@@ -64,6 +64,7 @@ _LAZY = {
     "MotionParallelEnv": "robopursuit.envs.parallel",
     "BehaviorParallelEnv": "robopursuit.envs.parallel",
     "MotionVectorEnv": "robopursuit.envs.vector",
+    "MotionParallelVectorEnv": "robopursuit.envs.vector",
 }
 
 
@@ -72,4 +73,4 @@ __getattr__, __dir__ = lazy_names(__name__, _LAZY)
 
 
 __all__ = ["ENV_IDS", "VECTOR_ENTRY_POINTS", "BehaviorEnv", "BehaviorParallelEnv", "MotionEnv",
-           "MotionParallelEnv", "MotionVectorEnv", "register_envs"]
+           "MotionParallelEnv", "MotionParallelVectorEnv", "MotionVectorEnv", "register_envs"]

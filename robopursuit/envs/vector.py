@@ -25,10 +25,12 @@ from robopursuit.compiling import njit
 from robopursuit.envs._adapter import (
     SEED_BOUND,
     ActionType,
+    GlobalState,
     MotionObservation,
     Opponents,
     WorldArg,
     _motion_vector,
+    agent_names,
     check_reset_options,
     configure_world,
     draw_scene,
@@ -243,41 +245,9 @@ class MotionVectorEnv(VectorEnv):
 
     def _commands(self, actions: Any, live: np.ndarray) -> np.ndarray:
         """The core's commands of the driven robot, (B, 1) moves or (B, 1, 2) m/s."""
-        b = self.num_envs
-        a = actions if type(actions) is np.ndarray else np.asarray(actions)
-        if self.action_type == "discrete":
-            if a.shape != (b,) or a.dtype.kind not in "iu":
-                raise ValueError(f"actions must be a ({b},) integer array of moves (one "
-                                 f"per world); got shape {a.shape} and dtype {a.dtype}")
-            if a.min() >= 0 and a.max() < len(Move):
-                return a.astype(np.int64)[:, None]  # every action a move: nothing to mask
-            bad = live & ((a < 0) | (a >= len(Move)))
-            if bad.any():
-                w = int(np.flatnonzero(bad)[0])
-                raise ValueError(f"world {w}: {self.robot}: a discrete motion action is a "
-                                 f"Move in 0..{len(Move) - 1} "
-                                 f"({', '.join(m.name for m in Move)}); got {a[w].item()!r}")
-            return np.where(live, a, 0).astype(np.int64)[:, None]
-        if a.shape != (b, 2) or a.dtype.kind not in "fiu":
-            raise ValueError(f"actions must be a ({b}, 2) float array of velocities in units "
-                             f"of the top speed (one row per world); got shape {a.shape} "
-                             f"and dtype {a.dtype}")
-        v = a.astype(np.float64)
-        bad = live & ~(np.abs(v) <= 1.0).all(axis=1)  # NaN fails too
-        if bad.any():
-            w = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"world {w}: {self.robot}: a continuous motion action is a "
-                             f"velocity (vx, vy) in units of the top speed, each a finite "
-                             f"number in [-1, 1]; got {a[w].tolist()!r}")
-        v = np.where(live[:, None], v, 0.0)
-        # `motion_command`: a vector longer than 1 is shortened to length 1, then scaled to
-        # the robot's top speed now.
-        norm = np.hypot(v[:, 0], v[:, 1])
-        long = norm > 1.0
-        if long.any():
-            v[long] = v[long] / norm[long, None]
-        speed = self.core._speeds[:, self.index]
-        return (v * speed[:, None])[:, None, :]
+        c = motion_commands(actions, self.action_type, live,
+                            self.core._speeds[:, self.index], self.robot)
+        return c[:, None]
 
     def _observe(self, worlds: np.ndarray) -> np.ndarray:
         rec = self.core.record
@@ -324,6 +294,51 @@ _INFO_KEYS = ("score", "outcome", "seed", "step", "time_s", "pellets_left", "pos
               "velocities_mps", "belief_error_m")
 
 
+def motion_commands(actions: Any, action_type: str, live: np.ndarray,
+                    max_speed_mps: np.ndarray, robot: str) -> np.ndarray:
+    """One robot's motion actions in every world → its commands (`motion_command`
+    batched): (B,) int64 moves, or (B, 2) velocities in m/s (a vector longer than 1
+    shortened to length 1, then scaled to the robot's top speed now). Rows of worlds not
+    `live` (about to reset) are ignored.
+
+    Raises:
+        ValueError: for the wrong shape or dtype, or an action outside the space in a live
+            world, naming the world and the robot.
+    """
+    b = live.shape[0]
+    a = actions if type(actions) is np.ndarray else np.asarray(actions)
+    if action_type == "discrete":
+        if a.shape != (b,) or a.dtype.kind not in "iu":
+            raise ValueError(f"{robot}: actions must be a ({b},) integer array of moves (one "
+                             f"per world); got shape {a.shape} and dtype {a.dtype}")
+        if a.min() >= 0 and a.max() < len(Move):
+            return a.astype(np.int64)  # every action a move: nothing to mask
+        bad = live & ((a < 0) | (a >= len(Move)))
+        if bad.any():
+            w = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"world {w}: {robot}: a discrete motion action is a Move in "
+                             f"0..{len(Move) - 1} ({', '.join(m.name for m in Move)}); "
+                             f"got {a[w].item()!r}")
+        return np.where(live, a, 0).astype(np.int64)
+    if a.shape != (b, 2) or a.dtype.kind not in "fiu":
+        raise ValueError(f"{robot}: actions must be a ({b}, 2) float array of velocities in "
+                         f"units of the top speed (one row per world); got shape {a.shape} "
+                         f"and dtype {a.dtype}")
+    v = a.astype(np.float64)
+    bad = live & ~(np.abs(v) <= 1.0).all(axis=1)  # NaN fails too
+    if bad.any():
+        w = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"world {w}: {robot}: a continuous motion action is a velocity "
+                         f"(vx, vy) in units of the top speed, each a finite number in "
+                         f"[-1, 1]; got {a[w].tolist()!r}")
+    v = np.where(live[:, None], v, 0.0)
+    norm = np.hypot(v[:, 0], v[:, 1])
+    long = norm > 1.0
+    if long.any():
+        v[long] = v[long] / norm[long, None]
+    return v * max_speed_mps[:, None]
+
+
 def _opponent_names(world: Any, driven: int, opponents: Opponents) -> dict[int, str]:
     """`opponents` as {robot index: controller name} for the batch (names only)."""
     if opponents is None:
@@ -356,4 +371,184 @@ def _opponent_names(world: Any, driven: int, opponents: Opponents) -> dict[int, 
     return chosen
 
 
-__all__ = ["MotionVectorEnv"]
+class MotionParallelVectorEnv:
+    """Every robot an agent (as `MotionParallelEnv`), in B worlds stepped together: dicts
+    keyed by agent name of (B, ...) arrays, VMAS's shape of API.
+
+    ``reset(seed=None) -> (observations, infos)``; ``step(actions) -> (observations,
+    rewards, terminations, truncations, infos)``: `actions` maps every agent to its (B,)
+    moves (or (B, 2) velocities in units of its top speed); every returned dict maps
+    every agent to a (B, ...) array (observations (B, n_agent) float32, the agent's
+    `MotionParallelEnv` observation; rewards, terminations, truncations (B,)). Infos map
+    each agent to ``score``, ``outcome``, ``seed``, ``step``, ``time_s`` (B,) and
+    ``positions_m`` (B, N, 2). `state()` is (B, len(state_names)) float32, the parallel
+    env's `GlobalState` of every world, for centralized critics.
+
+    Episodes end per world for all its agents at once and restart alone at the next
+    `step` (NEXT_STEP autoreset, as `MotionVectorEnv`); `agents` always lists every
+    agent. Seeds: ``reset(seed=s)`` seeds world b's generator with s + b, from which each
+    episode's simulation seed is drawn as `MotionParallelEnv.reset` draws it, so world b
+    plays ``MotionParallelEnv.reset(seed=s + b)``'s episode (bit for bit with one world
+    per pymunk space).
+
+    Args:
+        num_envs: B.
+        world, action_type, estimator, sensor_noise: as `MotionParallelEnv`.
+        n_spaces, n_threads: as `MotionVectorEnv`.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"name": "pursuit_motion_vector_v0",
+                                          "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, world: WorldArg = "classic",
+                 action_type: ActionType = "discrete", estimator: str | None = None,
+                 sensor_noise: float = 1.0, n_spaces: int | None = None,
+                 n_threads: int | None = None) -> None:
+        self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise)
+        n = self.world.n_robots
+        self.action_type = action_type
+        self.possible_agents = agent_names(self.world)
+        self.agents = self.possible_agents[:]
+        self.agent_index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._encoders = [MotionObservation(self.world, i) for i in range(n)]
+        action_space = motion_action_space(action_type)
+        self._observation_spaces = {a: e.space for a, e in
+                                    zip(self.possible_agents, self._encoders, strict=True)}
+        self._action_spaces = dict.fromkeys(self.possible_agents, action_space)
+        #: Name of each entry of each agent's observation.
+        self.observation_names = {a: e.names for a, e in
+                                  zip(self.possible_agents, self._encoders, strict=True)}
+        self._state = GlobalState(self.world)
+        #: Space of one world's `state()` row, and the names of its entries.
+        self.state_space = self._state.space
+        self.state_names = self._state.names
+        self.core = BatchSimulation(self.world, num_envs, driven=tuple(range(n)),
+                                    n_spaces=n_spaces, n_threads=n_threads)
+        self.num_envs = self.core.n_worlds
+        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._everyone = np.ones(self.num_envs, dtype=bool)
+        self._started = False
+
+    def observation_space(self, agent: str) -> gym.spaces.Space:
+        """One world's observation space of `agent` (its arrays are (B, ...) of it)."""
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gym.spaces.Space:
+        """One world's action space of `agent`."""
+        return self._action_spaces[agent]
+
+    def reset(self, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, np.ndarray]]]:
+        """Start an episode in every world (seeds as `MotionVectorEnv.reset`)."""
+        check_reset_options(options)
+        b = self.num_envs
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [None if seed is None else int(seed) + k for k in range(b)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != b:
+                raise ValueError(f"reset(seed=...) takes one seed per world ({b}); got "
+                                 f"{len(seeds)}")
+        for k, s in enumerate(seeds):
+            if s is not None or self._rngs[k] is None:
+                self._rngs[k], _ = seeding.np_random(s)
+        self._reset_worlds(self._everyone)
+        self._autoreset[:] = False
+        self._started = True
+        return self._observations(), self._infos()
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """One control step of every world (worlds that ended at the last step reset).
+
+        Raises:
+            ValueError: a missing or unknown agent, or a bad action (naming the world and
+                the agent).
+        """
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        missing = [a for a in self.possible_agents if a not in actions]
+        unknown = [a for a in actions if a not in self.agent_index]
+        if missing or unknown:
+            raise ValueError(f"step() needs one (B,) action array for each agent "
+                             f"{self.possible_agents}" + (f"; missing {missing}" if missing
+                                                          else "")
+                             + (f"; unknown {unknown}" if unknown else ""))
+        restart = self._autoreset
+        live = ~restart
+        speeds = self.core._speeds
+        per_agent = [motion_commands(actions[a], self.action_type, live, speeds[:, i], a)
+                     for i, a in enumerate(self.possible_agents)]
+        commands = np.stack(per_agent, axis=1)
+        if restart.any():
+            self._reset_worlds(restart)
+            rec = self.core.step(commands, active=live)
+            terminated, truncated = rec.terminated & live, rec.truncated & live
+            rewards = np.where(restart[:, None], 0.0, rec.rewards)
+        else:
+            rec = self.core.step(commands)
+            terminated, truncated = rec.terminated, rec.truncated
+            rewards = rec.rewards
+        self._autoreset = terminated | truncated
+        agents = self.possible_agents
+        return (self._observations(), {a: rewards[:, i].copy() for i, a in enumerate(agents)},
+                dict.fromkeys(agents, terminated), dict.fromkeys(agents, truncated),
+                self._infos())
+
+    def state(self) -> np.ndarray:
+        """(B, len(state_names)) float32: every world's true state (`GlobalState`)."""
+        rec = self.core.record
+        assert rec is not None
+        g = self._state
+        robots = np.concatenate([rec.positions_m / g.size_m,
+                                 rec.velocities_mps / g.speed_mps[None]], axis=2)
+        board = g._board
+        pursuers = board.pursuers
+        scared = (rec.scared_s[:, pursuers] / board.scared_time_s if board.scared_time_s > 0
+                  else np.zeros((self.num_envs, len(pursuers))))
+        vector = np.concatenate([robots.reshape(self.num_envs, -1), scared,
+                                 (rec.time_s / board.time_limit_s)[:, None],
+                                 rec.pellets_left, rec.power_left], axis=1)
+        return np.clip(vector, g.low, g.high).astype(np.float32)
+
+    def close(self) -> None:
+        """Stop the core's threads (idempotent)."""
+        self.core.close()
+
+    def _reset_worlds(self, worlds: np.ndarray) -> None:
+        chosen = np.flatnonzero(worlds)
+        seeds = []
+        for k in chosen.tolist():
+            rng = self._rngs[k]
+            if rng is None:
+                rng = self._rngs[k] = seeding.np_random(None)[0]
+            seeds.append(int(rng.integers(0, SEED_BOUND, size=1 + self.world.n_robots)[0]))
+        self.core.reset(seeds=seeds, worlds=chosen)
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        rec = self.core.record
+        assert rec is not None
+        out = {}
+        for a, enc in zip(self.possible_agents, self._encoders, strict=True):
+            obs = np.empty((self.num_envs, len(enc.names)), np.float32)
+            board = enc._board
+            _motion_vectors(self._everyone, rec.own_position_m, rec.own_velocity_mps,
+                            rec.mean_m, rec.belief_velocity_mps, rec.cov_m2, enc.index,
+                            enc.others, enc.size_m, enc.speed_mps, rec.scared_s,
+                            board.pursuers, board.scared_time_s, rec.time_s,
+                            board.time_limit_s, rec.pellets_left, rec.power_left, enc.low,
+                            enc.high, obs)
+            out[a] = obs
+        return out
+
+    def _infos(self) -> dict[str, dict[str, np.ndarray]]:
+        rec = self.core.record
+        assert rec is not None
+        shared = {"score": rec.score, "outcome": MotionVectorEnv._outcomes[rec.outcome],
+                  "seed": rec.seed, "step": rec.step, "time_s": rec.time_s,
+                  "positions_m": rec.positions_m}
+        return {a: dict(shared) for a in self.possible_agents}
+
+
+__all__ = ["MotionParallelVectorEnv", "MotionVectorEnv", "motion_commands"]
