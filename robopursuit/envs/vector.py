@@ -428,6 +428,7 @@ class MotionParallelVectorEnv:
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._everyone = np.ones(self.num_envs, dtype=bool)
+        self._everyone.setflags(write=False)  # one kernel signature with MotionVectorEnv's
         self._started = False
 
     def observation_space(self, agent: str) -> gym.spaces.Space:
