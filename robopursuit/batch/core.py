@@ -199,6 +199,7 @@ class _StepBuffers:
     point: np.ndarray
     active: np.ndarray
     per_world_point: bool = False
+    any_held: bool = True  # not known to be False: the masks are read
 
     @classmethod
     def empty(cls, b: int, n: int, p: int) -> _StepBuffers:
@@ -419,6 +420,8 @@ class BatchSimulation:
         self._power = np.ones((b, len(arena.power_pellets_m)), np.bool_)
         self._scared = np.zeros((b, n))
         self._speeds = np.tile(self._base_speed, (b, 1))
+        self._base_speeds = self._speeds.copy()
+        self._all = np.arange(b)
         self._age = np.zeros((b, n, n))
         self._mem_cell = np.full((b, n), -1, np.int64)
         self._mem_move = np.zeros((b, n), np.int64)
@@ -576,6 +579,7 @@ class BatchSimulation:
         any_held = not act.all()
         buf = _StepBuffers.start(self, everyone=not any_held)
         buf.active = act
+        buf.any_held = any_held
         self._place_commands(commands, act, buf.moves, buf.desired)
         self._log_step(commands, act if any_held else None)
         if any_held:
@@ -598,7 +602,7 @@ class BatchSimulation:
         scared = self._scared > 0
         self._speeds = (np.where(scared, self._base_speed * self._scared_factor,
                                  self._base_speed) if scared.any()
-                        else np.broadcast_to(self._base_speed, scared.shape).copy())
+                        else self._base_speeds.copy())
         self._done |= (buf.terminated | buf.truncated) & act
         self._finish(buf, act, predict=True, stepped=act)
         return self.record  # type: ignore[return-value]
@@ -631,13 +635,14 @@ class BatchSimulation:
                                 self._power, self._scared, self._steps, self._dt, self._rules,
                                 self._score, buf.delta, buf.eaten, buf.terminated,
                                 buf.truncated, buf.outcome)
-            eaten = buf.eaten & mask[:, None]
-            if eaten.any():
+            if buf.eaten.any():
+                eaten = buf.eaten & mask[:, None]
                 for world, p in zip(*np.nonzero(eaten), strict=True):
                     physics.place(int(world), int(p),
                                   np.asarray(self.world.robots[int(p)].start_m))
-            held = np.flatnonzero(~buf.active & self._space_mask(spaces))
-            if held.size:
+            held = (np.flatnonzero(~buf.active & self._space_mask(spaces))
+                    if buf.any_held else ())
+            if len(held):
                 # A held world must not have moved: back to the state its reset left, in
                 # new bodies (as `Physics.reset` leaves them).
                 physics.reset_worlds(held)
@@ -714,7 +719,7 @@ class BatchSimulation:
         pos, vel = self.physics.positions_m, self.physics.velocities_mps
         sp, sv = spec.own_position_sigma_m, spec.own_velocity_sigma_mps
         rngs = self._sensor_rngs
-        chosen = np.flatnonzero(mask)
+        chosen = np.flatnonzero(mask) if buf.any_held or not mask.all() else self._all
         if sp > 0 or sv > 0:
             for world in chosen.tolist():
                 rng = rngs[world]
