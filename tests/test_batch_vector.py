@@ -186,3 +186,12 @@ def test_every_robot_an_agent_matches_the_parallel_env(action_type: str) -> None
     assert rew_b[agents[0]][0] == 0.0 and info_b[agents[0]]["step"][0] > 0
     with pytest.raises(ValueError, match="missing"):
         batched.step({})
+
+
+def test_render_draws_the_chosen_world() -> None:
+    env = _vec(2, world="small", estimator="truth", render_mode="rgb_array", render_world=1)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    with pytest.raises(ValueError, match="render_world"):
+        _vec(2, world="small", render_world=2)
