@@ -446,7 +446,7 @@ class BatchSimulation:
         self._init = np.zeros(b * t, np.bool_)
         self._prior_x = np.tile(one._prior_x, (b, 1))
         self._prior_p = np.tile(one._prior_p, (b, 1, 1))
-        self._speed_var = np.tile(one._speed_var, b)
+        self._speed_var = np.tile(one._speed_sigma ** 2, b)  # as `BatchedUKF._speed_var` squares it
         self._nis = np.full((b, self.n_robots, self.n_robots), np.nan)
         self._ukf_consts = (bank.wm, bank.wc, bank.scale, one.dominance, one.gate_nis,
                             one.params.decay(self._dt), bank._q(self._dt), one._forget_m2)
