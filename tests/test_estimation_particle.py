@@ -149,7 +149,7 @@ def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
         est.w[t, :est.active[t]] = 1.0 / est.active[t]
     before = [a.copy() for a in (est.x, est.y, est.move, est.cell, est.speed, est.w)]
     n_before = est.active.copy()
-    from robopursuit.estimation.particle import RESAMPLE_ESS, _resample_kernel
+    from robopursuit.estimation.particle import RESAMPLE_ESS, kernels
 
     # Every other pair keeps its count (resampled by the ESS rule), the others shrink or
     # grow (always resampled).
@@ -157,8 +157,7 @@ def test_resampling_and_restarts_match_the_per_pair_references(worlds) -> None:
     n_out = np.where(np.arange(len(est.obs)) % 2 == 0, n_before,
                      np.where(n_before == p, p // 4, p))
     states = [int(s) for s in est.stream]
-    _resample_kernel(est.active, n_out, est.x, est.y, est.move, est.cell, est.speed, est.w,
-                     est.stream, RESAMPLE_ESS)
+    kernels.resample(tuple(est.particles), n_out, RESAMPLE_ESS)
     resampled = kept = 0
     for t, n in enumerate(n_before):
         # A pair draws its one uniform (bits 16–63 of a word) only when it resamples.
@@ -215,11 +214,12 @@ def test_one_update_call_is_the_stages_in_turn(worlds, which) -> None:
     import copy
 
     from robopursuit.estimation.belief import particle_modes
-    from robopursuit.estimation.particle import _GATE_NIS, RESAMPLE_ESS, _resample_kernel
+    from robopursuit.estimation.particle import RESAMPLE_ESS, kernels
 
     world = worlds[which].with_overrides(sensor={"dropout_prob": 0.2})
     est = _partly_active(_scrambled(world, 12, n_particles=64), 14)
-    est._consts[_GATE_NIS] = 3.0  # some measured pairs restart from the measurement
+    # some measured pairs restart from the measurement
+    est.constants = est.constants._replace(gate_nis=3.0)
     own, meas = _random_measurements(world, 13)
     stages = copy.deepcopy(est)
     stages._miss_log[:] = est._miss_log[:] = np.log(LOST_EVIDENCE) + 1e-9  # about lost
@@ -230,9 +230,7 @@ def test_one_update_call_is_the_stages_in_turn(worlds, which) -> None:
     stages._restart(todo, restart[todo], own, meas)
     lost = todo[restart[todo] == FROM_FREE_CELLS]
     stages._weigh(lost, own, meas)
-    _resample_kernel(stages.active, stages.target_counts(meas), stages.x, stages.y,
-                     stages.move, stages.cell, stages.speed, stages.w, stages.stream,
-                     RESAMPLE_ESS)
+    kernels.resample(tuple(stages.particles), stages.target_counts(meas), RESAMPLE_ESS)
     stages._own = own  # the state the update saw (a robot's belief of itself)
     np.testing.assert_array_equal(est.restarts, restart)
     for name in ("x", "y", "move", "cell", "speed", "w", "stream", "_miss_log", "active"):
@@ -359,7 +357,7 @@ def test_a_measurement_explained_only_by_a_nearly_weightless_particle_stays_fini
 
 
 def test_a_measured_pairs_count_follows_its_spread_as_the_reference_says(worlds) -> None:
-    from robopursuit.estimation.particle import TIGHT_SPREAD_M, _seen_count
+    from robopursuit.estimation.particle import TIGHT_SPREAD_M, kernels
 
     world = worlds["classic"].with_overrides(estimation={"particle_count_seen": 32})
     est = _partly_active(_scrambled(world, 15, n_particles=64), 16)
@@ -367,7 +365,7 @@ def test_a_measured_pairs_count_follows_its_spread_as_the_reference_says(worlds)
     scale = rng.uniform(0.0, 3.0, len(est.obs)) * TIGHT_SPREAD_M  # tight to wide clouds
     est.x[:] = 5.5 + scale[:, None] * rng.standard_normal(est.x.shape)
     est.y[:] = 5.5 + scale[:, None] * rng.standard_normal(est.y.shape)
-    counts = [int(_seen_count(t, n, est.x, est.y, est.w, est.n_seen, TIGHT_SPREAD_M ** 2))
+    counts = [int(kernels.seen_count(t, n, est.x, est.y, est.w, est.n_seen, TIGHT_SPREAD_M ** 2))
               for t, n in enumerate(est.active)]
     ref = [seen_count_reference(est.x[t, :n], est.y[t, :n], est.w[t, :n], est.n_seen, 64)
            for t, n in enumerate(est.active)]
@@ -720,11 +718,11 @@ def test_one_update_call_is_the_stages_in_turn_with_the_board(worlds) -> None:
     weigh again what did not restart from a measurement, resample — as one compiled pass."""
     import copy
 
-    from robopursuit.estimation.particle import _GATE_NIS, RESAMPLE_ESS, _resample_kernel
+    from robopursuit.estimation.particle import RESAMPLE_ESS, kernels
 
     world = _board_world(worlds)
     est = _partly_active(_scrambled(world, 28, n_particles=64), 29)
-    est._consts[_GATE_NIS] = 3.0
+    est.constants = est.constants._replace(gate_nis=3.0)
     own, meas = _random_measurements(world, 30)
     board, _ = _eaten_board(world, est, np.random.default_rng(31), respawned=(1,))
     meas = dataclasses.replace(meas, board=board)
@@ -739,9 +737,7 @@ def test_one_update_call_is_the_stages_in_turn_with_the_board(worlds) -> None:
     stages._restart(todo, restart[todo], own, meas)
     again = todo[restart[todo] != FROM_MEASUREMENT]
     stages._weigh(again, own, meas)
-    _resample_kernel(stages.active, stages.target_counts(meas), stages.x, stages.y,
-                     stages.move, stages.cell, stages.speed, stages.w, stages.stream,
-                     RESAMPLE_ESS)
+    kernels.resample(tuple(stages.particles), stages.target_counts(meas), RESAMPLE_ESS)
     np.testing.assert_array_equal(est.restarts, restart)
     for name in ("x", "y", "move", "cell", "speed", "w", "stream", "_miss_log", "active"):
         np.testing.assert_array_equal(getattr(est, name), getattr(stages, name), err_msg=name)
