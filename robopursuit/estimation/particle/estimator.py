@@ -18,7 +18,6 @@ from robopursuit.estimation.particle.kernels import (
     FROM_PELLET,
     FROM_RESPAWN,
     FROM_STARTS,
-    BeliefArrays,
     Evidence,
     FilterConstants,
     MapTables,
@@ -37,6 +36,9 @@ from robopursuit.estimation.particle.model import (
 from robopursuit.estimation.particle.reference import seen_count_reference
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.world import World
+
+#: Where `kernels.Sensing` holds the pellets left (`update` keeps them for the next).
+_LEFT = Sensing._fields.index("left")
 
 
 class _ParticleArray:
@@ -129,10 +131,27 @@ class ParticleEstimator:
         self._total = np.zeros(n_pairs)
         self._miss_log = np.zeros(n_pairs)
         self._evidence = Evidence(self._miss_log, self._min_nis, self._total, self.restarts)
-        self._motion: Motion | None = None
+        self._motion: tuple[float, tuple] | None = None
+        self.tables = MapTables.of(self.map, world.sensor.dropout_prob)
+        # The structures as the kernels take them, plain tuples (`kernels`), made once: a
+        # tuple() costs ≈ 0.1 µs, and a step would make a dozen.
+        self._particles_t = tuple(self.particles)
+        self._evidence_t = tuple(self._evidence)
+        self._pairs_t = tuple(self.pairs)
+        self._tables_t = tuple(self.tables)
+        self._pellets_t = tuple(self._pellet_tables)
         self.constants = FilterConstants.of(world, self.gate_nis, self._pellets.eat_radius_m,
                                             self.n_seen)
-        self.tables = MapTables.of(self.map, world.sensor.dropout_prob)
+
+    @property
+    def constants(self) -> FilterConstants:
+        """The update's `kernels.FilterConstants` (assign a new one to change them)."""
+        return self._constants
+
+    @constants.setter
+    def constants(self, value: FilterConstants) -> None:
+        self._constants = value
+        self._constants_t = tuple(value)
 
     x = _ParticleArray()
     y = _ParticleArray()
@@ -169,17 +188,17 @@ class ParticleEstimator:
         self._miss_log[:] = 0.0
         self._restart(pairs, np.full(len(pairs), mode), own, None, lost=False)
 
-    def _motion_of(self, dt_s: float) -> Motion:
-        """`kernels.Motion` of the model over `dt_s` (kept while the step stays the same)."""
-        if self._motion is None or self._motion.dt_s != dt_s:
-            self._motion = Motion.of(self.model, dt_s)
-        return self._motion
+    def _motion_of(self, dt_s: float) -> tuple:
+        """`kernels.Motion` of the model over `dt_s`, as a plain tuple (kept while the step
+        stays the same)."""
+        if self._motion is None or self._motion[0] != dt_s:
+            self._motion = (dt_s, tuple(Motion.of(self.model, dt_s)))
+        return self._motion[1]
 
     def predict(self, own: OwnState, dt_s: float) -> None:
         self._own = own
         self._beliefs = None
-        kernels.predict(tuple(self.particles), tuple(self.pairs), tuple(self.tables),
-                        tuple(self._motion_of(dt_s)))
+        kernels.predict(self._particles_t, self._pairs_t, self._tables_t, self._motion_of(dt_s))
 
     def _board_now(self, measurements: Measurements
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -203,26 +222,34 @@ class ParticleEstimator:
         return self._eats, left, np.flatnonzero(self._left & ~left), respawned
 
     def _sensing(self, own_xy: np.ndarray, own_v: np.ndarray, measurements: Measurements
-                 ) -> Sensing:
-        """This step's `kernels.Sensing`: own state, measurements and the board."""
+                 ) -> tuple:
+        """This step's `kernels.Sensing` (own state, measurements and the board) as a plain
+        tuple, its fields in order (building the named tuple first costs ≈ 0.4 µs)."""
         eats, left, eaten, respawned = self._board_now(measurements)
-        return Sensing(own_xy, own_v, measurements.status, measurements.range_m,
-                       measurements.bearing_rad, eats, left, eaten, respawned)
+        return (own_xy, own_v, measurements.status, measurements.range_m,
+                measurements.bearing_rad, eats, left, eaten, respawned)
+
+    def _belief_arrays(self) -> tuple:
+        """Unfilled `kernels.BeliefArrays` as a plain tuple, its fields in order
+        (`BeliefArrays.empty` made as a named tuple costs ≈ 0.6 µs more)."""
+        n, p = self.n, self.n_particles
+        return (np.empty((n, n, 2)), np.empty((n, n, 2)), np.empty((n, n, 2, 2)),
+                np.empty((n, n, 2)), np.empty((n, n, p, 2)), np.empty((n, n, p)))
 
     def update(self, own: OwnState, measurements: Measurements) -> None:
         self._own = own
         sensing = self._sensing(own.position_m, own.velocity_mps, measurements)
-        out = BeliefArrays.empty(self.n, self.n_particles)
-        kernels.update(tuple(self.particles), tuple(self._evidence), tuple(self.pairs),
-                       tuple(self.tables), tuple(self.constants), tuple(self._pellet_tables),
-                       tuple(sensing), tuple(out))
-        self._left = sensing.left
+        out = self._belief_arrays()
+        kernels.update(self._particles_t, self._evidence_t, self._pairs_t, self._tables_t,
+                       self._constants_t, self._pellets_t, sensing, out)
+        self._left = sensing[_LEFT]
         self._beliefs = self._beliefs_of(out)
 
-    def _beliefs_of(self, out: BeliefArrays) -> Beliefs:
-        """The `Beliefs` of filled belief arrays."""
-        return Beliefs(out.mean, out.vel, out.cov, cell_m=self.map.cell_m,
-                       particles_m=out.parts, particle_weights=out.weights, points_m=out.point)
+    def _beliefs_of(self, out: tuple) -> Beliefs:
+        """The `Beliefs` of filled belief arrays (`kernels.BeliefArrays`, a plain tuple)."""
+        mean, vel, cov, point, parts, weights = out
+        return Beliefs(mean, vel, cov, cell_m=self.map.cell_m, particles_m=parts,
+                       particle_weights=weights, points_m=point)
 
     def beliefs(self) -> Beliefs:
         """The beliefs as of the last `update` (computed now after a `reset` or `predict`,
@@ -231,11 +258,10 @@ class ParticleEstimator:
             return self._beliefs
         own = self._own
         assert own is not None, "reset() first"
-        out = BeliefArrays.empty(self.n, self.n_particles)
-        kernels.summarize(tuple(self.particles), tuple(self.pairs), tuple(self.tables),
-                          tuple(self.constants),
+        out = self._belief_arrays()
+        kernels.summarize(self._particles_t, self._pairs_t, self._tables_t, self._constants_t,
                           np.ascontiguousarray(own.position_m, dtype=np.float64),
-                          np.ascontiguousarray(own.velocity_mps, dtype=np.float64), tuple(out))
+                          np.ascontiguousarray(own.velocity_mps, dtype=np.float64), out)
         return self._beliefs_of(out)
 
     # -- the stages on their own (resets; tests hold each to its reference) ------------
@@ -248,10 +274,9 @@ class ParticleEstimator:
         restart = np.full(len(self.obs), -1, dtype=np.int64)
         sensing = self._sensing(np.ascontiguousarray(own.position_m, dtype=np.float64),
                                 own.velocity_mps, measurements)
-        kernels.weigh(pairs.astype(np.int64), tuple(self.particles),
-                      tuple(self._evidence._replace(restart=restart)), tuple(self.pairs),
-                      tuple(self.tables), tuple(self.constants), tuple(self._pellet_tables),
-                      tuple(sensing))
+        kernels.weigh(pairs.astype(np.int64), self._particles_t,
+                      tuple(self._evidence._replace(restart=restart)), self._pairs_t,
+                      self._tables_t, self._constants_t, self._pellets_t, sensing)
         return restart
 
     def _restart(self, pairs: np.ndarray, modes: np.ndarray, own: OwnState,
@@ -274,9 +299,9 @@ class ParticleEstimator:
         counts = np.where(np.isin(modes, (FROM_MEASUREMENT, FROM_RESPAWN, FROM_PELLET)),
                           self.n_seen, self.n_particles)
         kernels.restart(pairs.astype(np.int64), modes.astype(np.int64),
-                        counts.astype(np.int64), obs_xy, z_d, z_b, tuple(self.particles),
-                        tuple(self.pairs._replace(respawn_m=respawn)), tuple(self.tables),
-                        tuple(self.constants))
+                        counts.astype(np.int64), obs_xy, z_d, z_b, self._particles_t,
+                        tuple(self.pairs._replace(respawn_m=respawn)), self._tables_t,
+                        self._constants_t)
 
     def target_counts(self, measurements: Measurements) -> np.ndarray:
         """(T,) the particle count each pair resamples to in an update, from its particles
