@@ -629,27 +629,90 @@ def _board_pass(t, p_n, px, py, w, board, left, eaten, c, inv_cell, nx, ny,
 def _weigh_pair(t, p, ox, oy, seen, zd, zb, eats, m, c, pellets, left, eaten, ev, ll,
                 board):  # pragma: no cover - compiled
     """Bayes' rule on pair `t`'s active particles (see `weigh_pair_reference`): the
-    measurement (`_weigh_by_measurement`) or the miss (`_weigh_by_miss`) and, when the
-    pair's target `eats` (the evader, with the board read), the board; weights normalized
-    where any is left; the smallest NIS, the weight before normalizing and the log
-    probability of the misses since the last sighting (`ev.miss_log`, updated) are kept in
-    `ev` (`Evidence`). `p`: `Particles`, `m`: `MapTables`, `c`: `FilterConstants`,
-    `pellets`: `PelletTables`; `ll` and `board` are (P,) scratch. Returns how the pair must
-    restart (`_restart_mode`)."""
+    measurement and, when the pair's target `eats` (the evader, with the board read), the
+    board; weights normalized where any is left; the smallest NIS, the weight before
+    normalizing and the log probability of the misses since the last sighting
+    (`ev.miss_log`, updated) are kept in `ev` (`Evidence`). `p`: `Particles`, `m`:
+    `MapTables`, `c`: `FilterConstants`, `pellets`: `PelletTables`; `ll` and `board` are
+    (P,) scratch. Returns how the pair must restart (`FROM_MEASUREMENT`, `FROM_PELLET`,
+    `FROM_FREE_CELLS`, or -1: it need not)."""
+    # Complexity 26 (ruff C901) is Bayes' rule's own cases: measured or missed, with or
+    # without the board, the normalizing guard, three restart decisions. Split into three
+    # inlined functions (measurement, miss, restart mode) it ran as fast, but `update`
+    # compiled 1.2 s slower (10.2 against 9.0 s CPU) and `weigh` 0.4 s. When C901 enters
+    # the ruff config, its noqa goes on the line of the name (until then RUF100 rejects it).
     p_n = p.active[t]
-    inv_cell = 1.0 / m.cell_m
-    oc = _cell_at(ox, oy, m.nearest_flat, inv_cell, m.nx, m.ny)
+    px, py, w = p.x, p.y, p.w
+    nearest_flat, cell_m, nx, ny = m.nearest_flat, m.cell_m, m.nx, m.ny
+    min_nis, total, miss_log = ev.min_nis, ev.total, ev.miss_log
+    inv_cell = 1.0 / cell_m
+    own_var = c.own_var
+    max_range = c.max_range
+    oc = _cell_at(ox, oy, nearest_flat, inv_cell, nx, ny)
+    s = 0.0
     located = eats and eaten.shape[0] > 0  # a pellet eaten this step places the evader
     lowest_eat = np.inf
     if eats:
-        lowest_eat = _board_pass(t, p_n, p.x, p.y, p.w, pellets, left, eaten, c, inv_cell,
-                                 m.nx, m.ny, board)
+        lowest_eat = _board_pass(t, p_n, px, py, w, pellets, left, eaten, c, inv_cell, nx,
+                                 ny, board)
     if seen:
-        s = _weigh_by_measurement(t, p_n, p, ox, oy, oc, zd, zb, eats, m, c, ev, ll, board)
+        sigma0 = c.sigma0
+        sigma_per_m = c.sigma_per_m
+        var_b0 = c.sigma_b * c.sigma_b
+        log_seen = m.log_seen
+        best = -np.inf
+        lowest = np.inf
+        for k in range(p_n):
+            if w[t, k] <= 0.0:
+                continue
+            dx = px[t, k] - ox
+            dy = py[t, k] - oy
+            d = math.sqrt(dx * dx + dy * dy)
+            sd = sigma0 + sigma_per_m * d
+            var_d = sd * sd + own_var + 1e-12
+            var_b = var_b0 + (own_var + 1e-12) / max(d * d, 1e-12)
+            e_d = zd - d
+            e_b = _wrap(zb - math.atan2(dy, dx))
+            nis = e_d * e_d / var_d + e_b * e_b / var_b
+            lowest = min(lowest, nis)
+            if d <= max_range:
+                g = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
+                seen_term = log_seen[np.uint64(oc), np.uint64(g)]
+            else:
+                seen_term = c.log_seen_floor
+            ll[k] = -0.5 * nis - 0.5 * math.log(var_d * var_b) + seen_term
+            if eats:
+                ll[k] += board[k]
+            if ll[k] > best:
+                best = ll[k]
+        min_nis[t] = lowest
+        for k in range(p_n):
+            if w[t, k] > 0.0:
+                w[t, k] *= math.exp(ll[k] - best)
+                s += w[t, k]
     else:
-        s = _weigh_by_miss(t, p_n, p, ox, oy, oc, located, eats, m, c, ev, board)
-    ev.total[t] = s
-    w = p.w
+        min_nis[t] = np.nan
+        keep = 1.0 - c.dropout
+        visibility = m.visibility
+        r2 = max_range * max_range
+        best = 0.0
+        if located:  # the eaten pellet's factor, scaled by its largest (`best`): no underflow
+            best = -np.inf
+            for k in range(p_n):
+                if w[t, k] > 0.0:
+                    best = max(best, board[k])
+        for k in range(p_n):
+            dx = px[t, k] - ox
+            dy = py[t, k] - oy
+            if dx * dx + dy * dy <= r2:
+                g = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
+                w[t, k] *= 1.0 - keep * visibility[np.uint64(oc), np.uint64(g)]
+            if located:
+                w[t, k] *= math.exp(board[k] - best)
+            elif eats and board[k] < 0.0:
+                w[t, k] *= math.exp(board[k])
+            s += w[t, k]
+    total[t] = s
     if s >= TINY_TOTAL:
         inv = 1.0 / s
         for k in range(p_n):
@@ -657,106 +720,12 @@ def _weigh_pair(t, p, ox, oy, seen, zd, zb, eats, m, c, pellets, left, eaten, ev
     elif s > 0.0:  # 1/s could overflow (`TINY_TOTAL`): divide, each weight being ≤ s
         for k in range(p_n):
             w[t, k] /= s
-    return _restart_mode(t, seen, located, s, lowest_eat, c, ev)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _weigh_by_measurement(t, p_n, p, ox, oy, oc, zd, zb, eats, m, c, ev, ll,
-                          board):  # pragma: no cover - compiled
-    """Pair `t`'s weights times the measurement's likelihood (range, bearing and being
-    seen; and the board's `board[k]` when it `eats`), scaled by the largest; keeps the
-    smallest NIS in `ev.min_nis`. Observer at (`ox`, `oy`) in free cell `oc`. Returns the
-    weight left."""
-    px, py, w = p.x, p.y, p.w
-    nearest_flat, nx, ny = m.nearest_flat, m.nx, m.ny
-    inv_cell = 1.0 / m.cell_m
-    own_var = c.own_var
-    max_range = c.max_range
-    sigma0 = c.sigma0
-    sigma_per_m = c.sigma_per_m
-    var_b0 = c.sigma_b * c.sigma_b
-    log_seen = m.log_seen
-    best = -np.inf
-    lowest = np.inf
-    for k in range(p_n):
-        if w[t, k] <= 0.0:
-            continue
-        dx = px[t, k] - ox
-        dy = py[t, k] - oy
-        d = math.sqrt(dx * dx + dy * dy)
-        sd = sigma0 + sigma_per_m * d
-        var_d = sd * sd + own_var + 1e-12
-        var_b = var_b0 + (own_var + 1e-12) / max(d * d, 1e-12)
-        e_d = zd - d
-        e_b = _wrap(zb - math.atan2(dy, dx))
-        nis = e_d * e_d / var_d + e_b * e_b / var_b
-        lowest = min(lowest, nis)
-        if d <= max_range:
-            g = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
-            seen_term = log_seen[np.uint64(oc), np.uint64(g)]
-        else:
-            seen_term = c.log_seen_floor
-        ll[k] = -0.5 * nis - 0.5 * math.log(var_d * var_b) + seen_term
-        if eats:
-            ll[k] += board[k]
-        if ll[k] > best:
-            best = ll[k]
-    ev.min_nis[t] = lowest
-    s = 0.0
-    for k in range(p_n):
-        if w[t, k] > 0.0:
-            w[t, k] *= math.exp(ll[k] - best)
-            s += w[t, k]
-    return s
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _weigh_by_miss(t, p_n, p, ox, oy, oc, located, eats, m, c, ev,
-                   board):  # pragma: no cover - compiled
-    """Pair `t`'s weights times P(not seen | particle) (negative information) and the
-    board's `board[k]` when it `eats` (scaled by its largest when an eaten pellet
-    `located` the evader: no underflow); `ev.min_nis[t]` is NaN. Returns the weight left."""
-    px, py, w = p.x, p.y, p.w
-    nearest_flat, nx, ny = m.nearest_flat, m.nx, m.ny
-    inv_cell = 1.0 / m.cell_m
-    max_range = c.max_range
-    ev.min_nis[t] = np.nan
-    keep = 1.0 - c.dropout
-    visibility = m.visibility
-    r2 = max_range * max_range
-    best = 0.0
-    if located:  # the eaten pellet's factor, scaled by its largest (`best`): no underflow
-        best = -np.inf
-        for k in range(p_n):
-            if w[t, k] > 0.0:
-                best = max(best, board[k])
-    s = 0.0
-    for k in range(p_n):
-        dx = px[t, k] - ox
-        dy = py[t, k] - oy
-        if dx * dx + dy * dy <= r2:
-            g = _cell_at(px[t, k], py[t, k], nearest_flat, inv_cell, nx, ny)
-            w[t, k] *= 1.0 - keep * visibility[np.uint64(oc), np.uint64(g)]
-        if located:
-            w[t, k] *= math.exp(board[k] - best)
-        elif eats and board[k] < 0.0:
-            w[t, k] *= math.exp(board[k])
-        s += w[t, k]
-    return s
-
-
-@njit(cache=True, inline="always")
-def _restart_mode(t, seen, located, s, lowest_eat, c, ev):  # pragma: no cover - compiled
-    """How pair `t` must restart after its weighing (`FROM_MEASUREMENT`, `FROM_PELLET`,
-    `FROM_FREE_CELLS`, or -1: it need not), with `s` the weight left; updates
-    `ev.miss_log[t]`. A measurement no particle explains restarts the pair from it (an
-    eaten pellet none is near, from the pellet); a belief whose misses since the last
-    sighting it found too unlikely (together below `LOST_EVIDENCE`: the target is not
-    where it was believed) restarts from every free cell."""
-    miss_log = ev.miss_log
+    # A measurement no particle explains restarts the pair from it; a belief whose misses
+    # since the last sighting it found too unlikely (together below `LOST_EVIDENCE`: the
+    # target is not where it was believed) restarts from every free cell.
     if seen:
         miss_log[t] = 0.0
-        if ev.min_nis[t] > c.gate_nis or not s > 0.0:
+        if min_nis[t] > c.gate_nis or not s > 0.0:
             return FROM_MEASUREMENT
         return -1
     if located:  # as a measurement: no particle near the pellet restarts the pair there
