@@ -1104,28 +1104,32 @@ def update(particles, evidence, pairs, tables, constants, pellets, sensing,
     c = FilterConstants(*constants)
     pt = PelletTables(*pellets)
     s = Sensing(*sensing)
+    # The arrays the loop reads, taken out of their structures once, not at every pair.
     px, py, w, active = p.x, p.y, p.w, p.active
-    own_xy, eats, eaten = s.own_xy, s.eats, s.eaten
+    own_xy, eats, eaten, left = s.own_xy, s.eats, s.eaten, s.left
+    status, range_m, bearing_rad, respawned = s.status, s.range_m, s.bearing_rad, s.respawned
+    obs, tgt = pr.obs, pr.tgt
+    miss_log, restart, total = ev.miss_log, ev.restart, ev.total
     n_seen = c.n_seen
     p_n = px.shape[1]
     ll = np.empty(p_n)
     board = np.empty(p_n)
     scratch = _resample_buffers(p_n, p.move, p.cell)
     for t in range(px.shape[0]):
-        i = pr.obs[t]
-        j = pr.tgt[t]
+        i = obs[t]
+        j = tgt[t]
         ox = own_xy[i, 0]
         oy = own_xy[i, 1]
-        seen = s.status[i, j] == 0
-        zd = s.range_m[i, j]
-        zb = s.bearing_rad[i, j]
+        seen = status[i, j] == 0
+        zd = range_m[i, j]
+        zb = bearing_rad[i, j]
         located = seen or (eats[t] and eaten.shape[0] > 0)
-        if s.respawned[j]:
+        if respawned[j]:
             _restart_pair(t, FROM_RESPAWN, n_seen, ox, oy, 0.0, 0.0, p, pr, m, c)
-            ev.miss_log[t] = 0.0
-        mode = _weigh_pair(t, p, ox, oy, seen, zd, zb, eats[t], m, c, pt, s.left, eaten, ev,
-                           ll, board)
-        ev.restart[t] = mode
+            miss_log[t] = 0.0
+        mode = _weigh_pair(t, p, ox, oy, seen, zd, zb, eats[t], m, c, pt, left, eaten, ev, ll,
+                           board)
+        restart[t] = mode
         if mode >= 0:
             if mode == FROM_PELLET:
                 cx = pt.pellets_m[eaten[0], 0]
@@ -1136,9 +1140,9 @@ def update(particles, evidence, pairs, tables, constants, pellets, sensing,
             _restart_pair(t, mode, n_seen if located else p_n, cx, cy, zd if seen else 0.0,
                           zb if seen else 0.0, p, pr, m, c)
             if mode != FROM_MEASUREMENT:  # weigh the fresh particles by this step's evidence
-                _weigh_pair(t, p, ox, oy, seen, zd, zb, eats[t], m, c, pt, s.left, eaten, ev,
+                _weigh_pair(t, p, ox, oy, seen, zd, zb, eats[t], m, c, pt, left, eaten, ev,
                             ll, board)
-                if not ev.total[t] > 0.0:
+                if not total[t] > 0.0:
                     for k in range(active[t]):
                         w[t, k] = 1.0 / active[t]
         n_out = (seen_count(t, active[t], px, py, w, n_seen, c.tight_m2) if located
