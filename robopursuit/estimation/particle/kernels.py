@@ -14,10 +14,10 @@ input), `Evidence` (what the weighing keeps per pair) and `BeliefArrays` (the ou
 Inside the kernels they are named tuples, so a stage reads ``c.gate_nis``, not
 ``consts[_GATE_NIS]``. They cross from Python *as plain tuples* (``tuple(structure)``),
 and the kernels name them again on entry (``Particles(*particles)``): numba types a plain
-tuple of arrays in its C dispatcher, but a named tuple in Python, which costs ≈ 3 µs a call
-for 26 fields against ≈ 0.3 µs (measured, docs/drafts/rooms.md). A new parameter of the
-model is one field of `Motion` or `FilterConstants` and its value in that structure's
-`of`, where the fields are listed.
+tuple of arrays in its C dispatcher, but a named tuple in Python, which cost ≈ 3 µs more
+a call for 26 fields (a plain tuple: ≈ 0.3 µs more than positional arguments; measured on
+a kernel of this shape). A new parameter of the model is one field of `Motion` or
+`FilterConstants` and its value in that structure's `of`, where the fields are listed.
 
 *Constants read as globals* (`TINY_TOTAL`, `SQRT6`, the restart modes `FROM_*`, the
 stream's increment) live in this module on purpose: numba freezes a global into the
