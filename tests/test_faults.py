@@ -530,3 +530,68 @@ def test_the_ukf_fallback_kernel_gives_what_one_pass_gives(small) -> None:
     assert split[-1][0] == 1  # the one pair left to the fallback
     for a_, b_ in zip(split[:-1], whole[:-1], strict=True):
         np.testing.assert_array_equal(a_, b_)
+
+
+def test_the_batch_ukf_leaves_the_same_pairs_to_the_fallback(small) -> None:
+    """The batched core's UKF (`batch.kernels.ukf_worlds`) runs the fused update per world;
+    a world with a pair whose covariance has no Cholesky factor is finished by
+    `ukf_fallback_worlds` (its fallback pairs, then its beliefs): the numbers are those of
+    the single-world path (`BatchedUKF.update_tracks`, then `track_beliefs`) world by
+    world, and the world without such a pair is done in the first call."""
+    from robopursuit.batch import kernels
+    from robopursuit.estimation import ukf
+    from robopursuit.sensors import OwnState
+
+    est = ukf.UKFEstimator(small)
+    bank, n = est.bank, small.n_robots
+    worlds, t_count = 2, n * n
+    rng = np.random.default_rng(1)
+    x = rng.normal(5.0, 1.0, (worlds * t_count, 4))
+    a = rng.normal(size=(worlds * t_count, 4, 4))
+    p = a @ a.transpose(0, 2, 1) + np.eye(4)
+    p[t_count + 1] = np.diag([0.01, 0.01, -0.5, 1.0])  # world 1, pair (0, 1): not PD
+    init = np.ones(worlds * t_count, bool)
+    own = rng.uniform(1, 3, (worlds, n, 2))
+    own_vel = rng.normal(0, 0.3, (worlds, n, 2))
+    z_r, z_b = rng.uniform(1, 4, (worlds, n, n)), rng.uniform(-3, 3, (worlds, n, n))
+    sigma_r = np.full((worlds, n, n), 0.2)
+    status = np.zeros((worlds, n, n), np.int8)
+    status[:, np.arange(n), np.arange(n)] = 1
+    speed_var = np.full(worlds * t_count, 0.25)
+    var_b = 0.01
+
+    single = []  # the single-world path, world by world
+    for w in range(worlds):
+        lo, hi = w * t_count, (w + 1) * t_count
+        one = ukf.BatchedUKF(t_count, est.params)
+        one.x, one.P = x[lo:hi].copy(), p[lo:hi].copy()
+        flags, nis = init[lo:hi].copy(), np.full((n, n), np.nan)
+        args = (one.x, one.P, flags, own[w], z_r[w], z_b[w], sigma_r[w], status[w], var_b,
+                one.wm, one.wc, one.scale, est.dominance, est.gate_nis, speed_var[lo:hi],
+                nis, np.zeros(t_count, bool))
+        left = ukf._estimator_update_kernel(*args)
+        if left:
+            ukf._estimator_update_fallback_kernel(*args)
+        mean, vel, cov = one.track_beliefs(OwnState(own[w], own_vel[w]))
+        single.append((left, one.x, one.P, flags, nis, mean, vel, cov))
+    assert [s[0] for s in single] == [0, 1]
+
+    xb, pb, ib = x.copy(), p.copy(), init.copy()
+    nis = np.full((worlds, n, n), np.nan)
+    mean, vel = np.zeros((worlds, n, n, 2)), np.zeros((worlds, n, n, 2))
+    cov = np.zeros((worlds, n, n, 2, 2))
+    failed = np.zeros(worlds * t_count, bool)
+    active = np.ones(worlds, bool)
+    common = (xb, pb, ib, own, own_vel, z_r, z_b, sigma_r, status, var_b, bank.wm, bank.wc,
+              bank.scale, est.dominance, est.gate_nis, speed_var, nis)
+    left = kernels.ukf_worlds(active, False, *common, 0.1, 1.0, np.eye(4), 1e9,
+                              x.copy(), p.copy(), mean, vel, cov, failed)
+    assert left == 1 and failed[t_count + 1] and failed.sum() == 1
+    kernels.ukf_fallback_worlds(active, *common, mean, vel, cov, failed)
+    assert not failed.any()
+    for w, (_, xs, ps, flags, nis_w, mean_w, vel_w, cov_w) in enumerate(single):
+        lo, hi = w * t_count, (w + 1) * t_count
+        for got, want in [(xb[lo:hi], xs), (pb[lo:hi], ps), (ib[lo:hi], flags),
+                          (nis[w], nis_w), (mean[w], mean_w), (vel[w], vel_w),
+                          (cov[w], cov_w)]:
+            np.testing.assert_array_equal(got, want)
