@@ -234,3 +234,36 @@ def test_the_module_says_what_to_install_without_sb3_and_nothing_else_loads_it()
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+@pytest.mark.parametrize("worlds", [1, 3])
+def test_the_batched_env_in_same_step_mode_steps_as_the_sync_one(worlds: int) -> None:
+    # One world: bit for bit; several: tiled physics rounds differently (1e-9 m at most).
+    batched = make_sb3_vec_env("robopursuit/PursuerMotion-v0", worlds, world="small",
+                               monitor=False, seed=5)
+    sync = make_sb3_vec_env("robopursuit/PursuerMotion-v0", worlds, vectorization_mode="sync",
+                            world="small", monitor=False, seed=5)
+    assert batched.mode == AutoresetMode.SAME_STEP
+    assert type(batched.venv).__name__ == "SameStepMotionVectorEnv"
+    tol = 0.0 if worlds == 1 else 1e-6
+    np.testing.assert_allclose(batched.reset(), sync.reset(), rtol=0, atol=tol)
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(120):
+        actions = rng.integers(5, size=worlds)
+        o1, r1, d1, i1 = batched.step(actions)
+        o2, r2, d2, i2 = sync.step(actions)
+        np.testing.assert_allclose(o1, o2, rtol=0, atol=tol)
+        np.testing.assert_allclose(r1, r2, rtol=0, atol=tol)
+        np.testing.assert_array_equal(d1, d2)
+        for k in np.flatnonzero(d1).tolist():
+            ended += 1
+            np.testing.assert_allclose(i1[k]["terminal_observation"],
+                                       i2[k]["terminal_observation"], rtol=0, atol=tol)
+            assert i1[k]["outcome"] == i2[k]["outcome"] != ""
+            assert i1[k]["TimeLimit.truncated"] == i2[k]["TimeLimit.truncated"]
+            assert batched.reset_infos[k]["seed"] == sync.reset_infos[k]["seed"]
+            assert batched.reset_infos[k]["step"] == 0
+    assert ended >= 1
+    batched.close()
+    sync.close()

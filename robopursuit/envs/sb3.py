@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -73,7 +73,10 @@ except ImportError as exc:  # pragma: no cover - exercised only without SB3
         "pip install torch==2.13.0 stable-baselines3 (or pip install 'robopursuit[sb3]'); "
         f"the import failed with: {exc}") from exc
 
-__all__ = ["SB3VecEnv", "make_sb3_vec_env"]
+__all__ = ["SB3VecEnv", "make_sb3_vec_env", "same_step_motion_vector_env"]
+
+#: The batched motion vector env, which `make_sb3_vec_env` builds in ``SAME_STEP`` mode.
+MOTION_VECTOR_ENTRY_POINT = "robopursuit.envs.vector:MotionVectorEnv"
 
 #: The info keys SB3 itself adds per world.
 TERMINAL_OBSERVATION = "terminal_observation"
@@ -348,6 +351,47 @@ class SB3VecEnv(VecEnv):
         return [False] * len(idx)
 
 
+def same_step_motion_vector_env(num_envs: int, **kwargs: Any) -> VectorEnv:
+    """robopursuit's batched motion vector env (`MotionVectorEnv`) in ``SAME_STEP``
+    autoreset mode: a world that ends is reset in the step that ended it, its last
+    observation and info in ``info["final_obs"]`` / ``info["final_info"]`` (gymnasium's
+    ``SAME_STEP`` layout, as `SyncVectorEnv` makes it). `MotionVectorEnv` itself resets in
+    gymnasium's default ``NEXT_STEP`` mode, which SB3 cannot learn from.
+
+    Args:
+        num_envs: worlds.
+        **kwargs: `MotionVectorEnv`'s arguments (``role``, ``world``, ...).
+    """
+    from robopursuit.envs.vector import MotionVectorEnv
+
+    class SameStepMotionVectorEnv(MotionVectorEnv):
+        """`MotionVectorEnv` that resets finished worlds in the same step."""
+
+        metadata: ClassVar[dict[str, Any]] = {**MotionVectorEnv.metadata,
+                                              "autoreset_mode": AutoresetMode.SAME_STEP}
+
+        def __init__(self, *args: Any, **kw: Any) -> None:
+            super().__init__(*args, **kw)
+            self.metadata = {**self.metadata, "autoreset_mode": AutoresetMode.SAME_STEP}
+
+        def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                              np.ndarray, dict[str, Any]]:
+            obs, rewards, terminated, truncated, info = super().step(actions)
+            done = terminated | truncated
+            if done.any():
+                final_obs = np.full(self.num_envs, None, dtype=object)
+                for i in np.flatnonzero(done).tolist():
+                    final_obs[i] = obs[i].copy()
+                self._reset_worlds(done)
+                self._autoreset[:] = False  # reset here, not at the next step
+                obs = self._observe(np.ones(self.num_envs, dtype=bool))
+                info = {**self._info(), "final_obs": final_obs, "_final_obs": done.copy(),
+                        "final_info": info, "_final_info": done.copy()}
+            return obs, rewards, terminated, truncated, info
+
+    return SameStepMotionVectorEnv(num_envs, **kwargs)
+
+
 def make_sb3_vec_env(env_id: str, num_envs: int, *,
                      vectorization_mode: str = "vector_entry_point", seed: int | None = None,
                      info_keys: Iterable[str] | None = None, monitor: bool = True,
@@ -358,18 +402,25 @@ def make_sb3_vec_env(env_id: str, num_envs: int, *,
     Args:
         env_id: a registered gymnasium id (``robopursuit/PursuerMotion-v0``, ...).
         num_envs: worlds.
-        vectorization_mode: ``"vector_entry_point"`` (the batched core), ``"sync"`` or
-            ``"async"`` (gymnasium's wrappers of the single env, in ``SAME_STEP`` mode).
+        vectorization_mode: ``"vector_entry_point"`` (the batched core, for the motion
+            ids: `same_step_motion_vector_env`), ``"sync"`` or ``"async"`` (gymnasium's
+            wrappers of the single env, in ``SAME_STEP`` mode).
         seed: seed of the first `reset` (worlds seed, seed + 1, ...); None: fresh entropy.
         info_keys: info keys passed on per world (see `SB3VecEnv`).
         monitor: wrap in SB3's `VecMonitor`, which logs episode returns and lengths
             (``rollout/ep_rew_mean``).
         **env_kwargs: the env's own arguments (``world``, ``estimator``, ...).
     """
-    vector_kwargs = ({"autoreset_mode": AutoresetMode.SAME_STEP}
-                     if vectorization_mode in ("sync", "async") else None)
-    venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=vectorization_mode,
-                        vector_kwargs=vector_kwargs, **env_kwargs)
+    spec = gym.spec(env_id)
+    if vectorization_mode in ("sync", "async"):
+        venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=vectorization_mode,
+                            vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+                            **env_kwargs)
+    elif spec.vector_entry_point == MOTION_VECTOR_ENTRY_POINT:
+        venv = same_step_motion_vector_env(num_envs, **{**spec.kwargs, **env_kwargs})
+    else:
+        venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=vectorization_mode,
+                            **env_kwargs)
     sb3_env: VecEnv = SB3VecEnv(venv, info_keys=info_keys)
     if seed is not None:
         sb3_env.seed(seed)
