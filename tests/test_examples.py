@@ -12,6 +12,9 @@ from robopursuit.cli import main
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 README = (EXAMPLES.parent / "README.md").read_text(encoding="utf-8")
+#: The README and every page under docs/: where a user reads about the examples.
+DOCS = [README, *(p.read_text(encoding="utf-8")
+                  for p in sorted((EXAMPLES.parent / "docs").rglob("*.md")))]
 
 
 @pytest.fixture(autouse=True)
@@ -31,9 +34,13 @@ def run_json(capsys: pytest.CaptureFixture, *args: str) -> list[dict]:
 
 def test_every_example_is_in_the_readme_and_tested() -> None:
     tested = {"hand_written.py", "ambush.py", "learned_pursuers.py"}
-    assert {p.name for p in EXAMPLES.glob("*.py")} == tested
+    # tested in tests/test_examples_rllib.py (it needs RLlib) and documented in docs/
+    elsewhere = {"rllib_multiagent_ppo.py"}
+    assert {p.name for p in EXAMPLES.glob("*.py")} == tested | elsewhere
     for name in tested:
         assert f"examples/{name}" in README
+    for name in elsewhere:
+        assert any(f"examples/{name}" in text for text in DOCS), name
 
 
 def test_the_hand_written_evader(capsys: pytest.CaptureFixture) -> None:

@@ -136,7 +136,8 @@ class SB3VecEnv(VecEnv):
         venv: the vector env, in autoreset mode ``SAME_STEP`` or ``DISABLED``; its
             ``single_observation_space`` and ``single_action_space`` become this env's
             `observation_space` and `action_space`.
-        info_keys: the info keys passed on to SB3 per world (None: all);
+        info_keys: the info keys passed on to SB3 per world, in `step`'s infos and in
+            the `reset_infos` of the worlds reset during a step (None: all);
             ``terminal_observation`` and ``TimeLimit.truncated`` are always there.
 
     Raises:
