@@ -384,7 +384,8 @@ def same_step_motion_vector_env(num_envs: int, **kwargs: Any) -> VectorEnv:
                 for i in np.flatnonzero(done).tolist():
                     final_obs[i] = obs[i].copy()
                 self._reset_worlds(done)
-                self._autoreset[:] = False  # reset here, not at the next step
+                # reset here, not at the next step (a new array: the flags may share one)
+                self._autoreset = np.zeros(self.num_envs, dtype=bool)
                 obs = self._observe(np.ones(self.num_envs, dtype=bool))
                 info = {**self._info(), "final_obs": final_obs, "_final_obs": done.copy(),
                         "final_info": info, "_final_info": done.copy()}
