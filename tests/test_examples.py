@@ -14,6 +14,9 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 #: The README and the documentation pages, where the examples are shown.
 README = "\n".join(p.read_text(encoding="utf-8") for p in
                    [EXAMPLES.parent / "README.md", *(EXAMPLES.parent / "docs").glob("*.md")])
+#: Every page under docs/ (drafts included): where a user reads about the examples.
+DOCS = [README, *(p.read_text(encoding="utf-8")
+                  for p in sorted((EXAMPLES.parent / "docs").rglob("*.md")))]
 
 
 @pytest.fixture(autouse=True)
@@ -33,9 +36,13 @@ def run_json(capsys: pytest.CaptureFixture, *args: str) -> list[dict]:
 
 def test_every_example_is_in_the_readme_and_tested() -> None:
     tested = {"hand_written.py", "ambush.py", "learned_pursuers.py"}
-    assert {p.name for p in EXAMPLES.glob("*.py")} == tested
+    # tested in tests/test_examples_rllib.py (it needs RLlib) and documented in docs/
+    elsewhere = {"rllib_multiagent_ppo.py"}
+    assert {p.name for p in EXAMPLES.glob("*.py")} == tested | elsewhere
     for name in tested:
         assert f"examples/{name}" in README
+    for name in elsewhere:
+        assert any(f"examples/{name}" in text for text in DOCS), name
 
 
 def test_the_hand_written_evader(capsys: pytest.CaptureFixture) -> None:
