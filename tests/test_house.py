@@ -240,11 +240,26 @@ def test_every_kernel_module_takes_njit_from_compiling() -> None:
     assert direct == []
 
 
+#: The rooms of `robopursuit.world` in the order a world file goes through them; each may
+#: import (at run time) only the rooms before it, and the package's `__init__` all of them.
+WORLD_ROOMS = ("errors", "schema", "spec", "parsing", "validation", "maps", "build")
+
+
+def test_the_worlds_rooms_import_only_the_rooms_before_them() -> None:
+    assert {f"robopursuit.world.{room}" for room in WORLD_ROOMS} == \
+        {m for m in MODULES if m.startswith("robopursuit.world.")}
+    for i, room in enumerate(WORLD_ROOMS):
+        inside = {m.removeprefix("robopursuit.world.")
+                  for m in imports_of(f"robopursuit.world.{room}")
+                  if m.startswith("robopursuit.world.")}
+        assert inside <= set(WORLD_ROOMS[:i]), f"{room} imports {sorted(inside)}"
+
+
 @pytest.mark.parametrize("seed", range(30))
 def test_the_worlds_flood_fill_agrees_with_scipy_labels(seed: int) -> None:
     from scipy import ndimage
 
-    from robopursuit.world import _reachable
+    from robopursuit.world.maps import _reachable
 
     rng = np.random.default_rng(seed)
     free = rng.random((int(rng.integers(1, 25)), int(rng.integers(1, 25)))) < 0.6
