@@ -531,51 +531,57 @@ def _any_of(p: np.ndarray, take: np.ndarray) -> float:
 
 
 @njit(cache=True)
-def _pursuer_features(out, w, vals, here, point_m, evader_velocity_mps, mates, evader,
-                      distance_m, neighbours, power_cells, power_left, pellets_left, near_m,
-                      min_speed2, scared, inv_cell, nearest_flat, ny, nx):
-    """`FeatureMap._pursuer` + clip, compiled; w (1+M, F) evader then mates, vals (4, 1+M)."""
+def _mate_terms(w, vals, here, point_m, mates, distance_m, inv_cell, nearest_flat, ny, nx):
+    """(P(a mate is nearer the evader), mean share of mates nearer, P(a mate near me))."""
     n_cells, n_m = w.shape[1], mates.shape[0]
-    e_cell = free_cell_at(point_m[evader, 0], point_m[evader, 1], inv_cell, nearest_flat, ny,
-                          nx)
-    p_mate_nearer = frac_nearer = p_mate_near_me = 0.0
-    if n_m:
-        cells = np.empty(n_m, dtype=np.int64)
+    if not n_m:
+        return 0.0, 0.0, 0.0
+    cells = np.empty(n_m, dtype=np.int64)
+    for m in range(n_m):
+        cells[m] = free_cell_at(point_m[mates[m], 0], point_m[mates[m], 1], inv_cell,
+                                nearest_flat, ny, nx)
+    p_mate_nearer = 0.0
+    per_mate = np.zeros(n_m)
+    for c in range(n_cells):
+        wc = w[0, c]
+        if wc == 0.0:
+            continue
+        mine = distance_m[here, c]
+        hit = False
         for m in range(n_m):
-            cells[m] = free_cell_at(point_m[mates[m], 0], point_m[mates[m], 1], inv_cell,
-                                    nearest_flat, ny, nx)
-        per_mate = np.zeros(n_m)
-        for c in range(n_cells):
-            wc = w[0, c]
-            if wc == 0.0:
-                continue
-            mine = distance_m[here, c]
-            hit = False
-            for m in range(n_m):
-                if distance_m[cells[m], c] < mine:
-                    per_mate[m] += wc
-                    hit = True
-            if hit:
-                p_mate_nearer += wc
-        total = 0.0
-        for m in range(n_m):
-            total += per_mate[m]
-        frac_nearer = total / n_m
-        p_mate_near_me = _any_of(vals[0, 1:], np.ones(n_m, dtype=np.bool_))
+            if distance_m[cells[m], c] < mine:
+                per_mate[m] += wc
+                hit = True
+        if hit:
+            p_mate_nearer += wc
+    total = 0.0
+    for m in range(n_m):
+        total += per_mate[m]
+    return p_mate_nearer, total / n_m, _any_of(vals[0, 1:], np.ones(n_m, dtype=np.bool_))
+
+
+@njit(cache=True)
+def _evader_motion(w, here, e_cell, evader_velocity_mps, neighbours, distance_m, min_speed2):
+    """(P(the evader left its estimated cell's neighbourhood), 1 if it heads towards me)."""
     around = 0.0
     for k in range(5):
         c = neighbours[e_cell, k]
         if c >= 0:
             around += w[0, c]
-    lost = 1.0 - around
     approaching = 0.0
     vx, vy = evader_velocity_mps[0], evader_velocity_mps[1]
     if vx * vx + vy * vy >= min_speed2:
         nxt = neighbours[e_cell, _heading(vx, vy)]
         if nxt >= 0 and distance_m[here, nxt] < distance_m[here, e_cell]:
             approaching = 1.0
+    return 1.0 - around, approaching
+
+
+@njit(cache=True)
+def _mass_near_power(w, power_cells, power_left, distance_m, near_m):
+    """P(the evader is within `near_m` of a power pellet still on the board)."""
     p_power = 0.0
-    for c in range(n_cells):
+    for c in range(w.shape[1]):
         wc = w[0, c]
         if wc == 0.0:
             continue
@@ -583,14 +589,107 @@ def _pursuer_features(out, w, vals, here, point_m, evader_velocity_mps, mates, e
             if power_left[q] and distance_m[power_cells[q], c] < near_m:
                 p_power += wc
                 break
+    return p_power
+
+
+@njit(cache=True)
+def _share_left(left_mask):
+    """(count, share) of the pellets still on the board (share 0 for a board without any)."""
     left = 0
-    for k in range(pellets_left.shape[0]):
-        left += pellets_left[k]
-    pellets = left / pellets_left.shape[0] if pellets_left.shape[0] else 0.0
+    for k in range(left_mask.shape[0]):
+        left += left_mask[k]
+    return left, (left / left_mask.shape[0] if left_mask.shape[0] else 0.0)
+
+
+@njit(cache=True)
+def _pursuer_features(out, w, vals, here, point_m, evader_velocity_mps, mates, evader,
+                      distance_m, neighbours, power_cells, power_left, pellets_left, near_m,
+                      min_speed2, scared, inv_cell, nearest_flat, ny, nx):
+    """`FeatureMap._pursuer` + clip, compiled; w (1+M, F) evader then mates, vals (4, 1+M)."""
+    e_cell = free_cell_at(point_m[evader, 0], point_m[evader, 1], inv_cell, nearest_flat, ny,
+                          nx)
+    p_mate_nearer, frac_nearer, p_mate_near_me = _mate_terms(
+        w, vals, here, point_m, mates, distance_m, inv_cell, nearest_flat, ny, nx)
+    lost, approaching = _evader_motion(w, here, e_cell, evader_velocity_mps, neighbours,
+                                       distance_m, min_speed2)
+    p_power = _mass_near_power(w, power_cells, power_left, distance_m, near_m)
+    pellets = _share_left(pellets_left)[1]
     values = (vals[0, 0], vals[1, 0], vals[2, 0], p_mate_nearer, frac_nearer, p_mate_near_me,
               vals[3, 0], lost, approaching, p_power, scared, pellets, 1.0)
     for k in range(13):
         out[k] = min(max(values[k], 0.0), 1.0)
+
+
+@njit(cache=True)
+def _unscared(pursuers, scared_s):
+    """(J,) bool: which pursuers are dangerous (not scared), whether any, whether all."""
+    n_p = pursuers.shape[0]
+    active = np.empty(n_p, dtype=np.bool_)
+    any_active, all_active = False, True
+    for a in range(n_p):
+        active[a] = scared_s[pursuers[a]] <= 0
+        any_active |= active[a]
+        all_active &= active[a]
+    return active, any_active, all_active
+
+
+@njit(cache=True)
+def _prey_reach(w, here, active, pursuers, scared_s, max_speed_mps, distance_m):
+    """P(a scared pursuer is within what the evader runs before it recovers)."""
+    n_p, n_cells = pursuers.shape[0], w.shape[1]
+    reach = np.zeros(n_p)
+    for a in range(n_p):
+        if active[a]:
+            continue
+        run_m = max_speed_mps * scared_s[pursuers[a]]
+        for c in range(n_cells):
+            if distance_m[here, c] < run_m:
+                reach[a] += w[a, c]
+    return _any_of(reach, ~active)
+
+
+@njit(cache=True)
+def _nearest_pellet(here, pellet_cells, pellets_left, distance_m):
+    """The cell of the nearest pellet left by path (-1 if none is left)."""
+    goal, best = -1, np.inf
+    for k in range(pellet_cells.shape[0]):
+        if pellets_left[k] and distance_m[here, pellet_cells[k]] < best:
+            goal, best = pellet_cells[k], distance_m[here, pellet_cells[k]]
+    return goal
+
+
+@njit(cache=True)
+def _danger_on_path(w, here, goal, active, distance_m, path_margin_m):
+    """P(a dangerous pursuer is within `path_margin_m` of a shortest path to `goal`)."""
+    n_p, n_cells = active.shape[0], w.shape[1]
+    near_path = np.zeros(n_cells, dtype=np.bool_)
+    bound = distance_m[here, goal] + 1e-6
+    for c in range(n_cells):
+        if distance_m[here, c] + distance_m[goal, c] <= bound:
+            for c2 in range(n_cells):
+                if distance_m[c, c2] <= path_margin_m:
+                    near_path[c2] = True
+    on_path = np.zeros(n_p)
+    for a in range(n_p):
+        if active[a]:
+            for c in range(n_cells):
+                if near_path[c]:
+                    on_path[a] += w[a, c]
+    return _any_of(on_path, active)
+
+
+@njit(cache=True)
+def _power_terms(here, power_cells, power_left, distance_m, longest_m, far_m):
+    """(normalized path to the nearest power pellet left, 1 if within `far_m`, how many left)."""
+    nearest_power_m, n_power = np.inf, 0
+    for q in range(power_cells.shape[0]):
+        if power_left[q]:
+            n_power += 1
+            nearest_power_m = min(nearest_power_m, distance_m[here, power_cells[q]])
+    if not n_power:
+        return 1.0, 0.0, n_power
+    return (min(nearest_power_m / longest_m, 1.0), 1.0 if nearest_power_m < far_m else 0.0,
+            n_power)
 
 
 @njit(cache=True)
@@ -599,13 +698,7 @@ def _evader_features(out, w, vals, here, pursuers, scared_s, max_speed_mps, dist
                      power_left, longest_m, far_m, path_margin_m,
                      scared_time_s):
     """`FeatureMap._evader` + clip, compiled; w (J, F) per pursuer, vals (4, J)."""
-    n_p, n_cells = pursuers.shape[0], w.shape[1]
-    active = np.empty(n_p, dtype=np.bool_)
-    any_active, all_active = False, True
-    for a in range(n_p):
-        active[a] = scared_s[pursuers[a]] <= 0
-        any_active |= active[a]
-        all_active &= active[a]
+    active, any_active, all_active = _unscared(pursuers, scared_s)
     scared_mask = ~active
     danger_near = _any_of(vals[0], active)
     danger_reach = _any_of(vals[1], active)
@@ -613,54 +706,20 @@ def _evader_features(out, w, vals, here, pursuers, scared_s, max_speed_mps, dist
     prey_near = _any_of(vals[0], scared_mask)
     prey = 0.0
     if not all_active:
-        reach = np.zeros(n_p)
-        for a in range(n_p):
-            if active[a]:
-                continue
-            run_m = max_speed_mps * scared_s[pursuers[a]]
-            for c in range(n_cells):
-                if distance_m[here, c] < run_m:
-                    reach[a] += w[a, c]
-        prey = _any_of(reach, scared_mask)
-    goal, best = -1, np.inf
-    for k in range(pellet_cells.shape[0]):
-        if pellets_left[k] and distance_m[here, pellet_cells[k]] < best:
-            goal, best = pellet_cells[k], distance_m[here, pellet_cells[k]]
+        prey = _prey_reach(w, here, active, pursuers, scared_s, max_speed_mps, distance_m)
+    goal = _nearest_pellet(here, pellet_cells, pellets_left, distance_m)
     pellet_distance = danger_path = 0.0
     if goal >= 0:
         pellet_distance = distance_norm[here, goal]
         if any_active:
-            near_path = np.zeros(n_cells, dtype=np.bool_)
-            bound = distance_m[here, goal] + 1e-6
-            for c in range(n_cells):
-                if distance_m[here, c] + distance_m[goal, c] <= bound:
-                    for c2 in range(n_cells):
-                        if distance_m[c, c2] <= path_margin_m:
-                            near_path[c2] = True
-            on_path = np.zeros(n_p)
-            for a in range(n_p):
-                if active[a]:
-                    for c in range(n_cells):
-                        if near_path[c]:
-                            on_path[a] += w[a, c]
-            danger_path = _any_of(on_path, active)
-    nearest_power_m, n_power = np.inf, 0
-    for q in range(power_cells.shape[0]):
-        if power_left[q]:
-            n_power += 1
-            nearest_power_m = min(nearest_power_m, distance_m[here, power_cells[q]])
-    power_distance, power_near = 1.0, 0.0
-    if n_power:
-        power_distance = min(nearest_power_m / longest_m, 1.0)
-        power_near = 1.0 if nearest_power_m < far_m else 0.0
+            danger_path = _danger_on_path(w, here, goal, active, distance_m, path_margin_m)
+    power_distance, power_near, n_power = _power_terms(here, power_cells, power_left,
+                                                       distance_m, longest_m, far_m)
     longest_scare = -np.inf
-    for a in range(n_p):
+    for a in range(pursuers.shape[0]):
         longest_scare = max(longest_scare, scared_s[pursuers[a]])
-    n_pellets = 0
-    for k in range(pellets_left.shape[0]):
-        n_pellets += pellets_left[k]
     power_frac = n_power / power_left.shape[0] if power_left.shape[0] else 0.0
-    pellets = n_pellets / pellets_left.shape[0] if pellets_left.shape[0] else 0.0
+    pellets = _share_left(pellets_left)[1]
     values = (danger_near, danger_reach, danger_path, danger_seen, prey_near, prey,
               longest_scare / scared_time_s, pellet_distance, power_distance, power_near,
               power_frac, (degree[here] - 1) / 3.0, pellets, 1.0)
