@@ -53,6 +53,7 @@ from scipy import stats
 
 from robopursuit.estimation import make_estimator
 from robopursuit.estimation.base import ReportsInnovations
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.estimation.scores import belief_scores
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.stats import pooled_mean_ci, strict_json
@@ -363,5 +364,5 @@ def estimate_report(world: World, estimators: Sequence[str], episodes: int,
                                     allow_nan=False) for r in reports)
     steps = sum(t.steps for t in traces)
     return (f"{world.name}: {episodes} baseline episodes ({steps} steps), driven by "
-            f"{world.params['estimation']['method']!r} beliefs; samples = (step, observer, "
+            f"{EstimationParams.from_world(world).method!r} beliefs; samples = (step, observer, "
             f"target) after the target's first sighting\n" + format_table(reports))

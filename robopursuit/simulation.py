@@ -41,6 +41,7 @@ from robopursuit.contract import (
 from robopursuit.contract import CommandError as CommandError
 from robopursuit.contract import check_command as check_command
 from robopursuit.estimation import Beliefs, Estimator, make_estimator, truth_beliefs
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.game import Game, GameStep, Outcome
 from robopursuit.navigation import navigation_grid
 from robopursuit.physics import Physics
@@ -177,7 +178,7 @@ class Simulation:
         self.physics = Physics(world)
         self.game = Game(world)
         self.roles = tuple(r.role for r in world.robots)
-        self.estimator_name = estimator or world.params["estimation"]["method"]
+        self.estimator_name = estimator or EstimationParams.from_world(world).method
         self._estimator: Estimator | None = None
         #: Every robot's controller (`assembly.build_controllers`: the caller's, else the
         #: world's), all built with this simulation's `shared`.

@@ -14,6 +14,7 @@ from robopursuit.estimation.base import (
     RawEstimator,
 )
 from robopursuit.estimation.grid import GridEstimator
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.estimation.particle import ParticleEstimator
 from robopursuit.estimation.polar import PolarEstimator
 from robopursuit.estimation.ukf import UKFEstimator
@@ -35,7 +36,7 @@ def polar_estimator(world: World, rng: np.random.Generator) -> Estimator:
 
 def ukf_estimator(world: World, rng: np.random.Generator) -> Estimator:
     """``ukf``: the unscented Kalman filter, in the world's ``ukf_backend``."""
-    return UKFEstimator(world, backend=world.params["estimation"]["ukf_backend"])
+    return UKFEstimator(world, backend=EstimationParams.from_world(world).ukf_backend)
 
 
 def grid_estimator(world: World, rng: np.random.Generator) -> Estimator:

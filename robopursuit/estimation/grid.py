@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robopursuit.estimation.belief import Beliefs
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.geometry import wrap_angle
 from robopursuit.navigation import navigation_grid, per_arena_content
 from robopursuit.sensors import Measurements, OwnState
@@ -193,9 +194,9 @@ class GridEstimator:
 
     def __init__(self, world: World, sigma_mps: float | None = None) -> None:
         self.world = world
-        est = world.params["estimation"]
-        self.sigma_mps = est["grid_sigma_mps"] if sigma_mps is None else sigma_mps
-        self.uniform_mix = est["grid_uniform_mix"]
+        est = EstimationParams.from_world(world)
+        self.sigma_mps = est.grid_sigma_mps if sigma_mps is None else sigma_mps
+        self.uniform_mix = est.grid_uniform_mix
         self.model = grid_model(world.arena)
         n = world.n_robots
         self.n = n

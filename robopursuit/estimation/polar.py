@@ -36,6 +36,7 @@ import numpy as np
 
 from robopursuit.estimation.base import VARIANCE_FLOOR, initial_beliefs, polar_to_cartesian
 from robopursuit.estimation.belief import Beliefs
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.geometry import wrap_angle
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.world import World
@@ -111,7 +112,7 @@ class PolarEstimator:
 
     def __init__(self, world: World, sigma_mps: float | None = None) -> None:
         self.world = world
-        self.sigma_mps = (world.params["estimation"]["polar_sigma_mps"]
+        self.sigma_mps = (EstimationParams.from_world(world).polar_sigma_mps
                           if sigma_mps is None else sigma_mps)
         n = world.n_robots
         self.n = n

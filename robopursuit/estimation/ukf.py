@@ -65,6 +65,7 @@ import numpy as np
 from robopursuit.compiling import njit
 from robopursuit.estimation.base import VARIANCE_FLOOR, polar_to_cartesian
 from robopursuit.estimation.belief import Beliefs
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.geometry import wrap_angle
 from robopursuit.sensors import Measurements, OwnState
 from robopursuit.world import World
@@ -99,9 +100,9 @@ class UKFParams:
     @classmethod
     def from_world(cls, world: World) -> UKFParams:
         """The `[estimation]` table's UKF settings."""
-        e = world.params["estimation"]
-        return cls(e["ukf_accel_sigma_mps2"], e["ukf_alpha"], e["ukf_beta"], e["ukf_kappa"],
-                   e["ukf_velocity_tau_s"])
+        e = EstimationParams.from_world(world)
+        return cls(e.ukf_accel_sigma_mps2, e.ukf_alpha, e.ukf_beta, e.ukf_kappa,
+                   e.ukf_velocity_tau_s)
 
 
 def merwe_weights(params: UKFParams, n: int = DIM_X) -> tuple[np.ndarray, np.ndarray, float]:
@@ -998,7 +999,7 @@ class UKFEstimator:
         self._own: OwnState | None = None
         self._forget_m2 = (w * w + h * h) / 12
         self.dominance = DOMINANCE
-        self.gate_nis = world.params["estimation"]["ukf_gate_nis"]
+        self.gate_nis = EstimationParams.from_world(world).ukf_gate_nis
 
     @property
     def initialized(self) -> np.ndarray:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from robopursuit.estimation.belief import Beliefs
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.estimation.particle import kernels
 from robopursuit.estimation.particle.kernels import (
     FROM_FREE_CELLS,
@@ -89,13 +90,13 @@ class ParticleEstimator:
                  model: LaneModel | None = None) -> None:
         self.world = world
         self.rng = rng
-        est = world.params["estimation"]
-        self.n_particles = est["particle_count"] if n_particles is None else n_particles
-        self.n_seen = min(est["particle_count_seen"], self.n_particles)
+        est = EstimationParams.from_world(world)
+        self.n_particles = est.particle_count if n_particles is None else n_particles
+        self.n_seen = min(est.particle_count_seen, self.n_particles)
         self.model = lane_model(world) if model is None else model
-        self.prior = est["particle_prior"]
-        self.gate_nis = est["particle_gate_nis"]
-        self.reads_board = bool(est["particle_board"])
+        self.prior = est.particle_prior
+        self.gate_nis = est.particle_gate_nis
+        self.reads_board = bool(est.particle_board)
         self.map = particle_map(world.arena)
         n = world.n_robots
         self.n = n

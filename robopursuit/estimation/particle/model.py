@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robopursuit.estimation.grid import grid_model
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.navigation import Move, per_arena_content
 from robopursuit.sensors import Board
 from robopursuit.world import Arena, World
@@ -184,10 +185,10 @@ def particle_map(arena: Arena) -> ParticleMap:
 
 def lane_model(world: World) -> LaneModel:
     """The world's `[estimation]` motion model of the particle filter."""
-    est = world.params["estimation"]
-    return LaneModel(est["particle_speed_tau_s"], est["particle_speed_sigma_mps2"],
-                     est["particle_turn_weight"], est["particle_reverse_weight"],
-                     est["particle_jump_prob"])
+    est = EstimationParams.from_world(world)
+    return LaneModel(est.particle_speed_tau_s, est.particle_speed_sigma_mps2,
+                     est.particle_turn_weight, est.particle_reverse_weight,
+                     est.particle_jump_prob)
 
 
 __all__ = [
