@@ -39,10 +39,11 @@ which behaviors have something to act on now (the envs' action mask).
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Protocol
 
 import numpy as np
@@ -51,6 +52,7 @@ from robopursuit import registry
 from robopursuit.compiling import njit
 from robopursuit.contract import Command, Observation
 from robopursuit.features import (
+    FeatureParams,
     MapTables,
     antithetic_samples,
     free_cell_at,
@@ -80,13 +82,60 @@ _SEARCH_FLOOR = 1e-3
 
 
 @dataclass(frozen=True)
+class BehaviorParams:
+    """The built-in keys of the ``[behaviors]`` table as a typed value.
+
+    A user's behavior that registers keys of its own reads them from
+    `BehaviorContext.params` (the whole table), not from here.
+
+    Attributes:
+        pursuer, evader: the behavior names each role chooses from, in order.
+        intercept_horizon_s: how far ahead ``intercept`` aims (s).
+        flank_radius_m: how far from the evader ``flank`` circles (m).
+        cutoff_range_m: how far ahead of the evader ``cut-off`` looks (m).
+        search_after_s: time unseen before a pursuer searches (s).
+        search_radius_m: how close a searcher must come to a cell to have looked (m).
+        search_memory_s: how long a looked-into cell stays remembered (s).
+        danger_weight: cost of a path step next to a pursuer for the evader's planners.
+        flee_radius_m: path distance at which ``flee`` runs (m).
+        threat_radius_m: path distance within which a pursuer is a threat (m).
+        table: the whole validated table, user keys included (for `BehaviorContext.params`).
+    """
+
+    pursuer: tuple[str, ...]
+    evader: tuple[str, ...]
+    intercept_horizon_s: float
+    flank_radius_m: float
+    cutoff_range_m: float
+    search_after_s: float
+    search_radius_m: float
+    search_memory_s: float
+    danger_weight: float
+    flee_radius_m: float
+    threat_radius_m: float
+    table: Mapping[str, object] = field(repr=False, compare=False)
+
+    @classmethod
+    def from_world(cls, world: World) -> BehaviorParams:
+        """The world's validated ``[behaviors]`` table (the one place that reads it)."""
+        t = world.params["behaviors"]
+        numbers = (float(t[f.name]) for f in fields(cls)[2:-1])
+        return cls(tuple(t["pursuer"]), tuple(t["evader"]), *numbers, table=dict(t))
+
+    def names(self, role: Role) -> tuple[str, ...]:
+        """The behavior names a robot of `role` chooses from."""
+        return self.pursuer if role == "pursuer" else self.evader
+
+
+@dataclass(frozen=True)
 class BehaviorContext:
     """What a behavior is built with.
 
     Attributes:
         world, navigation, index: the world, its grid, and the robot.
         tables: the shared `MapTables`.
-        params: the world's validated ``[behaviors]`` table.
+        params: the world's validated ``[behaviors]`` table (user keys included; the
+            built-in keys typed: `settings`).
         samples: (S, 2) standard-normal draws for belief → cell distributions.
         memory: where this robot has looked (shared by its behaviors; `BehaviorSet`
             updates it at every decision).
@@ -99,6 +148,11 @@ class BehaviorContext:
     params: dict
     samples: np.ndarray
     memory: SearchMemory
+
+    @functools.cached_property
+    def settings(self) -> BehaviorParams:
+        """The typed ``[behaviors]`` table (built once per context)."""
+        return BehaviorParams.from_world(self.world)
 
     @property
     def evader(self) -> int:
@@ -335,9 +389,9 @@ class _Searcher(_Base):
 
     def __init__(self, ctx: BehaviorContext) -> None:
         super().__init__(ctx)
-        self.search_after_s = float(ctx.params["search_after_s"])
-        self.search_radius_m = float(ctx.params["search_radius_m"])
-        self.memory_s = float(ctx.params["search_memory_s"])
+        self.search_after_s = ctx.settings.search_after_s
+        self.search_radius_m = ctx.settings.search_radius_m
+        self.memory_s = ctx.settings.search_memory_s
         # Cells within the search radius pool their mass (half a cell of slack: path
         # distances are whole cells); dense for the reference, CSR rows for the kernel.
         self.pool, self.pool_ptr, self.pool_cells = pool_table(
@@ -474,7 +528,7 @@ class Intercept(_Searcher):
 
     def __init__(self, ctx: BehaviorContext) -> None:
         super().__init__(ctx)
-        self.horizon_s = float(ctx.params["intercept_horizon_s"])
+        self.horizon_s = ctx.settings.intercept_horizon_s
 
     def target(self, obs: Observation, here: int) -> int:
         """The predicted cell of the evader (where to search for it, when stale)."""
@@ -504,7 +558,7 @@ class Flank(_Searcher):
 
     def __init__(self, ctx: BehaviorContext) -> None:
         super().__init__(ctx)
-        self.radius_m = float(ctx.params["flank_radius_m"])
+        self.radius_m = ctx.settings.flank_radius_m
 
     def costs(self, obs: Observation, here: int, options: list[int]) -> list[float]:
         if self.stale(obs):
@@ -537,7 +591,7 @@ class CutOff(_Searcher):
 
     def __init__(self, ctx: BehaviorContext) -> None:
         super().__init__(ctx)
-        self.range_m = float(ctx.params["cutoff_range_m"])
+        self.range_m = ctx.settings.cutoff_range_m
         self._pellet_mask = np.zeros(self.t.n_cells, dtype=bool)
 
     def target(self, obs: Observation, here: int) -> int:
@@ -657,7 +711,7 @@ class CollectSafe(_EvaderBase):
 
     def __init__(self, ctx: BehaviorContext) -> None:
         super().__init__(ctx)
-        self.weight = float(ctx.params["danger_weight"])
+        self.weight = ctx.settings.danger_weight
         self.reset()
 
     def reset(self) -> None:
@@ -717,8 +771,8 @@ class Flee(_FallsBackToCollectSafe):
 
     def __init__(self, ctx: BehaviorContext) -> None:
         super().__init__(ctx)
-        self.radius_m = float(ctx.params["flee_radius_m"])
-        self.threat_m = float(ctx.params["threat_radius_m"])
+        self.radius_m = ctx.settings.flee_radius_m
+        self.threat_m = ctx.settings.threat_radius_m
 
     def threatened(self, w: np.ndarray, here: int) -> bool:
         """Whether an active pursuer is credibly within `threat_radius_m` of cell `here`."""
@@ -863,7 +917,8 @@ class BehaviorSet:
                  names: Sequence[str] | None = None) -> None:
         self.role: Role = world.robots[index].role
         registry = BEHAVIORS[self.role]
-        chosen = tuple(world.params["behaviors"][self.role] if names is None else names)
+        settings = BehaviorParams.from_world(world)
+        chosen = settings.names(self.role) if names is None else tuple(names)
         unknown = [n for n in chosen if n not in registry]
         if unknown or not chosen:
             raise ValueError(f"unknown {self.role} behavior {unknown[0]!r}; known: "
@@ -871,11 +926,11 @@ class BehaviorSet:
         self.names: tuple[str, ...] = chosen
         self.index = index
         self.nav = navigation
-        samples = antithetic_samples(world.params["features"]["samples"])
+        samples = antithetic_samples(FeatureParams.from_world(world).samples)
         tables = map_tables(world, navigation)
         self.memory = SearchMemory(sight_lines(tables, world.sensor.max_range_m))
         ctx = BehaviorContext(world, navigation, index, tables,
-                              dict(world.params["behaviors"]), samples, self.memory)
+                              dict(settings.table), samples, self.memory)
         self.behaviors: tuple[Behavior, ...] = tuple(registry[n](ctx) for n in chosen)
         self.hold_steps = 2 * math.ceil(world.move_time_s / world.physics.control_dt_s)
         self.reset(np.random.default_rng(0))
@@ -928,5 +983,6 @@ class BehaviorSet:
         return best[int(self.rng.random() * len(best))] if len(best) > 1 else best[0]
 
 
-__all__ = ["BEHAVIORS", "Behavior", "BehaviorContext", "BehaviorSet", "SearchMemory",
+__all__ = ["BEHAVIORS", "Behavior", "BehaviorContext", "BehaviorParams", "BehaviorSet",
+           "SearchMemory",
            "assign_search_goals", "mass_per_distance", "pool_table", "sight_lines"]

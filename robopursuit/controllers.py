@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,6 +43,9 @@ from robopursuit.contract import ControllerProtocol as ControllerProtocol
 from robopursuit.contract import Decision as Decision
 from robopursuit.contract import Observation as Observation
 from robopursuit.navigation import Move
+
+if TYPE_CHECKING:
+    from robopursuit.world import World
 
 _MOVING_LIST = [int(Move.NORTH), int(Move.SOUTH), int(Move.EAST), int(Move.WEST)]
 
@@ -104,6 +109,41 @@ class RandomMover(GridMover):
 
     def choose(self, obs: Observation, cell: int) -> int:
         return self.pick([m for m, _ in self.legal(cell)])
+
+
+@dataclass(frozen=True)
+class DirectionalParams:
+    """The ``[controllers.directional]`` table as a typed value.
+
+    Attributes:
+        greed: chance of the best move (Berkeley's DirectionalGhost: 0.8).
+    """
+
+    greed: float
+
+    @classmethod
+    def from_world(cls, world: World) -> DirectionalParams:
+        """The world's validated table (the one place that reads it; the registry hands
+        the same keys to `DirectionalPursuer` as keywords)."""
+        return cls(float(world.params["controllers.directional"]["greed"]))
+
+
+@dataclass(frozen=True)
+class GreedyParams:
+    """The ``[controllers.greedy]`` table as a typed value.
+
+    Attributes:
+        danger_radius_m: path distance within which a believed pursuer makes the greedy
+            evader flee (m).
+    """
+
+    danger_radius_m: float
+
+    @classmethod
+    def from_world(cls, world: World) -> GreedyParams:
+        """The world's validated table (the one place that reads it; the registry hands
+        the same keys to `GreedyEvader` as keywords)."""
+        return cls(float(world.params["controllers.greedy"]["danger_radius_m"]))
 
 
 class DirectionalPursuer(GridMover):

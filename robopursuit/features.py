@@ -340,10 +340,26 @@ def antithetic_samples(n: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class _Radii:
+class FeatureParams:
+    """The ``[features]`` table as a typed value.
+
+    Attributes:
+        near_m: path distance that counts as near (m).
+        far_m: path distance within reach (m).
+        path_margin_m: how close to a shortest path a pursuer blocks it (m).
+        samples: standard-normal draws per belief → cell distribution.
+    """
+
     near_m: float
     far_m: float
     path_margin_m: float
+    samples: int
+
+    @classmethod
+    def from_world(cls, world: World) -> FeatureParams:
+        """The world's validated ``[features]`` table (the one place that reads it)."""
+        p = world.params["features"]
+        return cls(p["near_m"], p["far_m"], p["path_margin_m"], p["samples"])
 
 
 class FeatureMap:
@@ -362,10 +378,9 @@ class FeatureMap:
         self.names: tuple[str, ...] = FEATURE_NAMES[self.role]
         self.tables = map_tables(world, navigation)
         self.nav = navigation
-        p = world.params["features"]
-        self.radii = _Radii(p["near_m"], p["far_m"], p["path_margin_m"])
-        self.samples = antithetic_samples(p["samples"])
-        self._predicates = self.tables.predicates((p["near_m"], p["far_m"]))
+        self.radii = p = FeatureParams.from_world(world)
+        self.samples = antithetic_samples(p.samples)
+        self._predicates = self.tables.predicates((p.near_m, p.far_m))
         self.evader = world.evader_index
         self.pursuers = np.array(world.pursuer_indices, dtype=np.int64)
         self.mates = np.array([j for j in world.pursuer_indices if j != index], dtype=np.int64)
@@ -750,6 +765,7 @@ __all__ = [
     "FEATURE_NAMES",
     "PURSUER_FEATURES",
     "FeatureMap",
+    "FeatureParams",
     "MapTables",
     "antithetic_samples",
     "free_cell_at",

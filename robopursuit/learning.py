@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from robopursuit.assembly import build_controller
-from robopursuit.behaviors import BehaviorSet
+from robopursuit.behaviors import BehaviorParams, BehaviorSet
 from robopursuit.contract import (
     Command,
     Controller,
@@ -420,7 +420,7 @@ class BehaviorController(Controller):
         if choice is not None and choice not in self.behaviors.names:
             raise ValueError(f"behavior {choice!r} is not among {list(self.behaviors.names)}")
         self.choice = None if choice is None else self.behaviors.names.index(choice)
-        self.k = ctx.world.params["learning"]["persistence_steps"]
+        self.k = LearningParams.from_world(ctx.world).persistence_steps
         self.last_decision: Decision | None = None
         self.reset(np.random.default_rng(0))
 
@@ -463,7 +463,7 @@ def behavior_controller(ctx: ControllerContext, choice: str) -> BehaviorControll
     """
     if choice == "uniform":
         return BehaviorController(ctx, None)
-    names = ctx.world.params["behaviors"][ctx.world.robots[ctx.index].role]
+    names = BehaviorParams.from_world(ctx.world).names(ctx.world.robots[ctx.index].role)
     if choice in names:
         return BehaviorController(ctx, choice)
     return BehaviorController(ctx, choice,
@@ -494,7 +494,7 @@ class LearnerTeam:
         self.params = LearningParams.from_world(world)
         self.shared = role == "evader" or self.params.share_pursuers
         self.feature_names = FEATURE_NAMES[role]
-        self.behavior_names = tuple(world.params["behaviors"][role])
+        self.behavior_names = BehaviorParams.from_world(world).names(role)
         n = 1 if self.shared else len(self.indices)
         self.learners = [LinearQ(self.feature_names, self.behavior_names, self.params,
                                  initial_q=self.params.initial_q(role))
@@ -641,7 +641,7 @@ def make_learning_controller(ctx: ControllerContext) -> LearningController:
     the one kept in the context's `contract.Shared` (one per simulation)."""
     role = ctx.world.robots[ctx.index].role
     params = LearningParams.from_world(ctx.world)
-    names = FEATURE_NAMES[role], tuple(ctx.world.params["behaviors"][role])
+    names = FEATURE_NAMES[role], BehaviorParams.from_world(ctx.world).names(role)
     q0 = params.initial_q(role)
     if role == "pursuer" and params.share_pursuers:
         learner = ctx.shared.get(shared_learner_key(role),

@@ -12,8 +12,10 @@ import numpy as np
 from robopursuit import interrupts
 from robopursuit.batch import kernels
 from robopursuit.contract import Decision
+from robopursuit.controllers import DirectionalParams, GreedyParams
 from robopursuit.estimation import Beliefs, make_estimator
 from robopursuit.estimation.base import VARIANCE_FLOOR, polar_to_cartesian
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.estimation.ukf import DIM_X, UKFEstimator
 from robopursuit.game import Game, GameEvents, GameStep
 from robopursuit.navigation import navigation_grid
@@ -305,7 +307,7 @@ class BatchSimulation:
             if not 0 <= i < n:
                 raise ValueError(f"driven robot {i} is not a robot of world {w.name!r} "
                                  f"(0..{n - 1})")
-        self.estimator_name = estimator or w.params["estimation"]["method"]
+        self.estimator_name = estimator or EstimationParams.from_world(w).method
         self._check_estimator()
         self._kinds, self._truth_fed, self._greed, self._danger = self._controllers(
             dict(controllers or {}))
@@ -387,7 +389,7 @@ class BatchSimulation:
         kinds = np.zeros(n, dtype=np.int64)
         truth = np.zeros(n, dtype=np.bool_)
         greed = np.ones(n)
-        danger = float(np.float32(w.params["controllers.greedy"]["danger_radius_m"])) \
+        danger = float(np.float32(GreedyParams.from_world(w).danger_radius_m)) \
             if "controllers.greedy" in w.params else 3.0
         for i, robot in enumerate(w.robots):
             if i in self.driven:
@@ -407,7 +409,7 @@ class BatchSimulation:
                                  f"of a {robot.role}")
             kinds[i] = BATCH_CONTROLLERS[name]
             if name == "directional":
-                greed[i] = float(w.params["controllers.directional"]["greed"])
+                greed[i] = DirectionalParams.from_world(w).greed
             truth[i] = name == "omniscient"
         return kinds, truth, greed, danger
 
