@@ -90,15 +90,20 @@ class BehaviorParams:
 
     Attributes:
         pursuer, evader: the behavior names each role chooses from, in order.
-        intercept_horizon_s: how far ahead ``intercept`` aims (s).
-        flank_radius_m: how far from the evader ``flank`` circles (m).
-        cutoff_range_m: how far ahead of the evader ``cut-off`` looks (m).
-        search_after_s: time unseen before a pursuer searches (s).
-        search_radius_m: how close a searcher must come to a cell to have looked (m).
-        search_memory_s: how long a looked-into cell stays remembered (s).
-        danger_weight: cost of a path step next to a pursuer for the evader's planners.
-        flee_radius_m: path distance at which ``flee`` runs (m).
-        threat_radius_m: path distance within which a pursuer is a threat (m).
+        intercept_horizon_s: ``intercept``'s longest look-ahead along the evader's
+            estimated motion (s).
+        flank_radius_m: path radius of ``flank``'s ring around the evader (m).
+        cutoff_range_m: farthest junction or pellet ahead of the evader that ``cut-off``
+            considers (path m).
+        search_after_s: time since the evader was last measured after which the chasing
+            behaviors search instead (s).
+        search_radius_m: path radius over which search pools belief mass into one goal (m).
+        search_memory_s: how long a looked-into cell takes to regain its belief mass (s).
+        danger_weight: ``collect-safe``'s weight of P(a pursuer gets there first) in a
+            pellet's path cost.
+        flee_radius_m: path distance within which ``flee`` picks the safest cell (m).
+        threat_radius_m: path distance within which an active pursuer makes ``flee`` and
+            ``hide`` act (m).
         table: the whole validated table, user keys included (for `BehaviorContext.params`).
     """
 

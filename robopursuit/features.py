@@ -344,10 +344,11 @@ class FeatureParams:
     """The ``[features]`` table as a typed value.
 
     Attributes:
-        near_m: path distance that counts as near (m).
-        far_m: path distance within reach (m).
-        path_margin_m: how close to a shortest path a pursuer blocks it (m).
-        samples: standard-normal draws per belief → cell distribution.
+        near_m: path distance that counts as 'near' (m).
+        far_m: 'within reach', a second, wider path radius (m).
+        path_margin_m: evader: distance from its path to the nearest pellet within which
+            a pursuer counts as on it (m).
+        samples: samples per Gaussian belief for feature probabilities.
     """
 
     near_m: float

@@ -20,24 +20,28 @@ class EstimationParams:
     """The built-in keys of ``[estimation]`` (their documentation: ``robopursuit schema``).
 
     Attributes:
-        method: the estimator's name (``ukf``, ``particle``, …).
+        method: the estimator's name (``truth``, ``raw``, ``polar``, ``ukf``, ``grid``,
+            ``particle``).
         ukf_accel_sigma_mps2: σ_a of the UKF's white acceleration per axis (m/s²).
         ukf_velocity_tau_s: the UKF's velocity time constant τ (s; ∞: constant velocity).
         ukf_gate_nis: NIS above which a UKF track restarts from the measurement.
         ukf_alpha, ukf_beta, ukf_kappa: Van der Merwe's sigma-point parameters.
         ukf_backend: ``auto``, ``numba``, ``numpy`` or ``filterpy``.
-        polar_sigma_mps: process σ of the polar estimator (m/s).
-        grid_sigma_mps: process σ of the grid filter (m/s).
-        grid_uniform_mix: probability mass mixed uniformly into the grid each step.
+        polar_sigma_mps: polar: process σ of the displacement per axis per second (m/s).
+        grid_sigma_mps: grid: diffusion σ per axis per second (m/s).
+        grid_uniform_mix: grid: probability mixed in uniformly each step.
         particle_count: particles per (observer, target) pair.
-        particle_count_seen: particles kept while the target is seen.
-        particle_prior: where the particles start (``starts``, ``uniform``, …).
-        particle_speed_tau_s: time constant of a particle's speed (s).
-        particle_speed_sigma_mps2: σ of a particle's acceleration (m/s²).
-        particle_turn_weight, particle_reverse_weight: weights of turning and reversing.
-        particle_jump_prob: chance per step that a particle jumps to a random lane.
-        particle_board: whether the particles read the pellet board.
-        particle_gate_nis: NIS above which a particle pair is respawned.
+        particle_count_seen: particles per pair while its target is measured.
+        particle_prior: belief before the first sighting (``starts`` or ``free``).
+        particle_speed_tau_s: time constant of a particle's return to top speed (s).
+        particle_speed_sigma_mps2: σ of the speed's noise per second (m/s²).
+        particle_turn_weight, particle_reverse_weight: choice weights of turning and of
+            turning back on entering a cell, relative to going straight on.
+        particle_jump_prob: chance per step that a particle moves to a uniformly drawn
+            free cell.
+        particle_board: whether the particles read the board everyone sees.
+        particle_gate_nis: NIS beyond every particle at which a pair restarts from the
+            measurement.
     """
 
     method: str
