@@ -43,7 +43,7 @@ class SpyRecorder(Recorder):
 
     def log_step(self, record: StepRecord) -> None:
         super().log_step(record)
-        self.seen.append((self._step_base + record.step, record.decisions))
+        self.seen.append((self.entities._step_base + record.step, record.decisions))
 
 
 def _world(config):
@@ -244,7 +244,8 @@ def test_a_step_interrupted_inside_the_recorder_is_left_out_whole(tmp_path: Path
     config = train_config("small", "pursuers", 2, seed=1, overrides=OVERRIDES)
     path = tmp_path / "broken.rrd"
     recorder = Recorder.open(_world(config), path, flush_every=7)
-    original = getattr(recorder, where)
+    entities = recorder.entities  # what is logged per step (`recording.entities`)
+    original = getattr(entities, where)
     calls = {"n": 0}
 
     def interrupted(*args, **kwargs):
@@ -253,7 +254,7 @@ def test_a_step_interrupted_inside_the_recorder_is_left_out_whole(tmp_path: Path
             raise KeyboardInterrupt
         return original(*args, **kwargs)
 
-    setattr(recorder, where, interrupted)
+    setattr(entities, where, interrupted)
     with pytest.raises(KeyboardInterrupt), recorder:
         train_run(config, tmp_path / "run", progress=False, recorder=recorder, record_every=1)
     store = Store(path)
