@@ -11,7 +11,7 @@ import pytest
 
 from robopursuit.assembly import build_controller, build_controllers
 from robopursuit.contract import ControllerContext, Shared
-from robopursuit.envs._adapter import build_simulation
+from robopursuit.envs.opponents import build_simulation
 from robopursuit.experiments.episodes import _simulation
 from robopursuit.learning import LearnerTeam, LearningController
 from robopursuit.navigation import Move, navigation_grid

@@ -23,22 +23,17 @@ import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
 from robopursuit.contract import Command, Observation
-from robopursuit.envs._adapter import (
-    FRAME_SIZE_PX,
+from robopursuit.envs.arguments import (
     SEED_BOUND,
-    Opponents,
     WorldArg,
-    build_simulation,
     check_reset_options,
     configure_world,
-    draw_scene,
-    episode_flags,
     json_world,
-    open_recording,
-    render_fps,
     robot_index,
-    step_info,
 )
+from robopursuit.envs.info import episode_flags, step_info
+from robopursuit.envs.opponents import Opponents, build_simulation
+from robopursuit.envs.viewing import FRAME_SIZE_PX, draw_scene, open_recording, render_fps
 
 if TYPE_CHECKING:
     from robopursuit.rendering import HumanRenderer

@@ -11,8 +11,10 @@ from gymnasium import spaces
 
 from robopursuit.behaviors import BehaviorSet
 from robopursuit.contract import Command, Decision, Observation
-from robopursuit.envs._adapter import Opponents, WorldArg, action_index, check_hold_steps
+from robopursuit.envs.actions import action_index
+from robopursuit.envs.arguments import WorldArg, check_hold_steps
 from robopursuit.envs.base import SingleRobotEnv
+from robopursuit.envs.opponents import Opponents
 from robopursuit.features import FeatureMap
 
 

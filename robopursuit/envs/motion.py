@@ -8,15 +8,11 @@ from typing import Any
 import numpy as np
 
 from robopursuit.contract import Command, Observation
-from robopursuit.envs._adapter import (
-    ActionType,
-    MotionObservation,
-    Opponents,
-    WorldArg,
-    motion_action_space,
-    motion_command,
-)
+from robopursuit.envs.actions import ActionType, motion_action_space, motion_command
+from robopursuit.envs.arguments import WorldArg
 from robopursuit.envs.base import SingleRobotEnv
+from robopursuit.envs.observations import MotionObservation
+from robopursuit.envs.opponents import Opponents
 
 
 class MotionEnv(SingleRobotEnv):

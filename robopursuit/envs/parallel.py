@@ -30,24 +30,18 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from robopursuit.behaviors import BehaviorSet
 from robopursuit.contract import Command, Decision, Observation
-from robopursuit.envs._adapter import (
+from robopursuit.envs.actions import ActionType, action_index, motion_action_space, motion_command
+from robopursuit.envs.arguments import (
     SEED_BOUND,
-    ActionType,
-    GlobalState,
-    MotionObservation,
     WorldArg,
-    action_index,
     agent_names,
-    agents_info,
-    build_simulation,
     check_hold_steps,
     configure_world,
-    draw_scene,
-    motion_action_space,
-    motion_command,
-    open_recording,
-    render_fps,
 )
+from robopursuit.envs.info import agents_info
+from robopursuit.envs.observations import GlobalState, MotionObservation
+from robopursuit.envs.opponents import build_simulation
+from robopursuit.envs.viewing import draw_scene, open_recording, render_fps
 from robopursuit.features import FeatureMap
 
 #: The ``role`` entry that `shared_spaces` puts first in every observation.

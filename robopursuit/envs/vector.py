@@ -22,23 +22,18 @@ from gymnasium.vector.utils import batch_space
 from robopursuit.batch import BatchSimulation
 from robopursuit.batch.kernels import OUTCOMES
 from robopursuit.compiling import njit
-from robopursuit.envs._adapter import (
+from robopursuit.envs.actions import ActionType, motion_action_space
+from robopursuit.envs.arguments import (
     SEED_BOUND,
-    ActionType,
-    GlobalState,
-    MotionObservation,
-    Opponents,
     WorldArg,
-    _motion_vector,
     agent_names,
     check_reset_options,
     configure_world,
-    draw_scene,
-    motion_action_space,
-    open_recording,
-    render_fps,
     robot_index,
 )
+from robopursuit.envs.observations import GlobalState, MotionObservation, motion_vector
+from robopursuit.envs.opponents import Opponents
+from robopursuit.envs.viewing import draw_scene, open_recording, render_fps
 from robopursuit.navigation import Move
 
 
@@ -50,11 +45,11 @@ def _motion_vectors(active, own_pos, own_vel, mean, vel, cov, index, others, siz
     `out`: the single env's kernel on each world's slice (the same bits)."""
     for b in range(own_pos.shape[0]):
         if active[b]:
-            out[b] = _motion_vector(own_pos[b, index], own_vel[b, index], mean[b, index],
-                                    vel[b, index], cov[b, index], index, others, size_m,
-                                    speed_mps, scared_s[b], pursuers, scared_time_s,
-                                    time_s[b], time_limit_s, pellets_left[b], power_left[b],
-                                    low, high)
+            out[b] = motion_vector(own_pos[b, index], own_vel[b, index], mean[b, index],
+                                   vel[b, index], cov[b, index], index, others, size_m,
+                                   speed_mps, scared_s[b], pursuers, scared_time_s,
+                                   time_s[b], time_limit_s, pellets_left[b], power_left[b],
+                                   low, high)
 
 
 class MotionVectorEnv(VectorEnv):
@@ -140,8 +135,8 @@ class MotionVectorEnv(VectorEnv):
         self._obs = np.zeros((self.num_envs, len(self._encoder.names)), np.float32)
         enc = self._encoder
         self._enc_args = (self.index, enc.others, enc.size_m, enc.speed_mps,
-                          enc._board.pursuers, enc._board.scared_time_s,
-                          enc._board.time_limit_s, enc.low, enc.high)
+                          enc.board.pursuers, enc.board.scared_time_s,
+                          enc.board.time_limit_s, enc.low, enc.high)
         self._started = False
         self._everyone = np.ones(self.num_envs, dtype=bool)
         self._everyone.setflags(write=False)
@@ -289,7 +284,7 @@ class MotionVectorEnv(VectorEnv):
     _outcomes = np.array(OUTCOMES, dtype=object)
 
 
-#: The info keys of `MotionEnv` (`envs._adapter.step_info`), in its order.
+#: The info keys of `MotionEnv` (`envs.info.step_info`), in its order.
 _INFO_KEYS = ("score", "outcome", "seed", "step", "time_s", "pellets_left", "positions_m",
               "velocities_mps", "belief_error_m")
 
@@ -504,7 +499,7 @@ class MotionParallelVectorEnv:
         g = self._state
         robots = np.concatenate([rec.positions_m / g.size_m,
                                  rec.velocities_mps / g.speed_mps[None]], axis=2)
-        board = g._board
+        board = g.board
         pursuers = board.pursuers
         scared = (rec.scared_s[:, pursuers] / board.scared_time_s if board.scared_time_s > 0
                   else np.zeros((self.num_envs, len(pursuers))))
@@ -533,7 +528,7 @@ class MotionParallelVectorEnv:
         out = {}
         for a, enc in zip(self.possible_agents, self._encoders, strict=True):
             obs = np.empty((self.num_envs, len(enc.names)), np.float32)
-            board = enc._board
+            board = enc.board
             _motion_vectors(self._everyone, rec.own_position_m, rec.own_velocity_mps,
                             rec.mean_m, rec.belief_velocity_mps, rec.cov_m2, enc.index,
                             enc.others, enc.size_m, enc.speed_mps, rec.scared_s,
