@@ -61,10 +61,13 @@ nav:
   - Manual:
       - Commands: commands.md
       - Worlds: worlds.md
+      - Generated mazes: mazes.md
       - Python and your own code: python.md
       - Estimation: estimation.md
       - Learning and experiments: learning.md
       - gymnasium and PettingZoo: envs.md
+      - Batched worlds: batch.md
+      - Training with deep-RL libraries: training.md
       - Recording and viewing: recording.md
       - Reliability: reliability.md
   - Measurements:

@@ -336,11 +336,13 @@ class BeliefRow(_View, namedtuple("BeliefRow", ("observer", *VIEW_FIELDS),
     whole loop about 7 % slower; Python cannot hide memory from code that goes looking
     through a view's ``.base``).
 
+    The fields after ``observer`` (``mean_m``, ``velocity_mps``, ``cov_m2``,
+    ``cell_mass``, ``cell_m``, ``particles_m``, ``particle_weights``, ``age_s``,
+    ``point_m``) are `Beliefs`' fields, row ``observer`` of each (``point_m`` derived
+    when built without one).
+
     Attributes:
         observer: whose beliefs these are (the robot's index).
-        mean_m, velocity_mps, cov_m2, cell_mass, cell_m, particles_m, particle_weights,
-            age_s, point_m: `Beliefs`' fields, row `observer` of each (``point_m``
-            derived when built without one).
     """
 
     __slots__ = ()
