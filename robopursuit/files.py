@@ -7,10 +7,12 @@ temporary file: the old file, if any, is left as it was.
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import secrets
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -103,5 +105,23 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
     write_text_atomic(path, json.dumps(strict_json(data), indent=1, allow_nan=False) + "\n")
 
 
-__all__ = ["WriteError", "read_json_object", "write_atomic", "write_json_atomic",
-           "write_text_atomic", "writing"]
+def write_csv_atomic(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Write `rows` as a CSV file to `path` atomically (`write_text_atomic`): a header of
+    the first row's keys, then one line per row (``\\n`` line ends).
+
+    Args:
+        path: the file.
+        rows: at least one row; every row has the first row's keys.
+
+    Raises:
+        WriteError: the file could not be written.
+    """
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(path, buf.getvalue())
+
+
+__all__ = ["WriteError", "read_json_object", "write_atomic", "write_csv_atomic",
+           "write_json_atomic", "write_text_atomic", "writing"]

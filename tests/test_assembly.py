@@ -12,7 +12,7 @@ import pytest
 from robopursuit.assembly import build_controller, build_controllers
 from robopursuit.contract import ControllerContext, Shared
 from robopursuit.envs._adapter import build_simulation
-from robopursuit.experiments.episodes import _simulation
+from robopursuit.experiments.episodes import pairing_simulation
 from robopursuit.learning import LearnerTeam, LearningController
 from robopursuit.navigation import Move, navigation_grid
 from robopursuit.scenario import load_scenario
@@ -74,7 +74,7 @@ def test_a_scenario_shares_the_worlds_learner(tmp_path: Path, named: object) -> 
 def test_an_experiments_team_is_the_one_learner_of_its_role() -> None:
     world = world_with("directional")
     team = LearnerTeam(world, "pursuer")
-    sim = _simulation(world, {"pursuer": "learning"}, {"pursuer": team}, learning=True)
+    sim = pairing_simulation(world, {"pursuer": "learning"}, {"pursuer": team}, learning=True)
     assert learners_of_pursuers(sim) == {id(team.learners[0])}
 
 

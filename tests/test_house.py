@@ -7,6 +7,9 @@
 * ``import robopursuit``, ``import robopursuit.world`` and ``import robopursuit.contract``
   load none of the heavy libraries (checked in a fresh interpreter's ``sys.modules``;
   nothing is timed);
+* rooms meet through public names: no module imports another robopursuit module's
+  private (``_x``) name, by ``from … import _x`` or as ``module._x``, beyond an explicit
+  allow-list (`PRIVATE_IMPORTS_LEFT`);
 * every compiled kernel announces its first compile (`robopursuit.compiling`);
 * CI runs exactly the README's test command, then builds the docs strictly.
 """
@@ -148,6 +151,101 @@ def test_the_import_graph_sees_lazy_imports() -> None:
     # The CLI imports the simulation inside its `run` command only: still an edge.
     assert "robopursuit.simulation" in imports_of("robopursuit.cli")
     assert "robopursuit.experiments.configs" in imports_of("robopursuit.experiments.phases")
+
+
+#: Private names one robopursuit module still takes from another, as ``(importer,
+#: "module.name")``: the ones left package-wide (14). Each is a debt, not a licence; a
+#: room that gives the name a public home drops its line here.
+PRIVATE_IMPORTS_LEFT: frozenset[tuple[str, str]] = frozenset({
+    # The batched core runs the per-robot UKF's and the sensors' compiled kernels over a
+    # batch of worlds; those kernels have no public interface yet (issue 23, item 5: one
+    # UKF path behind the bank's public interface).
+    ("robopursuit.batch.kernels", "robopursuit.estimation.ukf._beliefs_kernel"),
+    ("robopursuit.batch.kernels", "robopursuit.estimation.ukf._estimator_predict_kernel"),
+    ("robopursuit.batch.kernels",
+     "robopursuit.estimation.ukf._estimator_update_fallback_kernel"),
+    ("robopursuit.batch.kernels", "robopursuit.estimation.ukf._estimator_update_kernel"),
+    ("robopursuit.batch.kernels", "robopursuit.sensors._sense_kernel"),
+    # The batched physics shares the pymunk physics' constants and force law, so the two
+    # stay bit for bit the same model.
+    ("robopursuit.physics_batch", "robopursuit.physics._COLLISION_SLOP_M"),
+    ("robopursuit.physics_batch", "robopursuit.physics._ROBOT_CATEGORY"),
+    ("robopursuit.physics_batch", "robopursuit.physics._SOLVER_ITERATIONS"),
+    ("robopursuit.physics_batch", "robopursuit.physics._STATE_FIELDS"),
+    ("robopursuit.physics_batch", "robopursuit.physics._WALL_CATEGORY"),
+    ("robopursuit.physics_batch", "robopursuit.physics._motor_forces"),
+    ("robopursuit.physics_batch", "robopursuit.physics._over_limit"),
+    # Left as they were at 395d8f7 while the envs' adapter and the recorder are being
+    # split (issue 23, item 4): theirs to rename.
+    ("robopursuit.envs.vector", "robopursuit.envs._adapter._motion_vector"),
+    ("robopursuit.recording", "robopursuit.viewer._free_port"),
+})
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def private_imports_of(module: str, source: str | None = None) -> set[tuple[str, str]]:
+    """The private names `module` takes from other robopursuit modules, as ``(module,
+    "source.name")``: ``from source import _name`` and ``alias._name`` where ``alias``
+    names a robopursuit module (``import robopursuit.x as alias``,
+    ``from robopursuit import x``). Type-checking-only imports count too. `source`: the
+    module's code (default: its file's)."""
+    path = MODULES.get(module, PACKAGE / "not_a_package.py")
+    tree = ast.parse(path.read_text(encoding="utf-8") if source is None else source)
+    package = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+    found: set[tuple[str, str]] = set()
+    aliases: dict[str, str] = {}  # local name -> the robopursuit module it is bound to
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name in MODULES and alias.asname:
+                    aliases[alias.asname] = alias.name
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package[:len(package) - node.level + 1]
+                base = ".".join([*up, base] if base else up)
+            if base not in MODULES:
+                continue
+            for alias in node.names:
+                full = f"{base}.{alias.name}"
+                if full in MODULES:
+                    aliases[alias.asname or alias.name] = full
+                elif _is_private(alias.name):
+                    found.add((module, full))
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                and node.value.id in aliases and _is_private(node.attr)):
+            found.add((module, f"{aliases[node.value.id]}.{node.attr}"))
+    return {(m, name) for m, name in found if name.rpartition(".")[0] != module}
+
+
+def test_the_private_import_scan_sees_every_form() -> None:
+    code = ("from robopursuit.physics import _motor_forces, Physics\n"
+            "from ..experiments.episodes import _world_for\n"
+            "from robopursuit import world\n"
+            "import robopursuit.sensors as sensing\n"
+            "from robopursuit.experiments import _own\n"  # a package's private name
+            "world._reachable(sensing._sense_kernel, world.World, _private_here)\n")
+    assert private_imports_of("robopursuit.experiments.made_up", code) == {
+        ("robopursuit.experiments.made_up", f"robopursuit.{name}") for name in
+        ("physics._motor_forces", "experiments.episodes._world_for", "world._reachable",
+         "sensors._sense_kernel", "experiments._own")}
+    # A module's own private names are its business.
+    assert private_imports_of("robopursuit.physics", "from robopursuit.physics import _x") \
+        == set()
+
+
+def test_rooms_meet_through_public_names() -> None:
+    found = set().union(*(private_imports_of(m) for m in MODULES))
+    new = sorted(found - PRIVATE_IMPORTS_LEFT)
+    assert new == [], ("private names imported across modules (give each a public name "
+                       f"in the module that owns it): {new}")
+    # A name made public, or an import gone, leaves the allow-list too.
+    assert sorted(PRIVATE_IMPORTS_LEFT - found) == []
+    assert len(PRIVATE_IMPORTS_LEFT) == 14
 
 
 def test_no_import_cycles_beyond_the_known_ones() -> None:

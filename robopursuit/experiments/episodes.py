@@ -40,15 +40,28 @@ def _world_for(world: World, specs: Mapping[Role, str]) -> World:
     return world.with_overrides(**tables) if tables else world
 
 
-def _simulation(world: World, specs: Mapping[Role, str], teams: Mapping[Role, LearnerTeam],
-                learning: bool, truth_fed: Sequence[Role] = ()) -> Simulation:
+def pairing_simulation(world: World, specs: Mapping[Role, str],
+                       teams: Mapping[Role, LearnerTeam], learning: bool,
+                       truth_fed: Sequence[Role] = ()) -> Simulation:
+    """The simulation of one controller pairing, which training, evaluation and jobs play.
+
+    Args:
+        world: the world played.
+        specs: per role, ``"learning"`` (the role's team in `teams` drives it) or a
+            controller name or ``module:attr`` spec the world's registry builds.
+        teams: the learner teams of the ``learning`` roles.
+        learning: whether the learners update θ and their counters as they play (False:
+            frozen, as in evaluation).
+        truth_fed: learning roles whose learners observe the true state.
+    """
     w = _world_for(world, specs)
     return Simulation(w, seed=w.seed, controllers=_controllers(specs, teams, learning,
                                                                truth_fed))
 
 
-def _hyper(teams: Mapping[Role, LearnerTeam]) -> dict[Role, tuple[float, float]]:
-    """(ε, α) each team uses in the episode about to start."""
+def hyperparameters(teams: Mapping[Role, LearnerTeam]) -> dict[Role, tuple[float, float]]:
+    """(ε, α) each team uses in the episode about to start (read before it starts: the
+    values `episode_row` reports it was played with)."""
     return {r: (t.learners[0].epsilon, t.learners[0].alpha) for r, t in teams.items()}
 
 
@@ -56,7 +69,7 @@ def episode_row(episode: int, result: EpisodeResult, sim: Simulation,
                 teams: Mapping[Role, LearnerTeam],
                 hyper: Mapping[Role, tuple[float, float]]) -> dict[str, Any]:
     """One metrics row: the episode's outcome and, per learning role, the ε and α it was
-    played with (`hyper`, from `_hyper` before the episode), mean |δ| and the share of
+    played with (`hyper`, from `hyperparameters` before the episode), mean |δ| and the share of
     decisions that went to each behavior."""
     row: dict[str, Any] = {
         "episode": episode, "seed": result.seed, "outcome": result.outcome,
@@ -79,17 +92,23 @@ def episode_row(episode: int, result: EpisodeResult, sim: Simulation,
     return row
 
 
-def _eval_episode(result: EpisodeResult) -> dict[str, Any]:
+def eval_row(result: EpisodeResult) -> dict[str, Any]:
+    """One evaluation row: an episode's seed, outcome, score, length (steps and seconds),
+    pellets eaten and whether the evader was caught (0/1)."""
     return {"seed": result.seed, "outcome": result.outcome, "score": result.score,
             "steps": result.steps, "time_s": round(result.time_s, 6),
             "pellets_eaten": result.pellets_eaten, "captured": int(result.captured)}
 
 
-def _train_seed(base: int, k: int) -> int:
+def train_seed(base: int, k: int) -> int:
+    """The seed of training episode `k` of a run or job whose base seed is `base`."""
     return base + k
 
 
-def _eval_seed(base: int, k: int) -> int:
+def eval_seed(base: int, k: int) -> int:
+    """The seed of held-out evaluation episode `k` (`EVAL_SEED_OFFSET` past the training
+    seeds of base seed `base`: no evaluation episode is one the learners trained on, in
+    runs of fewer episodes than that)."""
     return base + EVAL_SEED_OFFSET + k
 
 
@@ -104,8 +123,8 @@ def evaluate_pairing(world: World, specs: Mapping[Role, str],
             copy = LearnerTeam(world, role)
             copy.load_dict(teams[role].to_dict(), check_world=False)
             frozen[role] = copy
-    sim = _simulation(world, specs, frozen, learning=False, truth_fed=truth_fed)
-    return [_eval_episode(sim.run_episode(_eval_seed(base_seed, k))) for k in range(episodes)]
+    sim = pairing_simulation(world, specs, frozen, learning=False, truth_fed=truth_fed)
+    return [eval_row(sim.run_episode(eval_seed(base_seed, k))) for k in range(episodes)]
 
 
 def summarize_episodes(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:

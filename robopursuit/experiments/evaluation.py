@@ -9,15 +9,14 @@ from typing import TYPE_CHECKING, Any
 
 from robopursuit.experiments.configs import ExperimentError
 from robopursuit.experiments.episodes import (
-    _eval_episode,
-    _eval_seed,
-    _simulation,
+    eval_row,
+    eval_seed,
+    pairing_simulation,
     summarize_episodes,
 )
-from robopursuit.experiments.job import _write_csv
 from robopursuit.experiments.run_directory import TrainedRun, load_run
-from robopursuit.experiments.training import _play, default_record_every, is_recorded
-from robopursuit.files import write_json_atomic
+from robopursuit.experiments.training import default_record_every, is_recorded, play_episode
+from robopursuit.files import write_csv_atomic, write_json_atomic
 from robopursuit.world import Role
 
 if TYPE_CHECKING:  # rerun is imported only by a caller that records
@@ -75,25 +74,25 @@ def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
     if estimator is not None:
         world = world.with_overrides(source="--estimator", estimation={"method": estimator})
     specs = matchup(loaded, opponents)
-    sim = _simulation(world, specs, teams, learning=False)
+    sim = pairing_simulation(world, specs, teams, learning=False)
     every = record_every or default_record_every(episodes)
     rows = []
     recorded = 0
     for k in tqdm(range(episodes), file=sys.stderr, disable=not progress,
                   desc=f"evaluate {world.name}", unit="ep", dynamic_ncols=True):
-        seed = _eval_seed(config["seed"], k)
+        seed = eval_seed(config["seed"], k)
         if recorder is not None and is_recorded(k, episodes, every):
-            result = _play(sim, seed, recorder, k, "evaluation, ε = 0")
+            result = play_episode(sim, seed, recorder, k, "evaluation, ε = 0")
             recorded += 1
         else:
             result = sim.run_episode(seed)
-        rows.append(_eval_episode(result))
+        rows.append(eval_row(result))
     summary = {"run": str(run), "episodes": episodes,
                "pursuers": specs["pursuer"], "evader": specs["evader"],
                "estimator": world.params["estimation"]["method"],
                **summarize_episodes(rows),
                "trained_episodes": {r: t.episodes for r, t in teams.items()}}
-    _write_csv(run / "evaluation.csv", rows)
+    write_csv_atomic(run / "evaluation.csv", rows)
     write_json_atomic(run / "evaluation.json", summary)
     if recorder is not None:
         summary = {**summary, "recorded_episodes": recorded}

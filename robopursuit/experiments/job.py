@@ -5,11 +5,9 @@ the files a job leaves.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -17,13 +15,13 @@ import numpy as np
 
 from robopursuit.experiments.configs import SEED_STRIDE, build_world, learning_roles
 from robopursuit.experiments.episodes import (
-    _hyper,
-    _simulation,
-    _train_seed,
     episode_row,
     evaluate_pairing,
+    hyperparameters,
+    pairing_simulation,
+    train_seed,
 )
-from robopursuit.files import write_json_atomic, write_text_atomic
+from robopursuit.files import write_csv_atomic, write_json_atomic
 from robopursuit.learning import LearnerTeam
 from robopursuit.world import Role, World
 
@@ -50,11 +48,11 @@ def run_job(config: dict, seed: int) -> dict:
     train_rows: list[dict[str, Any]] = []
     probes: list[dict[str, Any]] = []
     if roles and config["train_episodes"] > 0:
-        sim = _simulation(world, specs, teams, learning=True, truth_fed=truth_fed)
+        sim = pairing_simulation(world, specs, teams, learning=True, truth_fed=truth_fed)
         every = config.get("probe_every") or 0
         for k in range(config["train_episodes"]):
-            hyper = _hyper(teams)
-            result = sim.run_episode(_train_seed(base, k))
+            hyper = hyperparameters(teams)
+            result = sim.run_episode(train_seed(base, k))
             train_rows.append(episode_row(k, result, sim, teams, hyper))
             if every and (k + 1) % every == 0:
                 probes.extend(_probe(world, teams, k + 1, config["probe_episodes"], base))
@@ -138,20 +136,12 @@ def write_job_files(path: Path, config: Mapping[str, Any], result: Mapping[str, 
     path.mkdir(parents=True, exist_ok=True)
     write_json_atomic(path / "config.json", dict(config))
     if result["train"]:
-        _write_csv(path / "metrics.csv", result["train"])
+        write_csv_atomic(path / "metrics.csv", result["train"])
     for role, weights in result["weights"].items():
         write_json_atomic(path / f"weights_{role}.json", weights)
     rows = [{"evaluation": name, **e} for name, eps in result["eval"].items() for e in eps]
     if rows:
-        _write_csv(path / "evaluation.csv", rows)
-
-
-def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    write_text_atomic(path, buf.getvalue())
+        write_csv_atomic(path / "evaluation.csv", rows)
 
 
 def job_file_config(config: Mapping[str, Any]) -> dict[str, Any]:

@@ -143,8 +143,8 @@ def saved_world(saved: Mapping[str, Any], path: Path) -> World:
         raise ExperimentError(f"{path}: cannot rebuild the run's world{older}: {exc}") from None
 
 
-def _check_progress(done: int, episodes: int, metrics_path: Path, checkpoint_path: Path
-                    ) -> None:
+def check_progress(done: int, episodes: int, metrics_path: Path, checkpoint_path: Path
+                   ) -> None:
     """Refuse a resume whose metrics.csv and checkpoint.json disagree, or too short a one.
 
     Raises:
@@ -170,7 +170,7 @@ def _check_progress(done: int, episodes: int, metrics_path: Path, checkpoint_pat
                               "(--force starts it afresh)")
 
 
-def _metric_scores(metrics_path: Path) -> list[float]:
+def metric_scores(metrics_path: Path) -> list[float]:
     """The scores in a metrics.csv, in episode order."""
     if not metrics_path.exists():
         return []
@@ -178,7 +178,7 @@ def _metric_scores(metrics_path: Path) -> list[float]:
         return [float(r["score"]) for r in csv.DictReader(f)]
 
 
-def _truncate_csv(path: Path, rows: int) -> None:
+def truncate_csv(path: Path, rows: int) -> None:
     """Keep the header and the first `rows` data rows (drop rows of unfinished work)."""
     if not path.exists():
         return

@@ -21,16 +21,21 @@ from robopursuit.experiments.configs import (
     build_world,
     learning_roles,
 )
-from robopursuit.experiments.episodes import _hyper, _simulation, _train_seed, episode_row
+from robopursuit.experiments.episodes import (
+    episode_row,
+    hyperparameters,
+    pairing_simulation,
+    train_seed,
+)
 from robopursuit.experiments.run_directory import (
     RUN_CONFIG_KEYS,
-    _check_progress,
-    _metric_scores,
-    _truncate_csv,
+    check_progress,
     check_train_dir,
+    metric_scores,
     prepare_run_dir,
     read_run_json,
     saved_world,
+    truncate_csv,
 )
 from robopursuit.files import write_json_atomic, writing
 from robopursuit.learning import LearnerTeam, LearningDiverged, WeightsError
@@ -56,9 +61,19 @@ def is_recorded(k: int, episodes: int, every: int) -> bool:
     return k % every == 0 or k == episodes - 1
 
 
-def _play(sim: Simulation, seed: int, recorder: Recorder | None, k: int, note: str
-          ) -> EpisodeResult:
-    """Episode `k`, through `recorder` when one is given (else exactly `run_episode`)."""
+def play_episode(sim: Simulation, seed: int, recorder: Recorder | None, k: int, note: str
+                 ) -> EpisodeResult:
+    """Play episode `k` (its seed `seed`) of a run, through `recorder` when one is given
+    (else exactly ``sim.run_episode(seed)``; a recording only reads the step records, so
+    the result is the same either way).
+
+    Args:
+        sim: the run's simulation.
+        seed: the episode's seed.
+        recorder: where the episode is recorded, or None.
+        k: the episode's number in the run (its ``episode`` timeline in the recording).
+        note: what the recording says the episode was (``"evaluation, ε = 0"``).
+    """
     if recorder is None:
         return sim.run_episode(seed)
     return recorder.record_episode(sim, seed, index=k, note=note)
@@ -123,113 +138,177 @@ def train_run(config: Mapping[str, Any], out_dir: str | Path, resume: bool = Fal
     config = dict(config)
     check_train_dir(config, out, resume, force)
     world = train_world(config, out, resume)
-    if resume:  # the saved world, whatever its file says now; only the length may grow
-        snapshot = {**read_run_json(out / "config.json", "run configuration"),
-                    "episodes": int(config["episodes"])}
-    else:
-        snapshot = {**config, "world_name": world.name, "world_source": world.source,
-                    "world_params": params_to_json(world.params)}
-    checkpoint_path = out / "checkpoint.json"
-    metrics_path = out / "metrics.csv"
-    roles = learning_roles(config)
-    teams = {r: LearnerTeam(world, r) for r in roles}
-    done = 0
-    if resume:
-        if checkpoint_path.exists():
-            ck = read_run_json(checkpoint_path, "checkpoint", ("episodes_done", "teams"))
-            try:
-                done = ck["episodes_done"]
-                if isinstance(done, bool) or not isinstance(done, int) or done < 0:
-                    raise ExperimentError(f"{checkpoint_path}: not a checkpoint of this run: "
-                                          f"episodes_done = {done!r} is not a number of "
-                                          "episodes (a whole number >= 0)")
-                for role, team in teams.items():
-                    team.load_dict(ck["teams"][role], str(checkpoint_path))
-                    learned = sorted({q.episodes for q in team.learners})
-                    if learned != [done]:  # before metrics.csv is cut to `done` rows
-                        raise ExperimentError(
-                            f"{checkpoint_path}: not a checkpoint of this run: episodes_done "
-                            f"= {done}, but its {role} learners have learned "
-                            f"{', '.join(map(str, learned))} episodes (edited by hand?); "
-                            "--force starts the run afresh")
-            except WeightsError as exc:
-                raise ExperimentError(str(exc)) from None
-            except (TypeError, ValueError, KeyError) as exc:
-                if isinstance(exc, ExperimentError):
-                    raise
-                raise ExperimentError(f"{checkpoint_path}: not a checkpoint of this run "
-                                      f"({type(exc).__name__}: {exc})") from None
-        _check_progress(done, int(config["episodes"]), metrics_path, checkpoint_path)
-        _truncate_csv(metrics_path, done)
-    else:
+    snapshot = _run_snapshot(config, world, out, resume)
+    teams = {r: LearnerTeam(world, r) for r in learning_roles(config)}
+    episodes = int(config["episodes"])
+    done = _resume_point(out, teams, episodes) if resume else 0
+    if not resume:
         prepare_run_dir(out, clear=force)
     write_json_atomic(out / "config.json", snapshot)
 
     specs: dict[Role, str] = {"pursuer": config["pursuers"], "evader": config["evader"]}
-    sim = _simulation(world, specs, teams, learning=True)
-    episodes = int(config["episodes"])
+    sim = pairing_simulation(world, specs, teams, learning=True)
     every = record_every or default_record_every(episodes)
+    metrics = _MetricsFile(out / "metrics.csv", done)
+    checkpoint_path = out / "checkpoint.json"
     recorded = 0
-    fields: list[str] | None = None
-    if metrics_path.exists() and done:
-        with metrics_path.open(encoding="utf-8") as f:
-            fields = next(csv.reader(f))
     scores: list[float] = []
-
-    def checkpoint(n: int) -> None:
-        write_json_atomic(checkpoint_path, {"episodes_done": n,
-                                            "teams": {r: t.to_dict() for r, t in teams.items()}})
-        for role, team in teams.items():
-            team.save(out / f"weights_{role}.json")
-
     bar = tqdm(total=episodes, initial=done, file=sys.stderr, disable=not progress,
                desc=f"train {world.name}", unit="ep", dynamic_ncols=True)
     try:
         for k in range(done, episodes):
-            hyper = _hyper(teams)
-            seed = _train_seed(config["seed"], k)
-            try:
-                if recorder is not None and is_recorded(k, episodes, every):
-                    note = "training, " + ", ".join(f"{r} ε = {e:.3g}" for r, (e, _) in
-                                                     hyper.items())
-                    result = _play(sim, seed, recorder, k, note)
-                    recorded += 1
-                else:
-                    result = sim.run_episode(seed)
-            except LearningDiverged:
-                raise ExperimentError(_diverged(world, k, checkpoint_path)) from None
-            _check_finite(teams, world, k, checkpoint_path)
-            row = episode_row(k, result, sim, teams, hyper)
-            # A row cut short by a full disk is an error naming the file (a resume drops
-            # it: `_truncate_csv` keeps only the checkpoint's rows).
-            with writing(metrics_path), metrics_path.open("a", encoding="utf-8",
-                                                          newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=fields or list(row), lineterminator="\n")
-                if fields is None:
-                    fields = list(row)
-                    writer.writeheader()
-                writer.writerow(row)
+            through = recorder if recorder is not None and is_recorded(k, episodes, every) \
+                else None
+            result, row = _train_episode(sim, teams, world, k, train_seed(config["seed"], k),
+                                         through, checkpoint_path)
+            recorded += through is not None
+            metrics.append(row)
             scores.append(result.score)
             if on_episode is not None:
                 on_episode(k)
             if (k + 1) % checkpoint_every == 0 or k + 1 == episodes:
-                checkpoint(k + 1)
+                _write_checkpoint(out, teams, k + 1)
             bar.update(1)
-            recent = scores[-20:]
-            bar.set_postfix(score=f"{sum(recent) / len(recent):.0f}",
-                            eps=f"{next(iter(teams.values())).learners[0].epsilon:.3f}")
+            _show_progress(bar, scores, teams)
     finally:
         bar.close()
     if done >= episodes:
-        checkpoint(done)
+        _write_checkpoint(out, teams, done)
     if not scores:  # nothing left to play: the run's own last episodes
-        scores = _metric_scores(metrics_path)
+        scores = metric_scores(metrics.path)
     summary: dict[str, Any] = {"episodes": episodes, "out": str(out),
                                "mean_score_last": float(np.mean(scores[-20:])) if scores
                                else None}
     if recorder is not None:
         summary["recorded_episodes"] = recorded
     return summary
+
+
+def _run_snapshot(config: Mapping[str, Any], world: World, out: Path, resume: bool
+                  ) -> dict[str, Any]:
+    """What a run's config.json holds: a fresh run's config with its resolved world; a
+    resumed run's saved snapshot, whatever its world file says now (only the length may
+    grow)."""
+    if resume:
+        return {**read_run_json(out / "config.json", "run configuration"),
+                "episodes": int(config["episodes"])}
+    return {**config, "world_name": world.name, "world_source": world.source,
+            "world_params": params_to_json(world.params)}
+
+
+def _resume_point(out: Path, teams: Mapping[Role, LearnerTeam], episodes: int) -> int:
+    """Restore `teams` from a resumed run's checkpoint (when it has one), check its
+    metrics.csv agrees, and cut the metrics to the checkpoint's rows.
+
+    Returns:
+        The episodes the run has done (0 without a checkpoint).
+
+    Raises:
+        ExperimentError: a checkpoint or metrics file that is not this run's, or
+            `episodes` below the episodes done.
+    """
+    checkpoint_path = out / "checkpoint.json"
+    metrics_path = out / "metrics.csv"
+    done = _load_checkpoint(checkpoint_path, teams) if checkpoint_path.exists() else 0
+    check_progress(done, episodes, metrics_path, checkpoint_path)
+    truncate_csv(metrics_path, done)
+    return done
+
+
+def _load_checkpoint(path: Path, teams: Mapping[Role, LearnerTeam]) -> int:
+    """Load every team's θ and counters from the checkpoint at `path`; its episodes done.
+
+    Raises:
+        ExperimentError: naming `path`, for a file that is not a checkpoint of this run
+            (a malformed count, weights that do not fit, learners whose episode counters
+            disagree with it).
+    """
+    ck = read_run_json(path, "checkpoint", ("episodes_done", "teams"))
+    try:
+        done = ck["episodes_done"]
+        if isinstance(done, bool) or not isinstance(done, int) or done < 0:
+            raise ExperimentError(f"{path}: not a checkpoint of this run: "
+                                  f"episodes_done = {done!r} is not a number of "
+                                  "episodes (a whole number >= 0)")
+        for role, team in teams.items():
+            team.load_dict(ck["teams"][role], str(path))
+            learned = sorted({q.episodes for q in team.learners})
+            if learned != [done]:  # before metrics.csv is cut to `done` rows
+                raise ExperimentError(
+                    f"{path}: not a checkpoint of this run: episodes_done "
+                    f"= {done}, but its {role} learners have learned "
+                    f"{', '.join(map(str, learned))} episodes (edited by hand?); "
+                    "--force starts the run afresh")
+    except WeightsError as exc:
+        raise ExperimentError(str(exc)) from None
+    except (TypeError, ValueError, KeyError) as exc:
+        if isinstance(exc, ExperimentError):
+            raise
+        raise ExperimentError(f"{path}: not a checkpoint of this run "
+                              f"({type(exc).__name__}: {exc})") from None
+    return done
+
+
+def _write_checkpoint(out: Path, teams: Mapping[Role, LearnerTeam], done: int) -> None:
+    """Checkpoint a run after `done` episodes: checkpoint.json (atomically) and each
+    team's weights_<role>.json."""
+    write_json_atomic(out / "checkpoint.json",
+                      {"episodes_done": done,
+                       "teams": {r: t.to_dict() for r, t in teams.items()}})
+    for role, team in teams.items():
+        team.save(out / f"weights_{role}.json")
+
+
+def _train_episode(sim: Simulation, teams: Mapping[Role, LearnerTeam], world: World, k: int,
+                   seed: int, recorder: Recorder | None, checkpoint_path: Path
+                   ) -> tuple[EpisodeResult, dict[str, Any]]:
+    """Play and learn training episode `k` (through `recorder` when given): its result
+    and metrics row.
+
+    Raises:
+        ExperimentError: the learning diverged (before a non-finite θ reaches a row).
+    """
+    hyper = hyperparameters(teams)
+    note = "" if recorder is None else "training, " + ", ".join(
+        f"{r} ε = {e:.3g}" for r, (e, _) in hyper.items())
+    try:
+        result = play_episode(sim, seed, recorder, k, note)
+    except LearningDiverged:
+        raise ExperimentError(_diverged(world, k, checkpoint_path)) from None
+    _check_finite(teams, world, k, checkpoint_path)
+    return result, episode_row(k, result, sim, teams, hyper)
+
+
+class _MetricsFile:
+    """A run's metrics.csv, appended to one row per episode: a fresh file gets its header
+    from the first row; a resumed one keeps its own."""
+
+    def __init__(self, path: Path, done: int) -> None:
+        self.path = path
+        self.fields: list[str] | None = None
+        if path.exists() and done:
+            with path.open(encoding="utf-8") as f:
+                self.fields = next(csv.reader(f))
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        """Append `row` (the header first, into a file that has none)."""
+        # A row cut short by a full disk is an error naming the file (a resume drops
+        # it: `truncate_csv` keeps only the checkpoint's rows).
+        with writing(self.path), self.path.open("a", encoding="utf-8", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.fields or list(row),
+                                    lineterminator="\n")
+            if self.fields is None:
+                self.fields = list(row)
+                writer.writeheader()
+            writer.writerow(row)
+
+
+def _show_progress(bar: Any, scores: list[float], teams: Mapping[Role, LearnerTeam]
+                   ) -> None:
+    """The progress bar's postfix: the mean score of the last 20 episodes and ε."""
+    recent = scores[-20:]
+    bar.set_postfix(score=f"{sum(recent) / len(recent):.0f}",
+                    eps=f"{next(iter(teams.values())).learners[0].epsilon:.3f}")
 
 
 def train_world(config: Mapping[str, Any], out_dir: str | Path, resume: bool,
