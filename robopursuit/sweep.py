@@ -50,7 +50,7 @@ from robopursuit.files import write_atomic, write_text_atomic
 from robopursuit.jobs import Job, deferred_interrupts, results_folder, run_jobs
 from robopursuit.learning import write_json_atomic
 from robopursuit.stats import format_mean_ci, mean_ci, strict_json
-from robopursuit.world import SCHEMA, WorldError, load_world
+from robopursuit.world import SCHEMA, World, WorldError, load_world
 
 #: The `[sweep]` table: key → (default, kind, meaning). `None` default: required.
 SWEEP_KEYS: dict[str, tuple[Any, type, str]] = {
@@ -116,6 +116,33 @@ def load_sweep(path: str | Path) -> Sweep:
         SweepError: naming the file and the key that is wrong.
     """
     path = Path(path)
+    data = _read_sweep_file(path)
+    values = _sweep_values(path, data.get("sweep", {}))
+    world = values["world"]
+    if world.endswith(".toml") and not Path(world).is_absolute():
+        world = str((path.parent / world).resolve())
+    try:
+        base = load_world(world)
+    except WorldError as exc:
+        raise SweepError(f"{path}: [sweep] world: {exc}") from None
+    for key, role in (("pursuers", "pursuer"), ("evader", "evader")):
+        _check_controller(path, key, values[key], role, base)
+    grid = {dotted: _grid_values(path, dotted, options)
+            for dotted, options in data.get("grid", {}).items()}
+    sweep = Sweep(str(path), values["name"] or path.stem, world,
+                  tuple(range(values["first_seed"], values["first_seed"] + values["seeds"])),
+                  values["pursuers"], values["evader"], values["train_episodes"],
+                  values["eval_episodes"], grid)
+    _check_points(path, sweep)
+    return sweep
+
+
+def _read_sweep_file(path: Path) -> dict[str, Any]:
+    """The TOML of a sweep file, with only the tables ``[sweep]`` and ``[grid]``.
+
+    Raises:
+        SweepError: a missing, unreadable, invalid or empty file, or another table.
+    """
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -131,12 +158,21 @@ def load_sweep(path: str | Path) -> Sweep:
     if unknown:
         raise SweepError(f"{path}: unknown table [{sorted(unknown)[0]}]; a sweep file has "
                          "[sweep] and [grid]")
-    table = data.get("sweep", {})
-    values: dict[str, Any] = {}
+    return data
+
+
+def _sweep_values(path: Path, table: Mapping[str, Any]) -> dict[str, Any]:
+    """Every `SWEEP_KEYS` value of the ``[sweep]`` table `table`, defaults filled in.
+
+    Raises:
+        SweepError: an unknown key, a value of the wrong kind, a name that is not a plain
+            file name, or no seed or evaluation episode.
+    """
     for key in table:
         if key not in SWEEP_KEYS:
             raise SweepError(f"{path}: [sweep] {key}: unknown key; known keys are "
                              + ", ".join(SWEEP_KEYS))
+    values: dict[str, Any] = {}
     for key, (default, kind, _) in SWEEP_KEYS.items():
         v = table.get(key, default)
         if not isinstance(v, kind) or isinstance(v, bool) or (kind is int and v < 0):
@@ -151,46 +187,59 @@ def load_sweep(path: str | Path) -> Sweep:
         if values[key] < 1:
             raise SweepError(f"{path}: [sweep] {key}: expected a whole number >= 1, got "
                              f"{values[key]}")
-    world = values["world"]
-    if world.endswith(".toml") and not Path(world).is_absolute():
-        world = str((path.parent / world).resolve())
+    return values
+
+
+def _check_controller(path: Path, key: str, spec: str, role: str, base: World) -> None:
+    """Whether `spec` (``[sweep] key``) names a controller of `role`: a registered name, a
+    ``behavior:NAME`` of `base`'s behaviors, or a ``module:attr`` spec that loads.
+
+    Raises:
+        SweepError: naming the key and, for an unknown name, the known ones.
+    """
+    reg = registry.controllers(role)
+    known = [*reg.names(), *(f"behavior:{b}"
+                             for b in [*base.params["behaviors"][role], "uniform"])]
+    if spec in known:
+        return
+    if not registry.is_spec(spec) or spec.startswith("behavior:"):
+        raise SweepError(f"{path}: [sweep] {key}: unknown controller {spec!r}; "
+                         f"known: {', '.join(known)}, or a 'module:attr' spec naming "
+                         "your own")
     try:
-        base = load_world(world)
-    except WorldError as exc:
-        raise SweepError(f"{path}: [sweep] world: {exc}") from None
-    for key, role in (("pursuers", "pursuer"), ("evader", "evader")):
-        reg = registry.controllers(role)
-        known = [*reg.names(), *(f"behavior:{b}"
-                                 for b in [*base.params["behaviors"][role], "uniform"])]
-        if values[key] in known:
-            continue
-        if not registry.is_spec(values[key]) or values[key].startswith("behavior:"):
-            raise SweepError(f"{path}: [sweep] {key}: unknown controller {values[key]!r}; "
-                             f"known: {', '.join(known)}, or a 'module:attr' spec naming "
-                             "your own")
-        try:
-            reg.check(values[key])
-        except registry.SpecError as exc:
-            raise SweepError(f"{path}: [sweep] {key}: {exc}") from None
-    grid: dict[str, tuple[Any, ...]] = {}
-    for dotted, options in data.get("grid", {}).items():
-        table_name, _, key = dotted.rpartition(".")
-        if table_name not in SCHEMA or key not in SCHEMA[table_name]:
-            raise SweepError(f"{path}: [grid] {dotted!r}: not a world key; grid keys are "
-                             "'table.key' of a world file (see `robopursuit worlds --schema`)")
-        if not isinstance(options, list) or not options:
-            raise SweepError(f"{path}: [grid] {dotted!r}: expected a non-empty list of values")
-        seen: set[str] = set()
-        for value in options:  # each value is a job (and a folder) of its own
-            if str(value) in seen:
-                raise SweepError(f"{path}: [grid] {dotted!r}: the value {value!r} is given "
-                                 "twice; list each value once ([sweep] seeds repeats every point)")
-            seen.add(str(value))
-        grid[dotted] = tuple(options)
-    sweep = Sweep(str(path), values["name"] or path.stem, world,
-                  tuple(range(values["first_seed"], values["first_seed"] + values["seeds"])),
-                  values["pursuers"], values["evader"], values["train_episodes"],
-                  values["eval_episodes"], grid)
+        reg.check(spec)
+    except registry.SpecError as exc:
+        raise SweepError(f"{path}: [sweep] {key}: {exc}") from None
+
+
+def _grid_values(path: Path, dotted: str, options: Any) -> tuple[Any, ...]:
+    """The values ``[grid] dotted`` tries: a world key's non-empty list, each value once.
+
+    Raises:
+        SweepError: not a world key, not a non-empty list, or a value given twice.
+    """
+    table_name, _, key = dotted.rpartition(".")
+    if table_name not in SCHEMA or key not in SCHEMA[table_name]:
+        raise SweepError(f"{path}: [grid] {dotted!r}: not a world key; grid keys are "
+                         "'table.key' of a world file (see `robopursuit worlds --schema`)")
+    if not isinstance(options, list) or not options:
+        raise SweepError(f"{path}: [grid] {dotted!r}: expected a non-empty list of values")
+    seen: set[str] = set()
+    for value in options:  # each value is a job (and a folder) of its own
+        if str(value) in seen:
+            raise SweepError(f"{path}: [grid] {dotted!r}: the value {value!r} is given "
+                             "twice; list each value once ([sweep] seeds repeats every point)")
+        seen.add(str(value))
+    return tuple(options)
+
+
+def _check_points(path: Path, sweep: Sweep) -> None:
+    """Build every grid point's world once, and check the points' folder names differ.
+
+    Raises:
+        SweepError: naming the grid point whose world is wrong, or two points whose
+            folder names would be the same.
+    """
     names: dict[str, str] = {}
     for point in sweep.points():
         label = point_label(point)
@@ -202,7 +251,6 @@ def load_sweep(path: str | Path) -> Sweep:
         if other != label:  # the jobs' folders are named after their grid points
             raise SweepError(f"{path}: [grid] {label!r} and {other!r} differ only in "
                              "characters a folder name cannot hold; give distinct values")
-    return sweep
 
 
 def sweep_jobs(sweep: Sweep) -> list[Job]:
