@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from robopursuit.experiments.configs import (
     ABLATION_ESTIMATORS,
@@ -30,6 +30,9 @@ from robopursuit.experiments.report import results_markdown, summarize_experimen
 from robopursuit.files import write_json_atomic, write_text_atomic
 from robopursuit.jobs import Job, deferred_interrupts, results_folder, run_jobs
 
+if TYPE_CHECKING:
+    from robopursuit.world import World
+
 
 def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,
                        overrides: Mapping[str, Mapping[str, Any]] | None = None,
@@ -51,67 +54,100 @@ def experiment_configs(kind: str, world: str, episodes: int, eval_episodes: int,
     the fixed evader of phase 2 and the ablation (a registered name or a ``module:attr``
     spec; see `opponents_for`).
     """
+    # The world is built (and so checked) before the kind is, as for any job.
     w = build_world({"world": world, "overrides": overrides or {}, "estimator": estimator})
+    pairings = _PAIRINGS.get(kind)
+    if pairings is None:
+        raise ExperimentError(f"unknown experiment {kind!r}; known: {', '.join(EXPERIMENTS)}")
+    return pairings(w, world, episodes, eval_episodes, overrides, estimator, pursuers, evader)
+
+
+def _phase1_configs(w: World, world: str, episodes: int, eval_episodes: int,
+                    overrides: Mapping[str, Mapping[str, Any]] | None, estimator: str | None,
+                    pursuers: str, evader: str) -> list[dict[str, Any]]:
+    """Phase 1's pairings (`experiment_configs`): the evader learns against `pursuers`."""
     common = {"overrides": overrides, "estimator": estimator}
-    if kind == "phase2":
-        cfgs = [job_config("learned", world, pursuers="learning", evader=evader,
-                           train_episodes=episodes, eval_episodes=eval_episodes, **common)]
-        for p in ("random", "directional", "omniscient"):
-            cfgs.append(job_config(p, world, pursuers=p, evader=evader,
-                                   eval_episodes=eval_episodes, **common))
-        for b in [*w.params["behaviors"]["pursuer"], "uniform"]:
-            cfgs.append(job_config(f"behavior:{b}", world, pursuers=f"behavior:{b}",
-                                   evader=evader, eval_episodes=eval_episodes, **common))
-        return cfgs
-    if kind == "phase1":
-        cfgs = [job_config("learned", world, pursuers=pursuers, evader="learning",
-                           train_episodes=episodes, eval_episodes=eval_episodes, **common)]
-        for e in ("greedy", "random"):
-            cfgs.append(job_config(e, world, pursuers=pursuers, evader=e,
-                                   eval_episodes=eval_episodes, **common))
-        for b in [*w.params["behaviors"]["evader"], "uniform"]:
-            cfgs.append(job_config(f"behavior:{b}", world, pursuers=pursuers,
-                                   evader=f"behavior:{b}", eval_episodes=eval_episodes,
-                                   **common))
-        return cfgs
-    if kind == "phase3":
-        probes = max(1, episodes // 10)
-        evaluations = [
-            {"name": "learned vs learned", "pursuers": "learning", "evader": "learning"},
-            {"name": "learned pursuers vs greedy", "pursuers": "learning", "evader": "greedy"},
-            {"name": "directional vs learned evader", "pursuers": "directional",
-             "evader": "learning"}]
-        return [job_config("co-learning", world, pursuers="learning", evader="learning",
-                           train_episodes=episodes, eval_episodes=eval_episodes,
-                           evaluations=evaluations, probe_every=probes,
-                           probe_episodes=max(2, eval_episodes // 4), **common),
-                job_config("directional vs greedy", world, pursuers="directional",
-                           evader="greedy", eval_episodes=eval_episodes, **common)]
-    if kind == "ablation":
-        cfgs = []
-        sensor = w.params["sensor"]
-        for noise in ABLATION_NOISE:
-            ov = {t: dict(v) for t, v in (overrides or {}).items()}
-            if noise != 1.0:
-                ov.setdefault("sensor", {}).update({
-                    k: sensor[k] * noise for k in ("range_sigma_m", "range_sigma_per_m",
-                                                   "bearing_sigma_rad")})
-            # Every robot uses the estimator of the row (the evader too): the learners'
-            # beliefs change, and so do the greedy evader's; the directional rows show how
-            # much of a difference is the evader's.
-            for est in ABLATION_ESTIMATORS:
-                if est == "truth" and noise != 1.0:
-                    continue  # sensor noise does not reach true beliefs: the ×1 row serves
-                cfgs.append(job_config(f"{est} ×{noise:g}", world, pursuers="learning",
-                                       evader=evader, train_episodes=episodes,
-                                       eval_episodes=eval_episodes, overrides=ov,
-                                       estimator=est))
-                cfgs.append(job_config(f"directional {est} ×{noise:g}", world,
-                                       pursuers="directional", evader=evader,
-                                       eval_episodes=eval_episodes, overrides=ov,
-                                       estimator=est))
-        return cfgs
-    raise ExperimentError(f"unknown experiment {kind!r}; known: {', '.join(EXPERIMENTS)}")
+    cfgs = [job_config("learned", world, pursuers=pursuers, evader="learning",
+                       train_episodes=episodes, eval_episodes=eval_episodes, **common)]
+    for e in ("greedy", "random"):
+        cfgs.append(job_config(e, world, pursuers=pursuers, evader=e,
+                               eval_episodes=eval_episodes, **common))
+    for b in [*w.params["behaviors"]["evader"], "uniform"]:
+        cfgs.append(job_config(f"behavior:{b}", world, pursuers=pursuers,
+                               evader=f"behavior:{b}", eval_episodes=eval_episodes,
+                               **common))
+    return cfgs
+
+
+def _phase2_configs(w: World, world: str, episodes: int, eval_episodes: int,
+                    overrides: Mapping[str, Mapping[str, Any]] | None, estimator: str | None,
+                    pursuers: str, evader: str) -> list[dict[str, Any]]:
+    """Phase 2's pairings (`experiment_configs`): the pursuers learn against `evader`."""
+    common = {"overrides": overrides, "estimator": estimator}
+    cfgs = [job_config("learned", world, pursuers="learning", evader=evader,
+                       train_episodes=episodes, eval_episodes=eval_episodes, **common)]
+    for p in ("random", "directional", "omniscient"):
+        cfgs.append(job_config(p, world, pursuers=p, evader=evader,
+                               eval_episodes=eval_episodes, **common))
+    for b in [*w.params["behaviors"]["pursuer"], "uniform"]:
+        cfgs.append(job_config(f"behavior:{b}", world, pursuers=f"behavior:{b}",
+                               evader=evader, eval_episodes=eval_episodes, **common))
+    return cfgs
+
+
+def _phase3_configs(w: World, world: str, episodes: int, eval_episodes: int,
+                    overrides: Mapping[str, Mapping[str, Any]] | None, estimator: str | None,
+                    pursuers: str, evader: str) -> list[dict[str, Any]]:
+    """Phase 3's pairings (`experiment_configs`): both sides learn, probed as they do."""
+    common = {"overrides": overrides, "estimator": estimator}
+    probes = max(1, episodes // 10)
+    evaluations = [
+        {"name": "learned vs learned", "pursuers": "learning", "evader": "learning"},
+        {"name": "learned pursuers vs greedy", "pursuers": "learning", "evader": "greedy"},
+        {"name": "directional vs learned evader", "pursuers": "directional",
+         "evader": "learning"}]
+    return [job_config("co-learning", world, pursuers="learning", evader="learning",
+                       train_episodes=episodes, eval_episodes=eval_episodes,
+                       evaluations=evaluations, probe_every=probes,
+                       probe_episodes=max(2, eval_episodes // 4), **common),
+            job_config("directional vs greedy", world, pursuers="directional",
+                       evader="greedy", eval_episodes=eval_episodes, **common)]
+
+
+def _ablation_configs(w: World, world: str, episodes: int, eval_episodes: int,
+                      overrides: Mapping[str, Mapping[str, Any]] | None,
+                      estimator: str | None, pursuers: str, evader: str
+                      ) -> list[dict[str, Any]]:
+    """The ablation's pairings (`experiment_configs`): learned and directional pursuers
+    with every estimator, at each `ABLATION_NOISE` factor of the sensor's σ."""
+    cfgs = []
+    sensor = w.params["sensor"]
+    for noise in ABLATION_NOISE:
+        ov = {t: dict(v) for t, v in (overrides or {}).items()}
+        if noise != 1.0:
+            ov.setdefault("sensor", {}).update({
+                k: sensor[k] * noise for k in ("range_sigma_m", "range_sigma_per_m",
+                                               "bearing_sigma_rad")})
+        # Every robot uses the estimator of the row (the evader too): the learners'
+        # beliefs change, and so do the greedy evader's; the directional rows show how
+        # much of a difference is the evader's.
+        for est in ABLATION_ESTIMATORS:
+            if est == "truth" and noise != 1.0:
+                continue  # sensor noise does not reach true beliefs: the ×1 row serves
+            cfgs.append(job_config(f"{est} ×{noise:g}", world, pursuers="learning",
+                                   evader=evader, train_episodes=episodes,
+                                   eval_episodes=eval_episodes, overrides=ov,
+                                   estimator=est))
+            cfgs.append(job_config(f"directional {est} ×{noise:g}", world,
+                                   pursuers="directional", evader=evader,
+                                   eval_episodes=eval_episodes, overrides=ov,
+                                   estimator=est))
+    return cfgs
+
+
+#: `experiment_configs`' builder of each experiment kind's pairings.
+_PAIRINGS = {"phase1": _phase1_configs, "phase2": _phase2_configs,
+             "phase3": _phase3_configs, "ablation": _ablation_configs}
 
 
 #: The fixed opponent each experiment lets the command line choose: the side that does
