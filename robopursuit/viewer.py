@@ -205,7 +205,9 @@ def check_ports_free(bind: str, ports: dict[str, int]) -> None:
                                      f"choose another with {option}") from None
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on now (the OS picks it), for a
+    viewer's gRPC or web server."""
     import socket
 
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -218,6 +220,7 @@ __all__ = [
     "ServedViewer",
     "check_ports_free",
     "check_recording",
+    "free_port",
     "has_display",
     "open_native_viewer",
     "rerun_command",

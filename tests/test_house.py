@@ -175,10 +175,6 @@ PRIVATE_IMPORTS_LEFT: frozenset[tuple[str, str]] = frozenset({
     ("robopursuit.physics_batch", "robopursuit.physics._WALL_CATEGORY"),
     ("robopursuit.physics_batch", "robopursuit.physics._motor_forces"),
     ("robopursuit.physics_batch", "robopursuit.physics._over_limit"),
-    # Left as they were at 395d8f7 while the envs' adapter and the recorder are being
-    # split (issue 23, item 4): theirs to rename.
-    ("robopursuit.envs.vector", "robopursuit.envs._adapter._motion_vector"),
-    ("robopursuit.recording", "robopursuit.viewer._free_port"),
 })
 
 
@@ -245,7 +241,8 @@ def test_rooms_meet_through_public_names() -> None:
                        f"in the module that owns it): {new}")
     # A name made public, or an import gone, leaves the allow-list too.
     assert sorted(PRIVATE_IMPORTS_LEFT - found) == []
-    assert len(PRIVATE_IMPORTS_LEFT) == 14
+    # What is left: the batched core's reach into the UKF, sensing and physics kernels.
+    assert len(PRIVATE_IMPORTS_LEFT) == 12
 
 
 def test_no_import_cycles_beyond_the_known_ones() -> None:

@@ -25,7 +25,7 @@ from rerun.blueprint.encodings import TextLogColumn
 
 from robopursuit.recording.entities import EntityLog
 from robopursuit.rendering import BACKGROUND_RGB, has_display
-from robopursuit.viewer import RecordingError, _free_port, rerun_command
+from robopursuit.viewer import RecordingError, free_port, rerun_command
 
 if TYPE_CHECKING:
     from robopursuit.simulation import EpisodeResult, Simulation, StepRecord
@@ -111,7 +111,7 @@ class Recorder:
         trail_s = float(kwargs.get("trail_s", 20.0))
         blueprint = default_blueprint(world, trail_s=trail_s)
         if spawn:
-            port = _free_port()
+            port = free_port()
             command = rerun_command()
             try:
                 rr.spawn(port=port, connect=False, recording=stream,
