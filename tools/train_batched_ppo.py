@@ -254,7 +254,8 @@ def policy_controller(model: Any, world: Any, index: int) -> Any:
     """A `Controller` that moves robot `index` by the trained policy (deterministic) from
     its own motion observation."""
     from robopursuit.contract import Controller, ControllerContext, Observation
-    from robopursuit.envs._adapter import MotionObservation, motion_command
+    from robopursuit.envs.actions import motion_command
+    from robopursuit.envs.observations import MotionObservation
     from robopursuit.navigation import navigation_grid
 
     encoder = MotionObservation(world, index)

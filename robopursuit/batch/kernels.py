@@ -152,9 +152,12 @@ def ukf_fallback_worlds(active, x, p, init, own, own_vel, z_r, z_b, sigma_r, sta
 
 
 @njit(cache=True, nogil=True)
-def play_worlds(active, pos, evader, pursuers, contact_m, pellets_xy, power_xy, eat_r2,
-                pellets_left, power_left, scared_s, steps, dt, rules, score, delta_out,
+def play_worlds(active, pos, evader, pursuers, contact_m, pellets_xy, power_xy,  # noqa: C901
+                eat_r2, pellets_left, power_left, scared_s, steps, dt, rules, score, delta_out,
                 eaten_out, terminated, truncated, outcome):  # pragma: no cover - compiled
+    # Complexity 23: `Game.step`'s own cases (pellets, power pellets, clear, contacts with
+    # scared and unscared pursuers, the time limit) in its order of operations, so that a
+    # world at B = 1 scores bit for bit as `Simulation`; one compiled pass per world.
     """`game.Game.step` of every active world, in its order (pellets, power pellets,
     the clear check, contacts), on the (B, ...) board arrays in place.
 
@@ -259,11 +262,16 @@ def _pick(options, count, uniforms, cursor, b, i):  # pragma: no cover - compile
 
 
 @njit(cache=True, nogil=True)
-def decide_worlds(active, kind, truth_fed, greed, danger_m, hold_steps, evader, pursuers,
+def decide_worlds(active, kind, truth_fed, greed, danger_m, hold_steps,  # noqa: C901
+                  evader, pursuers,
                   own_pos, point_m, true_pos, scared_s, pellets_left, power_left,
                   pellet_cells, power_cells, neighbours, distance_m, nearest_free,
                   inv_cell, cell_m, speeds, mem_cell, mem_move, mem_held, uniforms, cursor,
                   moves, desired):  # pragma: no cover - compiled
+    # Complexity 45: the four baselines (random, directional / omniscient, greedy) and the
+    # move-to-velocity step, each in its single-world order so that B = 1 is `Simulation`
+    # bit for bit. Splitting it into inlined per-controller stages, as the particle
+    # kernels were, is left open (the batch kernels' structures: issue 23, item 5).
     """The baselines' moves and every robot's desired velocity, every active world.
 
     `controllers.RandomMover`, `DirectionalPursuer` (and `OmniscientPursuer`, which is

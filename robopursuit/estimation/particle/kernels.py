@@ -626,8 +626,8 @@ def _board_pass(t, p_n, px, py, w, board, left, eaten, c, inv_cell, nx, ny,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _weigh_pair(t, p, ox, oy, seen, zd, zb, eats, m, c, pellets, left, eaten, ev, ll,
-                board):  # pragma: no cover - compiled
+def _weigh_pair(t, p, ox, oy, seen, zd, zb, eats, m, c, pellets, left, eaten, ev,  # noqa: C901
+                ll, board):  # pragma: no cover - compiled
     """Bayes' rule on pair `t`'s active particles (see `weigh_pair_reference`): the
     measurement and, when the pair's target `eats` (the evader, with the board read), the
     board; weights normalized where any is left; the smallest NIS, the weight before
