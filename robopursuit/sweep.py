@@ -197,9 +197,11 @@ def _check_controller(path: Path, key: str, spec: str, role: str, base: World) -
     Raises:
         SweepError: naming the key and, for an unknown name, the known ones.
     """
+    from robopursuit.behaviors import BehaviorParams
+
     reg = registry.controllers(role)
-    known = [*reg.names(), *(f"behavior:{b}"
-                             for b in [*base.params["behaviors"][role], "uniform"])]
+    known = [*reg.names(), *(f"behavior:{b}" for b in
+                             [*BehaviorParams.from_world(base).names(role), "uniform"])]
     if spec in known:
         return
     if not registry.is_spec(spec) or spec.startswith("behavior:"):

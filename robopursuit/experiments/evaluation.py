@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from robopursuit.estimation.params import EstimationParams
 from robopursuit.experiments.configs import ExperimentError
 from robopursuit.experiments.episodes import (
     eval_row,
@@ -89,7 +90,7 @@ def evaluate_run(run_dir: str | Path, episodes: int, progress: bool = True,
         rows.append(eval_row(result))
     summary = {"run": str(run), "episodes": episodes,
                "pursuers": specs["pursuer"], "evader": specs["evader"],
-               "estimator": world.params["estimation"]["method"],
+               "estimator": EstimationParams.from_world(world).method,
                **summarize_episodes(rows),
                "trained_episodes": {r: t.episodes for r, t in teams.items()}}
     write_csv_atomic(run / "evaluation.csv", rows)

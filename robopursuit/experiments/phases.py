@@ -72,7 +72,9 @@ def _phase1_configs(w: World, world: str, episodes: int, eval_episodes: int,
     for e in ("greedy", "random"):
         cfgs.append(job_config(e, world, pursuers=pursuers, evader=e,
                                eval_episodes=eval_episodes, **common))
-    for b in [*w.params["behaviors"]["evader"], "uniform"]:
+    from robopursuit.behaviors import BehaviorParams
+
+    for b in [*BehaviorParams.from_world(w).names("evader"), "uniform"]:
         cfgs.append(job_config(f"behavior:{b}", world, pursuers=pursuers,
                                evader=f"behavior:{b}", eval_episodes=eval_episodes,
                                **common))
@@ -89,7 +91,9 @@ def _phase2_configs(w: World, world: str, episodes: int, eval_episodes: int,
     for p in ("random", "directional", "omniscient"):
         cfgs.append(job_config(p, world, pursuers=p, evader=evader,
                                eval_episodes=eval_episodes, **common))
-    for b in [*w.params["behaviors"]["pursuer"], "uniform"]:
+    from robopursuit.behaviors import BehaviorParams
+
+    for b in [*BehaviorParams.from_world(w).names("pursuer"), "uniform"]:
         cfgs.append(job_config(f"behavior:{b}", world, pursuers=f"behavior:{b}",
                                evader=evader, eval_episodes=eval_episodes, **common))
     return cfgs
