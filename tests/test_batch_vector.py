@@ -195,3 +195,19 @@ def test_render_draws_the_chosen_world() -> None:
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     with pytest.raises(ValueError, match="render_world"):
         _vec(2, world="small", render_world=2)
+
+
+def test_the_vector_env_refuses_an_existing_recording_unless_told(tmp_path) -> None:
+    from robopursuit.recording import RecordingError
+
+    path = tmp_path / "existing.rrd"
+    path.write_bytes(b"keep me")
+    with pytest.raises(RecordingError, match="record_overwrite=True"):
+        gym.make_vec("robopursuit/PursuerMotion-v0", num_envs=2, world="small",
+                     record=str(path))
+    assert path.read_bytes() == b"keep me"
+    envs = gym.make_vec("robopursuit/PursuerMotion-v0", num_envs=2, world="small",
+                        record=str(path), record_overwrite=True)
+    envs.reset(seed=0)
+    envs.close()
+    assert path.read_bytes() != b"keep me"

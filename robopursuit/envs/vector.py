@@ -52,6 +52,30 @@ def _motion_vectors(active, own_pos, own_vel, mean, vel, cov, index, others, siz
                                    low, high)
 
 
+
+def seed_worlds(rngs: list[np.random.Generator | None], seed: Any) -> None:
+    """Seed each world's generator for `reset`, as `SyncVectorEnv` seeds its envs.
+
+    Args:
+        rngs: (B,) the worlds' generators, replaced in place (None: not seeded yet).
+        seed: None (unseeded worlds get fresh entropy, the others keep theirs), an int
+            (world b gets seed + b) or one seed (or None) per world.
+
+    Raises:
+        ValueError: for a sequence of seeds whose length is not the world count.
+    """
+    b = len(rngs)
+    if seed is None or isinstance(seed, (int, np.integer)):
+        seeds = [None if seed is None else int(seed) + k for k in range(b)]
+    else:
+        seeds = list(seed)
+        if len(seeds) != b:
+            raise ValueError(f"reset(seed=...) takes one seed per world ({b}); got "
+                             f"{len(seeds)}")
+    for k, s in enumerate(seeds):
+        if s is not None or rngs[k] is None:
+            rngs[k], _ = seeding.np_random(s)
+
 class MotionVectorEnv(VectorEnv):
     """B motion-level envs (`MotionEnv`: one pursuer or the evader, moved by the caller)
     on one `BatchSimulation`.
@@ -88,6 +112,8 @@ class MotionVectorEnv(VectorEnv):
         render_world: which world `render` draws and `record` writes (default 0).
         n_spaces, n_threads: pymunk spaces and threads of the core (default: at most 64
             worlds a space, 2 threads; `BatchSimulation`).
+        record_overwrite: replace an existing `record` file (refused without it, as the
+            single env refuses it).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10,
@@ -99,7 +125,7 @@ class MotionVectorEnv(VectorEnv):
                  opponents: Opponents = None, render_mode: str | None = None,
                  record: str | Path | None = None, n_pursuers: int | None = None,
                  render_world: int = 0, n_spaces: int | None = None,
-                 n_threads: int | None = None) -> None:
+                 n_threads: int | None = None, record_overwrite: bool = False) -> None:
         if role not in ("pursuer", "evader"):
             raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -129,7 +155,7 @@ class MotionVectorEnv(VectorEnv):
             raise ValueError(f"render_world must be a world index in 0..{self.num_envs - 1}; "
                              f"got {render_world!r}")
         self.render_world = int(render_world)
-        self._recorder = open_recording(self.world, record)
+        self._recorder = open_recording(self.world, record, record_overwrite)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._obs = np.zeros((self.num_envs, len(self._encoder.names)), np.float32)
@@ -157,18 +183,8 @@ class MotionVectorEnv(VectorEnv):
             options: none are taken (as `MotionEnv`).
         """
         check_reset_options(options)
-        b = self.num_envs
-        if seed is None or isinstance(seed, (int, np.integer)):
-            seeds = [None if seed is None else int(seed) + k for k in range(b)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != b:
-                raise ValueError(f"reset(seed=...) takes one seed per world ({b}); got "
-                                 f"{len(seeds)}")
-        for k, s in enumerate(seeds):
-            if s is not None or self._rngs[k] is None:
-                self._rngs[k], _ = seeding.np_random(s)
-        all_worlds = np.ones(b, dtype=bool)
+        seed_worlds(self._rngs, seed)
+        all_worlds = np.ones(self.num_envs, dtype=bool)
         self._reset_worlds(all_worlds)
         self._autoreset[:] = False
         self._started = True
@@ -439,17 +455,7 @@ class MotionParallelVectorEnv:
               ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, np.ndarray]]]:
         """Start an episode in every world (seeds as `MotionVectorEnv.reset`)."""
         check_reset_options(options)
-        b = self.num_envs
-        if seed is None or isinstance(seed, (int, np.integer)):
-            seeds = [None if seed is None else int(seed) + k for k in range(b)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != b:
-                raise ValueError(f"reset(seed=...) takes one seed per world ({b}); got "
-                                 f"{len(seeds)}")
-        for k, s in enumerate(seeds):
-            if s is not None or self._rngs[k] is None:
-                self._rngs[k], _ = seeding.np_random(s)
+        seed_worlds(self._rngs, seed)
         self._reset_worlds(self._everyone)
         self._autoreset[:] = False
         self._started = True
