@@ -32,6 +32,21 @@ _SOLVER_ITERATIONS = 5
 _STATE_FIELDS = batch.BodyFields.POSITION | batch.BodyFields.VELOCITY
 
 
+
+def empty_space(world: World) -> pymunk.Space:
+    """A pymunk space set up as every world's is (no gravity, the world's damping, the
+    collision slop and solver iterations), with nothing in it yet; `Physics` and the
+    batched physics both build on it."""
+    space = pymunk.Space()
+    space.gravity = (0.0, 0.0)
+    space.damping = world.physics.damping
+    space.collision_slop = _COLLISION_SLOP_M
+    # Robots touch only static walls (they pass through each other): no stacks, at most
+    # two contacts at a corner, which a few solver iterations settle. Chipmunk's default
+    # of 10 is for stacking.
+    space.iterations = _SOLVER_ITERATIONS
+    return space
+
 class Physics:
     """The pymunk space of one world.
 
@@ -55,14 +70,7 @@ class Physics:
     def _build(self) -> None:
         """A new pymunk space with the walls, and every robot at its start, at rest."""
         world = self.world
-        space = pymunk.Space()
-        space.gravity = (0.0, 0.0)
-        space.damping = world.physics.damping
-        space.collision_slop = _COLLISION_SLOP_M
-        # Robots touch only static walls (they pass through each other): no stacks, at most
-        # two contacts at a corner, which a few solver iterations settle. Chipmunk's default
-        # of 10 is for stacking.
-        space.iterations = _SOLVER_ITERATIONS
+        space = empty_space(world)
         self.space = space
         self._add_walls()
 

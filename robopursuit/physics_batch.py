@@ -36,13 +36,12 @@ from pymunk import batch
 
 # The kernels and settings of one world's physics: the batch shares its model.
 from robopursuit.physics import (
-    _COLLISION_SLOP_M,
     _ROBOT_CATEGORY,
-    _SOLVER_ITERATIONS,
     _STATE_FIELDS,
     _WALL_CATEGORY,
     _motor_forces,
     _over_limit,
+    empty_space,
 )
 from robopursuit.world import World
 
@@ -75,11 +74,7 @@ class _Space:
     def build(self) -> None:
         """A new space: every world's walls, then every world's robots at their starts."""
         world = self.world
-        space = pymunk.Space()
-        space.gravity = (0.0, 0.0)
-        space.damping = world.physics.damping
-        space.collision_slop = _COLLISION_SLOP_M
-        space.iterations = _SOLVER_ITERATIONS
+        space = empty_space(world)
         self.space = space
         n = world.n_robots
         self.bodies: list[list[pymunk.Body]] = [[] for _ in self.worlds]

@@ -168,9 +168,7 @@ PRIVATE_IMPORTS_LEFT: frozenset[tuple[str, str]] = frozenset({
     ("robopursuit.batch.kernels", "robopursuit.sensors._sense_kernel"),
     # The batched physics shares the pymunk physics' constants and force law, so the two
     # stay bit for bit the same model.
-    ("robopursuit.physics_batch", "robopursuit.physics._COLLISION_SLOP_M"),
     ("robopursuit.physics_batch", "robopursuit.physics._ROBOT_CATEGORY"),
-    ("robopursuit.physics_batch", "robopursuit.physics._SOLVER_ITERATIONS"),
     ("robopursuit.physics_batch", "robopursuit.physics._STATE_FIELDS"),
     ("robopursuit.physics_batch", "robopursuit.physics._WALL_CATEGORY"),
     ("robopursuit.physics_batch", "robopursuit.physics._motor_forces"),
@@ -242,7 +240,7 @@ def test_rooms_meet_through_public_names() -> None:
     # A name made public, or an import gone, leaves the allow-list too.
     assert sorted(PRIVATE_IMPORTS_LEFT - found) == []
     # What is left: the batched core's reach into the UKF, sensing and physics kernels.
-    assert len(PRIVATE_IMPORTS_LEFT) == 12
+    assert len(PRIVATE_IMPORTS_LEFT) == 10
 
 
 def test_no_import_cycles_beyond_the_known_ones() -> None:
