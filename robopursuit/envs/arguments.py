@@ -35,6 +35,20 @@ NOISE_FIELDS = ("range_sigma_m", "range_sigma_per_m", "bearing_sigma_rad",
 WorldArg = str | Path | World | Mapping[str, object]
 
 
+def check_role_and_render_mode(role: object, render_mode: object,
+                               render_modes: list[str]) -> None:
+    """The motion envs' `role` and `render_mode` keywords, checked before anything is built.
+
+    Raises:
+        ValueError: naming the keyword, what it takes and what it got.
+    """
+    if role not in ("pursuer", "evader"):
+        raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"render_mode must be None or one of {render_modes}; got "
+                         f"{render_mode!r}")
+
+
 def configure_world(world: WorldArg, estimator: str | None = None,
                     sensor_noise: float = 1.0, n_pursuers: int | None = None) -> World:
     """The world an env runs: loaded, with the env's estimator and sensor-noise options.
@@ -139,5 +153,15 @@ def _names(world: World, role: str) -> str:
     return ", ".join(repr(r.name) for r in world.robots if r.role == role)
 
 
-__all__ = ["NOISE_FIELDS", "SEED_BOUND", "WorldArg", "agent_names", "check_hold_steps",
-           "check_reset_options", "configure_world", "json_world", "robot_index"]
+__all__ = [
+    "NOISE_FIELDS",
+    "SEED_BOUND",
+    "WorldArg",
+    "agent_names",
+    "check_hold_steps",
+    "check_reset_options",
+    "check_role_and_render_mode",
+    "configure_world",
+    "json_world",
+    "robot_index",
+]

@@ -27,6 +27,7 @@ from robopursuit.envs.arguments import (
     SEED_BOUND,
     WorldArg,
     check_reset_options,
+    check_role_and_render_mode,
     configure_world,
     json_world,
     robot_index,
@@ -58,11 +59,7 @@ class SingleRobotEnv(gym.Env[np.ndarray, Any]):
                  sensor_noise: float = 1.0, opponents: Opponents = None,
                  render_mode: str | None = None, record: str | Path | None = None,
                  n_pursuers: int | None = None, record_overwrite: bool = False) -> None:
-        if role not in ("pursuer", "evader"):
-            raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of "
-                             f"{self.metadata['render_modes']}; got {render_mode!r}")
+        check_role_and_render_mode(role, render_mode, self.metadata["render_modes"])
         self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise,
                                      n_pursuers=n_pursuers)
         self.role = role

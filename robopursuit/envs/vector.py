@@ -28,6 +28,7 @@ from robopursuit.envs.arguments import (
     WorldArg,
     agent_names,
     check_reset_options,
+    check_role_and_render_mode,
     configure_world,
     robot_index,
 )
@@ -126,11 +127,7 @@ class MotionVectorEnv(VectorEnv):
                  record: str | Path | None = None, n_pursuers: int | None = None,
                  render_world: int = 0, n_spaces: int | None = None,
                  n_threads: int | None = None, record_overwrite: bool = False) -> None:
-        if role not in ("pursuer", "evader"):
-            raise ValueError(f"role must be 'pursuer' or 'evader'; got {role!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of "
-                             f"{self.metadata['render_modes']}; got {render_mode!r}")
+        check_role_and_render_mode(role, render_mode, self.metadata["render_modes"])
         self.world = configure_world(world, estimator=estimator, sensor_noise=sensor_noise,
                                      n_pursuers=n_pursuers)
         self.role = role
